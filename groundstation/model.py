@@ -1,0 +1,310 @@
+"""The payload model: parameters, cable geometry and the 6-DoF dynamics, written once.
+
+Frames and conventions (see docs/DESIGN.md):
+
+- world frame: local NED, metres; gravity is +z;
+- payload body frame: FRD; attitude Ω = [φ, θ, ψ] (3-2-1 Euler), R_L2e = Rz(ψ)·Ry(θ)·Rx(φ);
+- state x = [p_ned (3), Ω (3), v_ned (3), ω_body (3)], 12 entries;
+- input u = [T_1, β_1, …, T_n, β_n]: tension (N) and sector angle (rad) of each cable;
+- cable force on the payload, body frame: f_i = T_i·[sin α cos β_i, sin α sin β_i, −cos α].
+
+Everything numeric (collocation defects, Jacobians for the sweep, the simulator's and the
+mock's right-hand side) is derived from the one symbolic expression in :func:`_rigid_body_rhs`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import asdict, dataclass, fields
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+GRAVITY_MPS2 = 9.81
+STATE_SIZE = 12
+STATE_NAMES = (
+    "north_m", "east_m", "down_m",
+    "roll_rad", "pitch_rad", "yaw_rad",
+    "v_north_mps", "v_east_mps", "v_down_mps",
+    "p_radps", "q_radps", "r_radps",
+)  # fmt: skip
+
+# Table 2 of the paper: attachment points from the CM, body frame (FRD), metres.
+PAPER_ATTACHMENTS_BODY_M = (
+    (0.115, -0.090, -0.203),
+    (0.115, 0.090, -0.203),
+    (-0.115, 0.090, -0.203),
+    (-0.115, -0.090, -0.203),
+)
+
+
+@dataclass(frozen=True)
+class PayloadParams:
+    """Payload and cable parameters (paper Tables 1–2 by default).
+
+    `sector_center_deg` is the magnitude of the sector centre angle; each cable's centre is
+    placed in its own attachment point's quadrant (see :meth:`sector_centers_rad`).
+    """
+
+    mass_kg: float = 0.815
+    inertia_kgm2: tuple[float, float, float] = (0.0170, 0.0287, 0.0106)
+    attachments_body_m: tuple[tuple[float, float, float], ...] = PAPER_ATTACHMENTS_BODY_M
+    cone_angle_deg: float = 37.0
+    cable_length_m: float = 2.1
+    tension_max_n: float = 4.5
+    sector_center_deg: float = 35.2
+    sector_width_deg: float = 30.0
+    size_m: tuple[float, float, float] = (0.3525, 0.298, 0.325)  # length, width, height
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("mass_kg", self.mass_kg > 0, "> 0"),
+            ("inertia_kgm2", len(self.inertia_kgm2) == 3 and min(self.inertia_kgm2) > 0,
+             "three values > 0"),
+            ("attachments_body_m", len(self.attachments_body_m) >= 3
+             and all(len(g) == 3 for g in self.attachments_body_m), "at least 3 points of 3"),
+            ("cone_angle_deg", 0 < self.cone_angle_deg < 80, "(0, 80)"),
+            ("cable_length_m", self.cable_length_m > 0, "> 0"),
+            ("tension_max_n", self.tension_max_n > 0, "> 0"),
+            ("sector_center_deg", 0 <= self.sector_center_deg <= 90, "[0, 90]"),
+            ("sector_width_deg", 0 < self.sector_width_deg < 90, "(0, 90)"),
+        ]  # fmt: skip
+        for name, ok, allowed in checks:
+            if not ok:
+                raise ValueError(f"payload parameter {name} = {getattr(self, name)!r}: "
+                                 f"allowed {allowed}")
+
+    @property
+    def n_cables(self) -> int:
+        return len(self.attachments_body_m)
+
+    @property
+    def input_size(self) -> int:
+        return 2 * self.n_cables
+
+    @property
+    def cone_angle_rad(self) -> float:
+        return math.radians(self.cone_angle_deg)
+
+    @property
+    def attachments_array_m(self) -> np.ndarray:
+        """Attachment points, shape (n, 3), body frame, metres."""
+        return np.array(self.attachments_body_m, dtype=float)
+
+    def sector_centers_rad(self) -> np.ndarray:
+        """Sector centre β_c of each cable, in the quadrant of its attachment point.
+
+        The angle magnitude is `sector_center_deg` measured from the body x axis toward the
+        attachment's own side: a point at (+x, −y) gets −β_c, at (−x, +y) 180° − β_c, and so
+        on. Copying 35.2° to every cable would pull all cables the same way and leave a net
+        horizontal force at hover.
+        """
+        c = math.radians(self.sector_center_deg)
+        out = []
+        for gx, gy, _ in self.attachments_body_m:
+            base = c if gx >= 0 else math.pi - c
+            out.append(base if gy >= 0 else -base)
+        return np.array(out)
+
+    def sector_bounds_rad(self) -> tuple[np.ndarray, np.ndarray]:
+        half = math.radians(self.sector_width_deg) / 2
+        centers = self.sector_centers_rad()
+        return centers - half, centers + half
+
+    def hover_tension_n(self) -> float:
+        """Equal tension holding the payload still: m·g / (n·cos α)."""
+        return self.mass_kg * GRAVITY_MPS2 / (self.n_cables * math.cos(self.cone_angle_rad))
+
+    def hover_input(self) -> np.ndarray:
+        """u at hover: equal tensions, every cable at its sector centre."""
+        u = np.empty(self.input_size)
+        u[0::2] = self.hover_tension_n()
+        u[1::2] = self.sector_centers_rad()
+        return u
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["inertia_kgm2"] = list(self.inertia_kgm2)
+        d["attachments_body_m"] = [list(g) for g in self.attachments_body_m]
+        d["size_m"] = list(self.size_m)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "payload parameters") -> PayloadParams:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"{source}: unknown field(s) {unknown}; allowed {sorted(known)}")
+        kw = dict(data)
+        for key in ("inertia_kgm2", "size_m"):
+            if key in kw:
+                kw[key] = tuple(float(v) for v in kw[key])
+        if "attachments_body_m" in kw:
+            kw["attachments_body_m"] = tuple(tuple(float(c) for c in g)
+                                             for g in kw["attachments_body_m"])
+        try:
+            return cls(**kw)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{source}: {exc}") from exc
+
+    def with_overrides(self, overrides: dict, source: str) -> PayloadParams:
+        merged = self.to_dict() | dict(overrides)
+        return PayloadParams.from_dict(merged, source)
+
+    def model_hash(self) -> str:
+        """SHA-256 over the canonical JSON of the parameters (what a plan is tied to)."""
+        canon = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(canon.encode()).hexdigest()
+
+
+def rotation_body_to_ned(euler: ca.SX | np.ndarray):
+    """R_L2e = Rz(ψ)·Ry(θ)·Rx(φ) for Ω = [φ, θ, ψ]; symbolic or numeric."""
+    lib = ca if isinstance(euler, ca.SX | ca.MX) else np
+    phi, theta, psi = euler[0], euler[1], euler[2]
+    cf, sf = lib.cos(phi), lib.sin(phi)
+    ct, st = lib.cos(theta), lib.sin(theta)
+    cp, sp = lib.cos(psi), lib.sin(psi)
+    rows = [
+        [ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp],
+        [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
+        [-st, sf * ct, cf * ct],
+    ]
+    if lib is ca:
+        return ca.vertcat(*[ca.horzcat(*r) for r in rows])
+    return np.array(rows, dtype=float)
+
+
+def euler_rate_matrix(euler: ca.SX):
+    """W_L of Eq. (4): Ω̇ = W_L·ω."""
+    phi, theta = euler[0], euler[1]
+    cf, sf = ca.cos(phi), ca.sin(phi)
+    ct, tt = ca.cos(theta), ca.tan(theta)
+    return ca.vertcat(
+        ca.horzcat(1, sf * tt, cf * tt),
+        ca.horzcat(0, cf, -sf),
+        ca.horzcat(0, sf / ct, cf / ct),
+    )
+
+
+def cable_directions_body(u, cone_angle_rad: float, n: int):
+    """Unit cable directions (payload → vehicle) in the body frame, shape (3, n), symbolic."""
+    s, c = math.sin(cone_angle_rad), math.cos(cone_angle_rad)
+    cols = [ca.vertcat(s * ca.cos(u[2 * i + 1]), s * ca.sin(u[2 * i + 1]), -c) for i in range(n)]
+    return ca.horzcat(*cols)
+
+
+def _rigid_body_rhs(params: PayloadParams, x, forces_body, force_ext_ned):
+    """ẋ for body-frame point forces at the attachment points plus a world-frame force.
+
+    This is the one expression of Eqs. (2)–(4); everything else is derived from it.
+    `forces_body` is (3, n): the force each cable applies at its attachment point.
+    """
+    m = params.mass_kg
+    inertia = ca.diag(ca.DM(params.inertia_kgm2))
+    euler, v, omega = x[3:6], x[6:9], x[9:12]
+    rot = rotation_body_to_ned(euler)
+    net_force_body = ca.sum2(forces_body)
+    moment_body = ca.SX.zeros(3, 1) if isinstance(x, ca.SX) else ca.MX.zeros(3, 1)
+    for i, g in enumerate(params.attachments_body_m):
+        moment_body += ca.cross(ca.DM(g), forces_body[:, i])
+    accel_ned = (rot @ net_force_body + force_ext_ned) / m + ca.DM([0, 0, GRAVITY_MPS2])
+    omega_dot = ca.solve(inertia, moment_body - ca.cross(omega, inertia @ omega))
+    return ca.vertcat(v, euler_rate_matrix(euler) @ omega, accel_ned, omega_dot)
+
+
+@dataclass(frozen=True)
+class PayloadModel:
+    """CasADi functions derived from the one model for a given parameter set.
+
+    - `f(x, u) → ẋ`: the planning model (cable forces by tension and sector angle);
+    - `f_ext(x, u, F_ned) → ẋ` with an extra world-frame force (drag, gusts);
+    - `jacobians(x, u) → (f_x, f_u)`;
+    - `f_forces(x, F_body(3×n), F_ned) → ẋ` for arbitrary cable forces (the mock's cables);
+    - `wrench(u) → [F_body; M_body]`, the net cable force and moment on the payload.
+    """
+
+    params: PayloadParams
+
+    @cached_property
+    def _symbols(self):
+        n = self.params.n_cables
+        x = ca.SX.sym("x", STATE_SIZE)
+        u = ca.SX.sym("u", 2 * n)
+        f_ext = ca.SX.sym("F_ext_ned", 3)
+        forces = ca.SX.sym("F_body", 3, n)
+        dirs = cable_directions_body(u, self.params.cone_angle_rad, n)
+        cable_forces = dirs @ ca.diag(u[0::2])
+        return x, u, f_ext, forces, cable_forces
+
+    @cached_property
+    def f_ext(self) -> ca.Function:
+        x, u, f_ext, _, cable_forces = self._symbols
+        xdot = _rigid_body_rhs(self.params, x, cable_forces, f_ext)
+        return ca.Function("f_ext", [x, u, f_ext], [xdot], ["x", "u", "F_ext_ned"], ["xdot"])
+
+    @cached_property
+    def f(self) -> ca.Function:
+        x, u, _, _, _ = self._symbols
+        xdot = self.f_ext(x, u, ca.DM.zeros(3))
+        return ca.Function("f", [x, u], [xdot], ["x", "u"], ["xdot"])
+
+    @cached_property
+    def jacobians(self) -> ca.Function:
+        x, u, _, _, _ = self._symbols
+        xdot = self.f(x, u)
+        return ca.Function("jac", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u)],
+                           ["x", "u"], ["f_x", "f_u"])
+
+    @cached_property
+    def f_forces(self) -> ca.Function:
+        x, _, f_ext, forces, _ = self._symbols
+        xdot = _rigid_body_rhs(self.params, x, forces, f_ext)
+        return ca.Function("f_forces", [x, forces, f_ext], [xdot],
+                           ["x", "F_body", "F_ext_ned"], ["xdot"])
+
+    @cached_property
+    def wrench(self) -> ca.Function:
+        """Net cable force and moment about the CM, body frame: [F (3); M (3)]."""
+        _, u, _, _, cable_forces = self._symbols
+        moment = ca.SX.zeros(3, 1)
+        for i, g in enumerate(self.params.attachments_body_m):
+            moment += ca.cross(ca.DM(g), cable_forces[:, i])
+        w = ca.vertcat(ca.sum2(cable_forces), moment)
+        return ca.Function("wrench", [u], [w, ca.jacobian(w, u)], ["u"], ["wrench", "dwrench_du"])
+
+    def cable_forces_body(self, u: np.ndarray) -> np.ndarray:
+        """Cable forces on the payload, shape (n, 3), body frame, N."""
+        u = np.asarray(u, dtype=float)
+        a = self.params.cone_angle_rad
+        t, b = u[0::2], u[1::2]
+        return np.stack([t * math.sin(a) * np.cos(b), t * math.sin(a) * np.sin(b),
+                         -t * math.cos(a) * np.ones_like(b)], axis=1)
+
+    def rhs(self, x: np.ndarray, u: np.ndarray, force_ext_ned=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """Numeric ẋ from the symbolic model."""
+        return np.asarray(self.f_ext(x, u, force_ext_ned)).ravel()
+
+    def hover_state(self, pos_ned_m=(0.0, 0.0, 0.0)) -> np.ndarray:
+        x = np.zeros(STATE_SIZE)
+        x[0:3] = pos_ned_m
+        return x
+
+
+def model_for(params: PayloadParams) -> PayloadModel:
+    """The model for `params` (cheap to call; functions are built on first use)."""
+    return PayloadModel(params)
+
+
+__all__ = [
+    "GRAVITY_MPS2",
+    "PAPER_ATTACHMENTS_BODY_M",
+    "STATE_NAMES",
+    "STATE_SIZE",
+    "PayloadModel",
+    "PayloadParams",
+    "model_for",
+    "rotation_body_to_ned",
+]
