@@ -26,8 +26,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     name = argv[0]
     module = importlib.import_module(SUBCOMMANDS[name][0])
-    cmd_parser = argparse.ArgumentParser(prog=f"groundstation {name}",
-                                         description=SUBCOMMANDS[name][1])
+    cmd_parser = argparse.ArgumentParser(
+        prog=f"groundstation {name}", description=SUBCOMMANDS[name][1]
+    )
     module.add_arguments(cmd_parser)
     return int(module.run(cmd_parser.parse_args(argv[1:])) or 0)
 

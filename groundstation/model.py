@@ -45,8 +45,9 @@ PAPER_ATTACHMENTS_BODY_M = (
 class PayloadParams:
     """Payload and cable parameters (paper Tables 1–2 by default).
 
-    `sector_center_deg` is the magnitude of the sector centre angle; each cable's centre is
-    placed in its own attachment point's quadrant (see :meth:`sector_centers_rad`).
+    `sector_center_deg` is the magnitude of the sector centre angle, one value for all cables
+    or one per cable; each cable's centre is placed in its own attachment point's quadrant
+    (see :meth:`sector_centers_rad`). `sector_width_deg` is the full width Δβ of each sector.
     """
 
     mass_kg: float = 0.815
@@ -55,8 +56,8 @@ class PayloadParams:
     cone_angle_deg: float = 37.0
     cable_length_m: float = 2.1
     tension_max_n: float = 4.5
-    sector_center_deg: float = 35.2
-    sector_width_deg: float = 30.0
+    sector_center_deg: float | tuple[float, ...] = 35.2
+    sector_width_deg: float | tuple[float, ...] = 30.0
     size_m: tuple[float, float, float] = (0.3525, 0.298, 0.325)  # length, width, height
 
     def __post_init__(self) -> None:
@@ -69,13 +70,25 @@ class PayloadParams:
             ("cone_angle_deg", 0 < self.cone_angle_deg < 80, "(0, 80)"),
             ("cable_length_m", self.cable_length_m > 0, "> 0"),
             ("tension_max_n", self.tension_max_n > 0, "> 0"),
-            ("sector_center_deg", 0 <= self.sector_center_deg <= 90, "[0, 90]"),
-            ("sector_width_deg", 0 < self.sector_width_deg < 90, "(0, 90)"),
+            ("sector_center_deg", self._per_cable_ok(self.sector_center_deg, 0, 90, True),
+             "[0, 90], one value or one per cable"),
+            ("sector_width_deg", self._per_cable_ok(self.sector_width_deg, 0, 90, False),
+             "(0, 90), one value or one per cable"),
         ]  # fmt: skip
         for name, ok, allowed in checks:
             if not ok:
-                raise ValueError(f"payload parameter {name} = {getattr(self, name)!r}: "
-                                 f"allowed {allowed}")
+                raise ValueError(
+                    f"payload parameter {name} = {getattr(self, name)!r}: allowed {allowed}"
+                )
+
+    def _per_cable_ok(self, value, lo: float, hi: float, closed: bool) -> bool:
+        values = value if isinstance(value, tuple) else (value,)
+        if isinstance(value, tuple) and len(value) != len(self.attachments_body_m):
+            return False
+        return all((lo <= v <= hi) if closed else (lo < v < hi) for v in values)
+
+    def _per_cable(self, value) -> np.ndarray:
+        return np.broadcast_to(np.asarray(value, dtype=float), (self.n_cables,)).copy()
 
     @property
     def n_cables(self) -> int:
@@ -102,15 +115,19 @@ class PayloadParams:
         on. Copying 35.2° to every cable would pull all cables the same way and leave a net
         horizontal force at hover.
         """
-        c = math.radians(self.sector_center_deg)
         out = []
-        for gx, gy, _ in self.attachments_body_m:
+        for c, (gx, gy, _) in zip(
+            np.radians(self._per_cable(self.sector_center_deg)),
+            self.attachments_body_m,
+            strict=True,
+        ):
             base = c if gx >= 0 else math.pi - c
             out.append(base if gy >= 0 else -base)
         return np.array(out)
 
     def sector_bounds_rad(self) -> tuple[np.ndarray, np.ndarray]:
-        half = math.radians(self.sector_width_deg) / 2
+        """Lower and upper sector angle of each cable (rad)."""
+        half = np.radians(self._per_cable(self.sector_width_deg)) / 2
         centers = self.sector_centers_rad()
         return centers - half, centers + half
 
@@ -130,6 +147,9 @@ class PayloadParams:
         d["inertia_kgm2"] = list(self.inertia_kgm2)
         d["attachments_body_m"] = [list(g) for g in self.attachments_body_m]
         d["size_m"] = list(self.size_m)
+        for key in ("sector_center_deg", "sector_width_deg"):
+            if isinstance(d[key], tuple):
+                d[key] = list(d[key])
         return d
 
     @classmethod
@@ -142,9 +162,13 @@ class PayloadParams:
         for key in ("inertia_kgm2", "size_m"):
             if key in kw:
                 kw[key] = tuple(float(v) for v in kw[key])
+        for key in ("sector_center_deg", "sector_width_deg"):
+            if isinstance(kw.get(key), list | tuple):
+                kw[key] = tuple(float(v) for v in kw[key])
         if "attachments_body_m" in kw:
-            kw["attachments_body_m"] = tuple(tuple(float(c) for c in g)
-                                             for g in kw["attachments_body_m"])
+            kw["attachments_body_m"] = tuple(
+                tuple(float(c) for c in g) for g in kw["attachments_body_m"]
+            )
         try:
             return cls(**kw)
         except (TypeError, ValueError) as exc:
@@ -255,15 +279,21 @@ class PayloadModel:
     def jacobians(self) -> ca.Function:
         x, u, _, _, _ = self._symbols
         xdot = self.f(x, u)
-        return ca.Function("jac", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u)],
-                           ["x", "u"], ["f_x", "f_u"])
+        return ca.Function(
+            "payload_jacobians",
+            [x, u],
+            [ca.jacobian(xdot, x), ca.jacobian(xdot, u)],
+            ["x", "u"],
+            ["f_x", "f_u"],
+        )
 
     @cached_property
     def f_forces(self) -> ca.Function:
         x, _, f_ext, forces, _ = self._symbols
         xdot = _rigid_body_rhs(self.params, x, forces, f_ext)
-        return ca.Function("f_forces", [x, forces, f_ext], [xdot],
-                           ["x", "F_body", "F_ext_ned"], ["xdot"])
+        return ca.Function(
+            "f_forces", [x, forces, f_ext], [xdot], ["x", "F_body", "F_ext_ned"], ["xdot"]
+        )
 
     @cached_property
     def wrench(self) -> ca.Function:
@@ -280,8 +310,14 @@ class PayloadModel:
         u = np.asarray(u, dtype=float)
         a = self.params.cone_angle_rad
         t, b = u[0::2], u[1::2]
-        return np.stack([t * math.sin(a) * np.cos(b), t * math.sin(a) * np.sin(b),
-                         -t * math.cos(a) * np.ones_like(b)], axis=1)
+        return np.stack(
+            [
+                t * math.sin(a) * np.cos(b),
+                t * math.sin(a) * np.sin(b),
+                -t * math.cos(a) * np.ones_like(b),
+            ],
+            axis=1,
+        )
 
     def rhs(self, x: np.ndarray, u: np.ndarray, force_ext_ned=(0.0, 0.0, 0.0)) -> np.ndarray:
         """Numeric ẋ from the symbolic model."""

@@ -55,16 +55,21 @@ def read_params_file(path: str | Path) -> list[ParamEntry]:
         cols = line.split()
         where = f"{path}:{lineno}"
         if len(cols) != 5:
-            raise ValueError(f"{where}: expected 5 columns (vehicle_id component_id NAME value "
-                             f"type), found {len(cols)}")
+            raise ValueError(
+                f"{where}: expected 5 columns (vehicle_id component_id NAME value "
+                f"type), found {len(cols)}"
+            )
         try:
             vehicle_id, component_id, ptype = int(cols[0]), int(cols[1]), int(cols[4])
         except ValueError as exc:
-            raise ValueError(f"{where}: vehicle_id, component_id and type must be integers") \
-                from exc
+            raise ValueError(
+                f"{where}: vehicle_id, component_id and type must be integers"
+            ) from exc
         if ptype not in _ALLOWED_TYPES:
-            raise ValueError(f"{where}: type {ptype} of {cols[2]}: allowed "
-                             f"{sorted(_ALLOWED_TYPES)} (6 = INT32, 9 = REAL32)")
+            raise ValueError(
+                f"{where}: type {ptype} of {cols[2]}: allowed "
+                f"{sorted(_ALLOWED_TYPES)} (6 = INT32, 9 = REAL32)"
+            )
         if not 1 <= vehicle_id <= 255:
             raise ValueError(f"{where}: vehicle_id {vehicle_id}: allowed 1..255")
         name = cols[2]
@@ -75,19 +80,22 @@ def read_params_file(path: str | Path) -> list[ParamEntry]:
         try:
             value: float | int = int(cols[3]) if ptype == PARAM_TYPE_INT32 else float(cols[3])
         except ValueError as exc:
-            raise ValueError(f"{where}: value {cols[3]!r} of {name} is not a valid "
-                             f"{_ALLOWED_TYPES[ptype]}") from exc
+            raise ValueError(
+                f"{where}: value {cols[3]!r} of {name} is not a valid {_ALLOWED_TYPES[ptype]}"
+            ) from exc
         seen.add(name)
-        entries.append(ParamEntry(vehicle_id, component_id, name, value, ptype,
-                                  " ".join(comment)))
+        entries.append(ParamEntry(vehicle_id, component_id, name, value, ptype, " ".join(comment)))
         comment = []
     return entries
 
 
 def write_params_file(path: str | Path, entries: list[ParamEntry]) -> None:
     """Write entries in QGroundControl's format, each with its comment above it."""
-    lines = ["# Onboard parameters for Vehicle " + str(entries[0].vehicle_id if entries else 1),
-             "#", "# Vehicle-Id Component-Id Name Value Type"]
+    lines = [
+        "# Onboard parameters for Vehicle " + str(entries[0].vehicle_id if entries else 1),
+        "#",
+        "# Vehicle-Id Component-Id Name Value Type",
+    ]
     for e in entries:
         if e.comment:
             lines.append(f"# {e.comment}")

@@ -86,8 +86,12 @@ class Trajectory:
         return (self.u[k + 1] - self.u[k]) / np.asarray(h)[..., None]
 
     def to_dict(self) -> dict:
-        return {"t_s": self.t_s.tolist(), "x": self.x.tolist(), "xdot": self.xdot.tolist(),
-                "u": self.u.tolist()}
+        return {
+            "t_s": self.t_s.tolist(),
+            "x": self.x.tolist(),
+            "xdot": self.xdot.tolist(),
+            "u": self.u.tolist(),
+        }
 
     @classmethod
     def from_dict(cls, data: dict) -> Trajectory:

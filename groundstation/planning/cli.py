@@ -1,0 +1,120 @@
+"""`groundstation plan MISSION [-o PLAN] [--json] [--min-time] [--warm PLAN]`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from groundstation.planning.mission import MissionError, load_mission
+from groundstation.planning.planfile import PlanError, load_plan, save_plan
+from groundstation.planning.planner import Planner, PlanningError, PlanOutcome
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("mission", help="mission file (.toml)")
+    parser.add_argument(
+        "-o",
+        "--output",
+        help="plan file to write (default missions/plans/<mission name>.plan.json)",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--min-time",
+        action="store_true",
+        help="find the shortest feasible mission time and plan at it",
+    )
+    parser.add_argument("--warm", metavar="PLAN", help="warm-start from a previous plan file")
+
+
+def report_of(outcome: PlanOutcome) -> dict:
+    s, solver = outcome.plan.summary, outcome.plan.solver
+    return {
+        "mission": outcome.plan.mission_name,
+        "status": solver["status"],
+        "initial_cost_n2": solver["initial_cost_n2"],
+        "optimal_cost_n2": solver["cost_n2"],
+        "solve_time_s": solver["solve_time_s"],
+        "iterations": solver["iterations"],
+        "nodes": solver["nodes"],
+        "duration_s": outcome.plan.duration_s,
+        "max_roll_deg": s["max_roll_deg"],
+        "max_pitch_deg": s["max_pitch_deg"],
+        "max_tilt_deg": s["max_tilt_deg"],
+        "tension_min_n": s["tension_min_n"],
+        "tension_max_n": s["tension_max_n"],
+        "active_bounds": s["active_bounds"],
+        "sector_bound_active": s["sector_bound_active"],
+        "min_sigma_ratio": s["min_sigma_ratio"],
+    }
+
+
+def _print_table(report: dict) -> None:
+    rows = [
+        ("mission", report["mission"]),
+        ("status", report["status"]),
+        ("duration", f"{report['duration_s']:.3f} s on {report['nodes']} nodes"),
+        ("initial-guess cost", f"{report['initial_cost_n2']:.6g} N²"),
+        ("optimal cost", f"{report['optimal_cost_n2']:.3e} N²"),
+        ("max |roll|, |pitch|", f"{report['max_roll_deg']:.2f}°, {report['max_pitch_deg']:.2f}°"),
+        ("tension min / max", f"{report['tension_min_n']:.3f} / {report['tension_max_n']:.3f} N"),
+        ("active bounds", ", ".join(report["active_bounds"]) or "none"),
+        ("sector bound active", "yes" if report["sector_bound_active"] else "no"),
+        ("min σ6/σ1 of E", f"{report['min_sigma_ratio']:.4f}"),
+        ("iterations", str(report["iterations"])),
+        ("solve time", f"{report['solve_time_s'] * 1e3:.1f} ms"),
+    ]
+    if "min_time_s" in report:
+        rows += [
+            ("minimum time", f"{report['min_time_s']:.3f} s"),
+            (
+                "first bounds to bind",
+                f"{', '.join(report['binding'])} (at {report['first_binding_time_s']:.3f} s)",
+            ),
+        ]
+    if "plan_file" in report:
+        rows.append(("plan file", report["plan_file"]))
+    width = max(len(k) for k, _ in rows)
+    for key, value in rows:
+        print(f"{key:<{width}}  {value}")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        mission = load_mission(args.mission)
+        warm = load_plan(args.warm, expected=mission.params) if args.warm else None
+        planner = Planner(mission)
+        if args.min_time:
+            found = planner.min_time()
+            outcome = found.plan
+            extra = {
+                "min_time_s": found.min_time_s,
+                "binding": found.binding,
+                "first_binding_time_s": found.first_binding_time_s,
+                "binding_at_min_time": found.binding_at_min_time,
+            }
+        else:
+            outcome = planner.solve(warm=warm)
+            extra = {}
+    except (MissionError, PlanError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except PlanningError as exc:
+        if args.json:
+            print(json.dumps({"status": exc.report.get("status"), "error": str(exc), **exc.report}))
+        print(f"error: {exc}; no plan written", file=sys.stderr)
+        return 1
+    out = (
+        Path(args.output)
+        if args.output
+        else Path("missions/plans")
+        / (f"{mission.name}{'-min-time' if args.min_time else ''}.plan.json")
+    )
+    save_plan(outcome.plan, out)
+    report = report_of(outcome) | extra | {"plan_file": str(out)}
+    if args.json:
+        print(json.dumps(report))
+    else:
+        _print_table(report)
+    return 0

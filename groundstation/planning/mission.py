@@ -1,0 +1,234 @@
+"""Mission files (TOML): waypoints, segments, collocation points, limits, model overrides.
+
+The format is documented in missions/README.md. Every error names the file, the field and
+the allowed range.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from groundstation.model import PayloadParams
+
+DEFAULT_MOVE_POINTS = 31
+DEFAULT_HOLD_POINTS = 6
+_LIMIT_TO_MODEL = ("tension_max_n", "sector_center_deg", "sector_width_deg", "cone_angle_deg")
+
+
+class MissionError(ValueError):
+    """A mission file that cannot be flown as written."""
+
+
+@dataclass(frozen=True)
+class Segment:
+    """From one waypoint to the next (or the same: a hold) in `duration_s`, on `points` nodes."""
+
+    start: str
+    to: str
+    duration_s: float
+    points: int
+
+    @property
+    def is_hold(self) -> bool:
+        return self.start == self.to
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A validated mission: where the payload goes, how fast, within which limits."""
+
+    name: str
+    source: str
+    description: str
+    waypoints_ned_m: dict[str, tuple[float, float, float]]
+    start: str
+    segments: tuple[Segment, ...]
+    params: PayloadParams
+    tension_min_n: float
+    attitude_limit_deg: float
+
+    @property
+    def duration_s(self) -> float:
+        return sum(s.duration_s for s in self.segments)
+
+    def waypoint(self, name: str) -> np.ndarray:
+        return np.array(self.waypoints_ned_m[name], dtype=float)
+
+    def with_durations(self, durations_s: list[float]) -> Mission:
+        """The same mission with other segment durations (used by the minimum-time search)."""
+        segs = tuple(
+            Segment(s.start, s.to, float(d), s.points)
+            for s, d in zip(self.segments, durations_s, strict=True)
+        )
+        return Mission(
+            self.name,
+            self.source,
+            self.description,
+            self.waypoints_ned_m,
+            self.start,
+            segs,
+            self.params,
+            self.tension_min_n,
+            self.attitude_limit_deg,
+        )
+
+
+class _Fields:
+    """Reads typed, range-checked fields from one table of a TOML document."""
+
+    def __init__(self, source: str, table: dict, prefix: str = "") -> None:
+        self.source, self.table, self.prefix = source, table, prefix
+
+    def error(self, key: str, message: str) -> MissionError:
+        return MissionError(f"{self.source}: field {self.prefix}{key}: {message}")
+
+    def check_known(self, allowed: set[str]) -> None:
+        for key in self.table:
+            if key not in allowed:
+                raise self.error(key, f"unknown field; allowed fields here: {sorted(allowed)}")
+
+    def number(
+        self, key: str, lo: float, hi: float, default: float | None = None, *, lo_open: bool = False
+    ) -> float:
+        if key not in self.table:
+            if default is None:
+                raise self.error(
+                    key, f"missing; required, a number in {self._range(lo, hi, lo_open)}"
+                )
+            return default
+        value = self.table[key]
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
+            raise self.error(
+                key, f"{value!r} is not a number; allowed {self._range(lo, hi, lo_open)}"
+            )
+        if value < lo or value > hi or (lo_open and value == lo):
+            raise self.error(
+                key, f"{value} is out of range; allowed {self._range(lo, hi, lo_open)}"
+            )
+        return float(value)
+
+    def integer(self, key: str, lo: int, hi: int, default: int) -> int:
+        value = self.table.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise self.error(key, f"{value!r}: allowed an integer in [{lo}, {hi}]")
+        return value
+
+    def string(self, key: str, default: str | None = None) -> str:
+        value = self.table.get(key, default)
+        if not isinstance(value, str) or (default is None and not value.strip()):
+            raise self.error(
+                key,
+                "missing or not a non-empty string"
+                if value is None
+                else f"{value!r} is not a string",
+            )
+        return value
+
+    @staticmethod
+    def _range(lo: float, hi: float, lo_open: bool) -> str:
+        return f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read and validate a mission file."""
+    path = Path(path)
+    source = str(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise MissionError(f"{source}: no such mission file") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise MissionError(f"{source}: not valid TOML: {exc}") from exc
+    return parse_mission(doc, source)
+
+
+def parse_mission(doc: dict, source: str) -> Mission:
+    top = _Fields(source, doc)
+    top.check_known(
+        {"name", "description", "start", "waypoints", "segments", "collocation", "limits", "model"}
+    )
+    name = top.string("name")
+    description = top.string("description", "")
+
+    raw_wps = doc.get("waypoints")
+    if not isinstance(raw_wps, dict) or not raw_wps:
+        raise top.error("waypoints", "missing; a table of NAME = [north_m, east_m, down_m]")
+    waypoints: dict[str, tuple[float, float, float]] = {}
+    for wp_name, pos in raw_wps.items():
+        if (
+            not isinstance(pos, list)
+            or len(pos) != 3
+            or not all(
+                isinstance(c, int | float)
+                and not isinstance(c, bool)
+                and math.isfinite(c)
+                and abs(c) <= 1000
+                for c in pos
+            )
+        ):
+            raise top.error(
+                f"waypoints.{wp_name}",
+                f"{pos!r}: allowed [north_m, east_m, down_m], three numbers in [-1000, 1000]",
+            )
+        waypoints[wp_name] = tuple(float(c) for c in pos)
+    start = top.string("start")
+    if start not in waypoints:
+        raise top.error("start", f"{start!r} is not a waypoint; allowed {sorted(waypoints)}")
+
+    colloc = _Fields(source, doc.get("collocation", {}), "collocation.")
+    colloc.check_known({"points", "hold_points"})
+    move_points = colloc.integer("points", 3, 1000, DEFAULT_MOVE_POINTS)
+    hold_points = colloc.integer("hold_points", 2, 1000, DEFAULT_HOLD_POINTS)
+
+    raw_segs = doc.get("segments")
+    if not isinstance(raw_segs, list) or not raw_segs:
+        raise top.error("segments", "missing; an array of tables [[segments]] with to, duration_s")
+    segments = []
+    here = start
+    for i, raw in enumerate(raw_segs):
+        seg = _Fields(source, raw if isinstance(raw, dict) else {}, f"segments[{i}].")
+        seg.check_known({"to", "duration_s", "points"})
+        to = seg.string("to")
+        if to not in waypoints:
+            raise seg.error("to", f"{to!r} is not a waypoint; allowed {sorted(waypoints)}")
+        duration = seg.number("duration_s", 0.0, 600.0, lo_open=True)
+        points = seg.integer("points", 2, 1000, hold_points if to == here else move_points)
+        segments.append(Segment(here, to, duration, points))
+        here = to
+
+    limits = _Fields(source, doc.get("limits", {}), "limits.")
+    limits.check_known({"tension_min_n", "attitude_limit_deg", *_LIMIT_TO_MODEL})
+    overrides = {}
+    raw_model = doc.get("model", {})
+    if not isinstance(raw_model, dict):
+        raise top.error("model", "must be a table of payload parameter overrides")
+    overrides.update(raw_model)
+    for key in _LIMIT_TO_MODEL:
+        if key in limits.table:
+            overrides[key] = limits.table[key]
+    try:
+        params = PayloadParams().with_overrides(overrides, source)
+    except ValueError as exc:
+        raise MissionError(str(exc)) from exc
+    tension_min = limits.number("tension_min_n", 0.0, params.tension_max_n, 0.0)
+    attitude_limit = limits.number("attitude_limit_deg", 0.0, 45.0, 10.0, lo_open=True)
+    return Mission(
+        name,
+        source,
+        description,
+        waypoints,
+        start,
+        tuple(segments),
+        params,
+        tension_min,
+        attitude_limit,
+    )

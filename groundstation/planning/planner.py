@@ -1,0 +1,219 @@
+"""From a mission to a plan: initial guess, collocation, analysis, minimum-time search."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.model import PayloadModel, model_for
+from groundstation.planning.allocation import AllocationLimits, CableAllocator
+from groundstation.planning.collocation import Collocation, SolveResult, active_bounds
+from groundstation.planning.guess import initial_guess, trapezoid_cost_n2
+from groundstation.planning.mission import Mission
+from groundstation.planning.planfile import Plan, SegmentInfo
+from groundstation.planning.trajectory import Trajectory
+
+DEFECT_TOL = 1e-6  # largest midpoint defect of an accepted plan (units of ẋ)
+
+
+class PlanningError(RuntimeError):
+    """The solver found no feasible plan; carries what it reported."""
+
+    def __init__(self, message: str, report: dict) -> None:
+        super().__init__(message)
+        self.report = report
+
+
+def allocator_for(mission: Mission, model: PayloadModel) -> CableAllocator:
+    lo, hi = model.params.sector_bounds_rad()
+    return CableAllocator(
+        model, AllocationLimits(mission.tension_min_n, model.params.tension_max_n, lo, hi)
+    )
+
+
+def min_sigma_ratio(model: PayloadModel, traj: Trajectory) -> float:
+    """min over nodes of σ6/σ1 of E, the lower six rows of f_u (paper Fig. 8)."""
+    ratios = []
+    for x, u in zip(traj.x, traj.u, strict=True):
+        e = np.asarray(model.jacobians(x, u)[1])[6:, :]
+        s = np.linalg.svd(e, compute_uv=False)
+        ratios.append(s[5] / s[0])
+    return float(min(ratios))
+
+
+def analyse(mission: Mission, model: PayloadModel, traj: Trajectory) -> dict:
+    """Figures an operator reads off a plan: tilt, tensions, active bounds, rank check."""
+    dense_t = np.linspace(traj.t0_s, traj.tf_s, 20 * len(traj.t_s))
+    x = traj.state(dense_t)
+    tensions = traj.u[:, 0::2]
+    bounds = active_bounds(mission, model, traj)
+    return {
+        "max_roll_deg": math.degrees(float(np.max(np.abs(x[:, 3])))),
+        "max_pitch_deg": math.degrees(float(np.max(np.abs(x[:, 4])))),
+        "max_tilt_deg": math.degrees(float(np.max(np.abs(x[:, 3:5])))),
+        "tension_min_n": float(tensions.min()),
+        "tension_max_n": float(tensions.max()),
+        "active_bounds": bounds,
+        "sector_bound_active": any(b.startswith("sector") for b in bounds),
+        "min_sigma_ratio": min_sigma_ratio(model, traj),
+    }
+
+
+@dataclass(frozen=True)
+class PlanOutcome:
+    """A solved plan with the solver's raw result (for warm starts and benchmarks)."""
+
+    plan: Plan
+    result: SolveResult
+    initial_cost_n2: float
+
+
+class Planner:
+    """Solves one mission; keeps the built NLP so repeated solves (warm, min-time) are cheap."""
+
+    def __init__(self, mission: Mission) -> None:
+        self.mission = mission
+        self.model = model_for(mission.params)
+        self.allocator = allocator_for(mission, self.model)
+        self.collocation = Collocation(mission, self.model)
+
+    def solve(
+        self,
+        durations_s: list[float] | None = None,
+        warm: Plan | None = None,
+        warm_result: SolveResult | None = None,
+    ) -> PlanOutcome:
+        """Solve; raises PlanningError (with a report) if IPOPT finds no feasible plan."""
+        mission = self.mission if durations_s is None else self.mission.with_durations(durations_s)
+        guess = initial_guess(mission, self.model, self.allocator)
+        start = guess
+        lam = {}
+        if warm_result is not None:
+            start = warm_result.trajectory
+            lam = {"lam_x": warm_result.lam_x, "lam_g": warm_result.lam_g}
+        elif warm is not None:
+            start = warm.trajectory
+        result = self.collocation.solve(start, durations_s, **lam)
+        initial_cost = trapezoid_cost_n2(guess.t_s, guess.u)
+        if not result.success or result.max_defect > DEFECT_TOL:
+            report = {
+                "status": result.status,
+                "iterations": result.iterations,
+                "solve_time_s": result.solve_time_s,
+                "max_defect": result.max_defect,
+                "initial_cost_n2": initial_cost,
+                "binding": active_bounds(mission, self.model, result.trajectory),
+            }
+            raise PlanningError(
+                f"mission {mission.name} ({mission.source}): no feasible plan: "
+                f"IPOPT {result.status}, largest dynamics defect "
+                f"{result.max_defect:.3g}; bounds at their limit: "
+                f"{', '.join(report['binding']) or 'none'}",
+                report,
+            )
+        summary = analyse(mission, self.model, result.trajectory)
+        plan = Plan(
+            mission_name=mission.name,
+            params=mission.params,
+            tension_min_n=mission.tension_min_n,
+            attitude_limit_deg=mission.attitude_limit_deg,
+            waypoints_ned_m=dict(mission.waypoints_ned_m),
+            segments=_segment_infos(mission),
+            trajectory=result.trajectory,
+            initial_guess=guess,
+            solver={
+                "status": result.status,
+                "success": result.success,
+                "cost_n2": result.cost_n2,
+                "initial_cost_n2": initial_cost,
+                "iterations": result.iterations,
+                "solve_time_s": result.solve_time_s,
+                "max_defect": result.max_defect,
+                "nodes": len(result.trajectory.t_s),
+            },
+            summary=summary,
+        )
+        return PlanOutcome(plan, result, initial_cost)
+
+    def min_time(self, rel_tol: float = 0.005) -> MinTime:
+        """Shortest feasible mission time and the bound that binds first, by bisection.
+
+        All segment durations scale together (holds too), so the mission keeps its shape. Two
+        bisections on the common time scale: the largest scale at which some bound becomes
+        active (the bound that binds first as the mission is flown harder), and the smallest
+        scale still feasible. Both are within `rel_tol` of this transcription's true values.
+        """
+        base = [s.duration_s for s in self.mission.segments]
+        nominal = sum(base)
+
+        def attempt(scale: float) -> PlanOutcome | None:
+            try:
+                return self.solve([d * scale for d in base])
+            except PlanningError:
+                return None
+
+        def bisect(lo: float, hi: float, good, tol: float = rel_tol):
+            """Boundary in (lo, hi] between bad (below) and good outcomes; `hi` must be good.
+
+            Returns the good scale and outcome, and the bad scale and outcome next to it.
+            """
+            best, below = attempt(hi), None
+            while (hi - lo) / hi > tol:
+                mid = 0.5 * (lo + hi)
+                outcome = attempt(mid)
+                if good(outcome):
+                    hi, best = mid, outcome
+                else:
+                    lo, below = mid, outcome
+            return hi, best, lo, below
+
+        hi = 1.0
+        while attempt(hi) is None:
+            hi *= 2.0
+            if hi > 64:
+                raise PlanningError(
+                    f"mission {self.mission.name}: infeasible even at 64x its durations",
+                    {"status": "infeasible", "binding": []},
+                )
+        lo = hi / 2
+        while lo > 1e-3 and attempt(lo) is not None:
+            hi, lo = lo, lo / 2
+        min_scale, at_min, _, _ = bisect(lo, hi, lambda o: o is not None)
+        if at_min.plan.summary["active_bounds"] and max(1.0, hi) == min_scale:
+            first_scale, binding = min_scale, at_min.plan.summary["active_bounds"]
+        else:
+            _, _, first_scale, first = bisect(
+                min_scale,
+                max(1.0, hi),
+                lambda o: o is not None and not o.plan.summary["active_bounds"],
+                rel_tol / 5,
+            )
+            binding = first.plan.summary["active_bounds"] if first else []
+        return MinTime(
+            min_time_s=nominal * min_scale,
+            plan=at_min,
+            first_binding_time_s=nominal * first_scale,
+            binding=binding,
+            binding_at_min_time=at_min.plan.summary["active_bounds"],
+        )
+
+
+@dataclass(frozen=True)
+class MinTime:
+    """Result of the minimum-time search (times are whole-mission durations, s)."""
+
+    min_time_s: float
+    plan: PlanOutcome
+    first_binding_time_s: float
+    binding: list[str]
+    binding_at_min_time: list[str]
+
+
+def _segment_infos(mission: Mission) -> tuple[SegmentInfo, ...]:
+    out, t = [], 0.0
+    for seg in mission.segments:
+        out.append(SegmentInfo(seg.start, seg.to, t, t + seg.duration_s))
+        t += seg.duration_s
+    return tuple(out)
