@@ -58,9 +58,7 @@ def test_plan_round_trip_and_evaluation_between_nodes(solved_paper_plans, tmp_pa
     hermite_mid = 0.5 * (traj.x[:-1] + traj.x[1:]) + h / 8 * (traj.xdot[:-1] - traj.xdot[1:])
     assert np.allclose(traj.state(t_mid), hermite_mid, atol=1e-12)
     assert np.allclose(traj.input(t_mid), 0.5 * (traj.u[:-1] + traj.u[1:]))
-    defects = [
-        traj.state_rate(t) - model.rhs(traj.state(t), traj.input(t)) for t in t_mid
-    ]
+    defects = [traj.state_rate(t) - model.rhs(traj.state(t), traj.input(t)) for t in t_mid]
     assert np.max(np.abs(defects)) < 1e-6
 
 
@@ -84,7 +82,7 @@ def test_plan_refused_when_corrupt_or_mismatched(solved_paper_plans, tmp_path):
         load_plan(short)
     truncated = tmp_path / "trunc.plan.json"
     truncated.write_text(good.read_text()[:500])
-    with pytest.raises(PlanError, match="trunc.plan.json: not a valid plan file"):
+    with pytest.raises(PlanError, match=r"trunc\.plan\.json: not a valid plan file"):
         load_plan(truncated)
     with pytest.raises(PlanError, match="no such plan file"):
         load_plan(tmp_path / "missing.plan.json")
@@ -135,17 +133,27 @@ def test_three_and_six_cable_payloads_plan(tmp_path, n):
     ("body", "expected"),
     [
         ("", "field segments: missing"),
-        ('[[segments]]\nto = "B"\n', "field segments[0].duration_s: missing; required, a number "
-         "in (0, 600]"),
+        (
+            '[[segments]]\nto = "B"\n',
+            "field segments[0].duration_s: missing; required, a number in (0, 600]",
+        ),
         ('[[segments]]\nto = "B"\nduraton_s = 5.0\n', "field segments[0].duraton_s: unknown"),
-        ('[[segments]]\nto = "C"\nduration_s = 5.0\n', "field segments[0].to: 'C' is not a "
-         "waypoint; allowed ['A', 'B']"),
-        ('[[segments]]\nto = "B"\nduration_s = 5.0\n[limits]\nattitude_limit_deg = 60\n',
-         "field limits.attitude_limit_deg: 60 is out of range; allowed (0, 45]"),
-        ('[[segments]]\nto = "B"\nduration_s = 5.0\n[limits]\ntension_max_n = -2\n',
-         "tension_max_n = -2"),
-        ('[[segments]]\nto = "B"\nduration_s = 5.0\n[collocation]\npoints = 1\n',
-         "field collocation.points: 1: allowed an integer in [3, 1000]"),
+        (
+            '[[segments]]\nto = "C"\nduration_s = 5.0\n',
+            "field segments[0].to: 'C' is not a waypoint; allowed ['A', 'B']",
+        ),
+        (
+            '[[segments]]\nto = "B"\nduration_s = 5.0\n[limits]\nattitude_limit_deg = 60\n',
+            "field limits.attitude_limit_deg: 60 is out of range; allowed (0, 45]",
+        ),
+        (
+            '[[segments]]\nto = "B"\nduration_s = 5.0\n[limits]\ntension_max_n = -2\n',
+            "tension_max_n = -2",
+        ),
+        (
+            '[[segments]]\nto = "B"\nduration_s = 5.0\n[collocation]\npoints = 1\n',
+            "field collocation.points: 1: allowed an integer in [3, 1000]",
+        ),
     ],
 )
 def test_bad_mission_names_file_field_and_range(tmp_path, body, expected):
@@ -160,9 +168,18 @@ def test_cli_plan_json_and_warm_start(missions_dir, tmp_path, capsys):
     out = tmp_path / "tf5.plan.json"
     assert main(["plan", str(missions_dir / "paper-tf5.toml"), "-o", str(out), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    for key in ("status", "initial_cost_n2", "optimal_cost_n2", "solve_time_s", "iterations",
-                "max_tilt_deg", "tension_min_n", "tension_max_n", "sector_bound_active",
-                "min_sigma_ratio"):
+    for key in (
+        "status",
+        "initial_cost_n2",
+        "optimal_cost_n2",
+        "solve_time_s",
+        "iterations",
+        "max_tilt_deg",
+        "tension_min_n",
+        "tension_max_n",
+        "sector_bound_active",
+        "min_sigma_ratio",
+    ):
         assert key in report
     assert report["status"] == "Solve_Succeeded" and report["optimal_cost_n2"] <= 1e-8
     assert load_plan(out).mission_name == "paper-tf5"

@@ -53,13 +53,24 @@ class Collocation:
         self._t_nominal, self._segment_ends = node_times(mission)
         self.n_nodes = len(self._t_nominal)
         self.n_inputs = model.params.input_size
-        self._solver = self._build(max_iter, tol)
+        self.nlp = self._transcribe()  # {"x", "p", "f", "g"}: also usable by other NLP solvers
+        self._options = {
+            "ipopt.print_level": 0,
+            "print_time": False,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": max_iter,
+            "ipopt.tol": tol,
+            "ipopt.acceptable_tol": 1e-8,
+            "ipopt.max_cpu_time": 60.0,
+        }
+        self._solver = ca.nlpsol("ldp_collocation", "ipopt", self.nlp, self._options)
+        self._warm_solver: ca.Function | None = None
 
     @property
     def layout(self) -> tuple[int, ...]:
         return tuple(s.points for s in self.mission.segments)
 
-    def _build(self, max_iter: int, tol: float) -> ca.Function:
+    def _transcribe(self) -> dict:
         k1, nx, nu = self.n_nodes, STATE_SIZE, self.n_inputs
         xs = ca.SX.sym("X", nx, k1)
         us = ca.SX.sym("U", nu, k1)
@@ -76,24 +87,30 @@ class Collocation:
         mean = ca.sum1(tensions) / (nu // 2)
         variance = ca.sum1((tensions - ca.repmat(mean, nu // 2, 1)) ** 2) / (nu // 2)
         cost = ca.sum2(h * 0.5 * (variance[:, :-1] + variance[:, 1:]))
-        nlp = {"x": ca.veccat(xs, us), "p": h.T, "f": cost, "g": ca.vec(defects)}
-        opts = {
-            "ipopt.print_level": 0,
-            "print_time": False,
-            "ipopt.sb": "yes",
-            "ipopt.max_iter": max_iter,
-            "ipopt.tol": tol,
-            "ipopt.acceptable_tol": 1e-8,
-            "ipopt.max_cpu_time": 60.0,
-        }
-        return ca.nlpsol("ldp_collocation", "ipopt", nlp, opts)
+        return {"x": ca.veccat(xs, us), "p": h.T, "f": cost, "g": ca.vec(defects)}
+
+    def _warm(self) -> ca.Function:
+        """IPOPT started at the given primal and dual point (built on first warm solve)."""
+        if self._warm_solver is None:
+            warm = {
+                "ipopt.warm_start_init_point": "yes",
+                "ipopt.mu_init": 1e-6,
+                "ipopt.warm_start_bound_push": 1e-9,
+                "ipopt.warm_start_slack_bound_push": 1e-9,
+                "ipopt.warm_start_mult_bound_push": 1e-9,
+            }
+            self._warm_solver = ca.nlpsol(
+                "ldp_collocation_warm", "ipopt", self.nlp, self._options | warm
+            )
+        return self._warm_solver
 
     def node_times(self, durations_s: list[float] | None = None) -> np.ndarray:
         if durations_s is None:
             return self._t_nominal
         return node_times(self.mission.with_durations(durations_s))[0]
 
-    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of the decision vector (states node by node, then inputs)."""
         m, p = self.mission, self.model.params
         k1, nx, nu = self.n_nodes, STATE_SIZE, self.n_inputs
         x_lo = np.full((k1, nx), -np.inf)
@@ -128,7 +145,7 @@ class Collocation:
         t = self.node_times(durations_s)
         t_guess = guess.t0_s + (t - t[0]) * (guess.tf_s - guess.t0_s) / (t[-1] - t[0])
         w0 = np.concatenate([guess.state(t_guess).ravel(), guess.input(t_guess).ravel()])
-        lbx, ubx = self._bounds()
+        lbx, ubx = self.bounds()
         args = {
             "x0": np.clip(w0, lbx, ubx),
             "p": np.diff(t),
@@ -137,12 +154,14 @@ class Collocation:
             "lbg": 0.0,
             "ubg": 0.0,
         }
+        solver = self._solver
         if lam_x is not None and lam_g is not None:
             args |= {"lam_x0": lam_x, "lam_g0": lam_g}
+            solver = self._warm()
         started = time.perf_counter()
-        sol = self._solver(**args)
+        sol = solver(**args)
         elapsed = time.perf_counter() - started
-        stats = self._solver.stats()
+        stats = solver.stats()
         w = np.asarray(sol["x"]).ravel()
         nx_all = self.n_nodes * STATE_SIZE
         x = w[:nx_all].reshape(self.n_nodes, STATE_SIZE)

@@ -95,6 +95,13 @@ class Planner:
             lam = {"lam_x": warm_result.lam_x, "lam_g": warm_result.lam_g}
         elif warm is not None:
             start = warm.trajectory
+            lam_x, lam_g = warm.solver.get("lam_x"), warm.solver.get("lam_g")
+            if (
+                lam_x is not None
+                and lam_g is not None
+                and len(warm.trajectory.t_s) == len(guess.t_s)
+            ):
+                lam = {"lam_x": np.asarray(lam_x, float), "lam_g": np.asarray(lam_g, float)}
         result = self.collocation.solve(start, durations_s, **lam)
         initial_cost = trapezoid_cost_n2(guess.t_s, guess.u)
         if not result.success or result.max_defect > DEFECT_TOL:
@@ -132,6 +139,8 @@ class Planner:
                 "solve_time_s": result.solve_time_s,
                 "max_defect": result.max_defect,
                 "nodes": len(result.trajectory.t_s),
+                "lam_x": result.lam_x.tolist(),
+                "lam_g": result.lam_g.tolist(),
             },
             summary=summary,
         )
