@@ -1,0 +1,170 @@
+"""Fleet files: which vehicle holds which cable, how to reach it, and the safety limits.
+
+TOML, documented in groundstation/fleet/README.md and missions/fleet.toml. Paths inside the
+file are relative to the file. Errors name the file, the field and what is allowed.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from groundstation.model import PayloadParams
+
+_URL_SCHEMES = ("udpin://", "udpout://", "udp://", "tcpin://", "tcpout://", "tcp://", "serial://")
+
+
+class FleetConfigError(ValueError):
+    """A fleet file that cannot be used."""
+
+
+@dataclass(frozen=True)
+class VehicleSlot:
+    """One vehicle: the cable it holds (1-based, the model's attachment order), its link."""
+
+    cable: int
+    url: str
+    system_id: int
+    params_path: Path | None = None
+
+    @property
+    def name(self) -> str:
+        return f"vehicle{self.cable}"
+
+
+@dataclass(frozen=True)
+class PayloadSource:
+    """The MAVLink system that sends the payload's ODOMETRY (payload autopilot or mocap)."""
+
+    url: str
+    system_id: int
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Preflight thresholds and the monitors' bounds (units in the names)."""
+
+    link_timeout_s: float = 0.5
+    payload_stale_s: float = 0.3
+    battery_reserve_frac: float = 0.5
+    battery_critical_frac: float = 0.15
+    tracking_error_max_m: float = 0.6
+    sector_margin_deg: float = 10.0
+    gamepad_timeout_s: float = 0.5
+    stall_timeout_s: float = 0.2
+    offboard_loss_timeout_s: float = 1.0
+    descent_speed_mps: float = 0.5
+    lift_height_m: float = 0.5
+    climb_speed_mps: float = 0.5
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if not getattr(self, f.name) > 0:
+                raise ValueError(f"limits.{f.name} = {getattr(self, f.name)!r}: allowed > 0")
+        for name in ("battery_reserve_frac", "battery_critical_frac"):
+            if not getattr(self, name) < 1:
+                raise ValueError(f"limits.{name} = {getattr(self, name)!r}: allowed (0, 1)")
+        if self.battery_critical_frac >= self.battery_reserve_frac:
+            raise ValueError("limits.battery_critical_frac must be below battery_reserve_frac")
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    """The whole fleet: vehicles in cable order, payload source, model, limits."""
+
+    vehicles: tuple[VehicleSlot, ...]
+    payload: PayloadSource
+    model: PayloadParams = field(default_factory=PayloadParams)
+    limits: Limits = field(default_factory=Limits)
+    source: str = "fleet"
+
+    def slot_for(self, system_id: int) -> VehicleSlot:
+        return next(v for v in self.vehicles if v.system_id == system_id)
+
+
+def _need(table: dict, key: str, where: str, kind: type | tuple[type, ...]):
+    if key not in table:
+        raise FleetConfigError(f"{where}: missing field {key}")
+    value = table[key]
+    if not isinstance(value, kind) or isinstance(value, bool):
+        raise FleetConfigError(f"{where}.{key} = {value!r}: expected {kind}")
+    return value
+
+
+def _check_url(url: str, where: str) -> str:
+    if not url.startswith(_URL_SCHEMES):
+        raise FleetConfigError(f"{where}.url = {url!r}: allowed schemes {list(_URL_SCHEMES)}")
+    return url
+
+
+def _check_sysid(value: int, where: str) -> int:
+    if not 1 <= value <= 255:
+        raise FleetConfigError(f"{where}.system_id = {value}: allowed 1..255")
+    return value
+
+
+def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) -> FleetConfig:
+    """Build a FleetConfig from a parsed TOML document; refuses duplicate IDs or cables."""
+    base_dir = base_dir or Path.cwd()
+    known = {"vehicles", "payload", "limits"}
+    if unknown := sorted(set(doc) - known):
+        raise FleetConfigError(f"{source}: unknown table(s) {unknown}; allowed {sorted(known)}")
+    raw_vehicles = doc.get("vehicles")
+    if not isinstance(raw_vehicles, list) or not raw_vehicles:
+        raise FleetConfigError(f"{source}: needs [[vehicles]] entries, one per cable")
+    payload_doc = doc.get("payload")
+    if not isinstance(payload_doc, dict):
+        raise FleetConfigError(f"{source}: missing table [payload]")
+    model_over = payload_doc.get("model", {})
+    try:
+        model = PayloadParams().with_overrides(model_over, f"{source}: payload.model")
+    except ValueError as exc:
+        raise FleetConfigError(str(exc)) from exc
+    vehicles = []
+    for k, v in enumerate(raw_vehicles):
+        where = f"{source}: vehicles[{k}]"
+        cable = _need(v, "cable", where, int)
+        url = _check_url(_need(v, "url", where, str), where)
+        sysid = _check_sysid(_need(v, "system_id", where, int), where)
+        params = v.get("params")
+        path = (base_dir / params).resolve() if isinstance(params, str) else None
+        if path is not None and not path.is_file():
+            raise FleetConfigError(f"{where}.params: no such file {path}")
+        vehicles.append(VehicleSlot(cable, url, sysid, path))
+    vehicles.sort(key=lambda s: s.cable)
+    cables = [s.cable for s in vehicles]
+    if cables != list(range(1, model.n_cables + 1)):
+        raise FleetConfigError(
+            f"{source}: vehicles[].cable = {cables}: the payload has {model.n_cables} cables, "
+            f"each needs exactly one vehicle (1..{model.n_cables})"
+        )
+    where = f"{source}: payload"
+    payload = PayloadSource(
+        _check_url(_need(payload_doc, "url", where, str), where),
+        _check_sysid(_need(payload_doc, "system_id", where, int), where),
+    )
+    ids = [s.system_id for s in vehicles] + [payload.system_id]
+    if len(set(ids)) != len(ids):
+        raise FleetConfigError(f"{source}: system IDs {ids} must be distinct")
+    limits_doc = doc.get("limits", {})
+    allowed = {f.name for f in fields(Limits)}
+    if unknown := sorted(set(limits_doc) - allowed):
+        raise FleetConfigError(f"{source}: unknown limits {unknown}; allowed {sorted(allowed)}")
+    try:
+        limits = Limits(**{k: float(v) for k, v in limits_doc.items()})
+    except (TypeError, ValueError) as exc:
+        raise FleetConfigError(f"{source}: {exc}") from exc
+    return FleetConfig(tuple(vehicles), payload, model, limits, source)
+
+
+def load_fleet(path: str | Path) -> FleetConfig:
+    """Read a fleet file (TOML)."""
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise FleetConfigError(f"{path}: no such fleet file") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise FleetConfigError(f"{path}: not valid TOML ({exc})") from exc
+    return parse_fleet(doc, str(path), path.parent)
