@@ -1,0 +1,211 @@
+"""Topics and JSON schemas of a flight log.
+
+Every channel is JSON-encoded (`message_encoding="json"`) with a JSON Schema
+(`schema_encoding="jsonschema"`). Where Foxglove has a well-known schema (poses, logs) the
+channel uses it under its Foxglove name, so Foxglove's 3D and Log panels understand the file;
+the rest are `multilift.*` schemas written here. Every message carries a Foxglove-style
+`timestamp` {sec, nsec} (UTC) equal to the MCAP log time.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+NED_FRAME = "ned"  # frame_id of every pose: PX4 local NED, metres
+
+BATTERY_TOPIC = "/vehicle/{slot}/battery"
+VEHICLE_STATE_TOPIC = "/vehicle/{slot}/state"
+VEHICLE_POSE_TOPIC = "/vehicle/{slot}/pose"
+PAYLOAD_STATE_TOPIC = "/payload/state"
+PAYLOAD_POSE_TOPIC = "/payload/pose"
+PAYLOAD_REFERENCE_POSE_TOPIC = "/payload/reference_pose"
+CABLE_COMMAND_TOPIC = "/control/cable_command"
+SETPOINTS_TOPIC = "/control/setpoints"
+SETPOINT_POSES_TOPIC = "/control/setpoint_poses"
+TRANSITION_TOPIC = "/mission/transition"
+OPERATOR_COMMAND_TOPIC = "/operator/command"
+PREFLIGHT_TOPIC = "/preflight"
+ALARM_TOPIC = "/monitor/alarm"
+LOG_TOPIC = "/log"
+
+FLIGHT_METADATA_NAME = "flight"  # name of the MCAP Metadata record
+
+# Schema names (the key the reader dispatches on).
+BATTERY = "multilift.Battery"
+VEHICLE_STATE = "multilift.VehicleState"
+PAYLOAD_STATE = "multilift.PayloadState"
+CABLE_COMMAND = "multilift.CableCommand"
+SETPOINTS = "multilift.Setpoints"
+STATE_TRANSITION = "multilift.StateTransition"
+OPERATOR_COMMAND = "multilift.OperatorCommand"
+PREFLIGHT = "multilift.PreflightResult"
+ALARM = "multilift.Alarm"
+POSE_IN_FRAME = "foxglove.PoseInFrame"
+POSES_IN_FRAME = "foxglove.PosesInFrame"
+LOG = "foxglove.Log"
+
+# foxglove.Log levels
+LOG_INFO = 2
+LOG_WARNING = 3
+LOG_ERROR = 4
+
+# Payload state layout, as groundstation.model.STATE_NAMES: [p_ned, Ω, v_ned, ω_body].
+PAYLOAD_STATE_FIELDS = ("pos_ned_m", "euler_rad", "vel_ned_mps", "rates_body_radps")
+
+_TIME = {
+    "type": "object",
+    "title": "time",
+    "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+    },
+    "description": "UTC time of the sample",
+}
+_VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
+_NUM_OR_NULL = {"type": ["number", "null"]}
+_FOX_VECTOR3 = {
+    "title": "foxglove.Vector3",
+    "type": "object",
+    "properties": {c: {"type": "number"} for c in "xyz"},
+    "required": ["x", "y", "z"],
+}
+_FOX_QUATERNION = {
+    "title": "foxglove.Quaternion",
+    "type": "object",
+    "properties": {c: {"type": "number"} for c in "xyzw"},
+    "required": ["x", "y", "z", "w"],
+}
+_FOX_POSE = {
+    "title": "foxglove.Pose",
+    "type": "object",
+    "properties": {"position": _FOX_VECTOR3, "orientation": _FOX_QUATERNION},
+    "required": ["position", "orientation"],
+}
+_PAYLOAD_STATE_OBJ = {
+    "type": "object",
+    "description": "payload state: NED position, 3-2-1 Euler angles, NED velocity, body rates",
+    "properties": {f: _VEC3 for f in PAYLOAD_STATE_FIELDS},
+    "required": list(PAYLOAD_STATE_FIELDS),
+}
+
+
+def _obj(name: str, description: str, properties: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "title": name,
+        "description": description,
+        "type": "object",
+        "properties": {"timestamp": _TIME, **properties},
+        "required": ["timestamp", *properties],
+    }
+
+
+SCHEMAS: dict[str, dict[str, Any]] = {
+    BATTERY: _obj(
+        BATTERY,
+        "one battery sample of one vehicle; power_w = voltage_v * current_a",
+        {
+            "slot": {"type": "integer", "description": "vehicle slot 0..n-1 (cable index)"},
+            "sysid": {"type": "integer", "description": "MAVLink system id"},
+            "voltage_v": {"type": "number"},
+            "current_a": {"type": "number", "description": "discharge current, positive"},
+            "power_w": {"type": "number"},
+            "remaining": {**_NUM_OR_NULL, "description": "state of charge 0..1, null if unknown"},
+        },
+    ),
+    VEHICLE_STATE: _obj(
+        VEHICLE_STATE,
+        "telemetry of one vehicle",
+        {
+            "slot": {"type": "integer"},
+            "sysid": {"type": "integer"},
+            "pos_ned_m": _VEC3,
+            "vel_ned_mps": _VEC3,
+            "armed": {"type": "boolean"},
+            "flight_mode": {"type": "string", "description": "PX4 flight mode name"},
+            "link_alive": {"type": "boolean"},
+        },
+    ),
+    PAYLOAD_STATE: _obj(
+        PAYLOAD_STATE,
+        "payload state estimate and the plan's reference at the same instant",
+        {"state": _PAYLOAD_STATE_OBJ, "reference": _PAYLOAD_STATE_OBJ},
+    ),
+    CABLE_COMMAND: _obj(
+        CABLE_COMMAND,
+        "commanded cable forces u = [T_i, beta_i], index = vehicle slot",
+        {
+            "tensions_n": {"type": "array", "items": {"type": "number"}},
+            "betas_rad": {"type": "array", "items": {"type": "number"}},
+        },
+    ),
+    SETPOINTS: _obj(
+        SETPOINTS,
+        "offboard setpoints sent to the vehicles this tick, NED",
+        {
+            "vehicles": {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "properties": {
+                        "slot": {"type": "integer"},
+                        "pos_ned_m": _VEC3,
+                        "vel_ned_mps": _VEC3,
+                        "acc_ned_mps2": _VEC3,
+                    },
+                    "required": ["slot", "pos_ned_m", "vel_ned_mps", "acc_ned_mps2"],
+                },
+            }
+        },
+    ),
+    STATE_TRANSITION: _obj(
+        STATE_TRANSITION,
+        "mission state machine transition",
+        {
+            "from_state": {"type": "string"},
+            "to_state": {"type": "string"},
+            "reason": {"type": "string"},
+        },
+    ),
+    OPERATOR_COMMAND: _obj(
+        OPERATOR_COMMAND,
+        "operator command received",
+        {"source": {"type": "string"}, "command": {"type": "string"}},
+    ),
+    PREFLIGHT: _obj(
+        PREFLIGHT,
+        "result of one preflight check",
+        {"check": {"type": "string"}, "ok": {"type": "boolean"}, "reason": {"type": "string"}},
+    ),
+    ALARM: _obj(
+        ALARM,
+        "alarm raised by a safety monitor",
+        {"monitor": {"type": "string"}, "message": {"type": "string"}},
+    ),
+    POSE_IN_FRAME: _obj(
+        POSE_IN_FRAME,
+        "A timestamped pose for an object or reference frame in 3D space",
+        {"frame_id": {"type": "string"}, "pose": _FOX_POSE},
+    ),
+    POSES_IN_FRAME: _obj(
+        POSES_IN_FRAME,
+        "An array of timestamped poses for an object or reference frame in 3D space",
+        {"frame_id": {"type": "string"}, "poses": {"type": "array", "items": _FOX_POSE}},
+    ),
+    LOG: _obj(
+        LOG,
+        "A log message",
+        {
+            "level": {"type": "integer", "description": "1 debug, 2 info, 3 warning, 4 error"},
+            "message": {"type": "string"},
+            "name": {"type": "string"},
+            "file": {"type": "string"},
+            "line": {"type": "integer", "minimum": 0},
+        },
+    ),
+}
+
+
+def schema_bytes(name: str) -> bytes:
+    """The JSON Schema of `name`, encoded for an MCAP Schema record."""
+    return json.dumps(SCHEMAS[name], separators=(",", ":")).encode()
