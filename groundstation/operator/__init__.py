@@ -1,0 +1,1 @@
+"""Operator input: gamepad (pygame) and the command vocabulary shared with keyboard and scripts."""

@@ -1,0 +1,218 @@
+"""Gamepad input through pygame's joystick API, with no window (SDL_VIDEODRIVER=dummy).
+
+`GamepadReader` turns pygame joystick events into operator commands by a mapping. It follows
+one pad at a time by its SDL instance id: the first pad plugged in becomes the active pad;
+when the active pad is removed the reader reports the loss (the runner turns that into a
+SAFETY event while airborne) and forgets every held button, so no input is ever held over a
+disconnect. A pad plugged in again is reported as connected and sends nothing by itself.
+
+`GamepadThread` runs a reader in its own thread (pygame's event queue must be pumped by the
+thread that initialised it) and hands commands and connection changes to callbacks.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from groundstation.operator.commands import Command
+from groundstation.operator.mapping import AxisBinding, Combo, GamepadMapping
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+
+import pygame
+
+
+@dataclass(frozen=True)
+class GamepadStatus:
+    """What the UI shows: whether a pad is connected, which, and the last command it sent."""
+
+    connected: bool
+    name: str = ""
+    instance_id: int | None = None
+    last_command: Command | None = None
+    last_command_s: float | None = None  # monotonic time
+
+
+CommandSink = Callable[[Command, float], None]
+ConnectionSink = Callable[[bool, str], None]
+
+
+class GamepadReader:
+    """Translates pygame joystick events into commands; call `poll()` regularly."""
+
+    def __init__(
+        self,
+        mapping: GamepadMapping,
+        on_command: CommandSink,
+        on_connection: ConnectionSink,
+        clock: Callable[[], float] = time.monotonic,
+    ):
+        self._mapping = mapping
+        self._on_command = on_command
+        self._on_connection = on_connection
+        self._clock = clock
+        self._joystick: pygame.joystick.JoystickType | None = None
+        self._pressed: set[int] = set()
+        self._combo_since: dict[Combo, float] = {}
+        self._combo_fired: set[Combo] = set()
+        self._axis_armed: dict[AxisBinding, bool] = {a: True for a in mapping.axes}
+        self._status = GamepadStatus(connected=False)
+
+    @property
+    def status(self) -> GamepadStatus:
+        return self._status
+
+    def poll(self) -> None:
+        """Handle every queued pygame event, then fire held combos that are due."""
+        for event in pygame.event.get():
+            self.handle(event)
+        now = self._clock()
+        for combo, since in list(self._combo_since.items()):
+            if combo not in self._combo_fired and now - since >= combo.hold_s:
+                self._combo_fired.add(combo)
+                self._emit(combo.command, now)
+
+    def handle(self, event: pygame.event.Event) -> None:
+        if event.type == pygame.JOYDEVICEADDED:
+            if self._joystick is None:
+                self._attach(event.device_index)
+            return
+        if event.type == pygame.JOYDEVICEREMOVED:
+            if self._joystick is not None and event.instance_id == self._status.instance_id:
+                self._detach()
+            return
+        if (
+            self._joystick is None
+            or getattr(event, "instance_id", None) != self._status.instance_id
+        ):
+            return
+        if event.type == pygame.JOYBUTTONDOWN:
+            self._button_down(event.button)
+        elif event.type == pygame.JOYBUTTONUP:
+            self._button_up(event.button)
+        elif event.type == pygame.JOYHATMOTION:
+            command = self._mapping.hat.get(tuple(event.value))
+            if command is not None:
+                self._emit(command, self._clock())
+        elif event.type == pygame.JOYAXISMOTION:
+            self._axis(event.axis, event.value)
+
+    def _attach(self, device_index: int) -> None:
+        joystick = pygame.joystick.Joystick(device_index)
+        joystick.init()
+        self._joystick = joystick
+        self._status = GamepadStatus(
+            True,
+            joystick.get_name(),
+            joystick.get_instance_id(),
+            self._status.last_command,
+            self._status.last_command_s,
+        )
+        self._on_connection(True, joystick.get_name())
+
+    def _detach(self) -> None:
+        name = self._status.name
+        self._joystick = None
+        self._pressed.clear()
+        self._combo_since.clear()
+        self._combo_fired.clear()
+        self._axis_armed = {a: True for a in self._mapping.axes}
+        self._status = GamepadStatus(
+            False, "", None, self._status.last_command, self._status.last_command_s
+        )
+        self._on_connection(False, name)
+        # another pad may already be plugged in: it becomes the active one
+        if pygame.joystick.get_count() > 0:
+            self._attach(0)
+
+    def _button_down(self, button: int) -> None:
+        self._pressed.add(button)
+        now = self._clock()
+        in_combo = False
+        for combo in self._mapping.combos:
+            if button in combo.buttons:
+                in_combo = True
+                if combo.buttons <= self._pressed and combo not in self._combo_since:
+                    self._combo_since[combo] = now
+                    if combo.hold_s == 0.0:
+                        self._combo_fired.add(combo)
+                        self._emit(combo.command, now)
+        command = self._mapping.buttons.get(button)
+        if command is not None and not (in_combo and len(self._pressed) > 1):
+            self._emit(command, now)
+
+    def _button_up(self, button: int) -> None:
+        self._pressed.discard(button)
+        for combo in list(self._combo_since):
+            if button in combo.buttons:
+                del self._combo_since[combo]
+                self._combo_fired.discard(combo)
+
+    def _axis(self, axis: int, value: float) -> None:
+        magnitude = abs(value)
+        for binding in self._mapping.axes:
+            if binding.axis != axis:
+                continue
+            if magnitude < self._mapping.dead_zone:
+                self._axis_armed[binding] = True
+            elif (
+                self._axis_armed[binding]
+                and magnitude >= self._mapping.threshold
+                and value * binding.direction > 0
+            ):
+                self._axis_armed[binding] = False
+                self._emit(binding.command, self._clock())
+
+    def _emit(self, command: Command, now: float) -> None:
+        self._status = GamepadStatus(
+            self._status.connected, self._status.name, self._status.instance_id, command, now
+        )
+        self._on_command(command, now)
+
+
+class GamepadThread:
+    """Runs pygame and a `GamepadReader` in a daemon thread at `rate_hz`."""
+
+    def __init__(
+        self,
+        mapping: GamepadMapping,
+        on_command: CommandSink,
+        on_connection: ConnectionSink,
+        rate_hz: float = 100.0,
+    ) -> None:
+        self._args = (mapping, on_command, on_connection)
+        self._period_s = 1.0 / rate_hz
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self._reader: GamepadReader | None = None
+        self._thread = threading.Thread(target=self._run, name="gamepad", daemon=True)
+
+    @property
+    def status(self) -> GamepadStatus:
+        return self._reader.status if self._reader else GamepadStatus(connected=False)
+
+    def start(self) -> None:
+        self._thread.start()
+        self._ready.wait(5.0)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+
+    def _run(self) -> None:
+        pygame.init()
+        pygame.joystick.init()
+        self._reader = GamepadReader(*self._args)
+        self._ready.set()
+        try:
+            while not self._stop.is_set():
+                self._reader.poll()
+                time.sleep(self._period_s)
+        finally:
+            pygame.quit()

@@ -1,0 +1,177 @@
+"""Gamepad input through pygame's real joystick path, with SDL virtual joysticks."""
+
+import os
+
+import pytest
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+
+from groundstation.mission.machine import Event, State
+from groundstation.operator.commands import Command, mission_event
+from groundstation.operator.gamepad import GamepadReader, pygame
+from groundstation.operator.mapping import load_mapping
+
+from .virtual_gamepad import VirtualGamepad
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+@pytest.fixture
+def reader():
+    pygame.init()
+    pygame.joystick.init()
+    clock = FakeClock()
+    commands, connections = [], []
+    r = GamepadReader(
+        load_mapping(),
+        lambda c, t: commands.append(c),
+        lambda ok, name: connections.append(ok),
+        clock,
+    )
+    yield r, commands, connections, clock
+    pygame.quit()
+
+
+def test_buttons_combos_hold_hat_and_dead_zone(reader):
+    r, commands, connections, clock = reader
+    pad = VirtualGamepad()
+    r.poll()
+    assert connections == [True] and r.status.connected
+    pad.button(0, True)  # A
+    pad.button(0, False)
+    pad.button(1, True)  # B
+    pad.button(1, False)
+    r.poll()
+    assert commands == [Command.NEXT, Command.LAND]
+    pad.button(4, True)  # LB
+    r.poll()
+    assert commands[-1] == Command.LAND  # LB alone does nothing
+    pad.button(5, True)  # + RB
+    r.poll()
+    assert commands[-1] == Command.SAFETY
+    pad.button(4, False)
+    pad.button(5, False)
+    pad.button(6, True)  # Back + Start must be held 1 s
+    pad.button(7, True)
+    r.poll()
+    clock.now += 0.5
+    r.poll()
+    assert Command.KILL not in commands
+    clock.now += 0.6
+    r.poll()
+    r.poll()
+    assert commands.count(Command.KILL) == 1  # once per hold
+    pad.button(6, False)
+    pad.button(7, False)
+    pad.hat((0, -1))  # D-pad down
+    pad.hat((0, 0))
+    r.poll()
+    assert commands[-1] == Command.PLAN_NEXT
+    n = len(commands)
+    pad.axis(1, 0.2)  # inside the dead zone: nothing
+    pad.axis(1, 0.6)  # between dead zone and threshold: nothing
+    r.poll()
+    assert len(commands) == n
+    pad.axis(1, -0.9)  # stick up past the threshold: once
+    pad.axis(1, -1.0)
+    r.poll()
+    assert commands[n:] == [Command.PLAN_PREV]
+    pad.axis(1, 0.0)  # re-arms
+    pad.axis(1, -0.95)
+    r.poll()
+    assert commands[n:] == [Command.PLAN_PREV, Command.PLAN_PREV]
+    assert r.status.last_command == Command.PLAN_PREV
+    pad.detach()
+    r.poll()
+    assert connections == [True, False]
+
+
+def test_disconnect_drops_held_input_and_reconnect_sends_nothing(reader):
+    r, commands, connections, clock = reader
+    pad = VirtualGamepad()
+    r.poll()
+    pad.button(6, True)
+    pad.button(7, True)  # a kill hold in progress
+    r.poll()
+    pad.detach()
+    r.poll()
+    assert connections == [True, False] and not r.status.connected
+    clock.now += 5.0
+    r.poll()
+    assert Command.KILL not in commands  # the held combo died with the pad
+    again = VirtualGamepad()
+    r.poll()
+    assert connections == [True, False, True] and r.status.connected
+    clock.now += 5.0
+    r.poll()
+    assert commands == []  # reconnecting resumes nothing by itself
+    again.button(0, True)
+    r.poll()
+    assert commands == [Command.NEXT]  # the new instance id is followed
+    again.detach()
+    r.poll()
+
+
+def test_next_means_the_natural_next_state():
+    assert mission_event(Command.NEXT, State.GROUND) is Event.TAKE_OFF
+    assert mission_event(Command.NEXT, State.HOVER) is Event.FOLLOW
+    assert mission_event(Command.NEXT, State.FOLLOW_TRAJ) is None
+    assert mission_event(Command.PLAN_NEXT, State.GROUND) is None
+    assert mission_event(Command.SAFETY, State.HOVER) is Event.SAFETY
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('[buttons]\n0 = "JUMP"\n', "field buttons.0: unknown command 'JUMP'"),
+        ('[buttons]\n99 = "LAND"\n', "field buttons.99: '99': allowed a button index 0..63"),
+        ('[[combos]]\nbuttons = [4]\ncommand = "SAFETY"\n', "combos[0].buttons: allowed a list"),
+        ("[sticks]\ndead_zone = 0.9\nthreshold = 0.5\n", "sticks.threshold: 0.5: allowed"),
+    ],
+)
+def test_bad_mapping_names_file_and_field(tmp_path, text, message):
+    path = tmp_path / "pad.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError) as err:
+        load_mapping(path)
+    assert str(path) in str(err.value) and message in str(err.value)
+
+
+def test_thread_delivers_commands_and_loss():
+    import threading
+    import time
+
+    from groundstation.operator.gamepad import GamepadThread
+
+    got, links = [], []
+    seen = threading.Event()
+
+    def on_command(command, t):
+        got.append(command)
+        seen.set()
+
+    thread = GamepadThread(load_mapping(), on_command, lambda ok, name: links.append(ok))
+    thread.start()
+    try:
+        pad = VirtualGamepad()
+        deadline = time.monotonic() + 3.0
+        while not thread.status.connected and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert thread.status.connected
+        pad.button(2, True)  # X = HOLD
+        assert seen.wait(3.0)
+        assert got == [Command.HOLD]
+        pad.detach()
+        deadline = time.monotonic() + 3.0
+        while thread.status.connected and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert links == [True, False]
+    finally:
+        thread.stop()
