@@ -1,0 +1,522 @@
+"""PX4-like vehicle logic of one mock autopilot, free of sockets and clocks.
+
+:class:`Autopilot` takes parsed MAVLink messages (:meth:`Autopilot.handle`) and the
+vehicle's ground truth (:meth:`Autopilot.update`), both with the caller's monotonic time in
+seconds, and returns the MAVLink messages to send; :attr:`Autopilot.command` is what the
+vehicle's position controller follows. What it imitates of PX4 (v1.14):
+
+- modes POSCTL, AUTO.TAKEOFF / LOITER (Hold) / LAND / RTL and OFFBOARD, reported in the
+  HEARTBEAT's custom_mode = main << 16 | sub << 24, base_mode 29 / 157 (armed);
+- COMMAND_LONG / COMMAND_INT with PX4's ACK results: arm (checks, STATUSTEXT reason when
+  denied), disarm, kill (param2 = 21196), takeoff (NaN altitude → MIS_TAKEOFF_ALT), land,
+  DO_SET_MODE, flight termination, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
+  REQUEST_AUTOPILOT_CAPABILITIES; anything else UNSUPPORTED;
+- OFFBOARD only after SET_POSITION_TARGET_LOCAL_NED has streamed at > 2 Hz for 1 s,
+  TEMPORARILY_REJECTED otherwise; setpoints honoured by type_mask;
+- failsafes: offboard loss after COM_OF_LOSS_T (action COM_OBL_RC_ACT), GCS link loss
+  (NAV_DLL_ACT, COM_DL_LOSS_T), battery thresholds (BAT_*_THR, COM_LOW_BAT_ACT); system
+  status CRITICAL while a failsafe holds;
+- auto-disarm: COM_DISARM_PRFLT after arming without take-off, COM_DISARM_LAND after
+  landing; the parameter protocol with bytewise-encoded INT32 values; TIMESYNC replies.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from groundstation.mock import telemetry as tm
+from groundstation.mock.physics import VehicleCommand
+from groundstation.mock.px4_params import (
+    PARAMS_BY_NAME,
+    ParamStore,
+    decode_param_value,
+    encode_param_value,
+)
+
+KILL_MAGIC = 21196
+SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+DENIED = mavlink.MAV_RESULT_DENIED
+TEMP_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+
+# PX4 main/sub modes.
+MODES: dict[str, tuple[int, int]] = {
+    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "TAKEOFF": (4, 2), "HOLD": (4, 3),
+    "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6), "OFFBOARD": (6, 0),
+}  # fmt: skip
+_MODE_BY_CODE = {v: k for k, v in MODES.items()}
+_FLYABLE = {"POSCTL", "TAKEOFF", "HOLD", "RTL", "LAND", "OFFBOARD"}
+
+# type_mask bits of SET_POSITION_TARGET_LOCAL_NED.
+_IGNORE_POS, _IGNORE_VEL, _IGNORE_ACC, _IGNORE_YAW = 0b111, 0b111 << 3, 0b111 << 6, 1 << 10
+OFFBOARD_MIN_RATE_HZ = 2.0
+OFFBOARD_MIN_STREAM_S = 1.0
+
+
+@dataclass(frozen=True)
+class OffboardSetpoint:
+    """The last SET_POSITION_TARGET_LOCAL_NED, decoded to NED (None = not controlled)."""
+
+    pos_ned_m: tuple[float, float, float] | None
+    vel_ned_mps: tuple[float, float, float] | None
+    acc_ned_mps2: tuple[float, float, float] | None
+    yaw_rad: float | None
+
+
+def decode_setpoint(msg, yaw_now_rad: float) -> OffboardSetpoint | None:
+    """Decode a SET_POSITION_TARGET_LOCAL_NED; None if its frame is not supported."""
+    mask = msg.type_mask
+
+    def vec(bits, a, b, c):
+        if mask & bits or not all(math.isfinite(v) for v in (a, b, c)):
+            return None
+        return (float(a), float(b), float(c))
+
+    pos = vec(_IGNORE_POS, msg.x, msg.y, msg.z)
+    vel = vec(_IGNORE_VEL, msg.vx, msg.vy, msg.vz)
+    acc = vec(_IGNORE_ACC, msg.afx, msg.afy, msg.afz)
+    if msg.coordinate_frame == mavlink.MAV_FRAME_BODY_NED:
+        c, s = math.cos(yaw_now_rad), math.sin(yaw_now_rad)
+
+        def rot(v):
+            return None if v is None else (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
+
+        pos, vel, acc = None, rot(vel), rot(acc)
+    elif msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+        return None
+    yaw = None if mask & _IGNORE_YAW or not math.isfinite(msg.yaw) else float(msg.yaw)
+    if pos is None and vel is None and acc is None:
+        return None
+    return OffboardSetpoint(pos, vel, acc, yaw)
+
+
+class Autopilot:
+    """One PX4-like autopilot. `home_ned_m` is where it stands at start (shared NED frame)."""
+
+    def __init__(self, sysid: int, home_ned_m, params: ParamStore | None = None,
+                 origin: tm.GeoOrigin | None = None) -> None:
+        self.sysid = sysid
+        self.params = params or ParamStore({"MAV_SYS_ID": sysid})
+        self.home_ned_m = tuple(float(v) for v in home_ned_m)
+        self.origin = origin = origin or tm.GeoOrigin()
+        self.armed = False
+        self.mode = "HOLD"
+        self.failsafe: str | None = None
+        self.arm_refusal: str | None = None  # set by the arm-refuse fault
+        self.in_air = False
+        self._outbox: list = []
+        self._snap: tm.VehicleSnapshot | None = None
+        self._target: tuple[float, float, float] = self.home_ned_m
+        self._yaw_sp = 0.0
+        self._mode_t0 = 0.0
+        self._mode_start: tuple[float, float, float] = self.home_ned_m
+        self._takeoff_z = self.home_ned_m[2] - 2.5
+        self._sp: OffboardSetpoint | None = None
+        self._sp_times: deque[float] = deque(maxlen=64)
+        self._stream_start: float | None = None
+        self._armed_t = 0.0
+        self._ground_since: float | None = None
+        self._landed_t: float | None = None
+        self._taken_off = False
+        self._last_gcs_s: float | None = None
+        self._battery_level = 0  # 0 ok, 1 low, 2 critical, 3 emergency
+        builders = {
+            "HEARTBEAT": lambda s, m: tm.heartbeat(m),
+            "ATTITUDE": tm.attitude,
+            "ATTITUDE_QUATERNION": tm.attitude_quaternion,
+            "LOCAL_POSITION_NED": tm.local_position_ned,
+            "GLOBAL_POSITION_INT": tm.make_global_position_int(origin, self.home_ned_m),
+            "GPS_RAW_INT": tm.make_gps_raw_int(origin),
+            "SYS_STATUS": tm.sys_status,
+            "BATTERY_STATUS": tm.battery_status,
+            "EXTENDED_SYS_STATE": tm.extended_sys_state,
+            "HOME_POSITION": tm.make_home_position(origin, self.home_ned_m),
+        }
+        self.streams = tm.StreamTable(builders)
+
+    # ------------------------------------------------------------------ state views
+
+    @property
+    def armable(self) -> bool:
+        return self._arm_denial() is None
+
+    def mode_report(self) -> tm.ModeReport:
+        main, sub = MODES[self.mode]
+        if self.failsafe is not None:
+            status = mavlink.MAV_STATE_CRITICAL
+        elif self.armed:
+            status = mavlink.MAV_STATE_ACTIVE
+        elif self.armable:
+            status = mavlink.MAV_STATE_STANDBY
+        else:
+            status = mavlink.MAV_STATE_UNINIT
+        if not self.in_air:
+            landed = mavlink.MAV_LANDED_STATE_ON_GROUND
+        elif self.mode == "TAKEOFF":
+            landed = mavlink.MAV_LANDED_STATE_TAKEOFF
+        elif self.mode == "LAND":
+            landed = mavlink.MAV_LANDED_STATE_LANDING
+        else:
+            landed = mavlink.MAV_LANDED_STATE_IN_AIR
+        return tm.ModeReport(self.armed, main, sub, status, self.armable, landed)
+
+    @property
+    def command(self) -> VehicleCommand:
+        """Setpoint for the vehicle's position controller, from the mode and time."""
+        if not self.armed:
+            return VehicleCommand(False)
+        if self.mode == "OFFBOARD" and self._sp is not None:
+            sp = self._sp
+            return VehicleCommand(True, sp.pos_ned_m, sp.vel_ned_mps, sp.acc_ned_mps2,
+                                  self._yaw_sp)
+        return VehicleCommand(True, self._target, None, None, self._yaw_sp)
+
+    # ------------------------------------------------------------------ inputs
+
+    def handle(self, msg, now_s: float) -> list:
+        """React to one received message; returns the messages to send back."""
+        kind = msg.get_type()
+        src_sys = msg.get_srcSystem()
+        if kind == "HEARTBEAT":
+            if msg.type == mavlink.MAV_TYPE_GCS:
+                self._last_gcs_s = now_s
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            if msg.target_system in (0, self.sysid):
+                self._on_setpoint(msg, now_s)
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if msg.target_system in (0, self.sysid):
+                self._on_command(msg, now_s, src_sys, msg.get_srcComponent())
+        elif kind in ("PARAM_REQUEST_READ", "PARAM_REQUEST_LIST", "PARAM_SET"):
+            if msg.target_system in (0, self.sysid):
+                self._on_param(kind, msg)
+        elif kind == "TIMESYNC" and msg.tc1 == 0:
+            self._send(mavlink.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1))
+        out, self._outbox = self._outbox, []
+        return out
+
+    def update(self, now_s: float, snap: tm.VehicleSnapshot) -> list:
+        """Advance modes and failsafes to `now_s` and emit the telemetry that is due."""
+        self._snap = snap
+        self._track_ground(now_s, snap)
+        self._run_mode(now_s, snap)
+        self._check_failsafes(now_s, snap)
+        report = self.mode_report()
+        for name in self.streams.due(now_s):
+            self._send(self.streams.builders[name](snap, report))
+        out, self._outbox = self._outbox, []
+        return out
+
+    # ------------------------------------------------------------------ helpers
+
+    def _send(self, msg) -> None:
+        self._outbox.append(msg)
+
+    def _text(self, severity: int, text: str) -> None:
+        self._send(tm.statustext(severity, text))
+
+    def _pos(self) -> tuple[float, float, float]:
+        return self._snap.pos_ned_m if self._snap is not None else self.home_ned_m
+
+    def _set_mode(self, mode: str, now_s: float) -> None:
+        self.mode = mode
+        self._mode_t0 = now_s
+        self._mode_start = self._pos()
+        if mode in ("HOLD", "POSCTL"):
+            p = self._pos()
+            self._target = (p[0], p[1], min(p[2], self.home_ned_m[2]))
+
+    def _arm_denial(self) -> str | None:
+        if self.arm_refusal is not None:
+            return self.arm_refusal
+        if self._snap is not None and self._snap.battery.soc < self.params["BAT_CRIT_THR"]:
+            return "Arming denied: battery critically low"
+        return None
+
+    def _disarm(self, reason: str) -> None:
+        self.armed = False
+        self.failsafe = None
+        self._sp = None if self.mode != "OFFBOARD" else self._sp
+        self._text(SEV_INFO, reason)
+
+    # ------------------------------------------------------------------ commands
+
+    def _ack(self, command: int, result: int, src_sys: int, src_comp: int) -> None:
+        self._send(mavlink.MAVLink_command_ack_message(command, result, 0, 0, src_sys,
+                                                       src_comp))
+
+    def _on_command(self, msg, now_s: float, src_sys: int, src_comp: int) -> None:
+        cmd = msg.command
+        p = (msg.param1, msg.param2, msg.param3, msg.param4)
+        p7 = msg.param7 if msg.get_type() == "COMMAND_LONG" else msg.z
+        handlers = {
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM: lambda: self._cmd_arm(p, now_s),
+            mavlink.MAV_CMD_NAV_TAKEOFF: lambda: self._cmd_takeoff(p7, now_s),
+            mavlink.MAV_CMD_NAV_LAND: lambda: self._cmd_mode("LAND", now_s),
+            mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda: self._cmd_mode("RTL", now_s),
+            mavlink.MAV_CMD_DO_SET_MODE: lambda: self._cmd_set_mode(p, now_s),
+            mavlink.MAV_CMD_DO_FLIGHTTERMINATION: lambda: self._cmd_terminate(p),
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: lambda: self._cmd_interval(p, now_s),
+            mavlink.MAV_CMD_REQUEST_MESSAGE: lambda: self._cmd_request(p[0], src_sys,
+                                                                       src_comp),
+            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+                lambda: self._cmd_request(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, src_sys,
+                                          src_comp),
+        }
+        handler = handlers.get(cmd)
+        result = handler() if handler is not None else UNSUPPORTED
+        if isinstance(result, tuple):
+            result, after = result
+            self._ack(cmd, result, src_sys, src_comp)
+            self._outbox.extend(after)
+        else:
+            self._ack(cmd, result, src_sys, src_comp)
+
+    def _cmd_arm(self, p, now_s: float) -> int:
+        if p[0] >= 0.5:
+            if self.armed:
+                return ACCEPTED
+            denial = self._arm_denial()
+            if denial is not None:
+                self._text(SEV_CRITICAL, denial)
+                return DENIED
+            self.armed = True
+            self._armed_t = now_s
+            self._taken_off = False
+            self._landed_t = None
+            if self.mode not in ("OFFBOARD",):
+                self._set_mode("HOLD", now_s)
+            self._text(SEV_INFO, "Armed by external command")
+            return ACCEPTED
+        if not self.armed:
+            return ACCEPTED
+        if round(p[1]) == KILL_MAGIC:
+            self._disarm("Disarmed by external command (kill)")
+            return ACCEPTED
+        if self.in_air:
+            self._text(SEV_CRITICAL, "Disarming denied: not landed")
+            return DENIED
+        self._disarm("Disarmed by external command")
+        return ACCEPTED
+
+    def _cmd_takeoff(self, alt_amsl_m: float, now_s: float) -> int:
+        if not self.armed:
+            self._text(SEV_CRITICAL, "Takeoff denied: disarmed")
+            return DENIED
+        if math.isfinite(alt_amsl_m):
+            self._takeoff_z = self.origin.alt_m - alt_amsl_m
+        else:
+            self._takeoff_z = self.home_ned_m[2] - float(self.params["MIS_TAKEOFF_ALT"])
+        self.failsafe = None
+        self._set_mode("TAKEOFF", now_s)
+        return ACCEPTED
+
+    def _cmd_mode(self, mode: str, now_s: float) -> int:
+        if mode in ("LAND", "RTL") and not self.armed:
+            return DENIED
+        self.failsafe = None
+        self._set_mode(mode, now_s)
+        if mode == "LAND":
+            self._text(SEV_INFO, "Landing at current position")
+        return ACCEPTED
+
+    def _cmd_set_mode(self, p, now_s: float) -> int:
+        mode = _MODE_BY_CODE.get((int(p[1]), int(p[2])))
+        if mode is None and int(p[1]) == 4 and int(p[2]) == 0:
+            mode = "HOLD"
+        if mode is None or mode not in _FLYABLE:
+            self._text(SEV_CRITICAL, "Switching to mode denied: no manual control")
+            return TEMP_REJECTED if mode is not None else UNSUPPORTED
+        if mode == "OFFBOARD":
+            if not self._stream_ok(now_s):
+                return TEMP_REJECTED
+        elif mode == "TAKEOFF":
+            return self._cmd_takeoff(float("nan"), now_s)
+        elif mode in ("LAND", "RTL"):
+            return self._cmd_mode(mode, now_s)
+        self.failsafe = None
+        self._set_mode(mode, now_s)
+        return ACCEPTED
+
+    def _cmd_terminate(self, p) -> int:
+        if p[0] >= 0.5:
+            if self.armed:
+                self._disarm("Flight termination active")
+            return ACCEPTED
+        return ACCEPTED
+
+    def _cmd_interval(self, p, now_s: float) -> int:
+        name = self.streams.knows(int(p[0]))
+        if name is None:
+            return UNSUPPORTED
+        self.streams.set_interval(name, p[1], now_s)
+        return ACCEPTED
+
+    def _cmd_request(self, msg_id: float, src_sys: int, src_comp: int):
+        msg_id = int(msg_id)
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return ACCEPTED, [tm.autopilot_version(self.sysid)]
+        name = self.streams.knows(msg_id)
+        if name is None or self._snap is None:
+            return UNSUPPORTED
+        return ACCEPTED, [self.streams.builders[name](self._snap, self.mode_report())]
+
+    # ------------------------------------------------------------------ offboard
+
+    def _on_setpoint(self, msg, now_s: float) -> None:
+        yaw_now = tm.euler_from_quaternion(self._snap.quaternion)[2] if self._snap else 0.0
+        sp = decode_setpoint(msg, yaw_now)
+        if sp is None:
+            return
+        if self._sp_times and now_s - self._sp_times[-1] > 1.0 / OFFBOARD_MIN_RATE_HZ:
+            self._stream_start = None
+        if self._stream_start is None:
+            self._stream_start = now_s
+        self._sp_times.append(now_s)
+        self._sp = sp
+        if self.mode == "OFFBOARD" and sp.yaw_rad is not None:
+            self._yaw_sp = sp.yaw_rad
+
+    def _stream_ok(self, now_s: float) -> bool:
+        """PX4's rule: setpoints at > 2 Hz for the last second."""
+        if self._stream_start is None or not self._sp_times:
+            return False
+        if now_s - self._sp_times[-1] > 1.0 / OFFBOARD_MIN_RATE_HZ:
+            return False
+        recent = sum(1 for t in self._sp_times if now_s - t <= OFFBOARD_MIN_STREAM_S)
+        return (now_s - self._stream_start >= OFFBOARD_MIN_STREAM_S
+                and recent > OFFBOARD_MIN_RATE_HZ * OFFBOARD_MIN_STREAM_S)
+
+    # ------------------------------------------------------------------ modes over time
+
+    def _track_ground(self, now_s: float, snap: tm.VehicleSnapshot) -> None:
+        if snap.on_ground:
+            self._ground_since = self._ground_since if self._ground_since is not None \
+                else now_s
+        else:
+            self._ground_since = None
+        if self.armed and not self.in_air and not snap.on_ground \
+                and snap.pos_ned_m[2] < self.home_ned_m[2] - 0.3:
+            self.in_air = True
+            self._taken_off = True
+            self._text(SEV_INFO, "Takeoff detected")
+        elif self.in_air and self._ground_since is not None and now_s - self._ground_since > 0.5:
+            self.in_air = False
+            self._landed_t = now_s
+            self._text(SEV_INFO, "Landing detected")
+        if not self.armed:
+            self.in_air = not snap.on_ground
+            return
+        prflt = float(self.params["COM_DISARM_PRFLT"])
+        if not self._taken_off and prflt > 0 and now_s - self._armed_t > prflt:
+            self._disarm("Disarmed by auto preflight disarming")
+        land_t = float(self.params["COM_DISARM_LAND"])
+        if self._landed_t is not None and land_t > 0 and not self.in_air \
+                and now_s - self._landed_t > land_t:
+            self._landed_t = None
+            self._disarm("Disarmed by landing")
+
+    def _run_mode(self, now_s: float, snap: tm.VehicleSnapshot) -> None:
+        if self.mode == "OFFBOARD" and self._sp is not None and self._sp.yaw_rad is not None:
+            self._yaw_sp = self._sp.yaw_rad
+        elapsed = now_s - self._mode_t0
+        x0, y0, z0 = self._mode_start
+        if self.mode == "TAKEOFF":
+            speed = float(self.params["MPC_TKO_SPEED"])
+            z = max(self._takeoff_z, min(z0, self.home_ned_m[2]) - speed * elapsed)
+            self._target = (x0, y0, z)
+            if abs(snap.pos_ned_m[2] - self._takeoff_z) < 0.15:
+                self._set_mode("HOLD", now_s)
+                self._target = (x0, y0, self._takeoff_z)
+        elif self.mode == "LAND":
+            speed = float(self.params["MPC_LAND_SPEED"])
+            self._target = (x0, y0, min(z0 + speed * elapsed, self.home_ned_m[2] + 1.0))
+        elif self.mode == "RTL":
+            hx, hy, _ = self.home_ned_m
+            dx, dy = hx - x0, hy - y0
+            dist = math.hypot(dx, dy)
+            travelled = min(dist, float(self.params["MPC_XY_CRUISE"]) * elapsed)
+            f = travelled / dist if dist > 1e-6 else 1.0
+            self._target = (x0 + f * dx, y0 + f * dy, z0)
+            p = snap.pos_ned_m
+            if math.hypot(hx - p[0], hy - p[1]) < 0.3:
+                self._set_mode("LAND", now_s)
+
+    def _check_failsafes(self, now_s: float, snap: tm.VehicleSnapshot) -> None:
+        if self.mode == "OFFBOARD":
+            last = self._sp_times[-1] if self._sp_times else -math.inf
+            if now_s - last > float(self.params["COM_OF_LOSS_T"]):
+                if self.armed:
+                    self._failsafe("offboard", int(self.params["COM_OBL_RC_ACT"]), now_s,
+                                   {0: "POSCTL", 1: "POSCTL", 2: "POSCTL", 3: "RTL",
+                                    4: "LAND", 5: "HOLD"})
+                else:
+                    self._set_mode("HOLD", now_s)
+        dll = int(self.params["NAV_DLL_ACT"])
+        if dll and self.armed and self.failsafe is None and self._last_gcs_s is not None \
+                and now_s - self._last_gcs_s > float(self.params["COM_DL_LOSS_T"]):
+            self._failsafe("datalink", dll, now_s, {1: "HOLD", 2: "RTL", 3: "LAND"})
+        self._check_battery(now_s, snap)
+
+    def _failsafe(self, reason: str, action: int, now_s: float,
+                  modes: dict[int, str]) -> None:
+        self.failsafe = reason
+        self._text(SEV_CRITICAL, "Failsafe activated")
+        if action in (6, 7):
+            self._disarm("Disarmed by failsafe")
+        else:
+            self._set_mode(modes.get(action, "HOLD"), now_s)
+            self.failsafe = reason
+
+    def _check_battery(self, now_s: float, snap: tm.VehicleSnapshot) -> None:
+        soc, p = snap.battery.soc, self.params
+        thresholds = (p["BAT_LOW_THR"], p["BAT_CRIT_THR"], p["BAT_EMERGEN_THR"])
+        level = sum(1 for thr in thresholds if soc < thr)
+        if level <= self._battery_level:
+            return
+        self._battery_level = level
+        texts = {1: "Low battery level! Return advised",
+                 2: "Critical battery level! Landing advised",
+                 3: "Emergency battery level! Landing immediately"}
+        self._text(SEV_WARNING if level == 1 else SEV_CRITICAL, texts[level])
+        action = int(p["COM_LOW_BAT_ACT"])
+        if not (self.armed and self.in_air) or action == 0 or level == 1:
+            return
+        mode = "RTL" if action == 1 or (action == 3 and level == 2) else "LAND"
+        self._failsafe("battery", 0, now_s, {0: mode})
+
+    # ------------------------------------------------------------------ parameters
+
+    def _param_value(self, index: int) -> mavlink.MAVLink_message:
+        spec = self.params.spec_at(index)
+        value = encode_param_value(self.params[spec.name], spec.param_type)
+        return mavlink.MAVLink_param_value_message(spec.name.encode(), value, spec.param_type,
+                                                   len(self.params), index)
+
+    def _on_param(self, kind: str, msg) -> None:
+        if kind == "PARAM_REQUEST_LIST":
+            for i in range(len(self.params)):
+                self._send(self._param_value(i))
+            return
+        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else \
+            bytes(msg.param_id).rstrip(b"\x00").decode("ascii", "replace")
+        if kind == "PARAM_REQUEST_READ":
+            if msg.param_index >= 0:
+                if self.params.spec_at(msg.param_index) is not None:
+                    self._send(self._param_value(msg.param_index))
+                return
+            if name in PARAMS_BY_NAME:
+                self._send(self._param_value(self.params.index_of(name)))
+            return  # PX4 does not answer unknown names
+        spec = PARAMS_BY_NAME.get(name)
+        if spec is None:
+            return
+        value = decode_param_value(msg.param_value, msg.param_type)
+        if not (isinstance(value, int) or math.isfinite(value)):
+            return
+        self.params.set(name, value)
+        self._send(self._param_value(self.params.index_of(name)))

@@ -1,0 +1,304 @@
+"""The mock in one object: N autopilots, their links, the payload system and the physics.
+
+:class:`MockFleet` runs everything in one real-time loop (physics at `physics_rate_hz`,
+default 500 Hz, caught up to the wall clock; links polled with `select`). Use it in-process
+(`with MockFleet(cfg) as fleet:` runs the loop in a daemon thread) or from the CLI
+(`run_forever`). Ports come from :class:`MockPorts`: PX4 SITL's convention
+(:meth:`MockPorts.px4_sitl`) or free ephemeral ports (:meth:`MockPorts.free`).
+
+Ground truth: :meth:`MockFleet.truth` returns a JSON-able dict (vehicles: pose, armed,
+mode, true cable tension, thrust, battery; payload: state). Faults: :meth:`MockFleet.inject`
+(arm one now), :meth:`MockFleet.trigger_state` (arm the `at=STATE+s` ones).
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from groundstation.mock import battery as bat
+from groundstation.mock.autopilot import Autopilot
+from groundstation.mock.faults import Fault, FaultSchedule
+from groundstation.mock.link import LinkCondition, MavlinkLink, free_udp_ports
+from groundstation.mock.payload_link import PAYLOAD_SYSID, PayloadLink
+from groundstation.mock.physics import ControlLimits, MultiliftPhysics
+from groundstation.mock.px4_params import ParamStore
+from groundstation.mock.telemetry import VehicleSnapshot
+from groundstation.model import PayloadParams
+
+MAX_CATCHUP_STEPS = 50
+
+
+@dataclass(frozen=True)
+class MockPorts:
+    """UDP ports on `host`: vehicle i sends to `send_ports[i]` (the ground station listens
+    there, `udpin://host:port`) and listens on `listen_ports[i]`; the payload sends to
+    `payload_send_port` and listens on `payload_listen_port`."""
+
+    send_ports: tuple[int, ...]
+    listen_ports: tuple[int, ...]
+    payload_send_port: int
+    payload_listen_port: int
+    host: str = "127.0.0.1"
+
+    @classmethod
+    def px4_sitl(cls, n_vehicles: int = 4, base_port: int = 14540) -> MockPorts:
+        """PX4 SITL: send B+i, listen B+40+i; payload sends B+N, listens B+40+N."""
+        return cls(tuple(base_port + i for i in range(n_vehicles)),
+                   tuple(base_port + 40 + i for i in range(n_vehicles)),
+                   base_port + n_vehicles, base_port + 40 + n_vehicles)
+
+    @classmethod
+    def free(cls, n_vehicles: int = 4) -> MockPorts:
+        """Distinct ports free right now (for tests running side by side)."""
+        p = free_udp_ports(2 * n_vehicles + 2)
+        return cls(tuple(p[:n_vehicles]), tuple(p[n_vehicles:2 * n_vehicles]),
+                   p[2 * n_vehicles], p[2 * n_vehicles + 1])
+
+    def urls(self) -> list[str]:
+        """MAVSDK connection URLs: the vehicles, then the payload."""
+        return [f"udpin://{self.host}:{p}" for p in (*self.send_ports, self.payload_send_port)]
+
+
+@dataclass(frozen=True)
+class MockConfig:
+    """Everything a mock run needs; `payload=None` flies vehicles without cables."""
+
+    ports: MockPorts
+    sysids: tuple[int, ...] = ()
+    payload: PayloadParams | None = field(default_factory=PayloadParams)
+    payload_sysid: int = PAYLOAD_SYSID
+    physics_rate_hz: float = 500.0
+    odometry_rate_hz: float = 100.0
+    faults: tuple[Fault, ...] = ()
+    params: dict[str, float | int] = field(default_factory=dict)
+
+    @property
+    def n_vehicles(self) -> int:
+        return len(self.ports.send_ports)
+
+    def sysid_list(self) -> list[int]:
+        ids = list(self.sysids) or [i + 1 for i in range(self.n_vehicles)]
+        if len(ids) != self.n_vehicles or len(set(ids)) != len(ids):
+            raise ValueError(f"sysids {ids}: need {self.n_vehicles} distinct system IDs")
+        return ids
+
+
+class MockFleet:
+    """N PX4-like vehicles and the payload, coupled by the physics, in real time."""
+
+    def __init__(self, config: MockConfig) -> None:
+        self.config = config
+        n = config.n_vehicles
+        self.sysids = config.sysid_list()
+        payload = config.payload if config.payload is not None and \
+            config.payload.n_cables == n else None
+        self.param_stores = [ParamStore({**config.params, "MAV_SYS_ID": s})
+                             for s in self.sysids]
+        self.physics = MultiliftPhysics(
+            n, payload, dt_s=1.0 / config.physics_rate_hz,
+            limits=[ControlLimits.from_params(p) for p in self.param_stores])
+        homes = self.physics.state.veh_pos_ned_m.copy()
+        self.autopilots = [Autopilot(s, homes[i], self.param_stores[i])
+                           for i, s in enumerate(self.sysids)]
+        ports = config.ports
+        self.links = [MavlinkLink(s, 1, ports.listen_ports[i], ports.send_ports[i], ports.host)
+                      for i, s in enumerate(self.sysids)]
+        self.payload_link = PayloadLink(ports.payload_listen_port, ports.payload_send_port,
+                                        config.payload_sysid, config.odometry_rate_hz,
+                                        ports.host) if payload is not None else None
+        self.pack = bat.LipoParams(n_cells=int(self.param_stores[0]["BAT1_N_CELLS"]))
+        self.rotor = bat.RotorPowerParams()
+        self.batteries = [bat.battery_step(bat.BatteryState(), 0.0, 0.0, self.pack)] * n
+        self.faults = FaultSchedule(config.faults)
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._t0 = time.monotonic()
+        self._sim_s = 0.0
+        self._last_now = 0.0
+        self.steps = 0
+        self.overruns = 0
+        self._rate_window: tuple[float, int] = (0.0, 0)
+        self.steps_per_s = 0.0
+
+    # ------------------------------------------------------------------ control
+
+    def now_s(self) -> float:
+        """Seconds since the mock started (its fault clock)."""
+        return time.monotonic() - self._t0
+
+    def inject(self, fault: Fault) -> None:
+        """Arm `fault` now (its `at` is an offset from now)."""
+        with self._lock:
+            self.faults.inject(fault, self.now_s())
+
+    def trigger_state(self, state: str) -> int:
+        """Arm the faults declared `at=STATE+s`; returns how many were armed."""
+        with self._lock:
+            return self.faults.trigger_state(state, self.now_s())
+
+    def start(self) -> MockFleet:
+        """Run the loop in a daemon thread."""
+        self._thread = threading.Thread(target=self.run_forever, name="mock-fleet",
+                                        daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        for link in self.links:
+            link.close()
+        if self.payload_link is not None:
+            self.payload_link.close()
+
+    def __enter__(self) -> MockFleet:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------ loop
+
+    def run_forever(self) -> None:
+        """Loop until :meth:`stop` (or the stop event) is set."""
+        self._t0 = time.monotonic()
+        fds = [link.fileno() for link in self.links]
+        if self.payload_link is not None:
+            fds.append(self.payload_link.link.fileno())
+        dt = self.physics.dt_s
+        while not self._stop.is_set():
+            with self._lock:
+                self._iterate(self.now_s())
+            wait = self._sim_s + dt - self.now_s()
+            if wait > 0:
+                select.select(fds, [], [], wait)
+
+    def _iterate(self, now: float) -> None:
+        self._apply_faults(self._last_now, now)
+        self._last_now = now
+        for ap, link in zip(self.autopilots, self.links, strict=True):
+            for msg in link.receive(now):
+                for out in ap.handle(msg, now):
+                    link.send(out, now)
+        if self.payload_link is not None:
+            self.payload_link.poll(now)
+        dt = self.physics.dt_s
+        n_steps = 0
+        while self._sim_s + dt <= now and n_steps < MAX_CATCHUP_STEPS:
+            self._step(dt)
+            n_steps += 1
+        if now - self._sim_s > 0.1:  # fell behind: drop the backlog rather than spiral
+            self.overruns += 1
+            self._sim_s = now
+        for i, (ap, link) in enumerate(zip(self.autopilots, self.links, strict=True)):
+            for out in ap.update(now, self.snapshot(i, now)):
+                link.send(out, now)
+            link.flush(now)
+        if self.payload_link is not None:
+            self.payload_link.update(now, self.physics.state.payload_x)
+        t_win, n_win = self._rate_window
+        if now - t_win >= 1.0:
+            self.steps_per_s = (self.steps - n_win) / (now - t_win)
+            self._rate_window = (now, self.steps)
+
+    def _step(self, dt: float) -> None:
+        cmds = [ap.command for ap in self.autopilots]
+        self.physics.step(cmds)
+        thrust = self.physics.thrust_magnitude_n()
+        for i, cmd in enumerate(cmds):
+            p = bat.electrical_power_w(float(thrust[i]), cmd.armed, self.rotor)
+            self.batteries[i] = bat.battery_step(self.batteries[i], p, dt, self.pack)
+        self._sim_s += dt
+        self.steps += 1
+
+    def snapshot(self, i: int, now: float) -> VehicleSnapshot:
+        s = self.physics.state
+        tension = float(s.tension_n[i]) if s.tension_n.size else 0.0
+        return VehicleSnapshot(now, tuple(s.veh_pos_ned_m[i]), tuple(s.veh_vel_ned_mps[i]),
+                               self.physics.vehicle_quaternion(i), self.physics.on_ground(i),
+                               self.batteries[i], tension)
+
+    def _apply_faults(self, before: float, now: float) -> None:
+        active = self.faults.active(now)
+        for f in self.faults.started_between(before, now):
+            if f.kind == "battery-low":
+                for i, s in enumerate(self.sysids):
+                    if f.vehicle in (None, s):
+                        self.batteries[i] = bat.with_soc(self.batteries[i], f.value)
+        targets = [*zip(self.sysids, self.links, strict=True)]
+        if self.payload_link is not None:
+            targets.append((self.payload_link.sysid, self.payload_link.link))
+        for sysid, link in targets:
+            mine = [f for f in active if f.vehicle in (None, sysid)]
+            link.condition = LinkCondition(
+                down=any(f.kind == "link-loss" for f in mine),
+                loss_pct=max([f.value for f in mine if f.kind == "packet-loss"], default=0.0),
+                latency_ms=max([f.value for f in mine if f.kind == "latency"], default=0.0))
+        for sysid, ap in zip(self.sysids, self.autopilots, strict=True):
+            refuse = any(f.kind == "arm-refuse" and f.vehicle in (None, sysid) for f in active)
+            ap.arm_refusal = "Arming denied: Resolve system health failures first" \
+                if refuse else None
+        wind = np.zeros(3)
+        for f in active:
+            if f.kind == "gust":
+                a = math.radians(f.dir_deg)
+                wind += f.value * np.array([math.cos(a), math.sin(a), 0.0])
+        self.physics.wind_ned_mps = wind
+
+    # ------------------------------------------------------------------ ground truth
+
+    def truth(self) -> dict:
+        """Ground truth now, JSON-able (lists, floats, strings)."""
+        with self._lock:
+            s = self.physics.state
+            now = self.now_s()
+            thrust = self.physics.thrust_magnitude_n()
+            vehicles = []
+            for i, ap in enumerate(self.autopilots):
+                b = self.batteries[i]
+                vehicles.append({
+                    "sysid": ap.sysid, "armed": ap.armed, "mode": ap.mode,
+                    "failsafe": ap.failsafe, "in_air": ap.in_air,
+                    "pos_ned_m": s.veh_pos_ned_m[i].tolist(),
+                    "vel_ned_mps": s.veh_vel_ned_mps[i].tolist(),
+                    "thrust_n": float(thrust[i]),
+                    "tension_n": float(s.tension_n[i]) if s.tension_n.size else 0.0,
+                    "power_w": b.power_w, "voltage_v": b.voltage_v, "current_a": b.current_a,
+                    "soc": b.soc, "consumed_mah": b.consumed_mah, "energy_j": b.energy_j,
+                    "link_down": self.links[i].condition.down,
+                })
+            x = s.payload_x
+            payload = None if self.physics.payload is None else {
+                "sysid": self.payload_link.sysid, "pos_ned_m": x[0:3].tolist(),
+                "euler_rad": x[3:6].tolist(), "vel_ned_mps": x[6:9].tolist(),
+                "omega_body_radps": x[9:12].tolist(),
+            }
+            return {"time_s": now, "sim_time_s": self._sim_s, "physics_steps": self.steps,
+                    "steps_per_s": self.steps_per_s, "overruns": self.overruns,
+                    "wind_ned_mps": self.physics.wind_ned_mps.tolist(),
+                    "faults_active": [f.describe() for f in self.faults.active(now)],
+                    "faults_pending": self.faults.pending(),
+                    "vehicles": vehicles, "payload": payload}
+
+    def status_line(self) -> str:
+        """One line for the CLI: time, steps/s, each vehicle, the payload."""
+        t = self.truth()
+        parts = [f"t={t['time_s']:6.1f}s {t['steps_per_s']:5.0f} st/s"]
+        for v in t["vehicles"]:
+            flag = "A" if v["armed"] else "-"
+            parts.append(f"{v['sysid']}:{flag}{v['mode'][:4]} z={v['pos_ned_m'][2]:+5.2f} "
+                         f"T={v['tension_n']:4.2f}N P={v['power_w']:5.1f}W "
+                         f"{100 * v['soc']:3.0f}%")
+        if t["payload"] is not None:
+            parts.append(f"payload z={t['payload']['pos_ned_m'][2]:+5.2f}")
+        if t["faults_active"]:
+            parts.append("faults: " + " ".join(t["faults_active"]))
+        return " | ".join(parts)

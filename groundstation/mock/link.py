@@ -1,0 +1,174 @@
+"""One UDP MAVLink 2 endpoint of the mock, with injectable link faults.
+
+A :class:`MavlinkLink` binds one loopback port (the vehicle's "listen" port), sends to one
+fixed peer (the ground station's port, PX4 SITL style) and to every other client it has
+heard a valid MAVLink message from in the last :data:`PEER_TIMEOUT_S` (so pymavlink can
+listen in as a second client by sending to the listen port). Each datagram is parsed on its
+own with a fresh parser, so garbage in one datagram can never corrupt, stall or crash the
+next one. Faults (:class:`LinkCondition`): link down (both directions), random packet loss
+(%, both directions) and added one-way latency (ms, both directions).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import heapq
+import random
+import socket
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+PEER_TIMEOUT_S = 10.0
+MAX_PEERS = 8
+MAX_DATAGRAMS_PER_POLL = 512
+
+
+@dataclass(frozen=True)
+class LinkCondition:
+    """Faults applied to a link: `down` drops everything, loss in %, latency in ms."""
+
+    down: bool = False
+    loss_pct: float = 0.0
+    latency_ms: float = 0.0
+
+
+@dataclass(frozen=True)
+class LinkStats:
+    """Counters since the link opened."""
+
+    rx_datagrams: int
+    rx_messages: int
+    rx_bad: int
+    tx_messages: int
+    dropped: int
+
+
+class MavlinkLink:
+    """UDP endpoint: `receive(now_s)` → parsed messages, `send(msg, now_s)`.
+
+    `sysid`/`compid` are the MAVLink source of everything sent. Time is the caller's
+    monotonic clock in seconds; latency is realised by :meth:`receive` and :meth:`flush`.
+    """
+
+    def __init__(self, sysid: int, compid: int, listen_port: int, send_port: int,
+                 host: str = "127.0.0.1", seed: int | None = None) -> None:
+        self.sysid = sysid
+        self.listen_port = listen_port
+        self.target = (host, send_port)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self._sock.bind((host, listen_port))
+        self._sock.setblocking(False)
+        self._encoder = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._rng = random.Random(seed if seed is not None else sysid)
+        self._peers: dict[tuple[str, int], float] = {}
+        self._rx_delayed: list[tuple[float, int, bytes, tuple[str, int]]] = []
+        self._tx_delayed: list[tuple[float, int, bytes]] = []
+        self._counter = 0
+        self.condition = LinkCondition()
+        self._rx_datagrams = self._rx_messages = self._rx_bad = 0
+        self._tx_messages = self._dropped = 0
+
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+    @property
+    def stats(self) -> LinkStats:
+        return LinkStats(self._rx_datagrams, self._rx_messages, self._rx_bad,
+                         self._tx_messages, self._dropped)
+
+    def peers(self, now_s: float) -> list[tuple[str, int]]:
+        """Addresses telemetry goes to: the fixed target plus recently heard clients."""
+        live = [a for a, t in self._peers.items() if now_s - t < PEER_TIMEOUT_S]
+        return [self.target, *(a for a in live if a != self.target)]
+
+    def _lost(self) -> bool:
+        c = self.condition
+        if c.down or (c.loss_pct > 0 and self._rng.random() * 100.0 < c.loss_pct):
+            self._dropped += 1
+            return True
+        return False
+
+    def receive(self, now_s: float) -> list[mavlink.MAVLink_message]:
+        """Read every pending datagram; return the valid messages due by `now_s`."""
+        out: list[mavlink.MAVLink_message] = []
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                data, addr = self._sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # e.g. ICMP port unreachable from an earlier send
+                continue
+            self._rx_datagrams += 1
+            if self._lost():
+                continue
+            if self.condition.latency_ms > 0:
+                self._counter += 1
+                due = now_s + self.condition.latency_ms / 1000.0
+                heapq.heappush(self._rx_delayed, (due, self._counter, data, addr))
+            else:
+                out.extend(self._parse(data, addr, now_s))
+        while self._rx_delayed and self._rx_delayed[0][0] <= now_s:
+            _, _, data, addr = heapq.heappop(self._rx_delayed)
+            out.extend(self._parse(data, addr, now_s))
+        return out
+
+    def _parse(self, data: bytes, addr: tuple[str, int],
+               now_s: float) -> list[mavlink.MAVLink_message]:
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:  # pymavlink raises assorted errors on hostile input
+            self._rx_bad += 1
+            return []
+        good = [m for m in msgs if m.get_type() not in ("BAD_DATA", "UNKNOWN")
+                and not m.get_type().startswith("UNKNOWN")]
+        self._rx_bad += len(msgs) - len(good)
+        if good:
+            if addr in self._peers or len(self._peers) < MAX_PEERS:
+                self._peers[addr] = now_s
+            self._rx_messages += len(good)
+        return good
+
+    def send(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        """Pack and send to every peer (or queue it when latency is injected)."""
+        data = msg.pack(self._encoder)
+        self._tx_messages += 1
+        if self._lost():
+            return
+        if self.condition.latency_ms > 0:
+            self._counter += 1
+            due = now_s + self.condition.latency_ms / 1000.0
+            heapq.heappush(self._tx_delayed, (due, self._counter, data))
+            return
+        self._sendto_peers(data, now_s)
+
+    def flush(self, now_s: float) -> None:
+        """Send the delayed outgoing datagrams whose time has come."""
+        while self._tx_delayed and self._tx_delayed[0][0] <= now_s:
+            _, _, data = heapq.heappop(self._tx_delayed)
+            self._sendto_peers(data, now_s)
+
+    def _sendto_peers(self, data: bytes, now_s: float) -> None:
+        for addr in self.peers(now_s):
+            with contextlib.suppress(OSError):  # nobody listening, buffer full: UDP drops
+                self._sock.sendto(data, addr)
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+def free_udp_ports(count: int, host: str = "127.0.0.1") -> list[int]:
+    """`count` distinct UDP ports free right now (bound to port 0, then released)."""
+    socks = []
+    try:
+        for _ in range(count):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind((host, 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()

@@ -1,0 +1,121 @@
+"""The mock as a child process, so its physics never competes with the caller's GIL.
+
+:class:`MockProcess` starts `python -m groundstation mock …` on the given
+:class:`~groundstation.mock.fleet.MockPorts` (default: free ephemeral ports), waits for its
+ready line, and talks to it over the JSON control channel::
+
+    with MockProcess(faults=["arm-refuse:vehicle=2"]) as mock:
+        urls = mock.ports.urls()              # udpin:// URLs: vehicles, then the payload
+        mock.inject("link-loss:vehicle=1,duration=2")
+        mock.trigger_state("HOVER")           # arms faults given as at=HOVER+s
+        truth = mock.truth()                  # tensions, payload pose, battery, armed/mode
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import json
+import subprocess
+import sys
+import threading
+import time
+
+from groundstation.mock.control import ControlClient
+from groundstation.mock.fleet import MockPorts
+
+
+class MockProcess:
+    """`groundstation mock` in a subprocess, with its control channel.
+
+    `faults` are `KIND:key=value,…` strings; `sysids` overrides 1..N; `extra_args` are
+    passed through to the CLI (e.g. `["--physics-rate", "400"]`).
+    """
+
+    def __init__(self, n_vehicles: int = 4, ports: MockPorts | None = None,
+                 faults: list[str] | tuple[str, ...] = (), sysids: tuple[int, ...] = (),
+                 extra_args: list[str] | tuple[str, ...] = (), ready_timeout_s: float = 20.0):
+        self.ports = ports or MockPorts.free(n_vehicles)
+        self.n_vehicles = n_vehicles
+        args = [sys.executable, "-m", "groundstation", "mock", "--vehicles", str(n_vehicles),
+                "--send-ports", ",".join(map(str, self.ports.send_ports)),
+                "--listen-ports", ",".join(map(str, self.ports.listen_ports)),
+                "--payload-port", str(self.ports.payload_send_port),
+                "--payload-listen-port", str(self.ports.payload_listen_port),
+                "--status-interval", "1"]
+        if sysids:
+            args += ["--sysids", ",".join(map(str, sysids))]
+        for f in faults:
+            args += ["--fault", f]
+        self._args = [*args, *extra_args]
+        self._ready_timeout_s = ready_timeout_s
+        self._proc: subprocess.Popen | None = None
+        self._client: ControlClient | None = None
+        self.lines: collections.deque[str] = collections.deque(maxlen=200)
+        self.ready: dict = {}
+
+    def start(self) -> MockProcess:
+        self._proc = subprocess.Popen(self._args, stdout=subprocess.PIPE,
+                                      stderr=subprocess.STDOUT, text=True, bufsize=1)
+        ready = threading.Event()
+
+        def drain() -> None:
+            for line in self._proc.stdout:
+                self.lines.append(line.rstrip())
+                if not ready.is_set() and line.startswith('{"mock": "ready"'):
+                    self.ready = json.loads(line)
+                    ready.set()
+            ready.set()
+
+        threading.Thread(target=drain, daemon=True).start()
+        if not ready.wait(self._ready_timeout_s) or not self.ready:
+            self.stop()
+            raise RuntimeError("mock did not start:\n" + "\n".join(self.lines))
+        self._client = ControlClient("127.0.0.1", self.ready["control_port"])
+        return self
+
+    @property
+    def sysids(self) -> list[int]:
+        return list(self.ready.get("sysids", []))
+
+    def truth(self) -> dict:
+        """Ground truth from the mock (see :meth:`MockFleet.truth`)."""
+        return self._client.request(cmd="truth")["truth"]
+
+    def inject(self, fault: str) -> None:
+        """Arm a fault now, e.g. `"packet-loss:vehicle=2,value=30,duration=5"`."""
+        self._client.request(cmd="inject", fault=fault)
+
+    def trigger_state(self, state: str) -> int:
+        """Arm the faults declared with `at=STATE+seconds`; returns how many."""
+        return int(self._client.request(cmd="trigger_state", state=state)["armed"])
+
+    def alive(self) -> bool:
+        return self._proc is not None and self._proc.poll() is None
+
+    def stop(self) -> int | None:
+        """Stop the child (control `stop`, then SIGTERM, then SIGKILL); its exit code."""
+        if self._proc is None:
+            return None
+        if self._client is not None:
+            with contextlib.suppress(OSError, ConnectionError, RuntimeError):
+                self._client.request(cmd="stop")
+            self._client.close()
+            self._client = None
+        deadline = time.monotonic() + 5
+        while self._proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if self._proc.poll() is None:
+            self._proc.terminate()
+            try:
+                self._proc.wait(3)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+        return self._proc.returncode
+
+    def __enter__(self) -> MockProcess:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
