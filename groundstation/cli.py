@@ -12,6 +12,7 @@ import sys
 
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("groundstation.planning.cli", "solve a mission file into a plan file"),
+    "report": ("groundstation.report.cli", "energy report of flight logs: Table 5, plots, compare"),
     "mock": ("groundstation.mock.cli", "run the SITL-mock: PX4-like vehicles and the payload"),
 }
 

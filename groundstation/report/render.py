@@ -1,0 +1,193 @@
+"""Render energy reports: text table, Markdown, HTML, PNG plots (Figs. 15 and 18) and JSON."""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Callable, Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from groundstation.report.energy import EnergyReport
+
+POWER_PNG = "power.png"
+TENSIONS_PNG = "tensions.png"
+
+# (label, figure field, format) of the scalar rows, in Table 5's order.
+SCALAR_ROWS: tuple[tuple[str, str, str], ...] = (
+    ("Average cable tension variance (N²)", "avg_tension_variance_n2", ".4f"),
+    ("Average individual vehicle power (W)", "avg_individual_power_w", ".2f"),
+    ("Average total power (W)", "avg_total_power_w", ".1f"),
+    ("Average power std (W)", "avg_power_std_w", ".3f"),
+    ("Energy spread, max − min (Wh)", "energy_spread_wh", ".4f"),
+    ("Energy std across vehicles (Wh)", "energy_std_wh", ".4f"),
+    ("Total energy (Wh)", "total_energy_wh", ".3f"),
+    ("Segment duration (s)", "duration_s", ".2f"),
+)
+
+
+def _label(r: EnergyReport, i: int) -> str:
+    return f"{i}: {r.controller} ({Path(r.path).name})"
+
+
+def table_rows(reports: Sequence[EnergyReport]) -> list[list[str]]:
+    """Header and rows: one column per report, then (for two) the difference 1 − 2 and %."""
+    two = len(reports) == 2
+    header = ["Quantity", *(_label(r, i + 1) for i, r in enumerate(reports))]
+    if two:
+        header += ["Δ (1 − 2)", "Δ / 2"]
+    figs = [r.figures for r in reports]
+    rows = [header]
+    for label, key, fmt in SCALAR_ROWS:
+        vals = [getattr(f, key) for f in figs]
+        row = [label, *(format(v, fmt) for v in vals)]
+        if two:
+            d = vals[0] - vals[1]
+            row += [format(d, "+" + fmt), f"{100 * d / vals[1]:+.1f} %" if vals[1] else "—"]
+        rows.append(row)
+    n = max(f.n_vehicles for f in figs)
+    for slot in range(n):
+        vals = [f.energy_per_vehicle_wh[slot] if slot < f.n_vehicles else None for f in figs]
+        row = [f"Energy, vehicle slot {slot} (Wh)"]
+        row += ["—" if v is None else f"{v:.4f}" for v in vals]
+        if two:
+            a, b = vals
+            row += ["—", "—"] if a is None or b is None else [f"{a - b:+.4f}", ""]
+        rows.append(row)
+    return rows
+
+
+def text_table(reports: Sequence[EnergyReport]) -> str:
+    """Aligned plain-text table with a title line per report."""
+    rows = table_rows(reports)
+    widths = [max(len(r[c]) for r in rows) for c in range(len(rows[0]))]
+    lines = [_title(r, i + 1) for i, r in enumerate(reports)] + [""]
+    for k, row in enumerate(rows):
+        cells = [row[0].ljust(widths[0])] + [
+            c.rjust(w) for c, w in zip(row[1:], widths[1:], strict=True)
+        ]
+        lines.append("  ".join(cells))
+        if k == 0:
+            lines.append("  ".join("-" * w for w in widths))
+    return "\n".join(lines) + "\n"
+
+
+def _title(r: EnergyReport, i: int) -> str:
+    f = r.figures
+    note = "" if r.complete else ", log not closed (writer killed?)"
+    return (
+        f"[{i}] {r.path}: mission {r.mission}, controller {r.controller}, "
+        f"{f.segment} {f.duration_s:.2f} s, {f.n_vehicles} vehicles{note}"
+    )
+
+
+def markdown(reports: Sequence[EnergyReport]) -> str:
+    """The report as Markdown, with the PNG plots linked from the same directory."""
+    rows = table_rows(reports)
+    out = ["# Energy report", ""]
+    out += [f"- {_title(r, i + 1)}" for i, r in enumerate(reports)] + [""]
+    out.append("| " + " | ".join(rows[0]) + " |")
+    out.append("|" + "|".join([":---"] + ["---:"] * (len(rows[0]) - 1)) + "|")
+    out += ["| " + " | ".join(r) + " |" for r in rows[1:]]
+    out += [
+        "",
+        "## Total power and power spread (Fig. 18)",
+        "",
+        f"![power]({POWER_PNG})",
+        "",
+        "## Commanded cable tensions (Fig. 15)",
+        "",
+        f"![tensions]({TENSIONS_PNG})",
+        "",
+    ]
+    return "\n".join(out)
+
+
+def html_page(reports: Sequence[EnergyReport]) -> str:
+    """The report as a standalone HTML page."""
+    rows = table_rows(reports)
+    esc = html.escape
+    head = "".join(f"<th>{esc(c)}</th>" for c in rows[0])
+    body = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>\n" for r in rows[1:])
+    titles = "".join(f"<li>{esc(_title(r, i + 1))}</li>" for i, r in enumerate(reports))
+    return f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>Energy report</title>
+<style>body{{font-family:sans-serif;max-width:70em;margin:auto}}
+table{{border-collapse:collapse}}td,th{{border:1px solid #bbb;padding:.2em .6em}}
+td:not(:first-child){{text-align:right}}</style></head>
+<body><h1>Energy report</h1><ul>{titles}</ul>
+<table><thead><tr>{head}</tr></thead><tbody>
+{body}</tbody></table>
+<h2>Total power and power spread (Fig. 18)</h2><img src="{POWER_PNG}" alt="power">
+<h2>Commanded cable tensions (Fig. 15)</h2><img src="{TENSIONS_PNG}" alt="tensions">
+</body></html>
+"""
+
+
+def _figures_dict(r: EnergyReport) -> dict[str, Any]:
+    return {
+        "path": r.path,
+        "mission": r.mission,
+        "controller": r.controller,
+        "complete": r.complete,
+        **asdict(r.figures),
+    }
+
+
+def json_object(reports: Sequence[EnergyReport]) -> dict[str, Any]:
+    """One report's figures; for two, {"log", "compare", "difference" (log − compare)}."""
+    if len(reports) == 1:
+        return _figures_dict(reports[0])
+    a, b = reports
+    diff = {
+        key: getattr(a.figures, key) - getattr(b.figures, key)
+        for key, value in asdict(a.figures).items()
+        if isinstance(value, float)
+    }
+    return {"log": _figures_dict(a), "compare": _figures_dict(b), "difference": diff}
+
+
+def plot(reports: Sequence[EnergyReport], out_dir: Path) -> None:
+    """Write power.png (total power and power std over time) and tensions.png (T_i over time)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def lines(ax: Any, series: Callable[[EnergyReport], tuple[Any, Any]]) -> None:
+        for i, r in enumerate(reports):
+            t, y = series(r)
+            ax.plot(t, y, lw=1.2, label=_label(r, i + 1))
+        ax.grid(alpha=0.3)
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    lines(ax1, lambda r: (r.grid_t_s, r.total_power_w))
+    ax1.set_ylabel("total power (W)")
+    ax1.legend(fontsize=8)
+    lines(ax2, lambda r: (r.grid_t_s, r.power_std_w))
+    ax2.set_ylabel("power std (W)")
+    ax2.set_xlabel(f"time from {reports[0].figures.segment} start (s)")
+    fig.tight_layout()
+    fig.savefig(out_dir / POWER_PNG, dpi=110)
+    plt.close(fig)
+
+    n = max(r.figures.n_vehicles for r in reports)
+    fig, axes = plt.subplots(n, 1, figsize=(8, 1.8 * n + 1), sharex=True, squeeze=False)
+    for slot, ax in enumerate(axes[:, 0]):
+        lines(ax, lambda r, k=slot: (r.tension_t_s, r.tensions_n[:, k]))
+        ax.set_ylabel(f"T{slot + 1} (N)")
+    axes[0, 0].legend(fontsize=8)
+    axes[-1, 0].set_xlabel(f"time from {reports[0].figures.segment} start (s)")
+    fig.tight_layout()
+    fig.savefig(out_dir / TENSIONS_PNG, dpi=110)
+    plt.close(fig)
+
+
+def write_report(reports: Sequence[EnergyReport], out_dir: Path) -> list[Path]:
+    """Write report.md, report.html and the two PNGs into `out_dir`; returns their paths."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    plot(reports, out_dir)
+    md, page = out_dir / "report.md", out_dir / "report.html"
+    md.write_text(markdown(reports))
+    page.write_text(html_page(reports))
+    return [md, page, out_dir / POWER_PNG, out_dir / TENSIONS_PNG]
