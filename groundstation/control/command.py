@@ -1,0 +1,98 @@
+"""What a controller gives the flight software each tick, and the protocol both satisfy.
+
+The mission runner calls `controller.command(t_plan_s, x_measured)` at 50–100 Hz and turns
+the returned :class:`Command` into vehicle setpoints with
+:func:`groundstation.control.kinematics.setpoints_for`. Everything a monitor needs (commanded
+tensions and sector angles against their limits, the tracking error δx) is on the command.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from groundstation.model import PayloadParams
+
+
+@dataclass(frozen=True, eq=False)
+class InputLimits:
+    """Bounds on u = [T_1, β_1, …]: tensions (N) and sector angles (rad), shape (2n,) each."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @classmethod
+    def for_params(cls, params: PayloadParams, tension_min_n: float) -> InputLimits:
+        """[tension_min_n, T_max] on every tension, each cable's sector on its β."""
+        lo_b, hi_b = params.sector_bounds_rad()
+        lower, upper = np.empty(params.input_size), np.empty(params.input_size)
+        lower[0::2], upper[0::2] = tension_min_n, params.tension_max_n
+        lower[1::2], upper[1::2] = lo_b, hi_b
+        return cls(lower, upper)
+
+    def clip(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """u held inside the bounds, and which entries were cut (bool, (2n,))."""
+        clipped = np.minimum(np.maximum(u, self.lower), self.upper)
+        return clipped, clipped != u
+
+
+@dataclass(frozen=True, eq=False)
+class Command:
+    """One control tick.
+
+    `u` commanded input [T_i (N), β_i (rad, body frame)], inside the limits; `u_rate`, `u_accel`
+    its first and second time derivatives (zero where saturated); `u_ref` the plan's input at
+    `t_plan_s`; `x` the measured payload state (NED / body, absolute), `x_ref` the reference
+    state (absolute NED, origin offset applied), `dx` = x − x_ref (yaw wrapped); `x_rate` the
+    predicted payload ẋ under `u` (its entries 6:12, acceleration NED and body angular
+    acceleration, feed the setpoint accelerations); `saturated` bool per entry of u.
+    """
+
+    t_plan_s: float
+    u: np.ndarray
+    u_rate: np.ndarray
+    u_accel: np.ndarray
+    u_ref: np.ndarray
+    x: np.ndarray
+    x_ref: np.ndarray
+    dx: np.ndarray
+    x_rate: np.ndarray
+    saturated: np.ndarray
+
+    @property
+    def tensions_n(self) -> np.ndarray:
+        return self.u[0::2]
+
+    @property
+    def betas_rad(self) -> np.ndarray:
+        return self.u[1::2]
+
+    @property
+    def tension_error_n(self) -> np.ndarray:
+        """Commanded minus planned tension per cable (N)."""
+        return self.u[0::2] - self.u_ref[0::2]
+
+    @property
+    def position_error_m(self) -> float:
+        """‖p − p_ref‖ (m)."""
+        return float(np.linalg.norm(self.dx[0:3]))
+
+
+class Controller(Protocol):
+    """A payload controller the mission runner can fly.
+
+    `command` must be cheap (tens of µs) and never return u outside `limits`. `t_end_s` is the
+    plan time at which the reference ends (the runner switches to hover after it). `reset`
+    clears any tick-to-tick state (the baseline's warm start) before a new flight.
+    """
+
+    limits: InputLimits
+
+    @property
+    def t_end_s(self) -> float: ...
+
+    def command(self, t_plan_s: float, x_measured: np.ndarray) -> Command: ...
+
+    def reset(self) -> None: ...

@@ -1,0 +1,127 @@
+"""The proposed controller (paper case 1): u(t) = u*(t) + δu(δx), δu = −G(t)·δx.
+
+Everything time-varying is precomputed on the sweep grid into one table whose row holds
+x*, ẋ*, u*, u̇* and the stacked matrix [G; G₁; G₂; A_cl] (G₁ = Ġ + G·A_cl, G₂ = Ġ₁ + G₁·A_cl);
+a tick is one row interpolation, one (36 × 12) mat-vec and a clip. Along the closed loop
+δẋ ≈ A_cl·δx, so δu̇ = −G₁·δx and δü = −G₂·δx: the rates the setpoint kinematics need, with
+no numerical differentiation at run time.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_right
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.control.command import Command, InputLimits
+from groundstation.control.sweep import GainSchedule
+from groundstation.model import STATE_SIZE
+from groundstation.planning.trajectory import Trajectory
+
+
+@dataclass(frozen=True, eq=False)
+class FeedbackTable:
+    """Rows at `t_s`: [x* | ẋ* | u* | u̇* | (G; G₁; G₂; A_cl) flattened row-major]."""
+
+    t_s: np.ndarray
+    rows: np.ndarray
+    n_inputs: int
+
+    @classmethod
+    def build(cls, traj: Trajectory, gains: GainSchedule) -> FeedbackTable:
+        t = gains.t_s
+        g, a_cl = gains.gain, gains.a_closed
+        g1 = np.gradient(g, t, axis=0) + g @ a_cl
+        g2 = np.gradient(g1, t, axis=0) + g1 @ a_cl
+        mats = np.concatenate([g, g1, g2, a_cl], axis=1)
+        rows = np.concatenate(
+            [
+                traj.state(t),
+                traj.state_rate(t),
+                traj.input(t),
+                # u* is linear between nodes: take the slope of the interval a grid point starts.
+                traj.input_rate(t),
+                mats.reshape(len(t), -1),
+            ],
+            axis=1,
+        )
+        return cls(t, rows, g.shape[1])
+
+
+class NeighbouringFeedback:
+    """u = u*(t) + δu(δx) along a plan; a :class:`~groundstation.control.command.Controller`.
+
+    `origin_ned_m` shifts the reference positions (plans are relative to waypoint A; the
+    runner passes the payload's measured start point). Times outside the plan clamp to its
+    ends (the reference holds its first/last state; the runner hovers after `t_end_s`).
+    """
+
+    def __init__(
+        self,
+        table: FeedbackTable,
+        limits: InputLimits,
+        origin_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        self.table = table
+        self.limits = limits
+        self.origin_ned_m = tuple(float(c) for c in origin_ned_m)
+        m, n = table.n_inputs, STATE_SIZE
+        self._t = table.t_s.tolist()
+        self._rows = table.rows
+        self._offset = np.zeros(n)
+        self._offset[0:3] = self.origin_ned_m
+        self._sl_u = slice(2 * n, 2 * n + m)
+        self._sl_udot = slice(2 * n + m, 2 * n + 2 * m)
+        self._mat_shape = (3 * m + n, n)
+        self._m = m
+
+    @classmethod
+    def from_plan(
+        cls,
+        traj: Trajectory,
+        gains: GainSchedule,
+        limits: InputLimits,
+        origin_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> NeighbouringFeedback:
+        return cls(FeedbackTable.build(traj, gains), limits, origin_ned_m)
+
+    def with_origin(self, origin_ned_m: tuple[float, float, float]) -> NeighbouringFeedback:
+        """The same controller with the plan placed at `origin_ned_m` (shares the table)."""
+        return NeighbouringFeedback(self.table, self.limits, origin_ned_m)
+
+    @property
+    def t_end_s(self) -> float:
+        return self._t[-1]
+
+    def reset(self) -> None:
+        """Stateless: nothing to clear."""
+
+    def command(self, t_plan_s: float, x_measured: np.ndarray) -> Command:
+        t_grid = self._t
+        t = min(max(t_plan_s, t_grid[0]), t_grid[-1])
+        k = min(bisect_right(t_grid, t) - 1, len(t_grid) - 2)
+        tau = (t - t_grid[k]) / (t_grid[k + 1] - t_grid[k])
+        r0 = self._rows[k]
+        row = r0 + tau * (self._rows[k + 1] - r0)
+        n, m = STATE_SIZE, self._m
+        x_ref = row[:n] + self._offset
+        dx = x_measured - x_ref
+        dx[5] = math.remainder(dx[5], 2 * math.pi)
+        y = row[2 * n + 2 * m :].reshape(self._mat_shape) @ dx
+        u_ref = row[self._sl_u]
+        u, sat = self.limits.clip(u_ref - y[:m])
+        live = ~sat
+        return Command(
+            t_plan_s=t_plan_s,
+            u=u,
+            u_rate=(row[self._sl_udot] - y[m : 2 * m]) * live,
+            u_accel=-y[2 * m : 3 * m] * live,
+            u_ref=u_ref,
+            x=x_measured,
+            x_ref=x_ref,
+            dx=dx,
+            x_rate=row[n : 2 * n] + y[3 * m :],
+            saturated=sat,
+        )

@@ -1,0 +1,33 @@
+"""Linearisation of the one payload model along a trajectory: A(t) = f_x, B(t) = f_u.
+
+The Jacobians come from `PayloadModel.jacobians` (CasADi, exact); nothing here re-derives the
+dynamics. The state error uses a wrapped yaw difference so a plan crossing ±π stays small.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from groundstation.model import STATE_SIZE, PayloadModel
+from groundstation.planning.trajectory import Trajectory
+
+
+def linearize(
+    model: PayloadModel, traj: Trajectory, t_s: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """A(t) (N, 12, 12) and B(t) (N, 12, m) of ẋ = f(x, u) at the trajectory's x(t), u(t)."""
+    t = np.atleast_1d(np.asarray(t_s, dtype=float))
+    jac = model.jacobians.map(len(t))
+    f_x, f_u = jac(traj.state(t).T, traj.input(t).T)
+    m = model.params.input_size
+    # CasADi concatenates mapped outputs horizontally: (12, 12·N) and (12, m·N).
+    a = np.asarray(f_x).reshape(STATE_SIZE, len(t), STATE_SIZE).transpose(1, 0, 2)
+    b = np.asarray(f_u).reshape(STATE_SIZE, len(t), m).transpose(1, 0, 2)
+    return a, b
+
+
+def state_error(x: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
+    """δx = x − x_ref with the yaw difference wrapped to (−π, π]; works row-wise."""
+    dx = np.asarray(x, dtype=float) - x_ref
+    dx[..., 5] = np.pi - np.mod(np.pi - dx[..., 5], 2 * np.pi)
+    return dx

@@ -1,0 +1,1 @@
+"""Closed-loop payload simulation with wind gusts (paper §IV) and `groundstation sim`."""
