@@ -1,0 +1,124 @@
+"""Report figures from a recorded flight equal those computed here, independently, from the
+raw battery samples and commanded tensions the recorder was given."""
+
+import json
+
+import numpy as np
+import pytest
+
+from groundstation.cli import main
+from groundstation.flightlog import read_flight
+from groundstation.flightlog.synthetic import write_synthetic_flight
+from groundstation.report.energy import analyse
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory):
+    d = tmp_path_factory.mktemp("report")
+    return {
+        "a": write_synthetic_flight(d / "a.mcap", duration_s=20.0),
+        "flat": write_synthetic_flight(
+            d / "flat.mcap", duration_s=20.0, power_w=lambda slot, t: 180.0 + 4.0 * slot
+        ),
+    }
+
+
+def follow_traj_span(flight) -> tuple[int, int]:
+    start = next(t for t, _, to in flight.transitions if to == "FOLLOW_TRAJ")
+    end = next(t for t, frm, _ in flight.transitions if frm == "FOLLOW_TRAJ")
+    return start, end
+
+
+def independent_figures(
+    flight, start_ns: int, end_ns: int, tension_span: tuple[int, int] | None = None
+) -> dict[str, float]:
+    """The paper's §V.D definitions, on a fine grid of our own (10 001 points); tensions over
+    `tension_span` (default the same span)."""
+    t = np.linspace(start_ns, end_ns, 10_001)
+    power = np.column_stack(
+        [
+            np.interp(t, flight.battery_utc_ns[k], flight.voltage_v[k] * flight.current_a[k])
+            for k in sorted(flight.battery_utc_ns)
+        ]
+    )
+    total = power.sum(axis=1)
+    t_lo, t_hi = tension_span or (start_ns, end_ns)
+    in_seg = (flight.tension_utc_ns >= t_lo) & (flight.tension_utc_ns <= t_hi)
+    energy_wh = np.trapezoid(power, (t - t[0]) / 1e9, axis=0) / 3600
+    return {
+        "avg_tension_variance_n2": np.var(flight.tensions_n[in_seg], axis=1).mean(),
+        "avg_individual_power_w": power.mean(),
+        "avg_total_power_w": total.mean(),
+        "avg_power_std_w": power.std(axis=1).mean(),
+        "energy_spread_wh": energy_wh.max() - energy_wh.min(),
+        "total_energy_wh": energy_wh.sum(),
+    }
+
+
+def test_follow_traj_figures_equal_independent_computation(flights):
+    flight = flights["a"]
+    start, end = follow_traj_span(flight)
+    figures = analyse(read_flight(flight.path)).figures
+    assert figures.segment == "FOLLOW_TRAJ"
+    assert figures.duration_s == pytest.approx((end - start) / 1e9, abs=0.02)
+    for key, expected in independent_figures(flight, start, end).items():
+        assert getattr(figures, key) == pytest.approx(expected, rel=2e-3), key
+
+
+def test_whole_flight_figures_equal_independent_computation(flights):
+    flight = flights["a"]
+    # Power: every vehicle has samples on both sides only between the latest first sample and
+    # the earliest last sample. Tensions: every tick of the flight.
+    start = max(int(t[0]) for t in flight.battery_utc_ns.values())
+    end = min(int(t[-1]) for t in flight.battery_utc_ns.values())
+    figures = analyse(read_flight(flight.path), whole_flight=True).figures
+    assert figures.segment == "whole flight"
+    all_ticks = (int(flight.tension_utc_ns[0]), int(flight.tension_utc_ns[-1]))
+    for key, expected in independent_figures(flight, start, end, all_ticks).items():
+        assert getattr(figures, key) == pytest.approx(expected, rel=2e-3), key
+
+
+def test_constant_power_gives_closed_form_figures(flights):
+    flight = flights["flat"]
+    start, end = follow_traj_span(flight)
+    figures = analyse(read_flight(flight.path)).figures
+    powers = np.array([180.0, 184.0, 188.0, 192.0])
+    assert figures.avg_individual_power_w == pytest.approx(powers.mean(), rel=1e-9)
+    assert figures.avg_total_power_w == pytest.approx(powers.sum(), rel=1e-9)
+    assert figures.avg_power_std_w == pytest.approx(powers.std(), rel=1e-9)
+    np.testing.assert_allclose(
+        figures.energy_per_vehicle_wh, powers * figures.duration_s / 3600, rtol=1e-9
+    )
+    assert figures.duration_s == pytest.approx((end - start) / 1e9, abs=0.02)
+
+
+def test_cli_json_and_files(flights, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["report", str(flights["a"].path), "--json", "--out", str(out)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    for key in (
+        "avg_tension_variance_n2",
+        "avg_individual_power_w",
+        "avg_total_power_w",
+        "avg_power_std_w",
+        "energy_per_vehicle_wh",
+        "energy_spread_wh",
+    ):
+        assert key in data
+    assert data["segment"] == "FOLLOW_TRAJ" and data["complete"] is True
+    for name in ("power.png", "tensions.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "power.png" in (out / "report.md").read_text()
+    assert '<img src="tensions.png"' in (out / "report.html").read_text()
+
+
+def test_cli_compare_side_by_side_with_differences(flights, tmp_path, capsys):
+    a, b = str(flights["a"].path), str(flights["flat"].path)
+    assert main(["report", a, "--compare", b, "--json", "--out", str(tmp_path)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    for key in ("avg_total_power_w", "avg_power_std_w", "avg_tension_variance_n2"):
+        assert data["difference"][key] == pytest.approx(data["log"][key] - data["compare"][key])
+    assert main(["report", a, "--compare", b, "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "Average total power (W)" in text and "Δ (1 − 2)" in text
+    assert "a.mcap" in text and "flat.mcap" in text
