@@ -7,7 +7,7 @@ file are relative to the file. Errors name the file, the field and what is allow
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 from groundstation.model import PayloadParams
@@ -168,3 +168,12 @@ def load_fleet(path: str | Path) -> FleetConfig:
     except tomllib.TOMLDecodeError as exc:
         raise FleetConfigError(f"{path}: not valid TOML ({exc})") from exc
     return parse_fleet(doc, str(path), path.parent)
+
+
+def with_urls(config: FleetConfig, vehicle_urls: list[str], payload_url: str) -> FleetConfig:
+    """The same fleet reached on other links (e.g. the mock's free ports), in cable order."""
+    if len(vehicle_urls) != len(config.vehicles):
+        raise FleetConfigError(f"{config.source}: {len(vehicle_urls)} URLs for "
+                               f"{len(config.vehicles)} vehicles")  # fmt: skip
+    vehicles = tuple(replace(v, url=u) for v, u in zip(config.vehicles, vehicle_urls, strict=True))
+    return replace(config, vehicles=vehicles, payload=replace(config.payload, url=payload_url))

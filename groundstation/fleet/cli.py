@@ -1,0 +1,43 @@
+"""`groundstation params check|diff|apply FLEET`: the fleet's firmware parameters."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import sys
+
+from groundstation.fleet.config import FleetConfigError, load_fleet
+from groundstation.fleet.fleet import Fleet, FleetError
+from groundstation.fleet.params import apply_fleet, compare_fleet
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("action", choices=("check", "diff", "apply"),
+                        help="check: list mismatches, exit 1 if any; diff: every parameter; "
+                             "apply: write the files' values, then check")  # fmt: skip
+    parser.add_argument("fleet", help="fleet file, e.g. missions/fleet.toml")
+    parser.add_argument("--timeout", type=float, default=10.0, help="connect timeout, s (10)")
+
+
+async def _run(args: argparse.Namespace) -> int:
+    fleet = await Fleet.connect(load_fleet(args.fleet), timeout_s=args.timeout)
+    try:
+        if args.action == "apply":
+            result = await apply_fleet(fleet)
+        else:
+            result = await compare_fleet(fleet)
+    finally:
+        fleet.close()
+    bad = [c for c in result if not c.ok]
+    for c in result if args.action == "diff" else bad:
+        print(c.describe())
+    print(f"{len(result) - len(bad)}/{len(result)} parameters as in the files")
+    return 1 if bad else 0
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        return asyncio.run(_run(args))
+    except (FleetConfigError, FleetError, ValueError) as exc:
+        print(f"groundstation params: {exc}", file=sys.stderr)
+        return 2

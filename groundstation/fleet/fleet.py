@@ -1,0 +1,196 @@
+"""The fleet: four vehicles and the payload source through one MAVSDK instance.
+
+:meth:`Fleet.connect` first listens on each `udpin` slot for a HEARTBEAT of its own (so it
+can say *which* slot answers with a duplicate or unexpected system ID; MAVSDK would silently
+merge two vehicles with one ID into one system), then hands all links to one `Mavsdk` and
+waits for every expected system. :meth:`Fleet.snapshot` gathers the latest telemetry of all
+of them into one immutable :class:`FleetSnapshot`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import socket
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import mavsdk
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from pymavlink.dialects.v20 import common as mavlink
+
+from groundstation.fleet.config import FleetConfig
+from groundstation.fleet.snapshot import FleetSnapshot
+from groundstation.fleet.vehicle import PayloadLink, VehicleLink
+
+LOG = logging.getLogger("groundstation.fleet")
+MAVSDK_LOG = logging.getLogger("mavsdk")
+_MAVSDK_LEVELS = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
+DEFAULT_EXECUTOR_THREADS = 32
+COMMAND_THREADS = 16
+
+
+class FleetError(RuntimeError):
+    """The fleet cannot be flown as configured; the message names the slot and the reason."""
+
+
+@dataclass(frozen=True)
+class ProbeResult:
+    """System IDs heard sending HEARTBEAT on one slot's port (empty: nothing heard)."""
+
+    name: str
+    url: str
+    system_ids: tuple[int, ...]
+
+
+def _udpin_address(url: str) -> tuple[str, int] | None:
+    if not url.startswith("udpin://"):
+        return None
+    host, _, port = url[len("udpin://") :].rpartition(":")
+    return (host or "0.0.0.0", int(port))
+
+
+def probe_heartbeats(name: str, url: str, timeout_s: float) -> ProbeResult:
+    """Listen on a `udpin` URL's port (blocking) and collect HEARTBEAT senders' system IDs."""
+    addr = _udpin_address(url)
+    if addr is None:
+        return ProbeResult(name, url, ())
+    ids: set[int] = set()
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(addr)
+        deadline = time.monotonic() + timeout_s
+        # Keep listening a little after the first heartbeat: a second sender shows up too.
+        while (left := deadline - time.monotonic()) > 0:
+            sock.settimeout(left)
+            try:
+                data = sock.recv(65535)
+            except TimeoutError:
+                break
+            for msg in parser.parse_buffer(data) or []:
+                if msg.get_type() == "HEARTBEAT" and msg.type != mavlink.MAV_TYPE_GCS:
+                    if not ids:
+                        deadline = min(deadline, time.monotonic() + 1.2)
+                    ids.add(msg.get_srcSystem())
+    return ProbeResult(name, url, tuple(sorted(ids)))
+
+
+def check_probes(config: FleetConfig, probes: list[ProbeResult]) -> None:
+    """Refuse duplicate, unexpected or missing system IDs, naming the slots involved."""
+    expected = {v.name: v.system_id for v in config.vehicles}
+    expected["payload"] = config.payload.system_id
+    owners: dict[int, list[str]] = {}
+    for p in probes:
+        for sid in p.system_ids:
+            owners.setdefault(sid, []).append(p.name)
+    for sid, names in owners.items():
+        if len(names) > 1:
+            raise FleetError(
+                f"system ID {sid} answers on {len(names)} slots ({', '.join(names)})"
+                f": every vehicle needs its own MAV_SYS_ID; refusing to fly"
+            )
+    for p in probes:
+        if _udpin_address(p.url) is None:
+            continue
+        if not p.system_ids:
+            raise FleetError(
+                f"{p.name} ({p.url}): no heartbeat heard; expected system {expected[p.name]}"
+            )
+        if p.system_ids != (expected[p.name],):
+            raise FleetError(
+                f"{p.name} ({p.url}): answers as system "
+                f"{', '.join(map(str, p.system_ids))}, expected {expected[p.name]}"
+            )
+
+
+def _route_mavsdk_log(level, message: str, _file, _line) -> bool:
+    MAVSDK_LOG.log(_MAVSDK_LEVELS.get(int(level), logging.INFO), "%s", message)
+    return True
+
+
+class Fleet:
+    """Connected vehicles in cable order plus the payload link; see :meth:`connect`."""
+
+    def __init__(self, config: FleetConfig, sdk: Mavsdk, vehicles: tuple[VehicleLink, ...],
+                 payload: PayloadLink, pool: ThreadPoolExecutor) -> None:  # fmt: skip
+        self.config = config
+        self.vehicles = vehicles
+        self.payload = payload
+        self._sdk = sdk
+        self._pool = pool
+
+    @classmethod
+    async def connect(cls, config: FleetConfig, timeout_s: float = 10.0,
+                      probe_s: float = 2.5) -> Fleet:  # fmt: skip
+        """Probe each slot, connect all through one Mavsdk, wait for every expected system."""
+        loop = asyncio.get_running_loop()
+        # MAVSDK's asyncio wrappers use the loop's default pool (6 threads on 2 cores);
+        # their waits must never queue behind each other or behind the control path.
+        loop.set_default_executor(ThreadPoolExecutor(DEFAULT_EXECUTOR_THREADS, "mavsdk"))
+        mavsdk.log_subscribe(_route_mavsdk_log)
+        slots = [(v.name, v.url) for v in config.vehicles] + [("payload", config.payload.url)]
+        probes = await asyncio.gather(
+            *(asyncio.to_thread(probe_heartbeats, n, u, probe_s) for n, u in slots)
+        )
+        check_probes(config, list(probes))
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            for _, url in slots:
+                await sdk.add_any_connection(url)
+            wanted = {v.system_id for v in config.vehicles} | {config.payload.system_id}
+            systems = {}
+            deadline = time.monotonic() + timeout_s
+            while True:
+                systems = {await s.get_system_id(): s for s in await sdk.get_systems()}
+                if wanted <= set(systems) or time.monotonic() > deadline:
+                    break
+                await asyncio.sleep(0.1)
+            if missing := sorted(wanted - set(systems)):
+                names = [v.name for v in config.vehicles if v.system_id in missing]
+                names += ["payload"] if config.payload.system_id in missing else []
+                raise FleetError(f"no MAVLink system {missing} ({', '.join(names)}) within "
+                                 f"{timeout_s:g} s; refusing to fly")  # fmt: skip
+            pool = ThreadPoolExecutor(COMMAND_THREADS, "fleet-cmd")
+            vehicles = tuple(VehicleLink(v, systems[v.system_id], pool) for v in config.vehicles)
+            payload = PayloadLink(config.payload, systems[config.payload.system_id])
+        except BaseException:
+            sdk.destroy()
+            raise
+        LOG.info("fleet connected: systems %s", sorted(wanted))
+        return cls(config, sdk, vehicles, payload, pool)
+
+    def snapshot(self, now_s: float | None = None) -> FleetSnapshot:
+        now = time.monotonic() if now_s is None else now_s
+        timeout = self.config.limits.link_timeout_s
+        return FleetSnapshot(
+            t_mono_s=now,
+            t_utc_ns=time.time_ns(),
+            vehicles=tuple(v.telemetry(now, timeout) for v in self.vehicles),
+            payload=self.payload.estimate(now),
+        )
+
+    async def wait_for_telemetry(self, timeout_s: float = 5.0) -> FleetSnapshot:
+        """Wait until every vehicle has reported position, mode and battery, and the payload
+        an estimate (or the timeout passes; preflight then names what is missing)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            snap = self.snapshot()
+            ready = all(
+                v.position_age_s < 1.0
+                and v.flight_mode != "UNKNOWN"
+                and v.battery_remaining_frac == v.battery_remaining_frac  # not NaN
+                for v in snap.vehicles
+            )
+            if (ready and snap.payload.age_s < 1.0) or time.monotonic() > deadline:
+                return snap
+            await asyncio.sleep(0.05)
+
+    def close(self) -> None:
+        for v in self.vehicles:
+            v.close()
+        self.payload.close()
+        self._sdk.destroy()
+        self._pool.shutdown(wait=False, cancel_futures=True)

@@ -1,0 +1,75 @@
+"""Immutable telemetry values: one per vehicle, the payload estimate, and the fleet snapshot.
+
+Frames: local NED, metres, seconds. Ages are measured on the ground station's monotonic
+clock from the moment a message was received, so they include link latency.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+Vec3 = tuple[float, float, float]
+NAN3: Vec3 = (math.nan, math.nan, math.nan)
+
+
+@dataclass(frozen=True)
+class VehicleTelemetry:
+    """What one vehicle last told us, and how long ago (s) we last heard from it at all."""
+
+    cable: int
+    system_id: int
+    link_alive: bool
+    heard_age_s: float
+    armed: bool
+    flight_mode: str
+    in_air: bool
+    armable: bool
+    pos_ned_m: Vec3
+    vel_ned_mps: Vec3
+    position_age_s: float
+    battery_voltage_v: float
+    battery_current_a: float
+    battery_remaining_frac: float
+    status_text: str
+
+
+@dataclass(frozen=True, eq=False)
+class PayloadEstimate:
+    """The payload state x = [p_ned, Ω (3-2-1 Euler), v_ned, ω_body] from ODOMETRY."""
+
+    state: np.ndarray
+    age_s: float
+
+    @property
+    def pos_ned_m(self) -> np.ndarray:
+        return self.state[0:3]
+
+    @property
+    def yaw_rad(self) -> float:
+        return float(self.state[5])
+
+
+@dataclass(frozen=True, eq=False)
+class FleetSnapshot:
+    """All vehicles (cable order) and the payload at one instant (monotonic s, UTC ns)."""
+
+    t_mono_s: float
+    t_utc_ns: int
+    vehicles: tuple[VehicleTelemetry, ...]
+    payload: PayloadEstimate
+
+    def positions_ned_m(self) -> np.ndarray:
+        """Vehicle positions, shape (n, 3)."""
+        return np.array([v.pos_ned_m for v in self.vehicles])
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """One vehicle's offboard setpoint: position, velocity, acceleration, all NED."""
+
+    pos_ned_m: Vec3
+    vel_ned_mps: Vec3 = (0.0, 0.0, 0.0)
+    acc_ned_mps2: Vec3 = (0.0, 0.0, 0.0)

@@ -1,0 +1,286 @@
+"""One vehicle (or the payload source) over MAVSDK: telemetry cache, commands, setpoints.
+
+Telemetry arrives on MAVSDK's own threads through the synchronous plugins' callbacks, which
+only store the latest value and its receive time; nothing hops through the event loop, so a
+busy loop cannot delay telemetry and telemetry cannot starve the loop. Blocking calls
+(commands, parameters) run on the fleet's dedicated thread pool. Setpoints are sent by
+:meth:`VehicleLink.send_setpoint` as one SET_POSITION_TARGET_LOCAL_NED per call through
+MavlinkDirect: nothing resends them behind the runner's back (MAVSDK's offboard plugin would
+replay the last one at 20 Hz), so a stalled runner means a silent stream and PX4's
+offboard-loss failsafe.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import time
+from concurrent.futures import Executor
+
+import numpy as np
+from mavsdk.plugins.action import Action, ActionError
+from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
+from mavsdk.plugins.param import Param, ParamError
+from mavsdk.plugins.telemetry import LandedState, Telemetry
+
+from groundstation.fleet.config import PayloadSource, VehicleSlot
+from groundstation.fleet.snapshot import NAN3, PayloadEstimate, Setpoint, VehicleTelemetry
+from groundstation.paramfile import ParamEntry
+
+MAV_CMD_DO_SET_MODE = 176
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+PX4_MAIN_MODE_OFFBOARD = 6
+MAV_FRAME_LOCAL_NED = 1
+# Position, velocity and acceleration; yaw and yaw rate ignored (PX4 keeps the heading).
+TYPE_MASK_POS_VEL_ACC = 1024 | 2048
+_BODY_FRAMES = {8, 12}  # MAV_FRAME_BODY_NED (body-fixed in PX4's use), MAV_FRAME_BODY_FRD
+
+
+class CommandError(RuntimeError):
+    """A vehicle refused or did not answer a command; the message says which and why."""
+
+
+def euler_321_from_quaternion(w: float, x: float, y: float, z: float) -> tuple[float, ...]:
+    """(φ, θ, ψ) in rad of R_L2e = Rz(ψ)·Ry(θ)·Rx(φ) from a body→NED unit quaternion."""
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def rotation_from_quaternion(w: float, x: float, y: float, z: float) -> np.ndarray:
+    """Body→NED rotation matrix of a unit quaternion."""
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def payload_state_from_odometry(fields: dict) -> np.ndarray:
+    """The 12-state [p_ned, Ω, v_ned, ω_body] from an ODOMETRY message's fields.
+
+    Position is taken as local NED; velocity is rotated to NED when `child_frame_id` is a
+    body frame.
+    """
+    w, x, y, z = (float(c) for c in fields["q"])
+    vel = np.array([fields["vx"], fields["vy"], fields["vz"]], dtype=float)
+    if int(fields.get("child_frame_id", MAV_FRAME_LOCAL_NED)) in _BODY_FRAMES:
+        vel = rotation_from_quaternion(w, x, y, z) @ vel
+    state = np.empty(12)
+    state[0:3] = (fields["x"], fields["y"], fields["z"])
+    state[3:6] = euler_321_from_quaternion(w, x, y, z)
+    state[6:9] = vel
+    state[9:12] = (fields["rollspeed"], fields["pitchspeed"], fields["yawspeed"])
+    return state
+
+
+class VehicleLink:
+    """One PX4 vehicle of the fleet, keyed by its slot (cable) and its system ID."""
+
+    def __init__(self, slot: VehicleSlot, system, pool: Executor) -> None:
+        self.slot = slot
+        self._raw = system._system
+        self._pool = pool
+        self._telemetry = Telemetry(self._raw)
+        self._action = Action(self._raw)
+        self._param = Param(self._raw)
+        self._direct = MavlinkDirect(self._raw)
+        self._t0_s = time.monotonic()
+        self._heard_s = -math.inf
+        self._pos_s = -math.inf
+        self._pos: tuple = NAN3
+        self._vel: tuple = NAN3
+        self._armed = False
+        self._mode = "UNKNOWN"
+        self._in_air = False
+        self._armable = False
+        self._battery = (math.nan, math.nan, math.nan)
+        self._text = ""
+        self._setpoint_fields = {
+            "time_boot_ms": 0,
+            "target_system": slot.system_id,
+            "target_component": 1,
+            "coordinate_frame": MAV_FRAME_LOCAL_NED,
+            "type_mask": TYPE_MASK_POS_VEL_ACC,
+            "yaw": 0.0,
+            "yaw_rate": 0.0,
+        }
+        t = self._telemetry
+        t.subscribe_position_velocity_ned(self._on_position)
+        t.subscribe_armed(self._on_armed)
+        t.subscribe_flight_mode(self._on_mode)
+        t.subscribe_landed_state(self._on_landed)
+        t.subscribe_health(self._on_health)
+        t.subscribe_battery(self._on_battery)
+        t.subscribe_status_text(self._on_text)
+
+    # Callbacks on MAVSDK threads: store the value and the receive time, nothing else.
+    def _heard(self) -> float:
+        now = time.monotonic()
+        self._heard_s = now
+        return now
+
+    def _on_position(self, pv, _ud) -> None:
+        p, v = pv.position, pv.velocity
+        self._pos = (p.north_m, p.east_m, p.down_m)
+        self._vel = (v.north_m_s, v.east_m_s, v.down_m_s)
+        self._pos_s = self._heard()
+
+    def _on_armed(self, armed, _ud) -> None:
+        self._armed = bool(armed)
+        self._heard()
+
+    def _on_mode(self, mode, _ud) -> None:
+        self._mode = mode.name
+        self._heard()
+
+    def _on_landed(self, state, _ud) -> None:
+        self._in_air = state not in (LandedState.ON_GROUND, LandedState.UNKNOWN)
+        self._heard()
+
+    def _on_health(self, health, _ud) -> None:
+        self._armable = bool(health.is_armable)
+        self._heard()
+
+    def _on_battery(self, b, _ud) -> None:
+        self._battery = (b.voltage_v, b.current_battery_a, b.remaining_percent / 100.0)
+        self._heard()
+
+    def _on_text(self, text, _ud) -> None:
+        self._text = text.text
+        self._heard()
+
+    def telemetry(self, now_s: float, link_timeout_s: float) -> VehicleTelemetry:
+        """The latest values as one immutable record."""
+        heard_age = now_s - self._heard_s
+        volt, amp, frac = self._battery
+        return VehicleTelemetry(
+            cable=self.slot.cable,
+            system_id=self.slot.system_id,
+            link_alive=heard_age <= link_timeout_s,
+            heard_age_s=heard_age,
+            armed=self._armed,
+            flight_mode=self._mode,
+            in_air=self._in_air,
+            armable=self._armable,
+            pos_ned_m=self._pos,
+            vel_ned_mps=self._vel,
+            position_age_s=now_s - self._pos_s,
+            battery_voltage_v=volt,
+            battery_current_a=amp,
+            battery_remaining_frac=frac,
+            status_text=self._text,
+        )
+
+    @property
+    def heard_s(self) -> float:
+        """Monotonic time (s) of the last message heard from this vehicle."""
+        return self._heard_s
+
+    # The control path: a direct, non-blocking send.
+    def send_setpoint(self, sp: Setpoint) -> None:
+        """Send one position + velocity + acceleration NED setpoint now."""
+        f = self._setpoint_fields
+        f["time_boot_ms"] = int((time.monotonic() - self._t0_s) * 1000) & 0xFFFFFFFF
+        f["x"], f["y"], f["z"] = sp.pos_ned_m
+        f["vx"], f["vy"], f["vz"] = sp.vel_ned_mps
+        f["afx"], f["afy"], f["afz"] = sp.acc_ned_mps2
+        msg = MavlinkMessage(
+            message_name="SET_POSITION_TARGET_LOCAL_NED",
+            target_system_id=self.slot.system_id,
+            target_component_id=1,
+            fields_json=json.dumps(f),
+        )
+        self._direct.send_message(msg)
+
+    # Commands: blocking in MAVSDK, so on the fleet's pool.
+    async def _call(self, what: str, fn, *args):
+        loop = asyncio.get_running_loop()
+        try:
+            return await loop.run_in_executor(self._pool, fn, *args)
+        except (ActionError, MavlinkDirectError, ParamError) as exc:
+            msg = f"{self.slot.name} (system {self.slot.system_id}): {what}: {exc}"
+            raise CommandError(msg) from exc
+
+    async def arm(self) -> None:
+        await self._call("arm", self._action.arm)
+
+    async def disarm(self) -> None:
+        await self._call("disarm", self._action.disarm)
+
+    async def kill(self) -> None:
+        await self._call("kill", self._action.kill)
+
+    async def start_offboard(self) -> None:
+        """DO_SET_MODE to PX4 OFFBOARD; the setpoint stream must already be running."""
+        cmd = MavlinkMessage(
+            message_name="COMMAND_LONG",
+            target_system_id=self.slot.system_id,
+            target_component_id=1,
+            fields_json=json.dumps(
+                {
+                    "target_system": self.slot.system_id,
+                    "target_component": 1,
+                    "command": MAV_CMD_DO_SET_MODE,
+                    "confirmation": 0,
+                    "param1": MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                    "param2": PX4_MAIN_MODE_OFFBOARD,
+                    "param3": 0,
+                    "param4": 0,
+                    "param5": 0,
+                    "param6": 0,
+                    "param7": 0,
+                }
+            ),
+        )
+        ack = await self._call("set mode OFFBOARD", self._direct.send_command, cmd)
+        result = json.loads(ack.fields_json or "{}").get("result")
+        if result != 0:
+            raise CommandError(
+                f"{self.slot.name} (system {self.slot.system_id}): set mode OFFBOARD: "
+                f"MAV_RESULT {result} {self._text!r}"
+            )
+
+    async def get_param(self, entry: ParamEntry) -> float | int:
+        get = self._param.get_param_int if entry.is_int else self._param.get_param_float
+        return await self._call(f"read {entry.name}", get, entry.name)
+
+    async def set_param(self, entry: ParamEntry) -> None:
+        if entry.is_int:
+            await self._call(f"write {entry.name}", self._param.set_param_int, entry.name,
+                             int(entry.value))  # fmt: skip
+        else:
+            await self._call(f"write {entry.name}", self._param.set_param_float, entry.name,
+                             float(entry.value))  # fmt: skip
+
+    def close(self) -> None:
+        for plugin in (self._telemetry, self._action, self._param, self._direct):
+            plugin.destroy()
+
+
+class PayloadLink:
+    """The payload's state source: ODOMETRY from its MAVLink system, parsed on arrival."""
+
+    def __init__(self, source: PayloadSource, system) -> None:
+        self.source = source
+        self._direct = MavlinkDirect(system._system)
+        self._state = np.full(12, math.nan)
+        self._rx_s = -math.inf
+        self._direct.subscribe_message("ODOMETRY", self._on_odometry)
+
+    def _on_odometry(self, msg, _ud) -> None:
+        try:
+            state = payload_state_from_odometry(json.loads(msg.fields_json))
+        except (KeyError, TypeError, ValueError):
+            return
+        self._state, self._rx_s = state, time.monotonic()
+
+    def estimate(self, now_s: float) -> PayloadEstimate:
+        return PayloadEstimate(self._state.copy(), now_s - self._rx_s)
+
+    def close(self) -> None:
+        self._direct.destroy()
