@@ -268,7 +268,10 @@ class Autopilot:
                                           src_comp),
         }
         handler = handlers.get(cmd)
-        result = handler() if handler is not None else UNSUPPORTED
+        try:
+            result = handler() if handler is not None else UNSUPPORTED
+        except (ValueError, OverflowError):  # NaN or absurd parameters
+            result = DENIED
         if isinstance(result, tuple):
             result, after = result
             self._ack(cmd, result, src_sys, src_comp)
@@ -294,7 +297,7 @@ class Autopilot:
             return ACCEPTED
         if not self.armed:
             return ACCEPTED
-        if round(p[1]) == KILL_MAGIC:
+        if math.isfinite(p[1]) and round(p[1]) == KILL_MAGIC:
             self._disarm("Disarmed by external command (kill)")
             return ACCEPTED
         if self.in_air:

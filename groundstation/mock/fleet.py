@@ -124,6 +124,7 @@ class MockFleet:
         self._last_now = 0.0
         self.steps = 0
         self.overruns = 0
+        self.rejected = 0
         self._rate_window: tuple[float, int] = (0.0, 0)
         self.steps_per_s = 0.0
 
@@ -186,7 +187,12 @@ class MockFleet:
         self._last_now = now
         for ap, link in zip(self.autopilots, self.links, strict=True):
             for msg in link.receive(now):
-                for out in ap.handle(msg, now):
+                try:
+                    replies = ap.handle(msg, now)
+                except Exception:  # a well-formed frame with absurd content: ignore it
+                    self.rejected += 1
+                    continue
+                for out in replies:
                     link.send(out, now)
         if self.payload_link is not None:
             self.payload_link.poll(now)

@@ -66,19 +66,25 @@ class PayloadLink:
     def poll(self, now_s: float) -> None:
         """Answer what clients sent (commands, TIMESYNC)."""
         for msg in self.link.receive(now_s):
-            kind = msg.get_type()
-            if kind in ("COMMAND_LONG", "COMMAND_INT") and msg.target_system in (0, self.sysid):
-                result = mavlink.MAV_RESULT_UNSUPPORTED
-                if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and \
-                        int(msg.param1) == mavlink.MAVLINK_MSG_ID_ODOMETRY and msg.param2 > 0:
-                    self.interval_s = max(msg.param2 / 1e6, 0.005)
-                    result = mavlink.MAV_RESULT_ACCEPTED
-                self.link.send(mavlink.MAVLink_command_ack_message(
-                    msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()),
-                    now_s)
-            elif kind == "TIMESYNC" and msg.tc1 == 0:
-                self.link.send(mavlink.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1),
-                               now_s)
+            try:
+                self._answer(msg, now_s)
+            except Exception:  # a well-formed frame with absurd content: ignore it
+                continue
+
+    def _answer(self, msg, now_s: float) -> None:
+        kind = msg.get_type()
+        if kind in ("COMMAND_LONG", "COMMAND_INT") and msg.target_system in (0, self.sysid):
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+            if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and \
+                    int(msg.param1) == mavlink.MAVLINK_MSG_ID_ODOMETRY and msg.param2 > 0:
+                self.interval_s = max(msg.param2 / 1e6, 0.005)
+                result = mavlink.MAV_RESULT_ACCEPTED
+            self.link.send(mavlink.MAVLink_command_ack_message(
+                msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()),
+                now_s)
+        elif kind == "TIMESYNC" and msg.tc1 == 0:
+            self.link.send(mavlink.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1),
+                           now_s)
 
     def update(self, now_s: float, x: np.ndarray) -> None:
         """Send the heartbeat and ODOMETRY that are due for payload state `x`."""
