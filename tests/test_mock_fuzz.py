@@ -1,0 +1,105 @@
+"""Random bytes and malformed MAVLink frames to every port: ignored, no crash, no stall."""
+
+from __future__ import annotations
+
+import json
+import random
+import socket
+import struct
+import time
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from groundstation.mock.process import MockProcess
+
+pytestmark = pytest.mark.timeout(120)
+DATAGRAMS_PER_PORT = 10_000
+
+
+def garbage(rng: random.Random, frames: list[bytes]) -> bytes:
+    """One hostile datagram: random bytes, or a real frame truncated / bit-flipped /
+    re-lengthed, or a well-formed frame of a random message id with a random payload."""
+    kind = rng.randrange(5)
+    if kind == 0:
+        return rng.randbytes(rng.randrange(1, 300))
+    frame = bytearray(rng.choice(frames))
+    if kind == 1:
+        return bytes(frame[: rng.randrange(1, len(frame))])
+    if kind == 2:
+        i = rng.randrange(len(frame))
+        frame[i] ^= 1 << rng.randrange(8)
+        return bytes(frame)
+    if kind == 3:
+        frame[1] = rng.randrange(256)  # payload length that lies
+        return bytes(frame) + rng.randbytes(rng.randrange(0, 40))
+    payload = rng.randbytes(rng.randrange(0, 255))
+    msgid = rng.randrange(1 << 24)
+    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, 250, 190,
+                         msgid & 0xFFFF, msgid >> 16)
+    return header + payload + rng.randbytes(2)
+
+
+def sample_frames() -> list[bytes]:
+    mav = mavlink.MAVLink(None, srcSystem=250, srcComponent=190)
+    msgs = [
+        mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3),
+        mavlink.MAVLink_command_long_message(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0),
+        mavlink.MAVLink_param_set_message(1, 1, b"NAV_RCL_ACT", 2.0, 6),
+        mavlink.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0, 1, 2, -3, 0, 0,
+                                                              0, 0, 0, 0, 0, 0),
+        mavlink.MAVLink_timesync_message(0, 123),
+    ]
+    return [m.pack(mav) for m in msgs]
+
+
+@pytest.fixture
+def mock_fuzzed():
+    with MockProcess(n_vehicles=4) as proc:
+        yield proc
+
+
+def test_hostile_datagrams_are_ignored(mock_fuzzed):
+    ports = mock_fuzzed.ports
+    targets = [*ports.listen_ports, ports.payload_listen_port]
+    rng = random.Random(4)
+    frames = sample_frames()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sent = 0
+    for k in range(DATAGRAMS_PER_PORT):
+        for port in targets:
+            sock.sendto(garbage(rng, frames), ("127.0.0.1", port))
+            sent += 1
+        if k % 200 == 199:
+            time.sleep(0.01)  # let the mock's socket buffers drain
+    sock.close()
+    assert sent >= DATAGRAMS_PER_PORT * len(targets)
+
+    # The control channel shrugs off a garbage line and still answers.
+    with socket.create_connection(("127.0.0.1", mock_fuzzed.ready["control_port"]), 3) as c:
+        f = c.makefile("rwb")
+        f.write(b"\x00\xffnot json\n")
+        f.flush()
+        assert json.loads(f.readline())["ok"] is False
+
+    # Still alive, still real time, still answering on every vehicle port.
+    assert mock_fuzzed.alive()
+    time.sleep(1.2)
+    truth = mock_fuzzed.truth()
+    assert truth["steps_per_s"] > 400
+    assert not any(v["armed"] for v in truth["vehicles"])  # no frame here arms
+    for i, port in enumerate(ports.listen_ports):
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=251,
+                                          dialect="common")
+        conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+        conn.mav.param_request_read_send(i + 1, 1, b"MAV_SYS_ID", -1)
+        deadline = time.monotonic() + 3
+        got = set()
+        while time.monotonic() < deadline and got != {"HEARTBEAT", "PARAM_VALUE"}:
+            msg = conn.recv_match(type=["HEARTBEAT", "PARAM_VALUE"], blocking=True,
+                                  timeout=0.5)
+            if msg is not None and msg.get_srcSystem() == i + 1:
+                got.add(msg.get_type())
+        conn.close()
+        assert got == {"HEARTBEAT", "PARAM_VALUE"}, (port, got)
