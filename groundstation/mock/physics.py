@@ -353,6 +353,27 @@ class MultiliftPhysics:
         if self.payload is not None:
             s.tension_n = self.cable_state(pos, vel, x)[0]
 
+    def step_payload(self, veh_pos_ned_m: np.ndarray, veh_vel_ned_mps: np.ndarray) -> None:
+        """Advance the payload alone on cables hung from vehicles moving at the given
+        positions and velocities over the step (one-way coupling: virtual-payload mode)."""
+        s, dt = self.state, self.dt_s
+        thrust = s.veh_thrust_ned_n
+
+        def xdot(x, tau):
+            return self._deriv(veh_pos_ned_m + tau * veh_vel_ned_mps, veh_vel_ned_mps,
+                               thrust, x)[3]
+
+        x = s.payload_x
+        k1 = xdot(x, 0.0)
+        k2 = xdot(x + 0.5 * dt * k1, 0.5 * dt)
+        k3 = xdot(x + 0.5 * dt * k2, 0.5 * dt)
+        k4 = xdot(x + dt * k3, dt)
+        s.payload_x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        s.veh_pos_ned_m = veh_pos_ned_m + dt * veh_vel_ned_mps
+        s.veh_vel_ned_mps = np.array(veh_vel_ned_mps, dtype=float)
+        s.time_s += dt
+        s.tension_n = self.cable_state(s.veh_pos_ned_m, s.veh_vel_ned_mps, s.payload_x)[0]
+
     def thrust_magnitude_n(self) -> np.ndarray:
         """Rotor thrust of each vehicle, N (what the battery pays for)."""
         return np.linalg.norm(self.state.veh_thrust_ned_n, axis=1)

@@ -1,0 +1,192 @@
+"""Virtual-payload mode: the mock's payload and cables hung from real autopilots.
+
+:class:`VirtualPayload` reads each real vehicle's GLOBAL_POSITION_INT over MAVLink
+(pymavlink URLs such as `udpin://0.0.0.0:14550` or `udpout:127.0.0.1:14580`, one per
+cable, in cable order), expresses them in one local NED frame (origin: vehicle 0's first
+fix; ground: the vehicles' mean starting altitude), and integrates the same payload and
+cable physics as the full mock with the vehicles' motion imposed (one-way coupling: the
+real vehicles never feel the cables). The payload starts resting on the ground at the
+centroid of the vehicles' first positions, and its state goes out as ODOMETRY through a
+:class:`~groundstation.mock.payload_link.PayloadLink`, so the flight software can fly real
+PX4 vehicles (SITL or hardware) with a simulated payload before a real one is hung.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import select
+import threading
+import time
+
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from groundstation.mock.faults import Fault
+from groundstation.mock.payload_link import PAYLOAD_SYSID, PayloadLink
+from groundstation.mock.physics import MultiliftPhysics
+from groundstation.mock.telemetry import GeoOrigin
+from groundstation.model import PayloadParams
+
+SOURCE_SYSID = 252  # what the virtual payload calls itself toward the real autopilots
+
+
+class VirtualPayload:
+    """Payload physics on `urls`' vehicles; ODOMETRY to `send_port` (listens `listen_port`)."""
+
+    def __init__(self, urls: list[str], send_port: int, listen_port: int,
+                 params: PayloadParams | None = None, physics_rate_hz: float = 500.0,
+                 odometry_rate_hz: float = 100.0, sysid: int = PAYLOAD_SYSID) -> None:
+        self.params = params or PayloadParams()
+        if len(urls) != self.params.n_cables:
+            raise ValueError(f"--virtual-payload: {len(urls)} URLs; allowed exactly "
+                             f"{self.params.n_cables} (one per cable)")
+        self.conns = [mavutil.mavlink_connection(u, source_system=SOURCE_SYSID,
+                                                 source_component=191, dialect="common")
+                      for u in urls]
+        self.link = PayloadLink(listen_port, send_port, sysid, odometry_rate_hz)
+        self.dt_s = 1.0 / physics_rate_hz
+        self.physics: MultiliftPhysics | None = None
+        self.origin: GeoOrigin | None = None
+        self._fix: list[tuple[float, np.ndarray, np.ndarray] | None] = [None] * len(urls)
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._t0 = time.monotonic()
+        self._sim_s = 0.0
+        self._next_hb_s = 0.0
+
+    def now_s(self) -> float:
+        return time.monotonic() - self._t0
+
+    def _poll(self, now: float) -> None:
+        if now >= self._next_hb_s:  # makes udpout peers talk to us, asks for 50 Hz fixes
+            self._next_hb_s = now + 1.0
+            for c in self.conns:
+                c.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                     mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                c.mav.command_long_send(c.target_system or 0, 1,
+                                        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 20000,
+                                        0, 0, 0, 0, 0)
+        for i, c in enumerate(self.conns):
+            while (msg := c.recv_match(type="GLOBAL_POSITION_INT", blocking=False)) is not None:
+                lat, lon, alt = msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0
+                if self.origin is None and i == 0:
+                    self.origin = GeoOrigin(lat, lon, alt)
+                if self.origin is None:
+                    continue
+                pos = np.array(self.origin.to_local(lat, lon, alt))
+                vel = np.array([msg.vx, msg.vy, msg.vz]) / 100.0
+                self._fix[i] = (now, pos, vel)
+        if self.physics is None and all(f is not None for f in self._fix):
+            first = np.array([f[1] for f in self._fix])
+            ground_down = float(first[:, 2].mean())
+            self.origin = GeoOrigin(self.origin.lat_deg, self.origin.lon_deg,
+                                    self.origin.alt_m - ground_down)
+            self._fix = [(t, p - np.array([0, 0, ground_down]), v) for t, p, v in self._fix]
+            centre = first.mean(axis=0)
+            self.physics = MultiliftPhysics(self.params.n_cables, self.params, dt_s=self.dt_s,
+                                            payload_start_ned_m=(centre[0], centre[1], 0.0))
+            self._sim_s = now
+
+    def _vehicles_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        pos = np.array([p + v * min(t - t0, 0.2) for t0, p, v in self._fix])
+        return pos, np.array([v for _, _, v in self._fix])
+
+    def iterate(self, now: float) -> None:
+        """Poll the sources, step the payload to `now`, send what is due."""
+        self._poll(now)
+        self.link.poll(now)
+        if self.physics is None:
+            return
+        steps = 0
+        while self._sim_s + self.dt_s <= now and steps < 50:
+            self.physics.step_payload(*self._vehicles_at(self._sim_s))
+            self._sim_s += self.dt_s
+            steps += 1
+        self._sim_s = max(self._sim_s, now - 0.1)
+        self.link.update(now, self.physics.state.payload_x)
+
+    def run_forever(self) -> None:
+        self._t0 = time.monotonic()
+        fds = [self.link.link.fileno(), *(c.port.fileno() for c in self.conns)]
+        while not self._stop.is_set():
+            with self._lock:
+                self.iterate(self.now_s())
+            select.select(fds, [], [], max(0.0, self._sim_s + self.dt_s - self.now_s()))
+
+    def start(self) -> VirtualPayload:
+        self._thread = threading.Thread(target=self.run_forever, daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5)
+        self.link.close()
+        for c in self.conns:
+            c.close()
+
+    def __enter__(self) -> VirtualPayload:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def inject(self, fault: Fault) -> None:
+        raise ValueError("faults apply to the full mock, not to virtual-payload mode")
+
+    def trigger_state(self, state: str) -> int:
+        return 0
+
+    def truth(self) -> dict:
+        """Payload state, cable tensions and the vehicles as received (NED, SI)."""
+        with self._lock:
+            if self.physics is None:
+                return {"time_s": self.now_s(), "ready": False, "payload": None,
+                        "vehicles": []}
+            s = self.physics.state
+            x = s.payload_x
+            return {"time_s": self.now_s(), "ready": True,
+                    "payload": {"pos_ned_m": x[0:3].tolist(), "euler_rad": x[3:6].tolist(),
+                                "vel_ned_mps": x[6:9].tolist(),
+                                "omega_body_radps": x[9:12].tolist()},
+                    "vehicles": [{"pos_ned_m": s.veh_pos_ned_m[i].tolist(),
+                                  "tension_n": float(s.tension_n[i])}
+                                 for i in range(self.physics.n)]}
+
+    def status_line(self) -> str:
+        t = self.truth()
+        if not t["ready"]:
+            return f"t={t['time_s']:6.1f}s waiting for positions from every vehicle"
+        tens = " ".join(f"{v['tension_n']:4.2f}" for v in t["vehicles"])
+        return f"t={t['time_s']:6.1f}s payload z={t['payload']['pos_ned_m'][2]:+5.2f} T={tens}N"
+
+
+def run_virtual_payload(args: argparse.Namespace) -> int:
+    """CLI body of `groundstation mock --virtual-payload URL…`."""
+    from groundstation.mock.control import ControlServer
+
+    n = len(args.virtual_payload)
+    send = args.payload_port or args.base_port + n
+    listen = args.payload_listen_port or args.base_port + 40 + n
+    vp = VirtualPayload(list(args.virtual_payload), send, listen,
+                        physics_rate_hz=args.physics_rate, odometry_rate_hz=args.odometry_rate)
+    stop = threading.Event()
+    server = ControlServer(vp, stop.set, port=args.control_port).start()
+    vp.start()
+    print(json.dumps({"mock": "ready", "control_port": server.port, "virtual_payload": True,
+                      "payload_port": send}), flush=True)
+    try:
+        while not stop.wait(max(args.status_interval, 0.1)):
+            if args.status_interval > 0:
+                print(vp.status_line(), flush=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        vp.stop()
+        server.close()
+    return 0
