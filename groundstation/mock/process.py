@@ -75,6 +75,10 @@ class MockProcess:
         return self
 
     @property
+    def pid(self) -> int | None:
+        return self._proc.pid if self._proc is not None else None
+
+    @property
     def sysids(self) -> list[int]:
         return list(self.ready.get("sysids", []))
 
