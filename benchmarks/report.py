@@ -76,16 +76,20 @@ def time_report(path: Path, out_dir: Path, flight_s: float) -> None:
     )
 
 
-def paced_loop(seconds: float, recorder: FlightRecorder | None) -> tuple[float, np.ndarray]:
-    """Wall-paced 50 Hz ticks; returns (process CPU s, per-tick seconds in recorder calls)."""
+def paced_loop(
+    seconds: float, recorder: FlightRecorder | None
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Wall-paced 50 Hz ticks; returns (process CPU s, per-tick seconds in recorder calls,
+    per-tick wake-up lateness s)."""
     pos, vel = [1.0, 2.0, -3.0], [0.1, 0.0, 0.0]
     x = np.linspace(0, 1, 12)
     sp = np.zeros((4, 3))
     n = round(seconds * RATE_HZ)
-    in_calls = np.zeros(n)
+    in_calls, late = np.zeros(n), np.zeros(n)
     cpu0, t_start = time.process_time(), time.monotonic()
     for k in range(n):
         time.sleep(max(0.0, t_start + k / RATE_HZ - time.monotonic()))
+        late[k] = time.monotonic() - (t_start + k / RATE_HZ)
         if recorder is None:
             continue
         c0 = time.perf_counter()
@@ -98,13 +102,13 @@ def paced_loop(seconds: float, recorder: FlightRecorder | None) -> tuple[float, 
         recorder.cable_command(utc, [2.0, 2.1, 2.0, 1.9], [0.6, 2.5, -2.5, -0.6])
         recorder.setpoints(utc, sp, sp, sp)
         in_calls[k] = time.perf_counter() - c0
-    return time.process_time() - cpu0, in_calls
+    return time.process_time() - cpu0, in_calls, late
 
 
 def recorder_cpu_share(tmp: Path, seconds: float) -> None:
-    idle_cpu, _ = paced_loop(seconds, None)
+    idle_cpu, _, idle_late = paced_loop(seconds, None)
     with FlightRecorder(tmp / "paced.mcap", META) as rec:
-        cpu, in_calls = paced_loop(seconds, rec)
+        cpu, in_calls, late = paced_loop(seconds, rec)
     share = (cpu - idle_cpu) / seconds
     print(
         f"recorder at a real 50 Hz for {seconds:.0f} s: CPU {cpu:.3f} s vs {idle_cpu:.3f} s "
@@ -114,6 +118,11 @@ def recorder_cpu_share(tmp: Path, seconds: float) -> None:
         f"  control thread in recorder calls per tick: median {1e6 * np.median(in_calls):.0f} µs,"
         f" p99 {1e6 * np.percentile(in_calls, 99):.0f} µs, max {1e6 * in_calls.max():.0f} µs"
         f" (tick budget {1e6 / RATE_HZ:.0f} µs)"
+    )
+    print(
+        f"  tick wake-up lateness p99 / max: {1e3 * np.percentile(late, 99):.2f} / "
+        f"{1e3 * late.max():.2f} ms with the recorder, {1e3 * np.percentile(idle_late, 99):.2f}"
+        f" / {1e3 * idle_late.max():.2f} ms without (machine noise shows in both)"
     )
 
 
