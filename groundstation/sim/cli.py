@@ -176,7 +176,8 @@ def _print_table(report: dict, rows: dict) -> None:
     )
     print(
         f"{report['mission']} (tf {report['duration_s']:g} s) · {report['controller']}{law} · "
-        f"gust σ {report['gust_sigma_mps']:g} m/s {gust} · {report['seeds']} seeds"
+        f"gust σ {report['gust_sigma_mps']:g} m/s {gust} · control {report['control_hz']:g} Hz · "
+        f"{report['seeds']} seeds"
     )
 
     def pm(s: dict, fmt: str) -> str:
