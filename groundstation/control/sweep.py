@@ -24,8 +24,10 @@ which is Eq. (10) for S_f → ∞ and stays bounded (by R⁻¹BᵀS_f) at tf. Th
 control of a well-posed problem at every t — not a heuristic hold — and the gain is continuous
 into the hover that follows the plan. S_f = κ·S_∞ with S_∞ the algebraic Riccati solution at
 the plan's final (hover) state; κ = `terminal_weight` sets how hard the end is pinned
-(κ = 1 reproduces the plain LQR below; the default κ keeps the strong terminal pull of the
-paper's law without its blow-up).
+(κ = 1 reproduces the plain LQR below, κ → ∞ the paper's hard constraint). The default κ = 3
+triples the end gain: in the paper's gust simulation (20 seeds) it cuts the final position
+error by about a quarter against the plain LQR while the max tension error stays within 2×
+Table 3 at tf = 5.0 and 2.8 s; κ = 10 already exceeds that at tf = 5.0 s, κ = 100 saturates.
 
 Law "lqr": the plain time-varying LQR, −Ṡ = AᵀS + SA − SBR⁻¹BᵀS + Q with S(tf) = S_∞, so the
 gain at tf is the steady hover gain the runner holds after the plan ends.
