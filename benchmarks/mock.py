@@ -60,11 +60,15 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=5.0)
     args = parser.parse_args()
     rate = physics_alone(args.seconds)
-    print(f"physics alone:  {rate:8.0f} steps/s  -> real-time factor at {RATE_HZ:.0f} Hz: "
-          f"{rate / RATE_HZ:5.2f}x, needs {100 * RATE_HZ / rate:4.1f} % of one core")
+    print(
+        f"physics alone:  {rate:8.0f} steps/s  -> real-time factor at {RATE_HZ:.0f} Hz: "
+        f"{rate / RATE_HZ:5.2f}x, needs {100 * RATE_HZ / rate:4.1f} % of one core"
+    )
     steps, rtf, cpu = whole_mock(args.seconds)
-    print(f"whole mock:     {steps:8.0f} steps/s  real-time factor {rtf:5.3f}  "
-          f"CPU share {100 * cpu:4.1f} % of one core (4 vehicles + payload, MAVLink)")
+    print(
+        f"whole mock:     {steps:8.0f} steps/s  real-time factor {rtf:5.3f}  "
+        f"CPU share {100 * cpu:4.1f} % of one core (4 vehicles + payload, MAVLink)"
+    )
 
 
 if __name__ == "__main__":

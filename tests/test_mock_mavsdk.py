@@ -49,6 +49,7 @@ async def first(agen, accept, timeout_s: float):
         async for item in agen:
             if accept(item):
                 return item
+
     return await asyncio.wait_for(run(), timeout_s)
 
 
@@ -56,8 +57,9 @@ class Listener:
     """A pymavlink client on one vehicle's listen port, counting what it hears."""
 
     def __init__(self, port: int, sysid: int = 245) -> None:
-        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid,
-                                               source_component=190, dialect="common")
+        self.conn = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=sysid, source_component=190, dialect="common"
+        )
         self.counts: dict[str, int] = {}
         self.heartbeats: list = []
         self.texts: list[str] = []
@@ -73,8 +75,9 @@ class Listener:
         next_hb = 0.0
         while not self._stop.is_set():
             if time.monotonic() >= next_hb:
-                self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-                                             mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                self.conn.mav.heartbeat_send(
+                    mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+                )
                 next_hb = time.monotonic() + 0.5
             msg = self.conn.recv_match(blocking=True, timeout=0.05)
             if msg is None:
@@ -99,8 +102,21 @@ def stream_setpoints(conn, target_sysid: int, pos_ned, seconds: float, rate_hz: 
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         conn.mav.set_position_target_local_ned_send(
-            0, target_sysid, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b100111111000, *pos_ned,
-            0, 0, 0, 0, 0, 0, 0, 0)
+            0,
+            target_sysid,
+            1,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            0b100111111000,
+            *pos_ned,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
         time.sleep(1.0 / rate_hz)
 
 
@@ -144,17 +160,21 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
 
         # --- telemetry: battery, position, mode, armed, health
         for i in ids:
-            b = await first(tel[i].subscribe_battery(),
-                            lambda b: math.isfinite(b.voltage_v) and math.isfinite(
-                                b.current_battery_a), 5)
+            b = await first(
+                tel[i].subscribe_battery(),
+                lambda b: math.isfinite(b.voltage_v) and math.isfinite(b.current_battery_a),
+                5,
+            )
             assert 11.5 < b.voltage_v < 12.7
             assert 0 <= b.current_battery_a < 2.0  # disarmed: avionics only
             assert b.remaining_percent > 95
             h = await first(tel[i].subscribe_health(), lambda h: h.is_armable, 5)
             assert h.is_gyrometer_calibration_ok and h.is_accelerometer_calibration_ok
             pv = await first(tel[i].subscribe_position_velocity_ned(), lambda p: True, 5)
-            assert abs(pv.position.down_m) < 0.05 and math.hypot(
-                pv.position.north_m, pv.position.east_m) > 1.0
+            assert (
+                abs(pv.position.down_m) < 0.05
+                and math.hypot(pv.position.north_m, pv.position.east_m) > 1.0
+            )
             assert await tel[i].flight_mode() == FlightMode.HOLD
             assert not await tel[i].armed()
         odo = await first(TelemetryAsync(by_id[100]).subscribe_odometry(), lambda o: True, 5)
@@ -176,17 +196,28 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
         await asyncio.sleep(0.1)
         with pytest.raises(ActionError):
             await act[4].arm()
-        await wait_until(lambda: _async(any("Arming denied" in t for t in texts[4])), 3,
-                         "the arming-denied STATUSTEXT")
+        await wait_until(
+            lambda: _async(any("Arming denied" in t for t in texts[4])),
+            3,
+            "the arming-denied STATUSTEXT",
+        )
         assert mock_process.truth()["vehicles"][3]["armed"] is False
 
         # --- arm and take off (the refusal has expired for vehicle 4)
-        await wait_until(lambda: _async(not mock_process.truth()["faults_active"]), 3,
-                         "the arming refusal to expire")
+        await wait_until(
+            lambda: _async(not mock_process.truth()["faults_active"]),
+            3,
+            "the arming refusal to expire",
+        )
         for i in ids:
             await act[i].arm()
-        await wait_until(lambda: _async(all(any("Armed by external command" in t for t in
-                                                texts[i]) for i in ids)), 3, "armed texts")
+        await wait_until(
+            lambda: _async(
+                all(any("Armed by external command" in t for t in texts[i]) for i in ids)
+            ),
+            3,
+            "armed texts",
+        )
         # offboard refused before a stream: one setpoint, then start at once
         await off[3].set_position_ned(PositionNedYaw(0.0, 0.0, -1.0, 0.0))
         with pytest.raises(OffboardError):
@@ -197,9 +228,13 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
         async def all_up():
             t = mock_process.truth()
             return all(v["pos_ned_m"][2] < -2.3 for v in t["vehicles"]) and t
+
         up = await wait_until(all_up, 12, "all four at take-off altitude")
-        await wait_until(lambda: _async(mock_process.truth()["payload"]["pos_ned_m"][2] < -0.3),
-                         10, "the payload lifted on four cables")
+        await wait_until(
+            lambda: _async(mock_process.truth()["payload"]["pos_ned_m"][2] < -0.3),
+            10,
+            "the payload lifted on four cables",
+        )
         assert all(v["in_air"] and v["armed"] for v in up["vehicles"])
         assert await tel[1].in_air()
 
@@ -208,16 +243,24 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
         for i in (1, 2, 3):
             p = (homes[i - 1][0], homes[i - 1][1], -2.8)
             await off[i].set_position_velocity_acceleration_ned(
-                PositionNedYaw(p[0], p[1], p[2], 0.0), VelocityNedYaw(0, 0, 0, 0),
-                AccelerationNed(0, 0, 0))
+                PositionNedYaw(p[0], p[1], p[2], 0.0),
+                VelocityNedYaw(0, 0, 0, 0),
+                AccelerationNed(0, 0, 0),
+            )
         await asyncio.sleep(1.2)
         for i in (1, 2, 3):
             await off[i].start()
-        await wait_until(lambda: _async(all(v["mode"] == "OFFBOARD" for v in
-                                            mock_process.truth()["vehicles"][:3])), 3,
-                         "OFFBOARD on vehicles 1-3")
-        assert await first(tel[1].subscribe_flight_mode(),
-                           lambda m: m == FlightMode.OFFBOARD, 3) == FlightMode.OFFBOARD
+        await wait_until(
+            lambda: _async(
+                all(v["mode"] == "OFFBOARD" for v in mock_process.truth()["vehicles"][:3])
+            ),
+            3,
+            "OFFBOARD on vehicles 1-3",
+        )
+        assert (
+            await first(tel[1].subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 3)
+            == FlightMode.OFFBOARD
+        )
 
         # --- vehicle 4: pymavlink streams, takes OFFBOARD, stops: offboard-loss failsafe
         p4 = (homes[3][0], homes[3][1], -2.8)
@@ -225,23 +268,40 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
         await loop.run_in_executor(None, stream_setpoints, conn, 4, p4, 1.3, 10.0)
         conn.mav.command_long_send(4, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0)
         await loop.run_in_executor(None, stream_setpoints, conn, 4, p4, 0.3, 10.0)
-        assert any(a.command == mavlink.MAV_CMD_DO_SET_MODE
-                   and a.result == mavlink.MAV_RESULT_ACCEPTED for a in offboard_client.acks)
+        assert any(
+            a.command == mavlink.MAV_CMD_DO_SET_MODE and a.result == mavlink.MAV_RESULT_ACCEPTED
+            for a in offboard_client.acks
+        )
         stopped = time.monotonic()
 
         async def failsafe():
             v = mock_process.truth()["vehicles"][3]
             return v["failsafe"] == "offboard" and v["mode"] == "POSCTL"
+
         await wait_until(failsafe, 3, "the offboard-loss failsafe on vehicle 4")
         assert 0.9 < time.monotonic() - stopped < 2.5  # COM_OF_LOSS_T = 1 s
-        await wait_until(lambda: _async("Failsafe activated" in offboard_client.texts), 2,
-                         "Failsafe activated")
-        hb = await wait_until(lambda: _async(next((h for h in reversed(
-            offboard_client.heartbeats) if h.system_status == mavlink.MAV_STATE_CRITICAL),
-            None)), 2, "a CRITICAL heartbeat")
+        await wait_until(
+            lambda: _async("Failsafe activated" in offboard_client.texts), 2, "Failsafe activated"
+        )
+        hb = await wait_until(
+            lambda: _async(
+                next(
+                    (
+                        h
+                        for h in reversed(offboard_client.heartbeats)
+                        if h.system_status == mavlink.MAV_STATE_CRITICAL
+                    ),
+                    None,
+                )
+            ),
+            2,
+            "a CRITICAL heartbeat",
+        )
         assert (hb.custom_mode >> 16) & 0xFF == 3  # POSCTL
-        assert await first(tel[4].subscribe_flight_mode(),
-                           lambda m: m == FlightMode.POSCTL, 3) == FlightMode.POSCTL
+        assert (
+            await first(tel[4].subscribe_flight_mode(), lambda m: m == FlightMode.POSCTL, 3)
+            == FlightMode.POSCTL
+        )
 
         # --- payload in the air on four taut cables, power well above disarmed
         t = mock_process.truth()
@@ -259,11 +319,14 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
         async def landed():
             vs = mock_process.truth()["vehicles"][:3]
             return all(not v["in_air"] for v in vs) and vs
+
         await wait_until(landed, 15, "vehicles 1-3 landed")
         await act[1].disarm()
-        await wait_until(lambda: _async(not any(v["armed"] for v in
-                                                mock_process.truth()["vehicles"])), 4,
-                         "everyone disarmed (2 and 3 by landing)")
+        await wait_until(
+            lambda: _async(not any(v["armed"] for v in mock_process.truth()["vehicles"])),
+            4,
+            "everyone disarmed (2 and 3 by landing)",
+        )
         assert any("Disarmed by landing" in t for t in texts[2])
         assert not await first(tel[1].subscribe_armed(), lambda a: not a, 3)
         for c in collectors:

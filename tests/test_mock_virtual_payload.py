@@ -39,9 +39,19 @@ def test_virtual_payload_lifts_with_the_vehicles_and_publishes_odometry(mock_aut
         # fly the "real" vehicles: arm and take off, as a ground station would
         for sysid in (1, 2, 3, 4):
             vp.conns[sysid - 1].mav.command_long_send(sysid, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
-            vp.conns[sysid - 1].mav.command_long_send(sysid, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0,
-                                                      0, 0, 0, math.nan, math.nan, math.nan,
-                                                      math.nan)
+            vp.conns[sysid - 1].mav.command_long_send(
+                sysid,
+                1,
+                mavlink.MAV_CMD_NAV_TAKEOFF,
+                0,
+                0,
+                0,
+                0,
+                math.nan,
+                math.nan,
+                math.nan,
+                math.nan,
+            )
         deadline = time.monotonic() + 15
         while time.monotonic() < deadline and vp.truth()["payload"]["pos_ned_m"][2] > -0.35:
             time.sleep(0.2)
@@ -57,8 +67,9 @@ def test_virtual_payload_lifts_with_the_vehicles_and_publishes_odometry(mock_aut
     assert lifted["payload"]["pos_ned_m"][2] < -0.35
     assert all(1.0 < v["tension_n"] < 5.0 for v in lifted["vehicles"])
     # one-way coupling, same physics: close to the mock's own (two-way) payload
-    assert lifted["payload"]["pos_ned_m"][2] == pytest.approx(real["payload"]["pos_ned_m"][2],
-                                                              abs=0.25)
+    assert lifted["payload"]["pos_ned_m"][2] == pytest.approx(
+        real["payload"]["pos_ned_m"][2], abs=0.25
+    )
     assert len(msgs) >= 50
     assert all(m.get_srcSystem() == 100 for m in msgs)
     assert msgs[-1].z < -0.3

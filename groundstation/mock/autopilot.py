@@ -98,8 +98,13 @@ def decode_setpoint(msg, yaw_now_rad: float) -> OffboardSetpoint | None:
 class Autopilot:
     """One PX4-like autopilot. `home_ned_m` is where it stands at start (shared NED frame)."""
 
-    def __init__(self, sysid: int, home_ned_m, params: ParamStore | None = None,
-                 origin: tm.GeoOrigin | None = None) -> None:
+    def __init__(
+        self,
+        sysid: int,
+        home_ned_m,
+        params: ParamStore | None = None,
+        origin: tm.GeoOrigin | None = None,
+    ) -> None:
         self.sysid = sysid
         self.params = params or ParamStore({"MAV_SYS_ID": sysid})
         self.home_ned_m = tuple(float(v) for v in home_ned_m)
@@ -172,8 +177,7 @@ class Autopilot:
             return VehicleCommand(False)
         if self.mode == "OFFBOARD" and self._sp is not None:
             sp = self._sp
-            return VehicleCommand(True, sp.pos_ned_m, sp.vel_ned_mps, sp.acc_ned_mps2,
-                                  self._yaw_sp)
+            return VehicleCommand(True, sp.pos_ned_m, sp.vel_ned_mps, sp.acc_ned_mps2, self._yaw_sp)
         return VehicleCommand(True, self._target, None, None, self._yaw_sp)
 
     # ------------------------------------------------------------------ inputs
@@ -246,8 +250,7 @@ class Autopilot:
     # ------------------------------------------------------------------ commands
 
     def _ack(self, command: int, result: int, src_sys: int, src_comp: int) -> None:
-        self._send(mavlink.MAVLink_command_ack_message(command, result, 0, 0, src_sys,
-                                                       src_comp))
+        self._send(mavlink.MAVLink_command_ack_message(command, result, 0, 0, src_sys, src_comp))
 
     def _on_command(self, msg, now_s: float, src_sys: int, src_comp: int) -> None:
         cmd = msg.command
@@ -261,11 +264,10 @@ class Autopilot:
             mavlink.MAV_CMD_DO_SET_MODE: lambda: self._cmd_set_mode(p, now_s),
             mavlink.MAV_CMD_DO_FLIGHTTERMINATION: lambda: self._cmd_terminate(p),
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: lambda: self._cmd_interval(p, now_s),
-            mavlink.MAV_CMD_REQUEST_MESSAGE: lambda: self._cmd_request(p[0], src_sys,
-                                                                       src_comp),
-            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-                lambda: self._cmd_request(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, src_sys,
-                                          src_comp),
+            mavlink.MAV_CMD_REQUEST_MESSAGE: lambda: self._cmd_request(p[0], src_sys, src_comp),
+            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda: self._cmd_request(
+                mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, src_sys, src_comp
+            ),
         }
         handler = handlers.get(cmd)
         try:
@@ -391,19 +393,24 @@ class Autopilot:
         if now_s - self._sp_times[-1] > 1.0 / OFFBOARD_MIN_RATE_HZ:
             return False
         recent = sum(1 for t in self._sp_times if now_s - t <= OFFBOARD_MIN_STREAM_S)
-        return (now_s - self._stream_start >= OFFBOARD_MIN_STREAM_S
-                and recent > OFFBOARD_MIN_RATE_HZ * OFFBOARD_MIN_STREAM_S)
+        return (
+            now_s - self._stream_start >= OFFBOARD_MIN_STREAM_S
+            and recent > OFFBOARD_MIN_RATE_HZ * OFFBOARD_MIN_STREAM_S
+        )
 
     # ------------------------------------------------------------------ modes over time
 
     def _track_ground(self, now_s: float, snap: tm.VehicleSnapshot) -> None:
         if snap.on_ground:
-            self._ground_since = self._ground_since if self._ground_since is not None \
-                else now_s
+            self._ground_since = self._ground_since if self._ground_since is not None else now_s
         else:
             self._ground_since = None
-        if self.armed and not self.in_air and not snap.on_ground \
-                and snap.pos_ned_m[2] < self.home_ned_m[2] - 0.3:
+        if (
+            self.armed
+            and not self.in_air
+            and not snap.on_ground
+            and snap.pos_ned_m[2] < self.home_ned_m[2] - 0.3
+        ):
             self.in_air = True
             self._taken_off = True
             self._text(SEV_INFO, "Takeoff detected")
@@ -418,8 +425,12 @@ class Autopilot:
         if not self._taken_off and prflt > 0 and now_s - self._armed_t > prflt:
             self._disarm("Disarmed by auto preflight disarming")
         land_t = float(self.params["COM_DISARM_LAND"])
-        if self._landed_t is not None and land_t > 0 and not self.in_air \
-                and now_s - self._landed_t > land_t:
+        if (
+            self._landed_t is not None
+            and land_t > 0
+            and not self.in_air
+            and now_s - self._landed_t > land_t
+        ):
             self._landed_t = None
             self._disarm("Disarmed by landing")
 
@@ -454,19 +465,26 @@ class Autopilot:
             last = self._sp_times[-1] if self._sp_times else -math.inf
             if now_s - last > float(self.params["COM_OF_LOSS_T"]):
                 if self.armed:
-                    self._failsafe("offboard", int(self.params["COM_OBL_RC_ACT"]), now_s,
-                                   {0: "POSCTL", 1: "POSCTL", 2: "POSCTL", 3: "RTL",
-                                    4: "LAND", 5: "HOLD"})
+                    self._failsafe(
+                        "offboard",
+                        int(self.params["COM_OBL_RC_ACT"]),
+                        now_s,
+                        {0: "POSCTL", 1: "POSCTL", 2: "POSCTL", 3: "RTL", 4: "LAND", 5: "HOLD"},
+                    )
                 else:
                     self._set_mode("HOLD", now_s)
         dll = int(self.params["NAV_DLL_ACT"])
-        if dll and self.armed and self.failsafe is None and self._last_gcs_s is not None \
-                and now_s - self._last_gcs_s > float(self.params["COM_DL_LOSS_T"]):
+        if (
+            dll
+            and self.armed
+            and self.failsafe is None
+            and self._last_gcs_s is not None
+            and now_s - self._last_gcs_s > float(self.params["COM_DL_LOSS_T"])
+        ):
             self._failsafe("datalink", dll, now_s, {1: "HOLD", 2: "RTL", 3: "LAND"})
         self._check_battery(now_s, snap)
 
-    def _failsafe(self, reason: str, action: int, now_s: float,
-                  modes: dict[int, str]) -> None:
+    def _failsafe(self, reason: str, action: int, now_s: float, modes: dict[int, str]) -> None:
         self.failsafe = reason
         self._text(SEV_CRITICAL, "Failsafe activated")
         if action in (6, 7):
@@ -482,9 +500,11 @@ class Autopilot:
         if level <= self._battery_level:
             return
         self._battery_level = level
-        texts = {1: "Low battery level! Return advised",
-                 2: "Critical battery level! Landing advised",
-                 3: "Emergency battery level! Landing immediately"}
+        texts = {
+            1: "Low battery level! Return advised",
+            2: "Critical battery level! Landing advised",
+            3: "Emergency battery level! Landing immediately",
+        }
         self._text(SEV_WARNING if level == 1 else SEV_CRITICAL, texts[level])
         action = int(p["COM_LOW_BAT_ACT"])
         if not (self.armed and self.in_air) or action == 0 or level == 1:
@@ -497,16 +517,20 @@ class Autopilot:
     def _param_value(self, index: int) -> mavlink.MAVLink_message:
         spec = self.params.spec_at(index)
         value = encode_param_value(self.params[spec.name], spec.param_type)
-        return mavlink.MAVLink_param_value_message(spec.name.encode(), value, spec.param_type,
-                                                   len(self.params), index)
+        return mavlink.MAVLink_param_value_message(
+            spec.name.encode(), value, spec.param_type, len(self.params), index
+        )
 
     def _on_param(self, kind: str, msg) -> None:
         if kind == "PARAM_REQUEST_LIST":
             for i in range(len(self.params)):
                 self._send(self._param_value(i))
             return
-        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else \
-            bytes(msg.param_id).rstrip(b"\x00").decode("ascii", "replace")
+        name = (
+            msg.param_id.rstrip("\x00")
+            if isinstance(msg.param_id, str)
+            else bytes(msg.param_id).rstrip(b"\x00").decode("ascii", "replace")
+        )
         if kind == "PARAM_REQUEST_READ":
             if msg.param_index >= 0:
                 if self.params.spec_at(msg.param_index) is not None:

@@ -61,16 +61,16 @@ def electrical_power_w(thrust_n: float, armed: bool, rotor: RotorPowerParams) ->
     if not armed:
         return rotor.avionics_power_w
     induced = max(thrust_n, 0.0) ** 1.5 / math.sqrt(2 * AIR_DENSITY_KGPM3 * rotor.disk_area_m2)
-    return induced / (rotor.figure_of_merit * rotor.motor_esc_efficiency) \
-        + rotor.avionics_power_w
+    return induced / (rotor.figure_of_merit * rotor.motor_esc_efficiency) + rotor.avionics_power_w
 
 
 def open_circuit_voltage_v(soc: float, pack: LipoParams) -> float:
     return pack.n_cells * float(np.interp(soc, _SOC_POINTS, _CELL_OCV_V))
 
 
-def battery_step(state: BatteryState, power_w: float, dt_s: float,
-                 pack: LipoParams) -> BatteryState:
+def battery_step(
+    state: BatteryState, power_w: float, dt_s: float, pack: LipoParams
+) -> BatteryState:
     """Draw `power_w` for `dt_s` seconds; the current solves P = (OCV − I·R)·I."""
     ocv = open_circuit_voltage_v(state.soc, pack)
     r = pack.internal_resistance_ohm
@@ -78,10 +78,14 @@ def battery_step(state: BatteryState, power_w: float, dt_s: float,
     current = (ocv - math.sqrt(disc)) / (2.0 * r)
     voltage = ocv - current * r
     used_ah = current * dt_s / 3600.0
-    return BatteryState(soc=max(state.soc - used_ah / pack.capacity_ah, 0.0),
-                        voltage_v=voltage, current_a=current, power_w=voltage * current,
-                        consumed_mah=state.consumed_mah + used_ah * 1000.0,
-                        energy_j=state.energy_j + voltage * current * dt_s)
+    return BatteryState(
+        soc=max(state.soc - used_ah / pack.capacity_ah, 0.0),
+        voltage_v=voltage,
+        current_a=current,
+        power_w=voltage * current,
+        consumed_mah=state.consumed_mah + used_ah * 1000.0,
+        energy_j=state.energy_j + voltage * current * dt_s,
+    )
 
 
 def with_soc(state: BatteryState, soc: float) -> BatteryState:

@@ -22,23 +22,44 @@ def _ports(text: str) -> tuple[int, ...]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vehicles", type=int, default=4, help="number of vehicles (4)")
-    parser.add_argument("--base-port", type=int, default=14540,
-                        help="PX4 SITL ports: vehicle i sends B+i, listens B+40+i (14540)")
+    parser.add_argument(
+        "--base-port",
+        type=int,
+        default=14540,
+        help="PX4 SITL ports: vehicle i sends B+i, listens B+40+i (14540)",
+    )
     parser.add_argument("--send-ports", type=_ports, help="explicit send ports, comma list")
     parser.add_argument("--listen-ports", type=_ports, help="explicit listen ports")
     parser.add_argument("--payload-port", type=int, help="payload send port (B+N)")
     parser.add_argument("--payload-listen-port", type=int, help="payload listen port (B+40+N)")
     parser.add_argument("--sysids", type=_ports, help="system IDs, comma list (1..N)")
-    parser.add_argument("--fault", action="append", default=[], metavar="KIND:key=value,…",
-                        help="fault to inject (repeatable), see groundstation.mock.faults")
-    parser.add_argument("--virtual-payload", nargs="+", metavar="URL",
-                        help="simulate the payload on these real autopilots' MAVLink URLs")
+    parser.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="KIND:key=value,…",
+        help="fault to inject (repeatable), see groundstation.mock.faults",
+    )
+    parser.add_argument(
+        "--virtual-payload",
+        nargs="+",
+        metavar="URL",
+        help="simulate the payload on these real autopilots' MAVLink URLs",
+    )
     parser.add_argument("--physics-rate", type=float, default=500.0, help="Hz (500)")
     parser.add_argument("--odometry-rate", type=float, default=100.0, help="Hz (100)")
-    parser.add_argument("--control-port", type=int, default=0,
-                        help="TCP port of the JSON control channel (0 = ephemeral)")
-    parser.add_argument("--status-interval", type=float, default=1.0,
-                        help="seconds between status lines (≤ 0: none)")
+    parser.add_argument(
+        "--control-port",
+        type=int,
+        default=0,
+        help="TCP port of the JSON control channel (0 = ephemeral)",
+    )
+    parser.add_argument(
+        "--status-interval",
+        type=float,
+        default=1.0,
+        help="seconds between status lines (≤ 0: none)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -56,17 +77,27 @@ def run(args: argparse.Namespace) -> int:
 
     n = args.vehicles
     sitl = MockPorts.px4_sitl(n, args.base_port)
-    ports = MockPorts(args.send_ports or sitl.send_ports, args.listen_ports or sitl.listen_ports,
-                      args.payload_port or sitl.payload_send_port,
-                      args.payload_listen_port or sitl.payload_listen_port)
+    ports = MockPorts(
+        args.send_ports or sitl.send_ports,
+        args.listen_ports or sitl.listen_ports,
+        args.payload_port or sitl.payload_send_port,
+        args.payload_listen_port or sitl.payload_listen_port,
+    )
     if len(ports.send_ports) != n or len(ports.listen_ports) != n:
-        print(f"groundstation mock: --send-ports/--listen-ports need {n} ports each",
-              file=sys.stderr)
+        print(
+            f"groundstation mock: --send-ports/--listen-ports need {n} ports each", file=sys.stderr
+        )
         return 2
     try:
-        fleet = MockFleet(MockConfig(ports, sysids=args.sysids or (), faults=faults,
-                                     physics_rate_hz=args.physics_rate,
-                                     odometry_rate_hz=args.odometry_rate))
+        fleet = MockFleet(
+            MockConfig(
+                ports,
+                sysids=args.sysids or (),
+                faults=faults,
+                physics_rate_hz=args.physics_rate,
+                odometry_rate_hz=args.odometry_rate,
+            )
+        )
     except (OSError, ValueError) as exc:
         print(f"groundstation mock: {exc}", file=sys.stderr)
         return 2
@@ -74,9 +105,19 @@ def run(args: argparse.Namespace) -> int:
     server = ControlServer(fleet, stop.set, port=args.control_port).start()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     fleet.start()
-    print(json.dumps({"mock": "ready", "control_port": server.port, "sysids": fleet.sysids,
-                      "send_ports": ports.send_ports, "listen_ports": ports.listen_ports,
-                      "payload_port": ports.payload_send_port}), flush=True)
+    print(
+        json.dumps(
+            {
+                "mock": "ready",
+                "control_port": server.port,
+                "sysids": fleet.sysids,
+                "send_ports": ports.send_ports,
+                "listen_ports": ports.listen_ports,
+                "payload_port": ports.payload_send_port,
+            }
+        ),
+        flush=True,
+    )
     try:
         while not stop.wait(args.status_interval if args.status_interval > 0 else 1.0):
             if args.status_interval > 0:

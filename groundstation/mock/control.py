@@ -41,8 +41,9 @@ def handle_request(fleet: MockFleet, request: dict, on_stop: Callable[[], None])
 class ControlServer:
     """Serves the control channel for `fleet` on `host:port` (0 = ephemeral) in threads."""
 
-    def __init__(self, fleet: MockFleet, on_stop: Callable[[], None], host: str = "127.0.0.1",
-                 port: int = 0) -> None:
+    def __init__(
+        self, fleet: MockFleet, on_stop: Callable[[], None], host: str = "127.0.0.1", port: int = 0
+    ) -> None:
         class Handler(socketserver.StreamRequestHandler):
             def handle(self) -> None:
                 for raw in self.rfile:

@@ -23,8 +23,12 @@ import re
 from dataclasses import dataclass
 
 KINDS = ("link-loss", "packet-loss", "latency", "battery-low", "arm-refuse", "gust")
-_VALUE_RANGE = {"packet-loss": (0.0, 100.0, None), "latency": (0.0, 10000.0, None),
-                "battery-low": (0.0, 1.0, 0.12), "gust": (0.0, 30.0, None)}
+_VALUE_RANGE = {
+    "packet-loss": (0.0, 100.0, None),
+    "latency": (0.0, 10000.0, None),
+    "battery-low": (0.0, 1.0, 0.12),
+    "gust": (0.0, 30.0, None),
+}
 _KEYS = ("vehicle", "at", "duration", "value", "dir")
 _STATE_AT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\+([0-9.]+))?$")
 
@@ -58,8 +62,9 @@ def parse_fault(text: str) -> Fault:
     for item in filter(None, (s.strip() for s in rest.split(","))):
         key, eq, val = item.partition("=")
         if not eq or key.strip() not in _KEYS:
-            raise ValueError(f"fault {text!r}: {item!r} is not key=value with key in "
-                             f"{', '.join(_KEYS)}")
+            raise ValueError(
+                f"fault {text!r}: {item!r} is not key=value with key in {', '.join(_KEYS)}"
+            )
         fields[key.strip()] = val.strip()
 
     def number(key: str, lo: float, hi: float) -> float:
@@ -68,16 +73,17 @@ def parse_fault(text: str) -> Fault:
         except ValueError:
             raise ValueError(f"fault {text!r}: {key}={fields[key]!r} is not a number") from None
         if not lo <= v <= hi:
-            raise ValueError(f"fault {text!r}: {key}={v:g} out of range; allowed [{lo:g}, "
-                             f"{hi:g}]")
+            raise ValueError(f"fault {text!r}: {key}={v:g} out of range; allowed [{lo:g}, {hi:g}]")
         return v
 
     vehicle = None
     if "vehicle" in fields:
         vehicle = int(number("vehicle", 1, 255))
         if vehicle != float(fields["vehicle"]):
-            raise ValueError(f"fault {text!r}: vehicle={fields['vehicle']} must be an integer "
-                             f"system ID in [1, 255]")
+            raise ValueError(
+                f"fault {text!r}: vehicle={fields['vehicle']} must be an integer "
+                f"system ID in [1, 255]"
+            )
     at_s, at_state = 0.0, None
     if "at" in fields:
         m = _STATE_AT.match(fields["at"])

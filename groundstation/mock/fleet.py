@@ -49,16 +49,23 @@ class MockPorts:
     @classmethod
     def px4_sitl(cls, n_vehicles: int = 4, base_port: int = 14540) -> MockPorts:
         """PX4 SITL: send B+i, listen B+40+i; payload sends B+N, listens B+40+N."""
-        return cls(tuple(base_port + i for i in range(n_vehicles)),
-                   tuple(base_port + 40 + i for i in range(n_vehicles)),
-                   base_port + n_vehicles, base_port + 40 + n_vehicles)
+        return cls(
+            tuple(base_port + i for i in range(n_vehicles)),
+            tuple(base_port + 40 + i for i in range(n_vehicles)),
+            base_port + n_vehicles,
+            base_port + 40 + n_vehicles,
+        )
 
     @classmethod
     def free(cls, n_vehicles: int = 4) -> MockPorts:
         """Distinct ports free right now (for tests running side by side)."""
         p = free_udp_ports(2 * n_vehicles + 2)
-        return cls(tuple(p[:n_vehicles]), tuple(p[n_vehicles:2 * n_vehicles]),
-                   p[2 * n_vehicles], p[2 * n_vehicles + 1])
+        return cls(
+            tuple(p[:n_vehicles]),
+            tuple(p[n_vehicles : 2 * n_vehicles]),
+            p[2 * n_vehicles],
+            p[2 * n_vehicles + 1],
+        )
 
     def urls(self) -> list[str]:
         """MAVSDK connection URLs: the vehicles, then the payload."""
@@ -96,22 +103,36 @@ class MockFleet:
         self.config = config
         n = config.n_vehicles
         self.sysids = config.sysid_list()
-        payload = config.payload if config.payload is not None and \
-            config.payload.n_cables == n else None
-        self.param_stores = [ParamStore({**config.params, "MAV_SYS_ID": s})
-                             for s in self.sysids]
+        payload = (
+            config.payload if config.payload is not None and config.payload.n_cables == n else None
+        )
+        self.param_stores = [ParamStore({**config.params, "MAV_SYS_ID": s}) for s in self.sysids]
         self.physics = MultiliftPhysics(
-            n, payload, dt_s=1.0 / config.physics_rate_hz,
-            limits=[ControlLimits.from_params(p) for p in self.param_stores])
+            n,
+            payload,
+            dt_s=1.0 / config.physics_rate_hz,
+            limits=[ControlLimits.from_params(p) for p in self.param_stores],
+        )
         homes = self.physics.state.veh_pos_ned_m.copy()
-        self.autopilots = [Autopilot(s, homes[i], self.param_stores[i])
-                           for i, s in enumerate(self.sysids)]
+        self.autopilots = [
+            Autopilot(s, homes[i], self.param_stores[i]) for i, s in enumerate(self.sysids)
+        ]
         ports = config.ports
-        self.links = [MavlinkLink(s, 1, ports.listen_ports[i], ports.send_ports[i], ports.host)
-                      for i, s in enumerate(self.sysids)]
-        self.payload_link = PayloadLink(ports.payload_listen_port, ports.payload_send_port,
-                                        config.payload_sysid, config.odometry_rate_hz,
-                                        ports.host) if payload is not None else None
+        self.links = [
+            MavlinkLink(s, 1, ports.listen_ports[i], ports.send_ports[i], ports.host)
+            for i, s in enumerate(self.sysids)
+        ]
+        self.payload_link = (
+            PayloadLink(
+                ports.payload_listen_port,
+                ports.payload_send_port,
+                config.payload_sysid,
+                config.odometry_rate_hz,
+                ports.host,
+            )
+            if payload is not None
+            else None
+        )
         self.pack = bat.LipoParams(n_cells=int(self.param_stores[0]["BAT1_N_CELLS"]))
         self.rotor = bat.RotorPowerParams()
         self.batteries = [bat.battery_step(bat.BatteryState(), 0.0, 0.0, self.pack)] * n
@@ -146,8 +167,7 @@ class MockFleet:
 
     def start(self) -> MockFleet:
         """Run the loop in a daemon thread."""
-        self._thread = threading.Thread(target=self.run_forever, name="mock-fleet",
-                                        daemon=True)
+        self._thread = threading.Thread(target=self.run_forever, name="mock-fleet", daemon=True)
         self._thread.start()
         return self
 
@@ -228,9 +248,15 @@ class MockFleet:
     def snapshot(self, i: int, now: float) -> VehicleSnapshot:
         s = self.physics.state
         tension = float(s.tension_n[i]) if s.tension_n.size else 0.0
-        return VehicleSnapshot(now, tuple(s.veh_pos_ned_m[i]), tuple(s.veh_vel_ned_mps[i]),
-                               self.physics.vehicle_quaternion(i), self.physics.on_ground(i),
-                               self.batteries[i], tension)
+        return VehicleSnapshot(
+            now,
+            tuple(s.veh_pos_ned_m[i]),
+            tuple(s.veh_vel_ned_mps[i]),
+            self.physics.vehicle_quaternion(i),
+            self.physics.on_ground(i),
+            self.batteries[i],
+            tension,
+        )
 
     def _apply_faults(self, before: float, now: float) -> None:
         active = self.faults.active(now)
@@ -247,11 +273,13 @@ class MockFleet:
             link.condition = LinkCondition(
                 down=any(f.kind == "link-loss" for f in mine),
                 loss_pct=max([f.value for f in mine if f.kind == "packet-loss"], default=0.0),
-                latency_ms=max([f.value for f in mine if f.kind == "latency"], default=0.0))
+                latency_ms=max([f.value for f in mine if f.kind == "latency"], default=0.0),
+            )
         for sysid, ap in zip(self.sysids, self.autopilots, strict=True):
             refuse = any(f.kind == "arm-refuse" and f.vehicle in (None, sysid) for f in active)
-            ap.arm_refusal = "Arming denied: Resolve system health failures first" \
-                if refuse else None
+            ap.arm_refusal = (
+                "Arming denied: Resolve system health failures first" if refuse else None
+            )
         wind = np.zeros(3)
         for f in active:
             if f.kind == "gust":
@@ -270,29 +298,50 @@ class MockFleet:
             vehicles = []
             for i, ap in enumerate(self.autopilots):
                 b = self.batteries[i]
-                vehicles.append({
-                    "sysid": ap.sysid, "armed": ap.armed, "mode": ap.mode,
-                    "failsafe": ap.failsafe, "in_air": ap.in_air,
-                    "pos_ned_m": s.veh_pos_ned_m[i].tolist(),
-                    "vel_ned_mps": s.veh_vel_ned_mps[i].tolist(),
-                    "thrust_n": float(thrust[i]),
-                    "tension_n": float(s.tension_n[i]) if s.tension_n.size else 0.0,
-                    "power_w": b.power_w, "voltage_v": b.voltage_v, "current_a": b.current_a,
-                    "soc": b.soc, "consumed_mah": b.consumed_mah, "energy_j": b.energy_j,
-                    "link_down": self.links[i].condition.down,
-                })
+                vehicles.append(
+                    {
+                        "sysid": ap.sysid,
+                        "armed": ap.armed,
+                        "mode": ap.mode,
+                        "failsafe": ap.failsafe,
+                        "in_air": ap.in_air,
+                        "pos_ned_m": s.veh_pos_ned_m[i].tolist(),
+                        "vel_ned_mps": s.veh_vel_ned_mps[i].tolist(),
+                        "thrust_n": float(thrust[i]),
+                        "tension_n": float(s.tension_n[i]) if s.tension_n.size else 0.0,
+                        "power_w": b.power_w,
+                        "voltage_v": b.voltage_v,
+                        "current_a": b.current_a,
+                        "soc": b.soc,
+                        "consumed_mah": b.consumed_mah,
+                        "energy_j": b.energy_j,
+                        "link_down": self.links[i].condition.down,
+                    }
+                )
             x = s.payload_x
-            payload = None if self.physics.payload is None else {
-                "sysid": self.payload_link.sysid, "pos_ned_m": x[0:3].tolist(),
-                "euler_rad": x[3:6].tolist(), "vel_ned_mps": x[6:9].tolist(),
-                "omega_body_radps": x[9:12].tolist(),
+            payload = (
+                None
+                if self.physics.payload is None
+                else {
+                    "sysid": self.payload_link.sysid,
+                    "pos_ned_m": x[0:3].tolist(),
+                    "euler_rad": x[3:6].tolist(),
+                    "vel_ned_mps": x[6:9].tolist(),
+                    "omega_body_radps": x[9:12].tolist(),
+                }
+            )
+            return {
+                "time_s": now,
+                "sim_time_s": self._sim_s,
+                "physics_steps": self.steps,
+                "steps_per_s": self.steps_per_s,
+                "overruns": self.overruns,
+                "wind_ned_mps": self.physics.wind_ned_mps.tolist(),
+                "faults_active": [f.describe() for f in self.faults.active(now)],
+                "faults_pending": self.faults.pending(),
+                "vehicles": vehicles,
+                "payload": payload,
             }
-            return {"time_s": now, "sim_time_s": self._sim_s, "physics_steps": self.steps,
-                    "steps_per_s": self.steps_per_s, "overruns": self.overruns,
-                    "wind_ned_mps": self.physics.wind_ned_mps.tolist(),
-                    "faults_active": [f.describe() for f in self.faults.active(now)],
-                    "faults_pending": self.faults.pending(),
-                    "vehicles": vehicles, "payload": payload}
 
     def status_line(self) -> str:
         """One line for the CLI: time, steps/s, each vehicle, the payload."""
@@ -300,9 +349,11 @@ class MockFleet:
         parts = [f"t={t['time_s']:6.1f}s {t['steps_per_s']:5.0f} st/s"]
         for v in t["vehicles"]:
             flag = "A" if v["armed"] else "-"
-            parts.append(f"{v['sysid']}:{flag}{v['mode'][:4]} z={v['pos_ned_m'][2]:+5.2f} "
-                         f"T={v['tension_n']:4.2f}N P={v['power_w']:5.1f}W "
-                         f"{100 * v['soc']:3.0f}%")
+            parts.append(
+                f"{v['sysid']}:{flag}{v['mode'][:4]} z={v['pos_ned_m'][2]:+5.2f} "
+                f"T={v['tension_n']:4.2f}N P={v['power_w']:5.1f}W "
+                f"{100 * v['soc']:3.0f}%"
+            )
         if t["payload"] is not None:
             parts.append(f"payload z={t['payload']['pos_ned_m'][2]:+5.2f}")
         if t["faults_active"]:

@@ -51,8 +51,15 @@ class MavlinkLink:
     monotonic clock in seconds; latency is realised by :meth:`receive` and :meth:`flush`.
     """
 
-    def __init__(self, sysid: int, compid: int, listen_port: int, send_port: int,
-                 host: str = "127.0.0.1", seed: int | None = None) -> None:
+    def __init__(
+        self,
+        sysid: int,
+        compid: int,
+        listen_port: int,
+        send_port: int,
+        host: str = "127.0.0.1",
+        seed: int | None = None,
+    ) -> None:
         self.sysid = sysid
         self.listen_port = listen_port
         self.target = (host, send_port)
@@ -75,8 +82,9 @@ class MavlinkLink:
 
     @property
     def stats(self) -> LinkStats:
-        return LinkStats(self._rx_datagrams, self._rx_messages, self._rx_bad,
-                         self._tx_messages, self._dropped)
+        return LinkStats(
+            self._rx_datagrams, self._rx_messages, self._rx_bad, self._tx_messages, self._dropped
+        )
 
     def peers(self, now_s: float) -> list[tuple[str, int]]:
         """Addresses telemetry goes to: the fixed target plus recently heard clients."""
@@ -114,8 +122,9 @@ class MavlinkLink:
             out.extend(self._parse(data, addr, now_s))
         return out
 
-    def _parse(self, data: bytes, addr: tuple[str, int],
-               now_s: float) -> list[mavlink.MAVLink_message]:
+    def _parse(
+        self, data: bytes, addr: tuple[str, int], now_s: float
+    ) -> list[mavlink.MAVLink_message]:
         parser = mavlink.MAVLink(None)
         parser.robust_parsing = True
         try:
@@ -123,8 +132,12 @@ class MavlinkLink:
         except Exception:  # pymavlink raises assorted errors on hostile input
             self._rx_bad += 1
             return []
-        good = [m for m in msgs if m.get_type() not in ("BAD_DATA", "UNKNOWN")
-                and not m.get_type().startswith("UNKNOWN")]
+        good = [
+            m
+            for m in msgs
+            if m.get_type() not in ("BAD_DATA", "UNKNOWN")
+            and not m.get_type().startswith("UNKNOWN")
+        ]
         self._rx_bad += len(msgs) - len(good)
         if good:
             if addr in self._peers or len(self._peers) < MAX_PEERS:

@@ -36,10 +36,23 @@ def odometry_message(x: np.ndarray, time_s: float) -> mavlink.MAVLink_message:
     q = rotation_to_quaternion(rot)
     v_body = rot.T @ x[6:9]
     return mavlink.MAVLink_odometry_message(
-        int(time_s * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-        float(x[0]), float(x[1]), float(x[2]), list(q), *(float(v) for v in v_body),
-        float(x[9]), float(x[10]), float(x[11]), _NAN_COV, _NAN_COV, 0,
-        mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
+        int(time_s * 1e6),
+        mavlink.MAV_FRAME_LOCAL_NED,
+        mavlink.MAV_FRAME_BODY_FRD,
+        float(x[0]),
+        float(x[1]),
+        float(x[2]),
+        list(q),
+        *(float(v) for v in v_body),
+        float(x[9]),
+        float(x[10]),
+        float(x[11]),
+        _NAN_COV,
+        _NAN_COV,
+        0,
+        mavlink.MAV_ESTIMATOR_TYPE_MOCAP,
+        100,
+    )
 
 
 def payload_state_from_odometry(msg) -> np.ndarray:
@@ -48,15 +61,22 @@ def payload_state_from_odometry(msg) -> np.ndarray:
     rot = rotation_body_to_ned(euler)
     v = np.array([msg.vx, msg.vy, msg.vz])
     v_ned = rot @ v if msg.child_frame_id == mavlink.MAV_FRAME_BODY_FRD else v
-    return np.concatenate([[msg.x, msg.y, msg.z], euler, v_ned,
-                           [msg.rollspeed, msg.pitchspeed, msg.yawspeed]])
+    return np.concatenate(
+        [[msg.x, msg.y, msg.z], euler, v_ned, [msg.rollspeed, msg.pitchspeed, msg.yawspeed]]
+    )
 
 
 class PayloadLink:
     """The payload's MAVLink endpoint; call :meth:`poll` and :meth:`update` from one loop."""
 
-    def __init__(self, listen_port: int, send_port: int, sysid: int = PAYLOAD_SYSID,
-                 rate_hz: float = 100.0, host: str = "127.0.0.1") -> None:
+    def __init__(
+        self,
+        listen_port: int,
+        send_port: int,
+        sysid: int = PAYLOAD_SYSID,
+        rate_hz: float = 100.0,
+        host: str = "127.0.0.1",
+    ) -> None:
         self.link = MavlinkLink(sysid, PAYLOAD_COMPID, listen_port, send_port, host)
         self.sysid = sysid
         self.interval_s = 1.0 / rate_hz
@@ -75,28 +95,42 @@ class PayloadLink:
         kind = msg.get_type()
         if kind in ("COMMAND_LONG", "COMMAND_INT") and msg.target_system in (0, self.sysid):
             result = mavlink.MAV_RESULT_UNSUPPORTED
-            if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and \
-                    int(msg.param1) == mavlink.MAVLINK_MSG_ID_ODOMETRY and msg.param2 > 0:
+            if (
+                msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+                and int(msg.param1) == mavlink.MAVLINK_MSG_ID_ODOMETRY
+                and msg.param2 > 0
+            ):
                 self.interval_s = max(msg.param2 / 1e6, 0.005)
                 result = mavlink.MAV_RESULT_ACCEPTED
-            self.link.send(mavlink.MAVLink_command_ack_message(
-                msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()),
-                now_s)
+            self.link.send(
+                mavlink.MAVLink_command_ack_message(
+                    msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                ),
+                now_s,
+            )
         elif kind == "TIMESYNC" and msg.tc1 == 0:
-            self.link.send(mavlink.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1),
-                           now_s)
+            self.link.send(mavlink.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1), now_s)
 
     def update(self, now_s: float, x: np.ndarray) -> None:
         """Send the heartbeat and ODOMETRY that are due for payload state `x`."""
         if now_s >= self._next_hb_s:
             self._next_hb_s = now_s + 1.0
-            self.link.send(mavlink.MAVLink_heartbeat_message(
-                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                mavlink.MAV_STATE_ACTIVE, 3), now_s)
+            self.link.send(
+                mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                    mavlink.MAV_AUTOPILOT_INVALID,
+                    0,
+                    0,
+                    mavlink.MAV_STATE_ACTIVE,
+                    3,
+                ),
+                now_s,
+            )
         if now_s >= self._next_odom_s:
             late = now_s - self._next_odom_s
-            self._next_odom_s = (now_s if late > self.interval_s else self._next_odom_s) \
-                + self.interval_s
+            self._next_odom_s = (
+                now_s if late > self.interval_s else self._next_odom_s
+            ) + self.interval_s
             self.link.send(odometry_message(x, now_s), now_s)
         self.link.flush(now_s)
 

@@ -93,11 +93,21 @@ class ControlLimits:
     @classmethod
     def from_params(cls, p) -> ControlLimits:
         """From a mapping of PX4 parameter names (e.g. a :class:`ParamStore`)."""
-        return cls(p["MPC_XY_P"], p["MPC_Z_P"], p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_I_ACC"],
-                   p["MPC_Z_VEL_P_ACC"], p["MPC_Z_VEL_I_ACC"], p["MPC_XY_VEL_MAX"],
-                   p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"], p["MPC_ACC_HOR_MAX"],
-                   p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"],
-                   math.radians(p["MPC_TILTMAX_AIR"]))
+        return cls(
+            p["MPC_XY_P"],
+            p["MPC_Z_P"],
+            p["MPC_XY_VEL_P_ACC"],
+            p["MPC_XY_VEL_I_ACC"],
+            p["MPC_Z_VEL_P_ACC"],
+            p["MPC_Z_VEL_I_ACC"],
+            p["MPC_XY_VEL_MAX"],
+            p["MPC_Z_VEL_MAX_UP"],
+            p["MPC_Z_VEL_MAX_DN"],
+            p["MPC_ACC_HOR_MAX"],
+            p["MPC_ACC_UP_MAX"],
+            p["MPC_ACC_DOWN_MAX"],
+            math.radians(p["MPC_TILTMAX_AIR"]),
+        )
 
 
 @dataclass(frozen=True)
@@ -115,9 +125,15 @@ class VehicleCommand:
     yaw_rad: float = 0.0
 
 
-def position_control(pos: np.ndarray, vel: np.ndarray, cmd: VehicleCommand,
-                     integral: np.ndarray, lim: ControlLimits, mass_kg: float,
-                     dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+def position_control(
+    pos: np.ndarray,
+    vel: np.ndarray,
+    cmd: VehicleCommand,
+    integral: np.ndarray,
+    lim: ControlLimits,
+    mass_kg: float,
+    dt_s: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """PX4-like cascade for one vehicle → (thrust force NED in N, new velocity integral).
 
     The integral (m/s²) is what holds a steady external pull, such as the cable's.
@@ -135,11 +151,14 @@ def position_control(pos: np.ndarray, vel: np.ndarray, cmd: VehicleCommand,
             vel_sp[:2] *= lim.xy_vel_max_mps / hor
         vel_sp[2] = min(max(vel_sp[2], -lim.z_vel_max_up_mps), lim.z_vel_max_dn_mps)
         verr = vel_sp - vel
-        integral = integral + dt_s * np.array([lim.xy_vel_i * verr[0], lim.xy_vel_i * verr[1],
-                                               lim.z_vel_i * verr[2]])
+        integral = integral + dt_s * np.array(
+            [lim.xy_vel_i * verr[0], lim.xy_vel_i * verr[1], lim.z_vel_i * verr[2]]
+        )
         integral = np.clip(integral, -6.0, 6.0)
-        acc_fb = np.array([lim.xy_vel_p * verr[0], lim.xy_vel_p * verr[1],
-                           lim.z_vel_p * verr[2]]) + integral
+        acc_fb = (
+            np.array([lim.xy_vel_p * verr[0], lim.xy_vel_p * verr[1], lim.z_vel_p * verr[2]])
+            + integral
+        )
     hor = math.hypot(acc_fb[0], acc_fb[1])
     if hor > lim.acc_hor_max_mps2:
         acc_fb[:2] *= lim.acc_hor_max_mps2 / hor
@@ -154,9 +173,12 @@ def position_control(pos: np.ndarray, vel: np.ndarray, cmd: VehicleCommand,
     return force, integral
 
 
-def hover_formation_ned(params: PayloadParams, payload_pos_ned_m,
-                        rot_ned: np.ndarray | None = None,
-                        tilt: np.ndarray | None = None) -> np.ndarray:
+def hover_formation_ned(
+    params: PayloadParams,
+    payload_pos_ned_m,
+    rot_ned: np.ndarray | None = None,
+    tilt: np.ndarray | None = None,
+) -> np.ndarray:
     """Vehicle positions r_i = p + R·g_i + L·T·R·d_i, shape (n, 3), NED metres.
 
     d_i is the unit cable direction of the model's cable geometry at the hover input
@@ -169,8 +191,11 @@ def hover_formation_ned(params: PayloadParams, payload_pos_ned_m,
     rot = np.eye(3) if rot_ned is None else rot_ned
     tilt = np.eye(3) if tilt is None else tilt
     p = np.asarray(payload_pos_ned_m, dtype=float)
-    return p + params.attachments_array_m @ rot.T + params.cable_length_m * (dirs_body @ rot.T
-                                                                              @ tilt.T)
+    return (
+        p
+        + params.attachments_array_m @ rot.T
+        + params.cable_length_m * (dirs_body @ rot.T @ tilt.T)
+    )
 
 
 @dataclass
@@ -195,14 +220,23 @@ class MultiliftPhysics:
     hover-formation positions around `payload_start_ned_m` (cables slack).
     """
 
-    def __init__(self, n_vehicles: int, payload: PayloadParams | None = None,
-                 vehicle: VehicleParams = VehicleParams(), cable: CableParams = CableParams(),
-                 contact: ContactParams = ContactParams(), drag: DragParams = DragParams(),
-                 limits: list[ControlLimits] | None = None, dt_s: float = 1.0 / 500.0,
-                 payload_start_ned_m=(0.0, 0.0, 0.0)) -> None:
+    def __init__(
+        self,
+        n_vehicles: int,
+        payload: PayloadParams | None = None,
+        vehicle: VehicleParams = VehicleParams(),
+        cable: CableParams = CableParams(),
+        contact: ContactParams = ContactParams(),
+        drag: DragParams = DragParams(),
+        limits: list[ControlLimits] | None = None,
+        dt_s: float = 1.0 / 500.0,
+        payload_start_ned_m=(0.0, 0.0, 0.0),
+    ) -> None:
         if payload is not None and payload.n_cables != n_vehicles:
-            raise ValueError(f"vehicles = {n_vehicles}: the payload has {payload.n_cables} "
-                             f"cables; allowed {payload.n_cables} (or no payload)")
+            raise ValueError(
+                f"vehicles = {n_vehicles}: the payload has {payload.n_cables} "
+                f"cables; allowed {payload.n_cables} (or no payload)"
+            )
         self.n = n_vehicles
         self.payload = payload
         self.vehicle = vehicle
@@ -217,12 +251,13 @@ class MultiliftPhysics:
             veh = hover_formation_ned(payload, start)
             self._g_body = payload.attachments_array_m
             half = np.array(payload.size_m) / 2.0
-            self._corners_body = np.array([[sx * half[0], sy * half[1], half[2]]
-                                           for sx in (1, -1) for sy in (1, -1)])
+            self._corners_body = np.array(
+                [[sx * half[0], sy * half[1], half[2]] for sx in (1, -1) for sy in (1, -1)]
+            )
             wrench_map = np.zeros((6, 3 * self.n))
             for i, g in enumerate(self._g_body):
-                wrench_map[0:3, 3 * i:3 * i + 3] = np.eye(3)
-                wrench_map[3:6, 3 * i:3 * i + 3] = _skew(g)
+                wrench_map[0:3, 3 * i : 3 * i + 3] = np.eye(3)
+                wrench_map[3:6, 3 * i : 3 * i + 3] = _skew(g)
             self._wrench_pinv = np.linalg.pinv(wrench_map)
             self._init_model_buffer(PayloadModel(payload))
             x0 = np.zeros(12)
@@ -230,14 +265,24 @@ class MultiliftPhysics:
             weight_per_corner = payload.mass_kg * GRAVITY_MPS2 / 4.0
             x0[2] = start[2] - half[2] + weight_per_corner / contact.stiffness_npm
         else:
-            ring = np.array([[math.cos(a), math.sin(a), 0.0]
-                             for a in np.linspace(0, 2 * math.pi, n_vehicles, endpoint=False)])
+            ring = np.array(
+                [
+                    [math.cos(a), math.sin(a), 0.0]
+                    for a in np.linspace(0, 2 * math.pi, n_vehicles, endpoint=False)
+                ]
+            )
             veh = start + 1.5 * ring
             x0 = np.zeros(12)
         veh[:, 2] = 0.0
-        self.state = PhysicsState(veh, np.zeros((self.n, 3)), np.zeros((self.n, 3)), x0,
-                                  np.zeros((self.n, 3)), np.zeros(self.n),
-                                  tension_n=np.zeros(self.n))
+        self.state = PhysicsState(
+            veh,
+            np.zeros((self.n, 3)),
+            np.zeros((self.n, 3)),
+            x0,
+            np.zeros((self.n, 3)),
+            np.zeros(self.n),
+            tension_n=np.zeros(self.n),
+        )
         self._force_cmd = np.zeros((self.n, 3))
 
     def _init_model_buffer(self, model: PayloadModel) -> None:
@@ -251,16 +296,18 @@ class MultiliftPhysics:
         self._buf.set_arg(2, memoryview(self._buf_ext))
         self._buf.set_res(0, memoryview(self._buf_out))
 
-    def _payload_xdot(self, x: np.ndarray, forces_body: np.ndarray,
-                      force_ext_ned: np.ndarray) -> np.ndarray:
+    def _payload_xdot(
+        self, x: np.ndarray, forces_body: np.ndarray, force_ext_ned: np.ndarray
+    ) -> np.ndarray:
         self._buf_x[:] = x
         self._buf_f[:] = forces_body
         self._buf_ext[:] = force_ext_ned
         self._trigger()
         return self._buf_out.copy()
 
-    def cable_state(self, pos: np.ndarray, vel: np.ndarray,
-                    x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def cable_state(
+        self, pos: np.ndarray, vel: np.ndarray, x: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(tension (n,) N, unit direction attachment → vehicle (n, 3) NED, R_L2e)."""
         rot = rotation_body_to_ned(x[3:6])
         att = x[0:3] + self._g_body @ rot.T
@@ -270,8 +317,9 @@ class MultiliftPhysics:
         unit = d / np.maximum(length, 1e-9)[:, None]
         stretch = length - self.cable.length_m
         rate = np.einsum("ij,ij->i", unit, vel - att_vel)
-        tension = np.where(stretch > 0.0, self.cable.stiffness_npm * stretch
-                           + self.cable.damping_nspm * rate, 0.0)
+        tension = np.where(
+            stretch > 0.0, self.cable.stiffness_npm * stretch + self.cable.damping_nspm * rate, 0.0
+        )
         return np.maximum(tension, 0.0), unit, rot
 
     def _contact_forces_body(self, x: np.ndarray, rot: np.ndarray) -> np.ndarray | None:
@@ -281,8 +329,9 @@ class MultiliftPhysics:
             return None
         corner_vel = x[6:9] + np.cross(x[9:12], self._corners_body) @ rot.T
         c = self.contact
-        normal = np.where(depth > 0.0, c.stiffness_npm * depth + c.damping_nspm
-                          * corner_vel[:, 2], 0.0)
+        normal = np.where(
+            depth > 0.0, c.stiffness_npm * depth + c.damping_nspm * corner_vel[:, 2], 0.0
+        )
         normal = np.maximum(normal, 0.0)
         f_world = np.zeros((4, 3))
         f_world[:, 2] = -normal
@@ -307,8 +356,9 @@ class MultiliftPhysics:
                 forces_body = forces_body + contact
             va = x[6:9] - wind
             d = self.drag
-            drag = -0.5 * AIR_DENSITY_KGPM3 * d.area_m2 * d.drag_coefficient \
-                * np.linalg.norm(va) * va
+            drag = (
+                -0.5 * AIR_DENSITY_KGPM3 * d.area_m2 * d.drag_coefficient * np.linalg.norm(va) * va
+            )
             xdot = self._payload_xdot(x, forces_body, drag)
         else:
             xdot = np.zeros(12)
@@ -327,9 +377,15 @@ class MultiliftPhysics:
                 self._force_cmd[i] = 0.0
                 s.vel_integral_mps2[i] = 0.0
                 continue
-            force, integ = position_control(s.veh_pos_ned_m[i], s.veh_vel_ned_mps[i], cmd,
-                                            s.vel_integral_mps2[i], self.limits[i],
-                                            v.mass_kg, dt)
+            force, integ = position_control(
+                s.veh_pos_ned_m[i],
+                s.veh_vel_ned_mps[i],
+                cmd,
+                s.vel_integral_mps2[i],
+                self.limits[i],
+                v.mass_kg,
+                dt,
+            )
             if on_ground and not _wants_climb(cmd, s.veh_pos_ned_m[i]):
                 integ = np.zeros(3)  # PX4 resets the integrators while landed
                 force = np.array([0.0, 0.0, -v.min_thrust_fraction * v.mass_kg * GRAVITY_MPS2])
@@ -342,8 +398,10 @@ class MultiliftPhysics:
         k2 = self._deriv(*(a + 0.5 * dt * b for a, b in zip(y, k1, strict=True)))
         k3 = self._deriv(*(a + 0.5 * dt * b for a, b in zip(y, k2, strict=True)))
         k4 = self._deriv(*(a + dt * b for a, b in zip(y, k3, strict=True)))
-        new = [a + dt / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4)
-               for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4, strict=True)]
+        new = [
+            a + dt / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4)
+            for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4, strict=True)
+        ]
         pos, vel, thrust, x = new
         below = pos[:, 2] > 0.0
         pos[below, 2] = 0.0
@@ -360,8 +418,7 @@ class MultiliftPhysics:
         thrust = s.veh_thrust_ned_n
 
         def xdot(x, tau):
-            return self._deriv(veh_pos_ned_m + tau * veh_vel_ned_mps, veh_vel_ned_mps,
-                               thrust, x)[3]
+            return self._deriv(veh_pos_ned_m + tau * veh_vel_ned_mps, veh_vel_ned_mps, thrust, x)[3]
 
         x = s.payload_x
         k1 = xdot(x, 0.0)
@@ -411,8 +468,12 @@ def rotation_to_quaternion(rot: np.ndarray) -> tuple[float, float, float, float]
     t = np.trace(rot)
     if t > 0:
         s = math.sqrt(t + 1.0) * 2
-        return (0.25 * s, (rot[2, 1] - rot[1, 2]) / s, (rot[0, 2] - rot[2, 0]) / s,
-                (rot[1, 0] - rot[0, 1]) / s)
+        return (
+            0.25 * s,
+            (rot[2, 1] - rot[1, 2]) / s,
+            (rot[0, 2] - rot[2, 0]) / s,
+            (rot[1, 0] - rot[0, 1]) / s,
+        )
     i = int(np.argmax(np.diag(rot)))
     j, k = (i + 1) % 3, (i + 2) % 3
     s = math.sqrt(1.0 + rot[i, i] - rot[j, j] - rot[k, k]) * 2

@@ -32,17 +32,35 @@ class MockProcess:
     passed through to the CLI (e.g. `["--physics-rate", "400"]`).
     """
 
-    def __init__(self, n_vehicles: int = 4, ports: MockPorts | None = None,
-                 faults: list[str] | tuple[str, ...] = (), sysids: tuple[int, ...] = (),
-                 extra_args: list[str] | tuple[str, ...] = (), ready_timeout_s: float = 20.0):
+    def __init__(
+        self,
+        n_vehicles: int = 4,
+        ports: MockPorts | None = None,
+        faults: list[str] | tuple[str, ...] = (),
+        sysids: tuple[int, ...] = (),
+        extra_args: list[str] | tuple[str, ...] = (),
+        ready_timeout_s: float = 20.0,
+    ):
         self.ports = ports or MockPorts.free(n_vehicles)
         self.n_vehicles = n_vehicles
-        args = [sys.executable, "-m", "groundstation", "mock", "--vehicles", str(n_vehicles),
-                "--send-ports", ",".join(map(str, self.ports.send_ports)),
-                "--listen-ports", ",".join(map(str, self.ports.listen_ports)),
-                "--payload-port", str(self.ports.payload_send_port),
-                "--payload-listen-port", str(self.ports.payload_listen_port),
-                "--status-interval", "1"]
+        args = [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "mock",
+            "--vehicles",
+            str(n_vehicles),
+            "--send-ports",
+            ",".join(map(str, self.ports.send_ports)),
+            "--listen-ports",
+            ",".join(map(str, self.ports.listen_ports)),
+            "--payload-port",
+            str(self.ports.payload_send_port),
+            "--payload-listen-port",
+            str(self.ports.payload_listen_port),
+            "--status-interval",
+            "1",
+        ]
         if sysids:
             args += ["--sysids", ",".join(map(str, sysids))]
         for f in faults:
@@ -55,8 +73,9 @@ class MockProcess:
         self.ready: dict = {}
 
     def start(self) -> MockProcess:
-        self._proc = subprocess.Popen(self._args, stdout=subprocess.PIPE,
-                                      stderr=subprocess.STDOUT, text=True, bufsize=1)
+        self._proc = subprocess.Popen(
+            self._args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
+        )
         ready = threading.Event()
 
         def drain() -> None:

@@ -22,14 +22,20 @@ DEFAULT_ORIGIN_LAT_DEG = 47.397742
 DEFAULT_ORIGIN_LON_DEG = 8.545594
 DEFAULT_ORIGIN_ALT_M = 488.0
 
-_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-            | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-            | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-            | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-            | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-            | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_AHRS
-            | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY)
+_SENSORS = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mavlink.MAV_SYS_STATUS_AHRS
+    | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+)
 _PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 
 
@@ -45,15 +51,19 @@ class GeoOrigin:
         """(lat deg, lon deg, alt AMSL m) of a local NED position (flat earth)."""
         n, e, d = pos_ned_m
         lat = self.lat_deg + math.degrees(n / EARTH_RADIUS_M)
-        lon = self.lon_deg + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(
-            self.lat_deg))))
+        lon = self.lon_deg + math.degrees(
+            e / (EARTH_RADIUS_M * math.cos(math.radians(self.lat_deg)))
+        )
         return lat, lon, self.alt_m - d
 
     def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, ...]:
         """Inverse of :meth:`to_global`."""
         n = math.radians(lat_deg - self.lat_deg) * EARTH_RADIUS_M
-        e = math.radians(lon_deg - self.lon_deg) * EARTH_RADIUS_M * math.cos(
-            math.radians(self.lat_deg))
+        e = (
+            math.radians(lon_deg - self.lon_deg)
+            * EARTH_RADIUS_M
+            * math.cos(math.radians(self.lat_deg))
+        )
         return n, e, self.alt_m - alt_m
 
 
@@ -92,13 +102,22 @@ def euler_from_quaternion(q) -> tuple[float, float, float]:
 
 
 def heartbeat(mode: ModeReport) -> mavlink.MAVLink_message:
-    base = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
-            | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
+    base = (
+        mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+        | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+    )
     if mode.armed:
         base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     return mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
-        (mode.main_mode << 16) | (mode.sub_mode << 24), mode.system_status, 3)
+        mavlink.MAV_TYPE_QUADROTOR,
+        mavlink.MAV_AUTOPILOT_PX4,
+        base,
+        (mode.main_mode << 16) | (mode.sub_mode << 24),
+        mode.system_status,
+        3,
+    )
 
 
 def _boot_ms(s: VehicleSnapshot) -> int:
@@ -112,8 +131,9 @@ def attitude(s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_message:
 
 def attitude_quaternion(s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_message:
     w, x, y, z = s.quaternion
-    return mavlink.MAVLink_attitude_quaternion_message(_boot_ms(s), w, x, y, z, 0.0, 0.0, 0.0,
-                                                       [0.0, 0.0, 0.0, 0.0])
+    return mavlink.MAVLink_attitude_quaternion_message(
+        _boot_ms(s), w, x, y, z, 0.0, 0.0, 0.0, [0.0, 0.0, 0.0, 0.0]
+    )
 
 
 def local_position_ned(s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_message:
@@ -126,9 +146,17 @@ def make_global_position_int(origin: GeoOrigin, home_ned_m):
         heading = math.degrees(euler_from_quaternion(s.quaternion)[2]) % 360.0
         vn, ve, vd = s.vel_ned_mps
         return mavlink.MAVLink_global_position_int_message(
-            _boot_ms(s), int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
-            int((home_ned_m[2] - s.pos_ned_m[2]) * 1000), int(vn * 100), int(ve * 100),
-            int(vd * 100), int(heading * 100))
+            _boot_ms(s),
+            int(lat * 1e7),
+            int(lon * 1e7),
+            int(alt * 1000),
+            int((home_ned_m[2] - s.pos_ned_m[2]) * 1000),
+            int(vn * 100),
+            int(ve * 100),
+            int(vd * 100),
+            int(heading * 100),
+        )
+
     return build
 
 
@@ -138,8 +166,18 @@ def make_gps_raw_int(origin: GeoOrigin):
         vn, ve, _ = s.vel_ned_mps
         cog = int((math.degrees(math.atan2(ve, vn)) % 360.0) * 100)
         return mavlink.MAVLink_gps_raw_int_message(
-            int(s.time_s * 1e6), mavlink.GPS_FIX_TYPE_3D_FIX, int(lat * 1e7), int(lon * 1e7),
-            int(alt * 1000), 80, 120, int(math.hypot(vn, ve) * 100), cog, 12)
+            int(s.time_s * 1e6),
+            mavlink.GPS_FIX_TYPE_3D_FIX,
+            int(lat * 1e7),
+            int(lon * 1e7),
+            int(alt * 1000),
+            80,
+            120,
+            int(math.hypot(vn, ve) * 100),
+            cog,
+            12,
+        )
+
     return build
 
 
@@ -147,8 +185,16 @@ def make_home_position(origin: GeoOrigin, home_ned_m):
     def build(_s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_message:
         lat, lon, alt = origin.to_global(home_ned_m)
         return mavlink.MAVLink_home_position_message(
-            int(lat * 1e7), int(lon * 1e7), int(alt * 1000), *home_ned_m, [1.0, 0.0, 0.0, 0.0],
-            0.0, 0.0, 0.0)
+            int(lat * 1e7),
+            int(lon * 1e7),
+            int(alt * 1000),
+            *home_ned_m,
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+        )
+
     return build
 
 
@@ -157,8 +203,20 @@ def sys_status(s: VehicleSnapshot, m: ModeReport) -> mavlink.MAVLink_message:
     health = _SENSORS | (_PREARM if m.armable else 0)
     b = s.battery
     return mavlink.MAVLink_sys_status_message(
-        present, present, health, 250, int(b.voltage_v * 1000), int(b.current_a * 100),
-        round(b.soc * 100), 0, 0, 0, 0, 0, 0)
+        present,
+        present,
+        health,
+        250,
+        int(b.voltage_v * 1000),
+        int(b.current_a * 100),
+        round(b.soc * 100),
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )
 
 
 def battery_status(s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_message:
@@ -175,30 +233,54 @@ def battery_status(s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_messag
         charge = mavlink.MAV_BATTERY_CHARGE_STATE_OK
     time_left = int(b.soc * 5.1 * 3600 / max(b.current_a, 0.1))
     return mavlink.MAVLink_battery_status_message(
-        0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, voltages,
-        int(b.current_a * 100), int(b.consumed_mah), int(b.energy_j / 100),
-        round(b.soc * 100), time_left, charge, [0, 0, 0, 0])
+        0,
+        mavlink.MAV_BATTERY_FUNCTION_ALL,
+        mavlink.MAV_BATTERY_TYPE_LIPO,
+        32767,
+        voltages,
+        int(b.current_a * 100),
+        int(b.consumed_mah),
+        int(b.energy_j / 100),
+        round(b.soc * 100),
+        time_left,
+        charge,
+        [0, 0, 0, 0],
+    )
 
 
 def extended_sys_state(_s: VehicleSnapshot, m: ModeReport) -> mavlink.MAVLink_message:
-    return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED,
-                                                      m.landed_state)
+    return mavlink.MAVLink_extended_sys_state_message(
+        mavlink.MAV_VTOL_STATE_UNDEFINED, m.landed_state
+    )
 
 
 def autopilot_version(sysid: int) -> mavlink.MAVLink_message:
-    caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-            | mavlink.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
-            | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+    caps = (
+        mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+        | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+        | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+        | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        | mavlink.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+        | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    )
     version = (1 << 24) | (14 << 16) | (0 << 8) | 255  # 1.14.0 release
     return mavlink.MAVLink_autopilot_version_message(
-        caps, version, version, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x0011,
-        0x4D4F434B00 + sysid, [0] * 18)
+        caps,
+        version,
+        version,
+        0,
+        0,
+        [0] * 8,
+        [0] * 8,
+        [0] * 8,
+        0x26AC,
+        0x0011,
+        0x4D4F434B00 + sysid,
+        [0] * 18,
+    )
 
 
 def statustext(severity: int, text: str) -> mavlink.MAVLink_message:
@@ -227,8 +309,9 @@ class StreamTable:
 
     def __init__(self, builders: dict[str, object]) -> None:
         self.builders = builders
-        self._interval_s = {n: 1.0 / DEFAULT_RATES_HZ[n] for n in builders
-                            if DEFAULT_RATES_HZ.get(n, 0) > 0}
+        self._interval_s = {
+            n: 1.0 / DEFAULT_RATES_HZ[n] for n in builders if DEFAULT_RATES_HZ.get(n, 0) > 0
+        }
         self._next_s: dict[str, float] = dict.fromkeys(self._interval_s, 0.0)
 
     def knows(self, msg_id: int) -> str | None:
@@ -262,6 +345,5 @@ class StreamTable:
             if now_s >= nxt:
                 out.append(name)
                 interval = self._interval_s[name]
-                self._next_s[name] = nxt + interval if now_s - nxt < interval else now_s + \
-                    interval
+                self._next_s[name] = nxt + interval if now_s - nxt < interval else now_s + interval
         return out

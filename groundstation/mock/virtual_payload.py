@@ -35,16 +35,28 @@ SOURCE_SYSID = 252  # what the virtual payload calls itself toward the real auto
 class VirtualPayload:
     """Payload physics on `urls`' vehicles; ODOMETRY to `send_port` (listens `listen_port`)."""
 
-    def __init__(self, urls: list[str], send_port: int, listen_port: int,
-                 params: PayloadParams | None = None, physics_rate_hz: float = 500.0,
-                 odometry_rate_hz: float = 100.0, sysid: int = PAYLOAD_SYSID) -> None:
+    def __init__(
+        self,
+        urls: list[str],
+        send_port: int,
+        listen_port: int,
+        params: PayloadParams | None = None,
+        physics_rate_hz: float = 500.0,
+        odometry_rate_hz: float = 100.0,
+        sysid: int = PAYLOAD_SYSID,
+    ) -> None:
         self.params = params or PayloadParams()
         if len(urls) != self.params.n_cables:
-            raise ValueError(f"--virtual-payload: {len(urls)} URLs; allowed exactly "
-                             f"{self.params.n_cables} (one per cable)")
-        self.conns = [mavutil.mavlink_connection(u, source_system=SOURCE_SYSID,
-                                                 source_component=191, dialect="common")
-                      for u in urls]
+            raise ValueError(
+                f"--virtual-payload: {len(urls)} URLs; allowed exactly "
+                f"{self.params.n_cables} (one per cable)"
+            )
+        self.conns = [
+            mavutil.mavlink_connection(
+                u, source_system=SOURCE_SYSID, source_component=191, dialect="common"
+            )
+            for u in urls
+        ]
         self.link = PayloadLink(listen_port, send_port, sysid, odometry_rate_hz)
         self.dt_s = 1.0 / physics_rate_hz
         self.physics: MultiliftPhysics | None = None
@@ -64,12 +76,22 @@ class VirtualPayload:
         if now >= self._next_hb_s:  # makes udpout peers talk to us, asks for 50 Hz fixes
             self._next_hb_s = now + 1.0
             for c in self.conns:
-                c.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-                                     mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-                c.mav.command_long_send(c.target_system or 0, 1,
-                                        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 20000,
-                                        0, 0, 0, 0, 0)
+                c.mav.heartbeat_send(
+                    mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+                )
+                c.mav.command_long_send(
+                    c.target_system or 0,
+                    1,
+                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                    0,
+                    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                    20000,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
         for i, c in enumerate(self.conns):
             while (msg := c.recv_match(type="GLOBAL_POSITION_INT", blocking=False)) is not None:
                 lat, lon, alt = msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0
@@ -83,12 +105,17 @@ class VirtualPayload:
         if self.physics is None and all(f is not None for f in self._fix):
             first = np.array([f[1] for f in self._fix])
             ground_down = float(first[:, 2].mean())
-            self.origin = GeoOrigin(self.origin.lat_deg, self.origin.lon_deg,
-                                    self.origin.alt_m - ground_down)
+            self.origin = GeoOrigin(
+                self.origin.lat_deg, self.origin.lon_deg, self.origin.alt_m - ground_down
+            )
             self._fix = [(t, p - np.array([0, 0, ground_down]), v) for t, p, v in self._fix]
             centre = first.mean(axis=0)
-            self.physics = MultiliftPhysics(self.params.n_cables, self.params, dt_s=self.dt_s,
-                                            payload_start_ned_m=(centre[0], centre[1], 0.0))
+            self.physics = MultiliftPhysics(
+                self.params.n_cables,
+                self.params,
+                dt_s=self.dt_s,
+                payload_start_ned_m=(centre[0], centre[1], 0.0),
+            )
             self._sim_s = now
 
     def _vehicles_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -146,17 +173,23 @@ class VirtualPayload:
         """Payload state, cable tensions and the vehicles as received (NED, SI)."""
         with self._lock:
             if self.physics is None:
-                return {"time_s": self.now_s(), "ready": False, "payload": None,
-                        "vehicles": []}
+                return {"time_s": self.now_s(), "ready": False, "payload": None, "vehicles": []}
             s = self.physics.state
             x = s.payload_x
-            return {"time_s": self.now_s(), "ready": True,
-                    "payload": {"pos_ned_m": x[0:3].tolist(), "euler_rad": x[3:6].tolist(),
-                                "vel_ned_mps": x[6:9].tolist(),
-                                "omega_body_radps": x[9:12].tolist()},
-                    "vehicles": [{"pos_ned_m": s.veh_pos_ned_m[i].tolist(),
-                                  "tension_n": float(s.tension_n[i])}
-                                 for i in range(self.physics.n)]}
+            return {
+                "time_s": self.now_s(),
+                "ready": True,
+                "payload": {
+                    "pos_ned_m": x[0:3].tolist(),
+                    "euler_rad": x[3:6].tolist(),
+                    "vel_ned_mps": x[6:9].tolist(),
+                    "omega_body_radps": x[9:12].tolist(),
+                },
+                "vehicles": [
+                    {"pos_ned_m": s.veh_pos_ned_m[i].tolist(), "tension_n": float(s.tension_n[i])}
+                    for i in range(self.physics.n)
+                ],
+            }
 
     def status_line(self) -> str:
         t = self.truth()
@@ -173,13 +206,27 @@ def run_virtual_payload(args: argparse.Namespace) -> int:
     n = len(args.virtual_payload)
     send = args.payload_port or args.base_port + n
     listen = args.payload_listen_port or args.base_port + 40 + n
-    vp = VirtualPayload(list(args.virtual_payload), send, listen,
-                        physics_rate_hz=args.physics_rate, odometry_rate_hz=args.odometry_rate)
+    vp = VirtualPayload(
+        list(args.virtual_payload),
+        send,
+        listen,
+        physics_rate_hz=args.physics_rate,
+        odometry_rate_hz=args.odometry_rate,
+    )
     stop = threading.Event()
     server = ControlServer(vp, stop.set, port=args.control_port).start()
     vp.start()
-    print(json.dumps({"mock": "ready", "control_port": server.port, "virtual_payload": True,
-                      "payload_port": send}), flush=True)
+    print(
+        json.dumps(
+            {
+                "mock": "ready",
+                "control_port": server.port,
+                "virtual_payload": True,
+                "payload_port": send,
+            }
+        ),
+        flush=True,
+    )
     try:
         while not stop.wait(max(args.status_interval, 0.1)):
             if args.status_interval > 0:
