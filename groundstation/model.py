@@ -305,19 +305,52 @@ class PayloadModel:
         w = ca.vertcat(ca.sum2(cable_forces), moment)
         return ca.Function("wrench", [u], [w, ca.jacobian(w, u)], ["u"], ["wrench", "dwrench_du"])
 
+    @cached_property
+    def wrench_matrix(self) -> np.ndarray:
+        """G (6, 3n): [F; M] = G·vec(f_1 … f_n), derived from the symbolic model (it is linear)."""
+        _, _, _, forces, _ = self._symbols
+        moment = ca.SX.zeros(3, 1)
+        for i, g in enumerate(self.params.attachments_body_m):
+            moment += ca.cross(ca.DM(g), forces[:, i])
+        w = ca.vertcat(ca.sum2(forces), moment)
+        jac = ca.Function("wrench_matrix", [forces], [ca.jacobian(w, ca.vec(forces))])
+        return np.asarray(jac(np.zeros((3, self.params.n_cables))))
+
+    def wrench_and_jacobian(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Numeric [F; M] (6,) of the cables on the payload, body frame, and d[F; M]/du (6, 2n).
+
+        The fast path of :attr:`wrench` for real-time allocation: G·vec(T_i d_i(β_i)) with
+        the exact derivatives, about ten numpy operations.
+        """
+        u = np.asarray(u, dtype=float)
+        tension, beta = u[0::2], u[1::2]
+        units = self.cable_units_body(beta)
+        d_units = np.zeros_like(units)  # d(unit)/dβ
+        d_units[:, 0], d_units[:, 1] = -units[:, 1], units[:, 0]
+        g = self._wrench_blocks
+        jac = np.empty((6, u.size))
+        jac[:, 0::2] = np.einsum("wnk,nk->wn", g, units)
+        jac[:, 1::2] = np.einsum("wnk,nk->wn", g, d_units) * tension
+        return jac[:, 0::2] @ tension, jac
+
+    @cached_property
+    def _wrench_blocks(self) -> np.ndarray:
+        return self.wrench_matrix.reshape(6, self.params.n_cables, 3)
+
+    def cable_units_body(self, beta_rad: np.ndarray) -> np.ndarray:
+        """Unit cable directions (payload → vehicle), shape (n, 3), body frame."""
+        a = self.params.cone_angle_rad
+        beta_rad = np.asarray(beta_rad, dtype=float)
+        units = np.empty((beta_rad.size, 3))
+        units[:, 0] = math.sin(a) * np.cos(beta_rad)
+        units[:, 1] = math.sin(a) * np.sin(beta_rad)
+        units[:, 2] = -math.cos(a)
+        return units
+
     def cable_forces_body(self, u: np.ndarray) -> np.ndarray:
         """Cable forces on the payload, shape (n, 3), body frame, N."""
         u = np.asarray(u, dtype=float)
-        a = self.params.cone_angle_rad
-        t, b = u[0::2], u[1::2]
-        return np.stack(
-            [
-                t * math.sin(a) * np.cos(b),
-                t * math.sin(a) * np.sin(b),
-                -t * math.cos(a) * np.ones_like(b),
-            ],
-            axis=1,
-        )
+        return self.cable_units_body(u[1::2]) * u[0::2, None]
 
     def rhs(self, x: np.ndarray, u: np.ndarray, force_ext_ned=(0.0, 0.0, 0.0)) -> np.ndarray:
         """Numeric ẋ from the symbolic model."""

@@ -108,3 +108,14 @@ def test_bad_params_name_field_and_range(field, value, allowed):
         PayloadParams.from_dict({field: value}, "mission.toml")
     assert field in str(err.value) and allowed in str(err.value)
     assert "mission.toml" in str(err.value)
+
+
+def test_numeric_wrench_and_jacobian_match_the_symbolic_model():
+    params = PayloadParams()
+    model = model_for(params)
+    rng = np.random.default_rng(5)
+    for u in (params.hover_input() + rng.normal(0, 0.3, 8), np.zeros(8)):
+        w_sym, j_sym = (np.asarray(a) for a in model.wrench(u))
+        w_num, j_num = model.wrench_and_jacobian(u)
+        assert np.allclose(w_num, w_sym.ravel(), atol=1e-12)
+        assert np.allclose(j_num, j_sym, atol=1e-12)

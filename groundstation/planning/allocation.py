@@ -62,7 +62,7 @@ class CableAllocator:
         tol: float = 1e-10,
     ) -> None:
         p = model.params
-        self._wrench = model.wrench
+        self._wrench = model.wrench_and_jacobian
         self._lo, self._hi = limits.bounds()
         self._u_ref = np.zeros(p.input_size)
         self._u_ref[1::2] = p.sector_centers_rad()
@@ -83,17 +83,20 @@ class CableAllocator:
         residual = np.inf
         for _ in range(self._iterations):
             w, jac = self._wrench(u)
-            r = target - np.asarray(w).ravel()
+            r = target - w
             residual = float(np.linalg.norm(r))
             if residual < self._tol:
                 break
             free = ~fixed
-            j = np.asarray(jac)[:, free]
+            j = jac[:, free]
             winv = 1.0 / self._weight_sq[free]
             e = u[free] - self._u_ref[free]
             # weighted least-norm step for J·du = r + J·e, minus e (null-space pull to u_ref)
             jw = j * winv
-            lam = np.linalg.lstsq(jw @ j.T, r + j @ e, rcond=None)[0]
+            try:
+                lam = np.linalg.solve(jw @ j.T, r + j @ e)
+            except np.linalg.LinAlgError:
+                lam = np.linalg.lstsq(jw @ j.T, r + j @ e, rcond=None)[0]
             u[free] += winv * (j.T @ lam) - e
             out = (u < self._lo) | (u > self._hi)
             if np.any(out):
@@ -102,7 +105,6 @@ class CableAllocator:
                 if fixed.sum() > u.size - 6:  # too few free inputs left: keep the clipped u
                     fixed = out
         else:
-            w, _ = self._wrench(u)
-            residual = float(np.linalg.norm(target - np.asarray(w).ravel()))
+            residual = float(np.linalg.norm(target - self._wrench(u)[0]))
         saturated = (u <= self._lo + 1e-12) | (u >= self._hi - 1e-12)
         return Allocation(u=u, residual=residual, saturated=saturated)
