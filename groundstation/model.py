@@ -220,6 +220,14 @@ def cable_directions_body(u, cone_angle_rad: float, n: int):
     return ca.horzcat(*cols)
 
 
+def _net_wrench_body(params: PayloadParams, forces_body):
+    """[F; M]: net force and moment about the CM of the point forces (3, n), body frame."""
+    moment = ca.SX.zeros(3, 1) if isinstance(forces_body, ca.SX) else ca.MX.zeros(3, 1)
+    for i, g in enumerate(params.attachments_body_m):
+        moment += ca.cross(ca.DM(g), forces_body[:, i])
+    return ca.vertcat(ca.sum2(forces_body), moment)
+
+
 def _rigid_body_rhs(params: PayloadParams, x, forces_body, force_ext_ned):
     """ẋ for body-frame point forces at the attachment points plus a world-frame force.
 
@@ -230,10 +238,8 @@ def _rigid_body_rhs(params: PayloadParams, x, forces_body, force_ext_ned):
     inertia = ca.diag(ca.DM(params.inertia_kgm2))
     euler, v, omega = x[3:6], x[6:9], x[9:12]
     rot = rotation_body_to_ned(euler)
-    net_force_body = ca.sum2(forces_body)
-    moment_body = ca.SX.zeros(3, 1) if isinstance(x, ca.SX) else ca.MX.zeros(3, 1)
-    for i, g in enumerate(params.attachments_body_m):
-        moment_body += ca.cross(ca.DM(g), forces_body[:, i])
+    wrench = _net_wrench_body(params, forces_body)
+    net_force_body, moment_body = wrench[0:3], wrench[3:6]
     accel_ned = (rot @ net_force_body + force_ext_ned) / m + ca.DM([0, 0, GRAVITY_MPS2])
     omega_dot = ca.solve(inertia, moment_body - ca.cross(omega, inertia @ omega))
     return ca.vertcat(v, euler_rate_matrix(euler) @ omega, accel_ned, omega_dot)
@@ -299,20 +305,14 @@ class PayloadModel:
     def wrench(self) -> ca.Function:
         """Net cable force and moment about the CM, body frame: [F (3); M (3)]."""
         _, u, _, _, cable_forces = self._symbols
-        moment = ca.SX.zeros(3, 1)
-        for i, g in enumerate(self.params.attachments_body_m):
-            moment += ca.cross(ca.DM(g), cable_forces[:, i])
-        w = ca.vertcat(ca.sum2(cable_forces), moment)
+        w = _net_wrench_body(self.params, cable_forces)
         return ca.Function("wrench", [u], [w, ca.jacobian(w, u)], ["u"], ["wrench", "dwrench_du"])
 
     @cached_property
     def wrench_matrix(self) -> np.ndarray:
         """G (6, 3n): [F; M] = G·vec(f_1 … f_n), derived from the symbolic model (it is linear)."""
         _, _, _, forces, _ = self._symbols
-        moment = ca.SX.zeros(3, 1)
-        for i, g in enumerate(self.params.attachments_body_m):
-            moment += ca.cross(ca.DM(g), forces[:, i])
-        w = ca.vertcat(ca.sum2(forces), moment)
+        w = _net_wrench_body(self.params, forces)
         jac = ca.Function("wrench_matrix", [forces], [ca.jacobian(w, ca.vec(forces))])
         return np.asarray(jac(np.zeros((3, self.params.n_cables))))
 
