@@ -52,7 +52,7 @@ class Limits:
     tracking_error_max_m: float = 0.6
     sector_margin_deg: float = 10.0
     gamepad_timeout_s: float = 0.5
-    stall_timeout_s: float = 0.2
+    stall_timeout_s: float = 0.5
     offboard_loss_timeout_s: float = 1.0
     descent_speed_mps: float = 0.5
     lift_height_m: float = 0.5
@@ -78,6 +78,7 @@ class FleetConfig:
     model: PayloadParams = field(default_factory=PayloadParams)
     limits: Limits = field(default_factory=Limits)
     source: str = "fleet"
+    vehicle_mass_kg: float = 1.5
 
     def slot_for(self, system_id: int) -> VehicleSlot:
         return next(v for v in self.vehicles if v.system_id == system_id)
@@ -107,7 +108,7 @@ def _check_sysid(value: int, where: str) -> int:
 def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) -> FleetConfig:
     """Build a FleetConfig from a parsed TOML document; refuses duplicate IDs or cables."""
     base_dir = base_dir or Path.cwd()
-    known = {"vehicles", "payload", "limits"}
+    known = {"vehicles", "payload", "limits", "airframe"}
     if unknown := sorted(set(doc) - known):
         raise FleetConfigError(f"{source}: unknown table(s) {unknown}; allowed {sorted(known)}")
     raw_vehicles = doc.get("vehicles")
@@ -155,7 +156,11 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
         limits = Limits(**{k: float(v) for k, v in limits_doc.items()})
     except (TypeError, ValueError) as exc:
         raise FleetConfigError(f"{source}: {exc}") from exc
-    return FleetConfig(tuple(vehicles), payload, model, limits, source)
+    airframe = doc.get("airframe", {})
+    mass = airframe.get("mass_kg", 1.5)
+    if not isinstance(mass, int | float) or not 0 < mass < 100:
+        raise FleetConfigError(f"{source}: airframe.mass_kg = {mass!r}: allowed (0, 100) kg")
+    return FleetConfig(tuple(vehicles), payload, model, limits, source, float(mass))
 
 
 def load_fleet(path: str | Path) -> FleetConfig:

@@ -1,0 +1,141 @@
+"""Pure setpoint profiles for the phases without a payload controller: take-off and descent.
+
+All positions NED (m), arrays (n, 3) in cable order; times on the runner's monotonic clock (s).
+Motions follow a minimum-jerk profile so velocity and acceleration setpoints are continuous.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.control.kinematics import CableGeometry, VehicleSetpoints, vehicle_setpoints
+from groundstation.model import STATE_SIZE, PayloadParams, model_for, rotation_body_to_ned
+
+MIN_JERK_PEAK_SPEED = 1.875  # peak of ds/dτ for s(τ) = 10τ³ − 15τ⁴ + 6τ⁵
+GROUND_PUSH_M = 0.5  # descent setpoints end this far below the ground so touchdown is detected
+
+
+def min_jerk(t_s: float, duration_s: float) -> tuple[float, float, float]:
+    """s, ds/dt, d²s/dt² of a 0 → 1 minimum-jerk move over `duration_s`, clamped outside."""
+    if duration_s <= 0 or t_s >= duration_s:
+        return 1.0, 0.0, 0.0
+    if t_s <= 0:
+        return 0.0, 0.0, 0.0
+    tau = t_s / duration_s
+    s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+    ds = 30 * tau**2 * (1 - tau) ** 2 / duration_s
+    dds = 60 * tau * (1 - 3 * tau + 2 * tau**2) / duration_s**2
+    return s, ds, dds
+
+
+def move_duration_s(distance_m: float, speed_mps: float) -> float:
+    """Minimum-jerk duration whose peak speed is `speed_mps`."""
+    return MIN_JERK_PEAK_SPEED * distance_m / speed_mps
+
+
+def formation_ned(params: PayloadParams, payload_pos_ned_m, yaw_rad: float = 0.0) -> np.ndarray:
+    """Vehicle positions (n, 3) with the payload level at `payload_pos_ned_m`, cables taut at
+    the hover input (equal tensions, sector centres)."""
+    x = np.zeros(STATE_SIZE)
+    x[0:3], x[5] = payload_pos_ned_m, yaw_rad
+    u = params.hover_input()
+    zero = np.zeros_like(u)
+    geometry = CableGeometry.from_params(params)
+    return vehicle_setpoints(geometry, x, np.zeros(STATE_SIZE), u, zero, zero).pos_ned_m
+
+
+def hold(pos_ned_m: np.ndarray) -> VehicleSetpoints:
+    """Hold these positions, at rest."""
+    pos = np.asarray(pos_ned_m, dtype=float)
+    return VehicleSetpoints(pos, np.zeros_like(pos), np.zeros_like(pos))
+
+
+@dataclass(frozen=True, eq=False)
+class TakeoffProfile:
+    """Climb from the measured ground positions to the take-off formation (cables taut, the
+    payload still on the ground), then lift the formation by `lift_m`."""
+
+    t0_s: float
+    ground_ned_m: np.ndarray
+    formation_ned_m: np.ndarray
+    lift_m: float
+    climb_s: float
+    lift_s: float
+
+    @classmethod
+    def plan(
+        cls,
+        t0_s: float,
+        ground_ned_m: np.ndarray,
+        formation_ned_m: np.ndarray,
+        lift_m: float,
+        climb_speed_mps: float,
+    ) -> TakeoffProfile:
+        dist = float(np.max(np.linalg.norm(formation_ned_m - ground_ned_m, axis=1)))
+        return cls(
+            t0_s,
+            ground_ned_m,
+            formation_ned_m,
+            lift_m,
+            move_duration_s(dist, climb_speed_mps),
+            move_duration_s(lift_m, climb_speed_mps / 2),
+        )
+
+    @property
+    def end_s(self) -> float:
+        return self.t0_s + self.climb_s + self.lift_s
+
+    def at(self, t_s: float) -> VehicleSetpoints:
+        t = t_s - self.t0_s
+        if t < self.climb_s:
+            s, ds, dds = min_jerk(t, self.climb_s)
+            delta = self.formation_ned_m - self.ground_ned_m
+            return VehicleSetpoints(self.ground_ned_m + s * delta, ds * delta, dds * delta)
+        s, ds, dds = min_jerk(t - self.climb_s, self.lift_s)
+        up = np.array([0.0, 0.0, -self.lift_m])
+        n = len(self.formation_ned_m)
+        return VehicleSetpoints(
+            self.formation_ned_m + s * up, np.tile(ds * up, (n, 1)), np.tile(dds * up, (n, 1))
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class DescentProfile:
+    """Hold `start_ned_m` until `hold_until_s`, then descend all together at `speed_mps`
+    down to `GROUND_PUSH_M` below each vehicle's own measured ground height."""
+
+    start_ned_m: np.ndarray
+    ground_down_m: np.ndarray
+    hold_until_s: float
+    speed_mps: float
+
+    def at(self, t_s: float) -> VehicleSetpoints:
+        pos = self.start_ned_m.copy()
+        vel = np.zeros_like(pos)
+        dt = max(0.0, t_s - self.hold_until_s)
+        floor = self.ground_down_m + GROUND_PUSH_M
+        pos[:, 2] = np.minimum(self.start_ned_m[:, 2] + self.speed_mps * dt, floor)
+        vel[:, 2] = np.where((dt > 0) & (pos[:, 2] < floor), self.speed_mps, 0.0)
+        return VehicleSetpoints(pos, vel, np.zeros_like(pos))
+
+
+def with_cable_pull(
+    sp: VehicleSetpoints, forces_ned_n: np.ndarray, vehicle_mass_kg: float
+) -> VehicleSetpoints:
+    """Add the acceleration that makes each vehicle pull its cable with `forces_ned_n` (n, 3),
+    the force each cable exerts on the payload, direction payload → vehicle.
+
+    PX4 turns an acceleration feed-forward into thrust; without this term the cable's pull is
+    held only by the position loop's error and integrator, so the vehicles sag toward the
+    payload and the commanded tensions never appear.
+    """
+    acc = sp.acc_ned_mps2 + np.asarray(forces_ned_n) / vehicle_mass_kg
+    return VehicleSetpoints(sp.pos_ned_m, sp.vel_ned_mps, acc)
+
+
+def cable_forces_ned(params: PayloadParams, u: np.ndarray, euler_rad: np.ndarray) -> np.ndarray:
+    """Cable forces on the payload (n, 3) in NED for input u and payload attitude Ω."""
+    rot = rotation_body_to_ned(np.asarray(euler_rad, dtype=float))
+    return model_for(params).cable_forces_body(u) @ rot.T

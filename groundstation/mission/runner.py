@@ -1,0 +1,626 @@
+"""The mission runner: the state machine driven by operator commands and monitors, flying
+the fleet on a drift-free control schedule.
+
+Each tick (default 50 Hz, up to 100 Hz) takes one fleet snapshot, applies the operator
+commands queued since the last tick, computes the setpoints of the current phase, runs the
+monitors on them (an alarm re-plans the same tick into SAFETY before anything is sent),
+sends one setpoint to each vehicle and publishes one :class:`TickRecord`. Everything else
+(state transitions, commands, alarms, preflight results, actions) is published as
+:class:`MissionEvent`. Slow work (arming, preflight, disarming) runs in tasks beside the loop,
+never inside a tick. If the loop itself stalls, no setpoints go out at all (PX4's offboard
+loss takes over) and, once it runs again, the stall is an alarm.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from groundstation.control import (
+    CableGeometry,
+    Command,
+    Controller,
+    VehicleSetpoints,
+    controller_for_plan,
+    hover_controller,
+    vehicle_setpoints,
+)
+from groundstation.fleet.fleet import Fleet
+from groundstation.fleet.snapshot import FleetSnapshot, Setpoint
+from groundstation.fleet.vehicle import CommandError
+from groundstation.mission import monitors
+from groundstation.mission.machine import (
+    Action,
+    Conditions,
+    Event,
+    Machine,
+    Outcome,
+    State,
+    Verdict,
+    step,
+)
+from groundstation.mission.preflight import PreflightResult, run_preflight
+from groundstation.mission.profiles import (
+    DescentProfile,
+    TakeoffProfile,
+    cable_forces_ned,
+    formation_ned,
+    hold,
+    with_cable_pull,
+)
+from groundstation.mission.records import EventKind, Listener, MissionEvent, TickRecord
+from groundstation.planning.planfile import Plan
+
+LOG = logging.getLogger("groundstation.mission")
+MAX_RATE_HZ = 100.0
+ACC_FEEDFORWARD_MAX_MPS2 = 3.0  # = MPC_ACC_HOR_MAX: no kinematic feed-forward beyond it
+AIRBORNE_MARGIN_M = 0.05  # payload this far above its ground height counts as hanging
+
+# A phase's setpoint source: (now, snapshot) → setpoints, controller command, plan time.
+Source = Callable[[float, FleetSnapshot], tuple[VehicleSetpoints, Command | None, float | None]]
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    """Control rate (Hz), controller kind, and the timings of the phases (s)."""
+
+    rate_hz: float = 50.0
+    controller: str = "ldp"
+    prearm_stream_s: float = 1.2
+    disarm_retry_s: float = 1.0
+    landed_timeout_s: float = 40.0
+
+    def __post_init__(self) -> None:
+        if not 1.0 <= self.rate_hz <= MAX_RATE_HZ:
+            raise ValueError(f"control rate {self.rate_hz} Hz: allowed [1, {MAX_RATE_HZ:g}]")
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    """How the flight ended. `ok` means it landed through LANDING: no SAFETY, no kill, no
+    refusal. Tracking errors (m) are over FOLLOW_TRAJ."""
+
+    ok: bool
+    final_state: State
+    reason: str
+    safety_reasons: tuple[str, ...] = ()
+    preflight: PreflightResult | None = None
+    max_tracking_error_m: float = math.nan
+    rms_tracking_error_m: float = math.nan
+    unreachable: tuple[str, ...] = ()
+    ticks: int = 0
+    late_ticks: int = 0
+
+
+@dataclass
+class _Track:
+    """Running tracking-error statistics over FOLLOW_TRAJ (m)."""
+
+    n: int = 0
+    sum_sq: float = 0.0
+    peak: float = 0.0
+    errors: list[float] = field(default_factory=list)
+
+    def add(self, err: float) -> None:
+        self.n += 1
+        self.sum_sq += err * err
+        self.peak = max(self.peak, err)
+
+
+class MissionRunner:
+    """Flies one fleet along one plan; see the module docstring.
+
+    Attach a recorder or a TUI with :meth:`add_listener`; send operator commands with
+    :meth:`submit` (thread-safe); :meth:`run` runs until :meth:`stop`.
+    """
+
+    def __init__(self, fleet: Fleet, plan: Plan, config: RunnerConfig | None = None) -> None:
+        self.fleet = fleet
+        self.plan = plan
+        self.config = config or RunnerConfig()
+        self.limits = fleet.config.limits
+        self.params = fleet.config.model
+        self.geometry = CableGeometry.from_params(self.params)
+        self.period_s = 1.0 / self.config.rate_hz
+        self.vehicle_mass_kg = fleet.config.vehicle_mass_kg
+        self._machine = Machine()
+        self._listeners: list[Listener] = []
+        self._queue: asyncio.Queue[tuple[Event, str]] = asyncio.Queue()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._source: Source | None = None
+        self._last_sp: VehicleSetpoints | None = None
+        self._active_alarms: set[str] = set()
+        self._tasks: set[asyncio.Task] = set()
+        self._phase_task: asyncio.Task | None = None
+        self._stop = asyncio.Event()
+        self.flight_over = asyncio.Event()
+        self.started = asyncio.Event()
+        self._result: FlightResult | None = None
+        self._safety_reasons: list[str] = []
+        self._preflight: PreflightResult | None = None
+        self._preflight_busy = False
+        self._track = _Track()
+        self._ticks = 0
+        self._late_ticks = 0
+        self._unreachable: set[str] = set()
+        self._controller_zero: Controller | None = None
+        self._hover_zero: Controller | None = None
+        self._ground: tuple[np.ndarray, np.ndarray, float] | None = None
+        self._hold_point: np.ndarray | None = None
+        self._follow: tuple[Controller, float] | None = None
+        self._last_ref_pos: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ public API
+
+    @property
+    def state(self) -> State:
+        return self._machine.state
+
+    @property
+    def result(self) -> FlightResult | None:
+        return self._result
+
+    def add_listener(self, listener: Listener) -> None:
+        """Call `listener(record)` for every TickRecord and MissionEvent, on the loop."""
+        self._listeners.append(listener)
+
+    def submit(self, event: Event, source: str = "script") -> None:
+        """Queue an operator command (or an external alarm such as GAMEPAD_LOST) for the next
+        tick; safe to call from any thread."""
+        if self._loop is None:
+            raise RuntimeError("the runner is not running")
+        self._loop.call_soon_threadsafe(self._queue.put_nowait, (event, source))
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    async def run(self) -> FlightResult:
+        """Prepare the controllers, then tick until :meth:`stop`."""
+        self._loop = asyncio.get_running_loop()
+        self._controller_zero, self._hover_zero = await asyncio.to_thread(self._build_controllers)
+        self._info(f"controller {self.config.controller} ready, {self.config.rate_hz:g} Hz")
+        self.started.set()
+        try:
+            await self._tick_loop()
+        finally:
+            for task in list(self._tasks):
+                task.cancel()
+        return self._result or self._finish(False, "runner stopped before the flight ended")
+
+    # ------------------------------------------------------------------ publishing
+
+    def _publish(self, record: TickRecord | MissionEvent) -> None:
+        for listener in self._listeners:
+            try:
+                listener(record)
+            except Exception:  # a broken listener must never stop the flight
+                LOG.exception("listener failed")
+
+    def _event(
+        self,
+        kind: EventKind,
+        text: str,
+        ok: bool = True,
+        source: str = "runner",
+        outcome: Outcome | None = None,
+    ) -> None:
+        ev = MissionEvent(
+            time.monotonic(), time.time_ns(), kind, self.state, text, ok, source, outcome
+        )
+        LOG.info("[%s] %s: %s", self.state.value, kind.value, text)
+        self._publish(ev)
+
+    def _info(self, text: str, ok: bool = True) -> None:
+        self._event(EventKind.INFO, text, ok)
+
+    def _spawn(self, coro) -> asyncio.Task:
+        task = asyncio.create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._task_done)
+        return task
+
+    def _task_done(self, task: asyncio.Task) -> None:
+        self._tasks.discard(task)
+        if not task.cancelled() and task.exception() is not None:
+            exc = task.exception()
+            LOG.error("runner task failed", exc_info=exc)
+            self._info(f"internal error: {exc!r}", ok=False)
+            self._apply(Event.SAFETY, "runner", EventKind.ALARM, f"internal error: {exc}")
+
+    # ------------------------------------------------------------------ the machine
+
+    def _apply(
+        self,
+        event: Event,
+        source: str,
+        kind: EventKind,
+        reason: str = "",
+        conditions: Conditions | None = None,
+    ) -> Outcome:
+        before = self._machine.state
+        self._machine, out = step(
+            self._machine, event, time.monotonic(), conditions or Conditions()
+        )
+        text = f"{event.label} from {source}: {out.verdict.value}"
+        text += f" → {out.after.value}" if out.verdict is Verdict.MOVE else ""
+        text += f" ({out.reason})" if out.reason else ""
+        text += f": {reason}" if reason else ""
+        self._event(kind, text, out.verdict is not Verdict.REFUSE, source, out)
+        if out.verdict is Verdict.MOVE:
+            if out.after is State.SAFETY:
+                self._safety_reasons.append(reason or f"{event.label} from {source}")
+            if out.after is not before:
+                self._event(
+                    EventKind.TRANSITION, f"{before.value} → {out.after.value}", outcome=out
+                )
+            self._enter(out, before)
+        return out
+
+    def _enter(self, out: Outcome, before: State) -> None:
+        """Perform a move's entry action (synchronously set the new setpoint source)."""
+        if self._phase_task is not None and out.after is not before:
+            self._phase_task.cancel()
+            self._phase_task = None
+        now = time.monotonic()
+        snap = self.fleet.snapshot(now)
+        a = out.action
+        if a is Action.ARM_AND_CLIMB:
+            self._phase_task = self._spawn(self._arm_and_climb())
+        elif a is Action.HOLD_HERE:
+            self._start_hover(out, before, snap)
+        elif a is Action.START_TRAJECTORY:
+            self._start_follow(now, snap)
+        elif a is Action.DESCEND:
+            self._start_descent(now, snap, hold_until_s=now)
+        elif a is Action.SAFETY_HOLD_THEN_DESCEND:
+            self._start_descent(now, snap, hold_until_s=self._safety_hold_until(now, snap))
+        elif a is Action.DISARM:
+            self._source = None
+            self._spawn(self._all(lambda v: v.disarm(), "disarm"))
+            self._finish(False, out.reason or "arming refused")
+        elif a is Action.KILL_ALL:
+            self._source = None
+            self._spawn(self._all(lambda v: v.kill(), "kill"))
+            self._finish(False, "killed by the operator")
+        elif a is Action.END:
+            self._source = None
+            if before is State.SAFETY:
+                self._finish(False, "landed in SAFETY")
+            else:
+                self._finish(True, "landed")
+
+    def _finish(self, ok: bool, reason: str) -> FlightResult:
+        if self._result is None:
+            t = self._track
+            self._result = FlightResult(
+                ok=ok and not self._safety_reasons,
+                final_state=self.state,
+                reason=reason,
+                safety_reasons=tuple(self._safety_reasons),
+                preflight=self._preflight,
+                max_tracking_error_m=t.peak if t.n else math.nan,
+                rms_tracking_error_m=math.sqrt(t.sum_sq / t.n) if t.n else math.nan,
+                unreachable=tuple(sorted(self._unreachable)),
+                ticks=self._ticks,
+                late_ticks=self._late_ticks,
+            )
+            self._info(f"flight over: {reason}", ok)
+            self.flight_over.set()
+        return self._result
+
+    # ------------------------------------------------------------------ the tick
+
+    async def _tick_loop(self) -> None:
+        t0 = time.monotonic()
+        k = 0
+        while not self._stop.is_set():
+            scheduled = t0 + k * self.period_s
+            delay = scheduled - time.monotonic()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            now = time.monotonic()
+            late = now - scheduled
+            self._tick(k, scheduled, now, late)
+            k += 1
+            if late > self.period_s:  # never burst to catch up: skip the missed slots
+                self._late_ticks += 1
+                k = max(k, math.floor((time.monotonic() - t0) / self.period_s) + 1)
+
+    def _tick(self, index: int, scheduled: float, now: float, late: float) -> None:
+        self._ticks += 1
+        snap = self.fleet.snapshot(now)
+        while not self._queue.empty():
+            event, source = self._queue.get_nowait()
+            self._on_command(event, source)
+        alarms = monitors.link_alarms(snap, self.limits)
+        alarms += monitors.payload_alarms(snap, self.limits)
+        alarms += monitors.battery_alarms(snap, self.limits)
+        if late > self.limits.stall_timeout_s:
+            alarms.append(
+                monitors.Alarm(
+                    Event.RUNNER_STALLED,
+                    f"stall:{index}",
+                    f"control tick {1000 * late:.0f} ms late",
+                )
+            )
+        self._raise(alarms)
+        setpoints, command, t_plan = self._compute(now, snap)
+        if command is not None:
+            tracking = self.state in (State.HOVER, State.FOLLOW_TRAJ)
+            if self._raise(monitors.command_alarms(command, self.params, self.limits, tracking)):
+                setpoints, command, t_plan = self._compute(now, snap)  # SAFETY: hold here
+        if command is not None and self.state is State.FOLLOW_TRAJ:
+            self._track.add(command.position_error_m)
+        if setpoints is not None:
+            self._send(setpoints)
+        self._publish(
+            TickRecord(index, scheduled, late, self.state, snap, setpoints, command, t_plan)
+        )
+        follow = self._follow
+        if follow and self.state is State.FOLLOW_TRAJ and t_plan and t_plan >= follow[0].t_end_s:
+            self._apply(Event.TRAJECTORY_DONE, "runner", EventKind.INFO)
+
+    def _raise(self, alarms: list[monitors.Alarm]) -> bool:
+        """Apply each newly firing alarm; True if the machine moved."""
+        moved = False
+        keys = {a.key for a in alarms}
+        for a in alarms:
+            if a.key not in self._active_alarms:
+                out = self._apply(a.event, "monitor", EventKind.ALARM, a.reason)
+                moved |= out.verdict is Verdict.MOVE
+        self._active_alarms = keys
+        return moved
+
+    def _compute(self, now: float, snap: FleetSnapshot):
+        if self._source is None:
+            return None, None, None
+        return self._source(now, snap)
+
+    def _send(self, sp: VehicleSetpoints) -> None:
+        self._last_sp = sp
+        for i, link in enumerate(self.fleet.vehicles):
+            link.send_setpoint(
+                Setpoint(
+                    tuple(sp.pos_ned_m[i]), tuple(sp.vel_ned_mps[i]), tuple(sp.acc_ned_mps2[i])
+                )
+            )
+
+    # ------------------------------------------------------------------ commands
+
+    def _on_command(self, event: Event, source: str) -> None:
+        if event is Event.TAKE_OFF and self.state is State.GROUND:
+            if self._preflight_busy or self._result is not None:
+                why = "preflight already running" if self._preflight_busy else "flight over"
+                self._event(
+                    EventKind.COMMAND,
+                    f"TAKE_OFF from {source}: refused ({why})",
+                    ok=False,
+                    source=source,
+                )
+                return
+            self._preflight_busy = True
+            self._spawn(self._preflight_then_take_off(source))
+            return
+        kind = EventKind.ALARM if event.kind.value == "alarm" else EventKind.COMMAND
+        self._apply(event, source, kind)
+
+    async def _preflight_then_take_off(self, source: str) -> None:
+        try:
+            result = await run_preflight(self.fleet, self.plan)
+        finally:
+            self._preflight_busy = False
+        self._preflight = result
+        for c in result.checks:
+            self._event(EventKind.PREFLIGHT, f"{c.name}: {c.reason}", c.ok)
+        first = result.first_failure
+        cond = Conditions(result.ok, f"{first.name}: {first.reason}" if first else "")
+        out = self._apply(Event.TAKE_OFF, source, EventKind.COMMAND, conditions=cond)
+        if out.verdict is Verdict.REFUSE:
+            self._finish(False, out.reason)
+
+    async def _all(self, fn, what: str) -> list[str]:
+        """Run `fn(vehicle)` on all four at once; returns the failures' messages."""
+        results = await asyncio.gather(
+            *(fn(v) for v in self.fleet.vehicles), return_exceptions=True
+        )
+        failures = [str(r) for r in results if isinstance(r, BaseException)]
+        for r in results:
+            if isinstance(r, BaseException) and not isinstance(r, CommandError):
+                raise r
+        self._event(
+            EventKind.ACTION, f"{what}: " + ("; ".join(failures) or "all four ok"), not failures
+        )
+        return failures
+
+    # ------------------------------------------------------------------ phases
+
+    def _with_pull(self, sp: VehicleSetpoints, u: np.ndarray, euler: np.ndarray):
+        return with_cable_pull(sp, cable_forces_ned(self.params, u, euler), self.vehicle_mass_kg)
+
+    def _controlled(self, cmd: Command) -> VehicleSetpoints:
+        """Setpoints for a controller command: the cable geometry of the commanded u placed on
+        the *reference* payload pose, each vehicle pulling its cable with the commanded
+        tension, accelerations capped at the vehicles' limit.
+
+        Placing the vehicles on the measured pose (:func:`setpoints_for`) feeds the payload's
+        swing straight back into the vehicles through 2 m lever arms; against PX4's position
+        loops in the mock that diverged within a second. On the reference pose the feedback
+        acts through u (cable directions and tensions) only.
+        """
+        sp = vehicle_setpoints(self.geometry, cmd.x_ref, cmd.x_rate, cmd.u, cmd.u_rate, cmd.u_accel)
+        acc = np.clip(sp.acc_ned_mps2, -ACC_FEEDFORWARD_MAX_MPS2, ACC_FEEDFORWARD_MAX_MPS2)
+        sp = VehicleSetpoints(sp.pos_ned_m, sp.vel_ned_mps, acc)
+        return self._with_pull(sp, cmd.u, cmd.x_ref[3:6])
+
+    def _hover_pull(self, sp: VehicleSetpoints, yaw_rad: float) -> VehicleSetpoints:
+        """The formation's setpoints with the hover tensions pulled (payload level)."""
+        return self._with_pull(sp, self.params.hover_input(), np.array([0.0, 0.0, yaw_rad]))
+
+    def _build_controllers(self) -> tuple[Controller, Controller]:
+        plan = self.plan
+        ctrl = controller_for_plan(plan, self.config.controller)  # type: ignore[arg-type]
+        hover = hover_controller(self.params, (0.0, 0.0, 0.0), plan.tension_min_n)
+        return ctrl, hover
+
+    async def _arm_and_climb(self) -> None:
+        snap = self.fleet.snapshot()
+        ground = snap.positions_ned_m()
+        payload0 = snap.payload.pos_ned_m.copy()
+        yaw0 = snap.payload.yaw_rad
+        self._ground = (ground, payload0, yaw0)
+        self._source = lambda now, s: (hold(ground), None, None)
+        await asyncio.sleep(self.config.prearm_stream_s)
+        failures = await self._all(lambda v: v.arm(), "arm")
+        if not failures:
+            failures = await self._all(lambda v: v.start_offboard(), "offboard")
+        if failures:
+            self._apply(Event.ARM_FAILED, "runner", EventKind.ACTION, "; ".join(failures))
+            return
+        formation = formation_ned(self.params, payload0, yaw0)
+        profile = TakeoffProfile.plan(
+            time.monotonic(),
+            ground,
+            formation,
+            self.limits.lift_height_m,
+            self.limits.climb_speed_mps,
+        )
+        self._hold_point = payload0 + np.array([0.0, 0.0, -self.limits.lift_height_m])
+        lift_start = profile.t0_s + profile.climb_s
+
+        def source(now: float, s: FleetSnapshot):
+            sp = profile.at(now)
+            return (self._hover_pull(sp, yaw0) if now >= lift_start else sp), None, None
+
+        self._source = source
+        self._info(
+            f"climbing to the take-off formation ({profile.climb_s:.1f} s), then "
+            f"lifting {self.limits.lift_height_m:g} m ({profile.lift_s:.1f} s)"
+        )
+        await asyncio.sleep(max(0.0, profile.end_s - time.monotonic()))
+        lifted = payload0[2] - self.fleet.snapshot().payload.pos_ned_m[2]
+        self._info(f"payload lifted {lifted:.2f} m", lifted > 0.5 * self.limits.lift_height_m)
+        self._apply(Event.LIFTED, "runner", EventKind.INFO)
+
+    def _start_hover(self, out: Outcome, before: State, snap: FleetSnapshot) -> None:
+        if before is State.FOLLOW_TRAJ and out.event is Event.TRAJECTORY_DONE:
+            point = self._last_ref_pos
+        elif before is State.TAKE_OFF and out.event is Event.LIFTED:
+            point = self._hold_point
+        else:
+            point = snap.payload.pos_ned_m.copy()
+        if point is None or not np.all(np.isfinite(point)):
+            point = snap.payload.pos_ned_m.copy()
+        self._hold_point = np.asarray(point, dtype=float)
+        self._follow = None
+        hover = self._hover_zero.with_origin(tuple(self._hold_point))
+        self._info(f"holding the payload at {np.round(self._hold_point, 3).tolist()} NED m")
+
+        def source(now: float, s: FleetSnapshot):
+            cmd = hover.command(0.0, s.payload.state.copy())
+            return self._controlled(cmd), cmd, None
+
+        self._source = source
+
+    def _start_follow(self, now: float, snap: FleetSnapshot) -> None:
+        origin = tuple(float(c) for c in snap.payload.pos_ned_m)
+        base = self._controller_zero
+        if hasattr(base, "with_origin"):
+            ctrl = base.with_origin(origin)
+        else:
+            ctrl = controller_for_plan(self.plan, self.config.controller, origin_ned_m=origin)  # type: ignore[arg-type]
+        ctrl.reset()
+        self._follow = (ctrl, now)
+        self._info(
+            f"following plan {self.plan.mission_name!r} from A = "
+            f"{np.round(origin, 3).tolist()} NED m ({ctrl.t_end_s:g} s)"
+        )
+
+        def source(t: float, s: FleetSnapshot):
+            t_plan = t - now
+            cmd = ctrl.command(t_plan, s.payload.state.copy())
+            self._last_ref_pos = cmd.x_ref[0:3].copy()
+            return self._controlled(cmd), cmd, t_plan
+
+        self._source = source
+
+    def _safety_hold_until(self, now: float, snap: FleetSnapshot) -> float:
+        """Hold until the lost vehicles' own offboard-loss Land starts (their last message
+        + COM_OF_LOSS_T), or for COM_OF_LOSS_T when every link is alive."""
+        t_loss = self.limits.offboard_loss_timeout_s
+        lost = [
+            link
+            for link, v in zip(self.fleet.vehicles, snap.vehicles, strict=True)
+            if not v.link_alive
+        ]
+        self._unreachable |= {f"vehicle{link.slot.cable}" for link in lost}
+        if lost:
+            return max(now, max(link.heard_s for link in lost) + t_loss)
+        return now + t_loss
+
+    def _start_descent(self, now: float, snap: FleetSnapshot, hold_until_s: float) -> None:
+        measured = snap.positions_ned_m()
+        fallback = self._last_sp.pos_ned_m if self._last_sp is not None else measured
+        start = np.where(np.isfinite(measured), measured, fallback)
+        if self.state is State.LANDING and self._last_sp is not None:
+            start = self._last_sp.pos_ned_m.copy()  # continue smoothly from the hover
+        if self._ground is not None:
+            ground_down, payload_ground, yaw = (
+                self._ground[0][:, 2],
+                self._ground[1],
+                self._ground[2],
+            )
+        else:
+            ground_down, payload_ground, yaw = np.zeros(len(start)), snap.payload.pos_ned_m, 0.0
+        profile = DescentProfile(start, ground_down, hold_until_s, self.limits.descent_speed_mps)
+        self._follow = None
+
+        def source(t: float, s: FleetSnapshot):
+            sp = profile.at(t)
+            # Pull the cables while the payload hangs; once it is down, pulling would drag
+            # the descending vehicles outward.
+            airborne = s.payload.pos_ned_m[2] < payload_ground[2] - AIRBORNE_MARGIN_M
+            return (self._hover_pull(sp, yaw) if airborne else sp), None, None
+
+        self._source = source
+        self._info(
+            f"{'SAFETY: holding here' if hold_until_s > now else 'descending'}"
+            f"{f' for {hold_until_s - now:.2f} s' if hold_until_s > now else ''}, "
+            f"then down at {self.limits.descent_speed_mps:g} m/s"
+        )
+        self._phase_task = self._spawn(self._land_and_disarm())
+
+    async def _land_and_disarm(self) -> None:
+        """Disarm each reachable vehicle once it reports being on the ground; LANDED when all
+        reachable ones are disarmed (unreachable ones are in PX4's own Land)."""
+        deadline = time.monotonic() + self.config.landed_timeout_s
+        tried: dict[int, float] = {}
+        while True:
+            snap = self.fleet.snapshot()
+            reachable = [
+                (link, v)
+                for link, v in zip(self.fleet.vehicles, snap.vehicles, strict=True)
+                if v.link_alive
+            ]
+            self._unreachable |= {f"vehicle{v.cable}" for v in snap.vehicles if not v.link_alive}
+            if all(not v.armed for _, v in reachable):
+                self._source = None
+                self._apply(Event.LANDED, "runner", EventKind.INFO)
+                return
+            now = time.monotonic()
+            for link, v in reachable:
+                due = now - tried.get(v.system_id, -math.inf) > self.config.disarm_retry_s
+                if v.armed and not v.in_air and due:
+                    tried[v.system_id] = now
+                    with contextlib.suppress(CommandError):
+                        await link.disarm()
+            if now > deadline:
+                self._info("vehicles still armed after the landing timeout", ok=False)
+                deadline = now + self.config.landed_timeout_s
+            await asyncio.sleep(0.1)

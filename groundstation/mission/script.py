@@ -1,0 +1,107 @@
+"""Scripted operator sequences: the same commands a gamepad or keyboard sends, with timing.
+
+One step a line, `#` starts a comment:
+
+- `COMMAND` — an operator command (TAKE_OFF, FOLLOW, HOLD, LAND, SAFETY, KILL);
+- `wait STATE [TIMEOUT_S]` — until the mission is in STATE (default timeout 120 s);
+- `sleep SECONDS`.
+
+A script stops early when the flight is over (landed, refused, killed).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from groundstation.mission.machine import COMMANDS, Event, State
+from groundstation.mission.runner import MissionRunner
+
+DEFAULT_WAIT_TIMEOUT_S = 120.0
+DEFAULT_SCRIPT = """\
+# take off, hover, follow the plan, hover at its end, land
+TAKE_OFF
+wait HOVER
+sleep 2
+FOLLOW
+wait FOLLOW_TRAJ
+wait HOVER
+sleep 1
+LAND
+wait GROUND
+"""
+
+
+class ScriptError(ValueError):
+    """A script line that cannot be parsed, or a wait that timed out."""
+
+
+@dataclass(frozen=True)
+class ScriptStep:
+    """`command` (an Event), or `wait` for `state` within `seconds`, or `sleep` `seconds`."""
+
+    kind: str
+    line: int
+    event: Event | None = None
+    state: State | None = None
+    seconds: float = 0.0
+
+
+def parse_script(text: str, source: str = "script") -> tuple[ScriptStep, ...]:
+    steps = []
+    names = {e.label: e for e in COMMANDS}
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        words = raw.split("#", 1)[0].split()
+        if not words:
+            continue
+        where = f"{source}:{lineno}"
+        head = words[0]
+        try:
+            if head.upper() in names and len(words) == 1:
+                steps.append(ScriptStep("command", lineno, event=names[head.upper()]))
+            elif head == "wait" and len(words) in (2, 3):
+                timeout = float(words[2]) if len(words) == 3 else DEFAULT_WAIT_TIMEOUT_S
+                steps.append(
+                    ScriptStep("wait", lineno, state=State[words[1].upper()], seconds=timeout)
+                )
+            elif head == "sleep" and len(words) == 2:
+                steps.append(ScriptStep("sleep", lineno, seconds=float(words[1])))
+            else:
+                raise ValueError
+        except (KeyError, ValueError):
+            raise ScriptError(
+                f"{where}: {raw.strip()!r}: expected one of {sorted(names)}, "
+                f"'wait STATE [TIMEOUT_S]' with STATE in {[s.value for s in State]}, "
+                f"or 'sleep SECONDS'"
+            ) from None
+    return tuple(steps)
+
+
+def load_script(path: str | Path | None) -> tuple[ScriptStep, ...]:
+    if path is None:
+        return parse_script(DEFAULT_SCRIPT, "default script")
+    return parse_script(Path(path).read_text(), str(path))
+
+
+async def play(runner: MissionRunner, steps: tuple[ScriptStep, ...]) -> None:
+    """Send the script's commands to `runner`; returns when done or the flight is over."""
+    for s in steps:
+        if runner.flight_over.is_set():
+            return
+        if s.kind == "command":
+            runner.submit(s.event, source="script")
+        elif s.kind == "sleep":
+            await asyncio.sleep(s.seconds)
+        else:
+            deadline = time.monotonic() + s.seconds
+            while runner.state is not s.state:
+                if runner.flight_over.is_set():
+                    return
+                if time.monotonic() > deadline:
+                    raise ScriptError(
+                        f"script line {s.line}: still {runner.state.value} after "
+                        f"{s.seconds:g} s waiting for {s.state.value}"
+                    )
+                await asyncio.sleep(0.02)
