@@ -1,0 +1,1 @@
+"""The operator's terminal UI: a view of the runner's records and a source of commands."""

@@ -1,0 +1,28 @@
+"""The gamepad wired to a flight session: its commands go to the runner, its loss is an alarm.
+
+The pad's thread calls back here; :class:`FlightSession` hands everything to the runner's
+loop thread-safely. A reconnected pad is only reported: it sends nothing until pressed.
+"""
+
+from __future__ import annotations
+
+from groundstation.operator.gamepad import GamepadThread
+from groundstation.operator.mapping import GamepadMapping
+from groundstation.tui.session import FlightSession
+
+
+def start_gamepad(session: FlightSession, mapping: GamepadMapping) -> GamepadThread:
+    """Start a pad thread feeding `session`; the session shows its status."""
+
+    def on_connection(connected: bool, name: str) -> None:
+        if connected:
+            session.note("gamepad", f"gamepad {name} connected (nothing resumes by itself)")
+        else:
+            session.gamepad_lost(name)
+
+    thread = GamepadThread(
+        mapping, lambda command, _t: session.command(command, "gamepad"), on_connection
+    )
+    session.gamepad = thread
+    thread.start()
+    return thread

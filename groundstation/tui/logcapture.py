@@ -1,0 +1,52 @@
+"""Library log lines into the event log instead of the terminal the UI draws on.
+
+MAVSDK's C++ library prints to stdout unless a `mavsdk.log_subscribe` callback takes its
+messages; the fleet routes them to the Python logger "mavsdk" (groundstation.fleet.fleet).
+While the UI runs, those records and the ground station's own warnings go into the UI's feed
+and nowhere else.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from collections import deque
+from collections.abc import Iterator
+
+from groundstation.tui.view import LogLine
+
+CAPTURED: dict[str, int] = {"mavsdk": logging.INFO, "groundstation": logging.WARNING}
+
+
+class FeedHandler(logging.Handler):
+    """Appends each record as a LogLine to a deque (thread-safe; MAVSDK logs from its own
+    threads)."""
+
+    def __init__(self, feed: deque) -> None:
+        super().__init__()
+        self.feed = feed
+
+    def emit(self, record: logging.LogRecord) -> None:
+        ok = record.levelno < logging.WARNING
+        text = f"{record.levelname.lower()}: {record.getMessage()}"
+        self.feed.append(LogLine(int(record.created * 1e9), record.name, text, ok))
+
+
+@contextlib.contextmanager
+def captured_logs(feed: deque) -> Iterator[FeedHandler]:
+    """Route the CAPTURED loggers to `feed` only (no propagation to stderr) until exit."""
+    handler = FeedHandler(feed)
+    saved = []
+    for name, level in CAPTURED.items():
+        logger = logging.getLogger(name)
+        saved.append((logger, logger.level, logger.propagate))
+        logger.addHandler(handler)
+        logger.setLevel(level)
+        logger.propagate = False
+    try:
+        yield handler
+    finally:
+        for logger, level, propagate in saved:
+            logger.removeHandler(handler)
+            logger.setLevel(level)
+            logger.propagate = propagate
