@@ -16,6 +16,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "report": ("groundstation.report.cli", "energy report of flight logs: Table 5, plots, compare"),
     "mock": ("groundstation.mock.cli", "run the SITL-mock: PX4-like vehicles and the payload"),
     "params": ("groundstation.fleet.cli", "check, diff or apply the fleet's PX4 parameter files"),
+    "fly": ("groundstation.mission.cli", "fly a plan with the four vehicles (or the mock)"),
 }
 
 

@@ -1,0 +1,127 @@
+"""`groundstation fly --headless`: fly a scripted sequence of operator commands.
+
+Exit status: 0 the flight landed through LANDING; 1 it ended in SAFETY, was refused
+(preflight, arming) or killed; 2 bad input (fleet file, plan, script, fault spec).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import sys
+import time
+from pathlib import Path
+
+from groundstation.fleet.config import FleetConfigError, load_fleet
+from groundstation.fleet.fleet import Fleet, FleetError
+from groundstation.mission.flight import fly, fly_mock
+from groundstation.mission.records import MissionEvent
+from groundstation.mission.runner import FlightResult, RunnerConfig
+from groundstation.mission.script import ScriptError, load_script
+from groundstation.planning.planfile import PlanError, load_plan
+
+DEFAULT_FLEET = Path(__file__).resolve().parents[2] / "missions" / "fleet.toml"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--headless",
+        action="store_true",
+        required=True,
+        help="no TUI: run the script and print events",
+    )
+    parser.add_argument("--plan", required=True, help="plan file (missions/plans/*.plan.json)")
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("--fleet", help="fleet file (missions/fleet.toml)")
+    src.add_argument(
+        "--mock", action="store_true", help="start the SITL-mock on free ports and fly against it"
+    )
+    parser.add_argument(
+        "--script", help="operator script (default: take off, hover, follow the plan, land)"
+    )
+    parser.add_argument("--controller", choices=("ldp", "baseline"), default="ldp")
+    parser.add_argument("--rate", type=float, default=50.0, help="control rate, Hz (50, ≤ 100)")
+    parser.add_argument(
+        "--mock-fault",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="fault for the mock in its --fault syntax; at=STATE+s allowed",
+    )
+    parser.add_argument(
+        "--mock-fleet",
+        default=str(DEFAULT_FLEET),
+        help="fleet file whose vehicles the mock stands in for",
+    )
+
+
+def _printer(t0: float):
+    def show(record) -> None:
+        if isinstance(record, MissionEvent):
+            mark = " " if record.ok else "!"
+            print(
+                f"{record.t_mono_s - t0:8.2f} s {mark} [{record.state.value:<11}] "
+                f"{record.kind.value}: {record.text}",
+                flush=True,
+            )
+
+    return show
+
+
+def _summary(result: FlightResult) -> str:
+    lines = [f"flight: {'OK' if result.ok else 'FAILED'} — {result.reason}"]
+    if result.safety_reasons:
+        lines.append("SAFETY: " + "; ".join(result.safety_reasons))
+    if result.max_tracking_error_m == result.max_tracking_error_m:
+        lines.append(
+            f"payload tracking error over FOLLOW_TRAJ: max "
+            f"{result.max_tracking_error_m:.3f} m, rms {result.rms_tracking_error_m:.3f} m"
+        )
+    if result.unreachable:
+        lines.append(
+            "unreachable (left to PX4's offboard-loss Land): " + ", ".join(result.unreachable)
+        )
+    lines.append(f"ticks: {result.ticks}, late: {result.late_ticks}")
+    return "\n".join(lines)
+
+
+async def _run(args: argparse.Namespace) -> int:
+    config_path = args.mock_fleet if args.mock else args.fleet
+    fleet_config = load_fleet(config_path)
+    plan = load_plan(args.plan, fleet_config.model)
+    steps = load_script(args.script)
+    runner_config = RunnerConfig(rate_hz=args.rate, controller=args.controller)
+    listeners = [_printer(time.monotonic())]
+    if args.mock:
+        from groundstation.mock.faults import parse_fault
+        from groundstation.mock.process import MockProcess
+
+        for spec in args.mock_fault:
+            parse_fault(spec)
+        with MockProcess(faults=args.mock_fault) as mock:
+            result = await fly_mock(mock, fleet_config, plan, steps, runner_config, listeners)
+    else:
+        fleet = await Fleet.connect(fleet_config)
+        try:
+            await fleet.wait_for_telemetry()
+            result = await fly(fleet, plan, steps, runner_config, listeners)
+        finally:
+            with contextlib.suppress(Exception):
+                fleet.close()
+    print(_summary(result), flush=True)
+    return 0 if result.ok else 1
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
+    logging.getLogger("mavsdk").setLevel(logging.ERROR)
+    try:
+        return asyncio.run(_run(args))
+    except (FleetConfigError, PlanError, ScriptError, ValueError, OSError) as exc:
+        print(f"groundstation fly: {exc}; nothing armed", file=sys.stderr)
+        return 2
+    except FleetError as exc:
+        print(f"groundstation fly: {exc}; nothing armed", file=sys.stderr)
+        return 1
