@@ -85,6 +85,7 @@ class GroundStationApp(App):
     #fleet { height: 7; }
     #row1 { height: 14; }
     #row2 { height: 13; }
+    #row1 > Static, #row2 > Static { height: 100%; }
     #payload { width: 1fr; }
     #mission { width: 2fr; }
     #plots { width: 1fr; }

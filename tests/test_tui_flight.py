@@ -1,0 +1,125 @@
+"""The keyboard drives one whole mock flight through every state, in real time, and the screen
+shows it: GROUND (plan picking) → TAKE_OFF → HOVER → FOLLOW_TRAJ → HOVER → LANDING → SAFETY →
+GROUND, then a confirmed kill on the ground. One flight (~50 s); every step asserts what the
+operator sees."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from groundstation.fleet.config import load_fleet
+from groundstation.mission.machine import State
+from groundstation.mock.process import MockProcess
+from groundstation.tui.app import GroundStationApp
+from groundstation.tui.logcapture import captured_logs
+from groundstation.tui.plans import list_plans
+from groundstation.tui.session import FlightSession
+
+from .tui_support import log_texts, panel, screen_text, wait_for, wait_state, wait_thread
+
+ROOT = Path(__file__).resolve().parents[1]
+FLEET = ROOT / "missions" / "fleet.toml"
+SIZE = (150, 50)
+
+
+@pytest.mark.timeout(240)
+async def test_keys_fly_every_state_and_the_screen_shows_it():
+    plans = list_plans(ROOT / "missions" / "plans")
+    hardware = next(i for i, c in enumerate(plans) if c.mission == "hardware")
+    with MockProcess() as mock:
+        session = FlightSession(load_fleet(FLEET), plans, hardware, mock=mock)
+        with captured_logs(session.feed):
+            session.start()
+            app = GroundStationApp(session)
+            try:
+                async with app.run_test(size=SIZE) as pilot:
+                    await _fly(pilot, app, session, plans, hardware)
+            finally:
+                session.stop()
+    assert session.error is None
+    assert [r.final_state for r in session.results] == [State.GROUND, State.GROUND]
+    assert session.results[0].safety_reasons == ("SAFETY from keyboard",)
+    assert session.results[1].reason == "killed by the operator"
+
+
+async def _fly(pilot, app, session, plans, hardware):
+    assert await wait_thread(session.ready, 60), "the runner never started"
+    await wait_for(pilot, lambda: app.view.last_tick is not None, 10, "a first tick")
+    screen = await wait_state(pilot, State.GROUND, 5)
+    assert " GROUND " in screen and "allowed now: [t] TAKE_OFF  [k] KILL" in screen
+    assert panel(app, "fleet").count("disarmed") == 4 and "SAFETY —" not in screen
+    assert "live (parameters are read at TAKE_OFF)" in screen and "✔ links" in screen, screen
+    assert "gamepad: none connected" in screen
+    # MAVSDK's own log lines land in the event log, not on the terminal.
+    assert any(line.kind == "mavsdk" for line in app.view.log)
+
+    # Plan picking on the ground swaps the runner; back to the hardware plan.
+    await pilot.press("down")
+    other = plans[(hardware + 1) % len(plans)]
+    await wait_for(pilot, lambda: session.loaded == other and session.runner.started.is_set(),
+                   20, "the next plan loaded")  # fmt: skip
+    await pilot.pause(0.3)
+    assert f"▶ {other.mission}" in screen_text(app)
+    await pilot.press("up")
+    await wait_for(pilot, lambda: session.loaded == plans[hardware]
+                   and session.runner.started.is_set(), 20, "hardware loaded again")  # fmt: skip
+    await pilot.pause(0.3)
+    assert "▶ hardware" in screen_text(app) and "(loaded)" in screen_text(app)
+
+    await pilot.press("t")
+    screen = await wait_state(pilot, State.TAKE_OFF, 15)
+    assert " TAKE_OFF " in screen and "[h] HOLD  [l] LAND  [s] SAFETY  [k] KILL" in screen
+    assert "preflight (at the last TAKE_OFF)" in screen and "✔ parameters" in screen
+    await pilot.press("down")  # the plan is fixed once the take-off is commanded
+    await wait_for(pilot, lambda: any("plan: fixed" in t for t in log_texts(app)), 5, "refusal")
+    await wait_for(pilot, lambda: panel(app, "fleet").count("ARMED") == 4, 15, "four armed")
+    assert panel(app, "fleet").count("OFFBOARD") == 4
+
+    screen = await wait_state(pilot, State.HOVER, 40)
+    assert "[f] FOLLOW" in screen and "fixed while flying" in screen
+    await pilot.press("q")  # quitting in the air is refused
+    await wait_for(pilot, lambda: any("quit refused" in t for t in log_texts(app)), 5, "no quit")
+    assert app.is_running
+
+    # A first kill request and a cancel change nothing.
+    await pilot.press("k")
+    await pilot.pause(0.2)
+    assert "KILL force-disarms all four" in screen_text(app)
+    await pilot.press("escape")
+    await wait_for(pilot, lambda: "kill cancelled" in log_texts(app), 5, "kill cancelled")
+
+    await pilot.press("f")
+    screen = await wait_state(pilot, State.FOLLOW_TRAJ, 5)
+    await pilot.pause(3.0)
+    screen = screen_text(app)
+    assert " FOLLOW_TRAJ " in screen and "allowed now: [h] HOLD  [s] SAFETY  [k] KILL" in screen
+    assert "|Δp| m" in screen and "plan t " in screen and "T1 " in screen and "ΔP " in screen
+    assert all(any(v == v for v in s) for s in app.view.tension_n), "tension plots stay empty"
+    ticks = app.view.ticks
+    await pilot.pause(1.0)
+    assert app.view.ticks - ticks >= 40, "the screen does not follow the 50 Hz records"
+
+    screen = await wait_state(pilot, State.HOVER, 20)  # the plan finished by itself
+    await pilot.press("l")
+    screen = await wait_state(pilot, State.LANDING, 5)
+    assert " LANDING " in screen and "[h] HOLD" in screen
+    await pilot.pause(1.0)
+    await pilot.press("s")
+    screen = await wait_state(pilot, State.SAFETY, 5)
+    assert "SAFETY — holding, then descending and disarming" in screen
+    assert "SAFETY from keyboard" in screen
+    screen = await wait_state(pilot, State.GROUND, 40)
+    await wait_for(pilot, lambda: panel(app, "fleet").count("disarmed") == 4, 10, "four disarmed")
+    assert any("flight over: landed in SAFETY" in t for t in log_texts(app))
+
+    # On the ground, after the flight: a confirmed kill goes through both prompts.
+    await wait_for(pilot, lambda: len(session.results) == 1
+                   and session.runner.started.is_set(), 20, "the next runner")  # fmt: skip
+    await pilot.press("k", "y")
+    await wait_for(pilot, lambda: any("kill requested" in t for t in log_texts(app)), 5, "ask")
+    assert "Press y again" in screen_text(app)
+    await pilot.press("y")
+    await wait_for(pilot, lambda: any("kill confirmed" in t for t in log_texts(app)), 5, "kill")
+    await wait_for(pilot, lambda: len(session.results) == 2, 10, "the killed flight's result")

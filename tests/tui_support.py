@@ -1,0 +1,62 @@
+"""Helpers for the TUI tests: the screen as plain text, waiting on the mission state."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import time
+
+from rich.console import Console
+
+from groundstation.mission.machine import State
+from groundstation.tui.app import GroundStationApp
+
+
+def screen_text(app: GroundStationApp) -> str:
+    """What the terminal shows right now, as plain text (the SVG screenshot's content)."""
+    width, height = app.size
+    console = Console(
+        width=width,
+        height=height,
+        file=io.StringIO(),
+        force_terminal=True,
+        color_system=None,
+        record=True,
+        legacy_windows=False,
+        safe_box=False,
+    )
+    console.print(
+        app.screen._compositor.render_update(full=True, screen_stack=app._background_screens)
+    )
+    return console.export_text()
+
+
+def log_texts(app: GroundStationApp) -> list[str]:
+    return [line.text for line in app.view.log]
+
+
+async def wait_for(pilot, predicate, timeout_s: float, what: str) -> None:
+    """Let the app run until `predicate()` holds; fail naming `what` and the log's tail."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            tail = "\n".join(log_texts(pilot.app)[-25:])
+            raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}:\n{tail}")
+        await pilot.pause(0.05)
+
+
+async def wait_state(pilot, state: State, timeout_s: float) -> str:
+    """Wait until the screen's view is in `state`; returns the screen text a frame later."""
+    await wait_for(pilot, lambda: pilot.app.view.state is state, timeout_s, state.value)
+    await pilot.pause(0.15)
+    return screen_text(pilot.app)
+
+
+async def wait_thread(event, timeout_s: float) -> bool:
+    return await asyncio.to_thread(event.wait, timeout_s)
+
+
+def panel(app: GroundStationApp, widget_id: str) -> str:
+    """The plain text one panel shows (its whole content, even lines scrolled out of view)."""
+    content = app.query_one(f"#{widget_id}").content
+    return getattr(content, "plain", str(content))
