@@ -1,0 +1,182 @@
+"""Setpoint streaming: the runner's control loop at 50 and 100 Hz, measured at the vehicles.
+
+A receiver process stands in for the four vehicles and the payload (PX4-like HEARTBEAT,
+LOCAL_POSITION_NED, SYS_STATUS, BATTERY_STATUS, ODOMETRY) and timestamps every
+SET_POSITION_TARGET_LOCAL_NED in a blocking receive, so the figures are the stream as a
+vehicle sees it, without the mock's 2 ms physics-loop polling. The ground station side is the
+real `Fleet` and `MissionRunner` tick loop, streaming its pre-arm ground-hold phase.
+
+    .venv/bin/python benchmarks/stream.py [--seconds 20]
+
+Prints per rate: achieved rate (Hz, and vs the request), inter-arrival p50/p99/max (ms) over
+all four vehicles, and the runner process's CPU share (all threads, % of one core).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import multiprocessing as mp
+import os
+import select
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from groundstation.fleet.config import load_fleet, with_urls
+from groundstation.fleet.fleet import Fleet
+from groundstation.mission.profiles import hold
+from groundstation.mission.runner import MissionRunner, RunnerConfig
+from groundstation.mock.link import free_udp_ports
+from groundstation.planning.planfile import load_plan
+
+ROOT = Path(__file__).resolve().parents[1]
+PAYLOAD_SYSID = 100
+
+
+def _receiver(ports: list[int], seconds: float, out: mp.Queue) -> None:
+    """Four vehicles (sysid 1..4) and the payload on `ports`; returns arrival times (s)."""
+    socks, encs = [], []
+    for i, port in enumerate(ports):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        s.connect(("127.0.0.1", port))
+        socks.append(s)
+        sysid = PAYLOAD_SYSID if i == 4 else i + 1
+        encs.append(mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1))
+    arrivals: list[list[float]] = [[] for _ in range(4)]
+    t0 = time.monotonic()
+    next_tx = t0
+    k = 0
+    while time.monotonic() - t0 < seconds:
+        now = time.monotonic()
+        if now >= next_tx:
+            boot_ms = int((now - t0) * 1000)
+            for i, (s, enc) in enumerate(zip(socks, encs, strict=True)):
+                msgs = []
+                if k % 20 == 0:
+                    if i < 4:
+                        msgs.append(enc.heartbeat_encode(2, 12, 29, 0x03040000, 3))
+                        msgs.append(
+                            enc.sys_status_encode(
+                                0x3FFFFFFF,
+                                0x3FFFFFFF,
+                                0x3FFFFFFF | mavlink.MAV_SYS_STATUS_PREARM_CHECK,
+                                100,
+                                12000,
+                                1000,
+                                95,
+                                0,
+                                0,
+                                0,
+                                0,
+                                0,
+                                0,
+                                0,
+                                0,
+                                0,
+                            )
+                        )
+                        msgs.append(
+                            enc.battery_status_encode(0, 0, 0, 2500, [4000] * 10, 1000, -1, -1, 95)
+                        )
+                    else:
+                        msgs.append(enc.heartbeat_encode(18, 8, 0, 0, 4))
+                if i < 4:
+                    msgs.append(enc.local_position_ned_encode(boot_ms, 0, 0, 0, 0, 0, 0))
+                else:
+                    msgs.append(
+                        enc.odometry_encode(
+                            boot_ms * 1000,
+                            1,
+                            12,
+                            0,
+                            0,
+                            0,
+                            [1, 0, 0, 0],
+                            0,
+                            0,
+                            0,
+                            0,
+                            0,
+                            0,
+                            [float("nan")] + [0] * 20,
+                            [float("nan")] + [0] * 20,
+                        )
+                    )
+                for m in msgs:
+                    with contextlib.suppress(ConnectionRefusedError):  # nobody listening yet
+                        s.send(m.pack(enc))
+            k += 1
+            next_tx += 0.02
+        ready, _, _ = select.select(socks[:4], [], [], max(0.0, next_tx - time.monotonic()))
+        for s in ready:
+            i = socks.index(s)
+            try:
+                data = s.recv(65535)
+            except ConnectionRefusedError:
+                continue
+            t = time.monotonic()
+            parser = mavlink.MAVLink(None)
+            for m in parser.parse_buffer(data) or []:
+                if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+                    arrivals[i].append(t)
+    out.put(arrivals)
+
+
+async def _stream(rate_hz: float, seconds: float) -> tuple[list[list[float]], float, float]:
+    ports = free_udp_ports(5)
+    ctx = mp.get_context("spawn")
+    out = ctx.Queue()
+    proc = ctx.Process(target=_receiver, args=(ports, seconds + 8, out))
+    proc.start()
+    urls = [f"udpin://127.0.0.1:{p}" for p in ports]
+    config = with_urls(load_fleet(ROOT / "missions" / "fleet.toml"), urls[:4], urls[4])
+    fleet = await Fleet.connect(config)
+    plan = load_plan(ROOT / "missions" / "plans" / "hardware.plan.json", config.model)
+    runner = MissionRunner(fleet, plan, RunnerConfig(rate_hz=rate_hz, controller="baseline"))
+    task = asyncio.create_task(runner.run())
+    await runner.started.wait()
+    ground = fleet.snapshot().positions_ned_m()
+    # The pre-arm ground-hold phase of TAKE_OFF: the stream PX4 needs before OFFBOARD.
+    runner._source = lambda now, snap: (hold(ground), None, None)
+    await asyncio.sleep(1.0)
+    cpu0, wall0 = sum(os.times()[:2]), time.monotonic()
+    await asyncio.sleep(seconds)
+    cpu = sum(os.times()[:2]) - cpu0
+    wall = time.monotonic() - wall0
+    runner.stop()
+    result = await task
+    print(f"  [{rate_hz:g} Hz] runner ticks {result.ticks}, late by more than a period "
+          f"{result.late_ticks}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    fleet.close()
+    arrivals = out.get(timeout=30)
+    proc.join()
+    return [[t for t in a if wall0 - 0.0 <= t <= wall0 + wall] for a in arrivals], cpu / wall, wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=20.0)
+    args = ap.parse_args()
+    print(
+        f"{'rate':>6} {'achieved':>9} {'vs req':>7} {'p50 ms':>7} {'p99 ms':>7} "
+        f"{'max ms':>7} {'CPU %':>6}"
+    )
+    for rate in (50.0, 100.0):
+        arrivals, cpu_share, wall = asyncio.run(_stream(rate, args.seconds))
+        gaps = np.concatenate([np.diff(a) for a in arrivals]) * 1000
+        achieved = np.mean([len(a) / wall for a in arrivals])
+        print(
+            f"{rate:6.0f} {achieved:9.2f} {100 * (achieved / rate - 1):+6.2f}% "
+            f"{np.percentile(gaps, 50):7.2f} {np.percentile(gaps, 99):7.2f} "
+            f"{gaps.max():7.2f} {100 * cpu_share:6.1f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
