@@ -66,7 +66,7 @@ async def _fly(pilot, app, session, plans, hardware):
     await wait_for(pilot, lambda: session.loaded == plans[hardware]
                    and session.runner.started.is_set(), 20, "hardware loaded again")  # fmt: skip
     await pilot.pause(0.3)
-    assert "▶ hardware" in screen_text(app) and "(loaded)" in screen_text(app)
+    assert "▶ hardware" in screen_text(app) and "● loaded" in screen_text(app)
 
     await pilot.press("t")
     screen = await wait_state(pilot, State.TAKE_OFF, 15)
@@ -78,7 +78,7 @@ async def _fly(pilot, app, session, plans, hardware):
     assert panel(app, "fleet").count("OFFBOARD") == 4
 
     screen = await wait_state(pilot, State.HOVER, 40)
-    assert "[f] FOLLOW" in screen and "fixed while flying" in screen
+    assert "[f] FOLLOW" in screen and "fixed in flight" in screen
     await pilot.press("q")  # quitting in the air is refused
     await wait_for(pilot, lambda: any("quit refused" in t for t in log_texts(app)), 5, "no quit")
     assert app.is_running

@@ -70,6 +70,7 @@ class ConfirmKill(ModalScreen[bool]):
 
     def on_key(self, event) -> None:
         event.stop()
+        event.prevent_default()  # no other binding fires while the prompt is open
         self.dismiss(event.key == "y")
 
 
@@ -79,8 +80,10 @@ class GroundStationApp(App):
     TITLE = "multilift ground station"
     CSS = """
     Screen { layout: vertical; }
-    #banner { width: 100%; height: auto; display: none; }
-    #banner.on { display: block; }
+    #banner { width: 100%; height: 3; display: none; content-align: center middle;
+              text-style: bold; }
+    #banner.alarm { display: block; background: red; color: white; }
+    #banner.warn { display: block; background: yellow; color: black; }
     .panel { border: round $secondary; padding: 0 1; }
     #fleet { height: 7; }
     #row1 { height: 14; }
@@ -91,14 +94,12 @@ class GroundStationApp(App):
     #plots { width: 1fr; }
     #checks { width: 1fr; }
     #row3 { height: 1fr; }
-    #plans { width: 1fr; height: 1fr; }
-    #log { width: 2fr; height: 1fr; }
+    #plans { width: 54; height: 1fr; }
+    #log { width: 1fr; height: 1fr; }
+    #plans, #log, #fleet { text-wrap: nowrap; text-overflow: ellipsis; }
     """
     BINDINGS: ClassVar[list[Binding]] = [
-        *(
-            Binding(key, f"command('{cmd.value}')", label, priority=True)
-            for key, (cmd, label) in KEYS.items()
-        ),
+        *(Binding(key, f"command('{cmd.value}')", label) for key, (cmd, label) in KEYS.items()),
         Binding("q", "quit", "quit"),
     ]
 
@@ -137,7 +138,7 @@ class GroundStationApp(App):
         for wid, title in titles.items():
             self.query_one(f"#{wid}").border_title = title
         self.query_one("#fleet").styles.height = self.view.n_vehicles + 3
-        self.redraw()
+        self.call_after_refresh(self.redraw)  # once the panels have their sizes
         self.set_interval(1.0 / self.refresh_hz, self.redraw)
 
     # ------------------------------------------------------------------ drawing
@@ -150,21 +151,22 @@ class GroundStationApp(App):
         feed, view, link = self.link.feed, self.view, self.link
         while feed:
             view.ingest(feed.popleft())
-        banner = render.banner(view)
-        if self._changed("banner", banner and banner.plain):
+        level, text = render.banner(view)
+        if self._changed("banner", level, text):
             widget = self.query_one("#banner", Static)
-            widget.set_class(banner is not None, "on")
-            widget.update(banner or "")
+            widget.set_class(level == "alarm", "alarm")
+            widget.set_class(level == "warn", "warn")
+            widget.update(text)
         tick = view.last_tick
-        if self._changed("tick", tick, view.state):
+        plots = self.query_one("#plots", Static)
+        if self._changed("tick", tick, view.state, plots.size):
             self._show("#fleet", render.fleet_table(view))
             self._show("#payload", render.payload_panel(view))
-            plots = self.query_one("#plots", Static)
             width = max(PLOT_MIN_WIDTH, plots.size.width - 20)
             plots.update(render.plots(view, width), layout=False)
             self._show("#checks", render.checklist(view, link.fleet_config, link.loaded_plan))
         status = link.gamepad_status()
-        if self._changed("mission", tick, view.state, status):
+        if self._changed("mission", tick, view.state, status, view.last_command):
             self._show("#mission", render.mission_panel(view, status))
         if self._changed("plans", link.selected, link.loaded, view.state):
             plans = render.plan_panel(link.plans, link.selected, link.loaded, view.state)

@@ -25,8 +25,11 @@ from groundstation.tui.session import FlightSession
 
 def add_ui_arguments(parser: argparse.ArgumentParser) -> None:
     """The UI's own options (ignored with --headless)."""
-    parser.add_argument("--gamepad-mapping", default=str(DEFAULT_MAPPING_PATH),
-                        help="gamepad mapping file (default: the Xbox mapping)")  # fmt: skip
+    parser.add_argument(
+        "--gamepad-mapping",
+        default=str(DEFAULT_MAPPING_PATH),
+        help="gamepad mapping file (default: the Xbox mapping)",
+    )
     parser.add_argument("--no-gamepad", action="store_true", help="keyboard only")
 
 

@@ -23,7 +23,7 @@ class PlanChoice:
         s = self.summary
         parts = [f"{self.duration_s:.1f} s"]
         if "max_tilt_deg" in s:
-            parts.append(f"tilt ≤ {s['max_tilt_deg']:.1f}°")
+            parts.append(f"tilt {s['max_tilt_deg']:.1f}°")
         if "tension_min_n" in s and "tension_max_n" in s:
             parts.append(f"T {s['tension_min_n']:.2f}–{s['tension_max_n']:.2f} N")
         if s.get("active_bounds"):

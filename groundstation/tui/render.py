@@ -49,18 +49,18 @@ def _f(value: float, fmt: str = ".2f", nan: str = "—") -> str:
     return format(value, fmt) if math.isfinite(value) else nan
 
 
-def banner(view: FlightView) -> Text | None:
-    """The full-width alarm line: SAFETY with its reasons, or the latest alarm; None if calm."""
+def banner(view: FlightView) -> tuple[str, str]:
+    """The full-width banner: ("alarm", text) in SAFETY or after an alarm, ("warn", text)
+    while a kill awaits confirmation, ("", "") when calm."""
     if view.state is State.SAFETY:
         why = "; ".join(view.safety_reasons[-2:]) or "SAFETY"
-        text = f" SAFETY — holding, then descending and disarming · {why} "
-        return Text(text, "bold white on red")
+        return "alarm", f"SAFETY — holding, then descending and disarming\n{why}"
     if view.alarm_showing:
-        return Text(f" ALARM · {view.alarm_text} ", "bold white on red")
+        return "alarm", f"ALARM\n{view.alarm_text}"
     kill_s = view.kill_requested_s
     if kill_s is not None and view.now_s - kill_s <= KILL_CONFIRM_WINDOW_S:
-        return Text(" KILL requested: confirm to force-disarm all four ", "bold black on yellow")
-    return None
+        return "warn", "KILL requested: confirm to force-disarm all four"
+    return "", ""
 
 
 def _cell(value: float, width: int, fmt: str = ".2f") -> str:
@@ -156,6 +156,9 @@ def mission_panel(view: FlightView, gamepad: GamepadStatus) -> Text:
             "bold red" if e is Event.SAFETY or e is Event.KILL else "",
         )
     out.append("\n")
+    if view.last_command is not None:
+        out.append("last command: ", "bold")
+        out.append(f"{view.last_command.text}\n", "" if view.last_command.ok else "bold red")
     if gamepad.connected:
         out.append(f"gamepad: {gamepad.name} connected", "green")
     else:
@@ -176,9 +179,9 @@ def plan_panel(
         style = "bold reverse" if i == selected else ""
         out.append(f"{mark} {choice.mission:<12} {choice.describe()}", style)
         if loaded is not None and choice.path == loaded.path:
-            out.append("  (loaded)", "green")
+            out.append(" ●", "bold green")
         out.append("\n")
-    hint = "↑/↓ or D-pad to pick" if state is State.GROUND else "fixed while flying"
+    hint = "● loaded · " + ("↑/↓ or D-pad to pick" if state is State.GROUND else "fixed in flight")
     out.append(hint, "dim")
     return out
 
@@ -225,7 +228,7 @@ def checklist(view: FlightView, config: FleetConfig | None, plan: Plan | None) -
 
 
 def event_log(view: FlightView, lines: int) -> Text:
-    """The newest `lines` log lines, newest last, with UTC times."""
+    """The newest `lines` log lines, newest last, with UTC times (one row each)."""
     out = Text()
     for line in list(view.log)[-lines:]:
         stamp = datetime.fromtimestamp(line.t_utc_ns / 1e9, UTC).strftime("%H:%M:%S.%f")[:-4]

@@ -48,6 +48,7 @@ class FlightView:
     alarm_s: float = -math.inf
     safety_reasons: list[str] = field(default_factory=list)
     kill_requested_s: float | None = None
+    last_command: LogLine | None = None
     _preflight_open: bool = False
 
     def __post_init__(self) -> None:
@@ -85,6 +86,8 @@ class FlightView:
             return
         self._preflight_open = False
         out = ev.outcome
+        if ev.kind is EventKind.COMMAND:
+            self.last_command = self.log[-1]
         if ev.kind is EventKind.ALARM:
             self.alarm_text, self.alarm_s = ev.text, ev.t_mono_s
         if out is not None and out.event is Event.KILL:

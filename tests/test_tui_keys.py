@@ -1,0 +1,109 @@
+"""Keys → operator commands, the kill prompts, and the view's folding, over recorded records
+(fast: no mock, no clock)."""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+
+from groundstation.mission.machine import Event, State
+from groundstation.operator.commands import Command
+from groundstation.tui.app import ConfirmKill, GroundStationApp
+from groundstation.tui.logcapture import captured_logs
+from groundstation.tui.render import allowed_now, banner
+from groundstation.tui.sparkline import sparkline
+from groundstation.tui.view import FlightView
+
+from .tui_recorded import RecordedLink, recorded
+from .tui_support import panel
+
+SIZE = (150, 50)
+
+
+async def test_every_key_sends_its_command():
+    link = RecordedLink(State.GROUND)
+    app = GroundStationApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("n", "t", "f", "h", "l", "s", "up", "down")
+    assert link.sent == [(c, "keyboard") for c in (
+        Command.NEXT, Command.TAKE_OFF, Command.FOLLOW, Command.HOLD, Command.LAND,
+        Command.SAFETY, Command.PLAN_PREV, Command.PLAN_NEXT)]  # fmt: skip
+
+
+async def test_kill_needs_the_prompt_twice_and_anything_else_cancels():
+    link = RecordedLink(State.FOLLOW_TRAJ)
+    app = GroundStationApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("k")
+        assert isinstance(app.screen, ConfirmKill) and link.sent == []
+        await pilot.press("n")  # not y: cancelled, nothing sent, and n is not NEXT here
+        assert not isinstance(app.screen, ConfirmKill) and link.sent == []
+        await pilot.press("k", "y")
+        assert link.sent == [(Command.KILL, "keyboard")]
+        assert isinstance(app.screen, ConfirmKill) and "again" in app.screen.message
+        await pilot.press("y")
+        assert link.sent == [(Command.KILL, "keyboard")] * 2
+        assert not isinstance(app.screen, ConfirmKill)
+        await pilot.press("k", "y", "escape")  # requested, then the confirmation refused
+        assert link.sent == [(Command.KILL, "keyboard")] * 3
+
+
+async def test_quit_is_refused_in_the_air_and_allowed_on_the_ground():
+    link = RecordedLink(State.SAFETY)
+    app = GroundStationApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("q")
+        await pilot.pause(0.2)
+        assert app.is_running and "quit refused: SAFETY" in panel(app, "log")
+    ground = GroundStationApp(RecordedLink(State.GROUND))
+    async with ground.run_test(size=SIZE) as pilot:
+        await pilot.press("q")
+        await pilot.pause(0.1)
+        assert not ground.is_running
+
+
+def test_view_folds_preflight_safety_and_kill():
+    view = FlightView()
+    for item in recorded(State.SAFETY):
+        view.ingest(item)
+    assert view.state is State.SAFETY
+    assert list(view.preflight) == ["plan model", "parameters", "links", "disarmed", "health",
+                                    "batteries", "payload estimate"]  # fmt: skip
+    assert view.preflight["parameters"].reason == "88 parameters as in the files"
+    assert len(view.safety_reasons) == 1 and "vehicle2 (system 2) silent" in view.safety_reasons[0]
+    level, text = banner(view)
+    assert level == "alarm" and text.startswith("SAFETY") and "vehicle2" in text
+    assert not view.last_tick.snapshot.vehicles[1].link_alive
+    assert math.isnan(view.tension_n[0][-1]) and not math.isnan(view.tension_n[0][-30])
+    assert view.spread(view.power_w)[-1] > 100.0  # 18 A … 27 A at 12 V
+
+
+def test_allowed_commands_per_state():
+    assert allowed_now(State.GROUND) == [Event.TAKE_OFF, Event.KILL]
+    assert allowed_now(State.HOVER) == [Event.FOLLOW, Event.LAND, Event.SAFETY, Event.KILL]
+    assert allowed_now(State.FOLLOW_TRAJ) == [Event.HOLD, Event.SAFETY, Event.KILL]
+    assert allowed_now(State.SAFETY) == [Event.KILL]
+
+
+def test_sparkline_bins_scales_and_skips_nan():
+    assert sparkline([0.0, 1.0], 2, 0.0, 1.0) == "▁█"
+    assert sparkline([0.0, 0.0, 1.0, 1.0], 2, 0.0, 1.0) == "▁█"  # two samples per column
+    assert sparkline([math.nan, 0.5], 3, 0.0, 1.0) == "  ▅"
+    assert sparkline([], 4, 0.0, 1.0) == "    "
+
+
+def test_library_logs_go_to_the_feed_not_the_terminal(capfd, caplog):
+    feed: deque = deque()
+    with captured_logs(feed):
+        logging.getLogger("mavsdk").info("New system on: 127.0.0.1:14540 (system ID: 1)")
+        logging.getLogger("groundstation.mission").info("routine")  # below the UI's level
+        logging.getLogger("groundstation.fleet").warning("link slow")
+    logging.getLogger("mavsdk").warning("after the UI")
+    out, err = capfd.readouterr()
+    assert [(line.kind, line.text) for line in feed] == [
+        ("mavsdk", "info: New system on: 127.0.0.1:14540 (system ID: 1)"),
+        ("groundstation.fleet", "warning: link slow"),
+    ]
+    assert "New system" not in out + err + caplog.text and "link slow" not in caplog.text
+    assert "after the UI" in caplog.text  # outside the UI, records propagate as before
