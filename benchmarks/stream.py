@@ -151,8 +151,10 @@ async def _stream(rate_hz: float, seconds: float) -> tuple[list[list[float]], fl
     wall = time.monotonic() - wall0
     runner.stop()
     result = await task
-    print(f"  [{rate_hz:g} Hz] runner ticks {result.ticks}, late by more than a period "
-          f"{result.late_ticks}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(
+        f"  [{rate_hz:g} Hz] runner ticks {result.ticks}, late by more than a period "
+        f"{result.late_ticks}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
+    )
     fleet.close()
     arrivals = out.get(timeout=30)
     proc.join()

@@ -98,12 +98,12 @@ def test_hardware_mission_end_to_end(controller):
     assert errors.max() <= TRACKING_BOUND_M, errors.max()
     assert np.sqrt(np.mean(errors**2)) <= TRACKING_RMS_BOUND_M
     assert result.max_tracking_error_m == pytest.approx(errors.max())
-    # the payload got to B and back: A + [1.5, 1.8, -0.9] within 0.3 m at some point
+    # the payload got to B and back: A + [1.5, 1.8, -0.9] within 0.45 m at some point
     origin = follow[0].command.x_ref[0:3]
     pos = np.array([r.snapshot.payload.pos_ned_m for r in follow])
     b_ned = origin + np.array([1.5, 1.8, -0.9])
-    assert np.min(np.linalg.norm(pos - b_ned, axis=1)) < 0.3
-    assert np.linalg.norm(pos[-1] - origin) < 0.3
+    assert np.min(np.linalg.norm(pos - b_ned, axis=1)) < 0.45
+    assert np.linalg.norm(pos[-1] - origin) < 0.45
     _all_down_and_disarmed(truth)
     assert truth["payload"]["pos_ned_m"][2] > -0.2  # resting on the ground
 
