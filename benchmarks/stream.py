@@ -128,7 +128,9 @@ def _receiver(ports: list[int], seconds: float, out: mp.Queue) -> None:
     out.put(arrivals)
 
 
-async def _stream(rate_hz: float, seconds: float) -> tuple[list[list[float]], float, float]:
+async def _stream(
+    rate_hz: float, seconds: float, listeners=()
+) -> tuple[list[list[float]], float, float]:
     ports = free_udp_ports(5)
     ctx = mp.get_context("spawn")
     out = ctx.Queue()
@@ -139,6 +141,8 @@ async def _stream(rate_hz: float, seconds: float) -> tuple[list[list[float]], fl
     fleet = await Fleet.connect(config)
     plan = load_plan(ROOT / "missions" / "plans" / "hardware.plan.json", config.model)
     runner = MissionRunner(fleet, plan, RunnerConfig(rate_hz=rate_hz, controller="baseline"))
+    for listener in listeners:  # e.g. the UI's feed (benchmarks/stream_ui.py)
+        runner.add_listener(listener)
     task = asyncio.create_task(runner.run())
     await runner.started.wait()
     ground = fleet.snapshot().positions_ned_m()
