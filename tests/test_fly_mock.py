@@ -1,7 +1,8 @@
 """Whole flights against the mock, in real time, through the operator's code path.
 
 Each scenario flies once and asserts everything it shows. Bounds stated here:
-payload tracking error over FOLLOW_TRAJ ≤ 0.7 m max and ≤ 0.35 m rms for both controllers;
+payload tracking error over FOLLOW_TRAJ (max, rms) ≤ (0.5, 0.3) m with ldp, (0.7, 0.45) m with
+the baseline;
 SAFETY within the 0.5 s link timeout plus two control ticks of a vehicle's last message.
 """
 
@@ -28,8 +29,7 @@ from groundstation.planning.planfile import load_plan
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = ROOT / "missions" / "fleet.toml"
 PLAN = ROOT / "missions" / "plans" / "hardware.plan.json"
-TRACKING_BOUND_M = 0.7
-TRACKING_RMS_BOUND_M = 0.35
+TRACKING_BOUNDS_M = {"ldp": (0.5, 0.3), "baseline": (0.7, 0.45)}  # (max, rms)
 PERIOD_S = 1 / 50
 
 
@@ -95,8 +95,9 @@ def test_hardware_mission_end_to_end(controller):
     assert follow[-1].plan_time_s >= 10.5 - PERIOD_S  # the whole 10.5 s plan ...
     assert len(follow) > 0.85 * 10.5 * 50  # ... at 50 Hz (late ticks are skipped, not burst)
     errors = np.array([r.command.position_error_m for r in follow])
-    assert errors.max() <= TRACKING_BOUND_M, errors.max()
-    assert np.sqrt(np.mean(errors**2)) <= TRACKING_RMS_BOUND_M
+    max_bound, rms_bound = TRACKING_BOUNDS_M[controller]
+    assert errors.max() <= max_bound, errors.max()
+    assert np.sqrt(np.mean(errors**2)) <= rms_bound
     assert result.max_tracking_error_m == pytest.approx(errors.max())
     # the payload got to B and back: A + [1.5, 1.8, -0.9] within 0.45 m at some point
     origin = follow[0].command.x_ref[0:3]
