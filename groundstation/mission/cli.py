@@ -29,8 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--headless",
         action="store_true",
-        required=True,
-        help="no TUI: run the script and print events",
+        help="no TUI: run the script and print events (without it: the operator's UI)",
     )
     parser.add_argument("--plan", required=True, help="plan file (missions/plans/*.plan.json)")
     src = parser.add_mutually_exclusive_group(required=True)
@@ -55,6 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=str(DEFAULT_FLEET),
         help="fleet file whose vehicles the mock stands in for",
     )
+    from groundstation.tui.options import add_ui_arguments  # argparse only, no Textual
+
+    add_ui_arguments(parser)
 
 
 def _printer(t0: float):
@@ -115,6 +117,10 @@ async def _run(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    if not args.headless:  # the operator's UI; imported only here, so headless never loads it
+        from groundstation.tui.cli import run_ui
+
+        return run_ui(args)
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     logging.getLogger("mavsdk").setLevel(logging.ERROR)
     try:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from groundstation.fleet.config import FleetConfigError, load_fleet
 from groundstation.mission.runner import RunnerConfig
-from groundstation.operator.mapping import DEFAULT_MAPPING_PATH, load_mapping
+from groundstation.operator.mapping import load_mapping
 from groundstation.tui.app import GroundStationApp
 from groundstation.tui.gamepad_link import start_gamepad
 from groundstation.tui.logcapture import captured_logs
@@ -23,17 +23,10 @@ from groundstation.tui.plans import list_plans
 from groundstation.tui.session import FlightSession
 
 
-def add_ui_arguments(parser: argparse.ArgumentParser) -> None:
-    """The UI's own options (ignored with --headless)."""
-    parser.add_argument(
-        "--gamepad-mapping",
-        default=str(DEFAULT_MAPPING_PATH),
-        help="gamepad mapping file (default: the Xbox mapping)",
-    )
-    parser.add_argument("--no-gamepad", action="store_true", help="keyboard only")
-
-
 def run_ui(args: argparse.Namespace) -> int:
+    if args.script:
+        print("groundstation fly: --script needs --headless; nothing armed", file=sys.stderr)
+        return 2
     try:
         fleet_config = load_fleet(args.mock_fleet if args.mock else args.fleet)
         mapping = None if args.no_gamepad else load_mapping(args.gamepad_mapping)
