@@ -36,16 +36,23 @@ async def test_kill_needs_the_prompt_twice_and_anything_else_cancels():
     app = GroundStationApp(link)
     async with app.run_test(size=SIZE) as pilot:
         await pilot.press("k")
+        await pilot.pause()
         assert isinstance(app.screen, ConfirmKill) and link.sent == []
-        await pilot.press("n")  # not y: cancelled, nothing sent, and n is not NEXT here
+        await pilot.press("n")
+        await pilot.pause()  # not y: cancelled, nothing sent, and n is not NEXT here
         assert not isinstance(app.screen, ConfirmKill) and link.sent == []
         await pilot.press("k", "y")
+        await pilot.pause()
         assert link.sent == [(Command.KILL, "keyboard")]
         assert isinstance(app.screen, ConfirmKill) and "again" in app.screen.message
         await pilot.press("y")
+        await pilot.pause()
         assert link.sent == [(Command.KILL, "keyboard")] * 2
         assert not isinstance(app.screen, ConfirmKill)
-        await pilot.press("k", "y", "escape")  # requested, then the confirmation refused
+        await pilot.press("k", "y")
+        await pilot.pause()
+        await pilot.press("escape")
+        await pilot.pause()  # requested, then the confirmation refused
         assert link.sent == [(Command.KILL, "keyboard")] * 3
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -62,8 +63,11 @@ def command(t_plan: float) -> Command:
     x, x_ref = np.zeros(12), np.zeros(12)
     x[0:3], x_ref[0:3] = (0.6, 0.7, -0.66), (0.62, 0.74, -0.66)
     x[6], x_ref[6] = 0.3, 0.32
-    z = np.zeros(8)
-    return Command(t_plan, u, z, z, u, x, x_ref, x - x_ref, np.zeros(12), np.zeros(8, bool))
+    values = {"t_plan_s": t_plan, "u": u, "u_ref": u, "x": x, "x_ref": x_ref, "dx": x - x_ref,
+              "saturated": np.zeros(8, bool)}  # fmt: skip
+    for f in fields(Command):  # every other field: zero rates of the state or of the input
+        values.setdefault(f.name, np.zeros(12 if f.name.startswith("x") else 8))
+    return Command(**values)
 
 
 def _event(t, kind, state, text, ok=True, source="runner", outcome=None) -> MissionEvent:
