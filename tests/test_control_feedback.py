@@ -95,4 +95,5 @@ class _OpenLoop:
         u = self.traj.input(t)
         z = np.zeros_like(u)
         s = self.traj.state(t)
-        return Command(t, u, z, z, u, x, s, x - s, self.traj.state_rate(t), z.astype(bool))
+        rate = self.traj.state_rate(t)
+        return Command(t, u, z, z, u, x, s, x - s, rate, rate, z, z.astype(bool))

@@ -119,15 +119,18 @@ class BaselineController:
         self._u_prev = u
         dx = x_measured - x_ref
         dx[5] = math.remainder(dx[5], 2 * math.pi)
+        u_rate_ref = ref.input_rate(t)
         return Command(
             t_plan_s=t_plan_s,
             u=u,
-            u_rate=ref.input_rate(t) * ~sat,
+            u_rate=u_rate_ref * ~sat,
             u_accel=np.zeros_like(u),
             u_ref=u_ref,
             x=x_measured,
             x_ref=x_ref,
             dx=dx,
             x_rate=x_rate,
+            x_rate_ref=xdot_ref,
+            u_rate_ref=u_rate_ref,
             saturated=sat,
         )

@@ -47,7 +47,8 @@ class Command:
     `t_plan_s`; `x` the measured payload state (NED / body, absolute), `x_ref` the reference
     state (absolute NED, origin offset applied), `dx` = x − x_ref (yaw wrapped); `x_rate` the
     predicted payload ẋ under `u` (its entries 6:12, acceleration NED and body angular
-    acceleration, feed the setpoint accelerations); `saturated` bool per entry of u.
+    acceleration, feed the setpoint accelerations); `x_rate_ref`, `u_rate_ref` the reference's
+    own ẋ and u̇ at `t_plan_s` (no feedback in them); `saturated` bool per entry of u.
     """
 
     t_plan_s: float
@@ -59,6 +60,8 @@ class Command:
     x_ref: np.ndarray
     dx: np.ndarray
     x_rate: np.ndarray
+    x_rate_ref: np.ndarray
+    u_rate_ref: np.ndarray
     saturated: np.ndarray
 
     @property

@@ -123,5 +123,7 @@ class NeighbouringFeedback:
             x_ref=x_ref,
             dx=dx,
             x_rate=row[n : 2 * n] + y[3 * m :],
+            x_rate_ref=row[n : 2 * n],
+            u_rate_ref=row[self._sl_udot],
             saturated=sat,
         )

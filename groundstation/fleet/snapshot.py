@@ -34,6 +34,7 @@ class VehicleTelemetry:
     battery_current_a: float
     battery_remaining_frac: float
     status_text: str
+    battery_age_s: float = math.inf  # since the battery values last arrived
 
 
 @dataclass(frozen=True, eq=False)

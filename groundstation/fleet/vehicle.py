@@ -99,6 +99,7 @@ class VehicleLink:
         self._in_air = False
         self._armable = False
         self._battery = (math.nan, math.nan, math.nan)
+        self._battery_s = -math.inf
         self._text = ""
         self._setpoint_fields = {
             "time_boot_ms": 0,
@@ -148,7 +149,7 @@ class VehicleLink:
 
     def _on_battery(self, b, _ud) -> None:
         self._battery = (b.voltage_v, b.current_battery_a, b.remaining_percent / 100.0)
-        self._heard()
+        self._battery_s = self._heard()
 
     def _on_text(self, text, _ud) -> None:
         self._text = text.text
@@ -174,6 +175,7 @@ class VehicleLink:
             battery_current_a=amp,
             battery_remaining_frac=frac,
             status_text=self._text,
+            battery_age_s=now_s - self._battery_s,
         )
 
     @property

@@ -345,6 +345,11 @@ class FlightRecorder:
         self._put(s.ALARM_TOPIC, utc_ns, {"monitor": str(monitor), "message": str(message)})
         self._log(utc_ns, s.LOG_WARNING, monitor, message)
 
+    def note(self, utc_ns: int, name: str, message: str, ok: bool = True) -> None:
+        """A free-text event (an action such as arming and how it went, runner information)
+        on the foxglove.Log channel: INFO, or ERROR when not `ok`."""
+        self._log(utc_ns, s.LOG_INFO if ok else s.LOG_ERROR, name, message)
+
     def close(self) -> None:
         """Drain the queue, write the MCAP summary and close the file; raises RecorderError if
         the writer thread failed. Idempotent."""

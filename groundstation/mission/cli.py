@@ -17,6 +17,7 @@ from pathlib import Path
 from groundstation.fleet.config import FleetConfigError, load_fleet
 from groundstation.fleet.fleet import Fleet, FleetError
 from groundstation.mission.flight import fly, fly_mock
+from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import MissionEvent
 from groundstation.mission.runner import FlightResult, RunnerConfig
 from groundstation.mission.script import ScriptError, load_script
@@ -48,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="SPEC",
         help="fault for the mock in its --fault syntax; at=STATE+s allowed",
+    )
+    parser.add_argument(
+        "--log-dir", default="logs", help="where the flight's MCAP log goes (default: logs)"
     )
     parser.add_argument(
         "--mock-fleet",
@@ -95,7 +99,21 @@ async def _run(args: argparse.Namespace) -> int:
     plan = load_plan(args.plan, fleet_config.model)
     steps = load_script(args.script)
     runner_config = RunnerConfig(rate_hz=args.rate, controller=args.controller)
-    listeners = [_printer(time.monotonic())]
+    recorder, log_listener = open_flight_log(
+        args.log_dir, plan, args.plan, args.controller,
+        tuple(slot.system_id for slot in fleet_config.vehicles), args.rate,
+    )  # fmt: skip
+    print(f"flight log: {recorder.path}", flush=True)
+    try:
+        result = await _fly(args, fleet_config, plan, steps, runner_config,
+                            [_printer(time.monotonic()), log_listener])  # fmt: skip
+    finally:
+        recorder.close()
+    print(_summary(result), flush=True)
+    return 0 if result.ok else 1
+
+
+async def _fly(args, fleet_config, plan, steps, runner_config, listeners) -> FlightResult:
     if args.mock:
         from groundstation.mock.faults import parse_fault
         from groundstation.mock.process import MockProcess
@@ -103,17 +121,14 @@ async def _run(args: argparse.Namespace) -> int:
         for spec in args.mock_fault:
             parse_fault(spec)
         with MockProcess(faults=args.mock_fault) as mock:
-            result = await fly_mock(mock, fleet_config, plan, steps, runner_config, listeners)
-    else:
-        fleet = await Fleet.connect(fleet_config)
-        try:
-            await fleet.wait_for_telemetry()
-            result = await fly(fleet, plan, steps, runner_config, listeners)
-        finally:
-            with contextlib.suppress(Exception):
-                fleet.close()
-    print(_summary(result), flush=True)
-    return 0 if result.ok else 1
+            return await fly_mock(mock, fleet_config, plan, steps, runner_config, listeners)
+    fleet = await Fleet.connect(fleet_config)
+    try:
+        await fleet.wait_for_telemetry()
+        return await fly(fleet, plan, steps, runner_config, listeners)
+    finally:
+        with contextlib.suppress(Exception):
+            fleet.close()
 
 
 def run(args: argparse.Namespace) -> int:

@@ -69,10 +69,18 @@ Source = Callable[[float, FleetSnapshot], tuple[VehicleSetpoints, Command | None
 
 @dataclass(frozen=True)
 class RunnerConfig:
-    """Control rate (Hz), controller kind, and the timings of the phases (s)."""
+    """Control rate (Hz), controller kind, the proposed controller's Q/R weight set, and the
+    timings of the phases (s).
+
+    Weights default to `paper` (Q = I, R = 3I, §IV.A.3). The Bryson's-rule set of Appendix B
+    (`bryson-rule`, the paper's hardware tuning) tracks position more tightly against the mock
+    but, penalising sector-angle changes 60 times more, steers through tension differences:
+    one flight of the hardware mission gave 0.82 N² tension variance against 0.03 N².
+    """
 
     rate_hz: float = 50.0
     controller: str = "ldp"
+    weights: str = "paper"
     prearm_stream_s: float = 1.2
     disarm_retry_s: float = 1.0
     landed_timeout_s: float = 40.0
@@ -446,15 +454,20 @@ class MissionRunner:
 
     def _controlled(self, cmd: Command) -> VehicleSetpoints:
         """Setpoints for a controller command: the cable geometry of the commanded u placed on
-        the *reference* payload pose, each vehicle pulling its cable with the commanded
-        tension, accelerations capped at the vehicles' limit.
+        the *reference* payload pose, moving with the reference's own rates, each vehicle
+        pulling its cable with the commanded tension, accelerations capped at the vehicles'
+        limit.
 
+        The feedback reaches the vehicles only through u (cable directions and tensions).
         Placing the vehicles on the measured pose (:func:`setpoints_for`) feeds the payload's
-        swing straight back into the vehicles through 2 m lever arms; against PX4's position
-        loops in the mock that diverged within a second. On the reference pose the feedback
-        acts through u (cable directions and tensions) only.
+        swing straight back through 2 m lever arms; against PX4's position loops in the mock
+        that diverged within a second. Feeding forward the feedback's own rates (the
+        controller's predicted ẋ, u̇, ü) excited the payload's bounce on its cables: one
+        hover went from 0.004 to 2.9 N² true tension variance and 1 to 35 W power spread.
         """
-        sp = vehicle_setpoints(self.geometry, cmd.x_ref, cmd.x_rate, cmd.u, cmd.u_rate, cmd.u_accel)
+        sp = vehicle_setpoints(
+            self.geometry, cmd.x_ref, cmd.x_rate_ref, cmd.u, cmd.u_rate_ref, np.zeros_like(cmd.u)
+        )
         acc = np.clip(sp.acc_ned_mps2, -ACC_FEEDFORWARD_MAX_MPS2, ACC_FEEDFORWARD_MAX_MPS2)
         sp = VehicleSetpoints(sp.pos_ned_m, sp.vel_ned_mps, acc)
         return self._with_pull(sp, cmd.u, cmd.x_ref[3:6])
@@ -465,8 +478,10 @@ class MissionRunner:
 
     def _build_controllers(self) -> tuple[Controller, Controller]:
         plan = self.plan
-        ctrl = controller_for_plan(plan, self.config.controller)  # type: ignore[arg-type]
-        hover = hover_controller(self.params, (0.0, 0.0, 0.0), plan.tension_min_n)
+        ctrl = controller_for_plan(plan, self.config.controller, weights=self.config.weights)  # type: ignore[arg-type]
+        hover = hover_controller(
+            self.params, (0.0, 0.0, 0.0), plan.tension_min_n, weights=self.config.weights
+        )
         return ctrl, hover
 
     async def _arm_and_climb(self) -> None:
@@ -534,7 +549,9 @@ class MissionRunner:
         if hasattr(base, "with_origin"):
             ctrl = base.with_origin(origin)
         else:
-            ctrl = controller_for_plan(self.plan, self.config.controller, origin_ned_m=origin)  # type: ignore[arg-type]
+            ctrl = controller_for_plan(
+                self.plan, self.config.controller, weights=self.config.weights, origin_ned_m=origin
+            )  # type: ignore[arg-type]
         ctrl.reset()
         self._follow = (ctrl, now)
         self._info(

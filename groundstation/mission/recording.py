@@ -1,0 +1,99 @@
+"""The flight recorder attached to the runner: every tick record and mission event, logged.
+
+A listener (see :mod:`groundstation.mission.records`) that maps the runner's records onto
+the :class:`~groundstation.flightlog.FlightRecorder`'s channels. Battery values are logged
+once per new sample, stamped with the sample's own arrival time, not once per tick.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from groundstation.flightlog import FlightMetadata, FlightRecorder, log_path
+from groundstation.mission.records import EventKind, MissionEvent, TickRecord
+from groundstation.planning.planfile import Plan
+
+_NAN12 = np.full(12, math.nan)
+
+
+class FlightLogListener:
+    """Writes a flight's records to `recorder` (the caller closes the recorder)."""
+
+    def __init__(self, recorder: FlightRecorder) -> None:
+        self._rec = recorder
+        self._battery_sample_s: dict[int, float] = {}
+
+    def __call__(self, record: TickRecord | MissionEvent) -> None:
+        if isinstance(record, TickRecord):
+            self._tick(record)
+        else:
+            self._event(record)
+
+    def _tick(self, r: TickRecord) -> None:
+        rec, snap = self._rec, r.snapshot
+        utc = snap.t_utc_ns
+        for slot, v in enumerate(snap.vehicles):
+            rec.vehicle(utc, slot, v.pos_ned_m, v.vel_ned_mps, v.armed, v.flight_mode,
+                        v.link_alive)  # fmt: skip
+            if math.isfinite(v.battery_age_s):
+                sample_s = snap.t_mono_s - v.battery_age_s
+                if abs(sample_s - self._battery_sample_s.get(slot, -math.inf)) > 1e-6:
+                    self._battery_sample_s[slot] = sample_s
+                    rec.battery(utc - int(v.battery_age_s * 1e9), slot, v.battery_voltage_v,
+                                v.battery_current_a, v.battery_remaining_frac)  # fmt: skip
+        reference = r.command.x_ref if r.command is not None else _NAN12
+        rec.payload(utc, snap.payload.state, reference)
+        if r.command is not None:
+            rec.cable_command(utc, r.command.tensions_n, r.command.betas_rad)
+        if r.setpoints is not None:
+            sp = r.setpoints
+            rec.setpoints(utc, sp.pos_ned_m, sp.vel_ned_mps, sp.acc_ned_mps2)
+
+    def _event(self, e: MissionEvent) -> None:
+        rec, utc = self._rec, e.t_utc_ns
+        out = e.outcome
+        if e.kind is EventKind.TRANSITION and out is not None:
+            rec.state_transition(utc, out.before.value, out.after.value, out.reason or e.text)
+        elif e.kind is EventKind.COMMAND and out is not None:
+            verdict = out.verdict.value + (f": {out.reason}" if out.reason else "")
+            rec.operator_command(utc, e.source, f"{out.event.label} ({verdict})")
+        elif e.kind is EventKind.ALARM:
+            rec.alarm(utc, out.event.label if out is not None else e.source, e.text)
+        elif e.kind is EventKind.PREFLIGHT:
+            check, _, reason = e.text.partition(":")
+            rec.preflight(utc, check.strip(), e.ok, reason.strip())
+        else:
+            rec.note(utc, e.kind.value, e.text, e.ok)
+
+
+def open_flight_log(
+    log_dir: str | Path,
+    plan: Plan,
+    plan_path: str | Path,
+    controller: str,
+    vehicle_sysids: tuple[int, ...],
+    rate_hz: float,
+) -> tuple[FlightRecorder, FlightLogListener]:
+    """A new `logs/<UTC time>_<mission>_<controller>.mcap` and the listener that fills it."""
+    Path(log_dir).mkdir(parents=True, exist_ok=True)
+    meta = FlightMetadata(
+        mission=plan.mission_name,
+        controller=controller,
+        plan_hash=hashlib.sha256(Path(plan_path).read_bytes()).hexdigest(),
+        vehicle_sysids=tuple(vehicle_sysids),
+        control_rate_hz=rate_hz,
+        parameters={
+            "plan_file": str(plan_path),
+            "payload": plan.params.to_dict(),
+            "model_hash": plan.model_hash,
+        },
+    )
+    recorder = FlightRecorder(
+        log_path(log_dir, plan.mission_name, controller, time.time_ns()), meta
+    )
+    return recorder, FlightLogListener(recorder)
