@@ -63,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_ui_arguments(parser)
 
 
-def _printer(t0: float):
+def event_printer(t0: float):
     def show(record) -> None:
         if isinstance(record, MissionEvent):
             mark = " " if record.ok else "!"
@@ -76,7 +76,7 @@ def _printer(t0: float):
     return show
 
 
-def _summary(result: FlightResult) -> str:
+def flight_summary(result: FlightResult) -> str:
     lines = [f"flight: {'OK' if result.ok else 'FAILED'} — {result.reason}"]
     if result.safety_reasons:
         lines.append("SAFETY: " + "; ".join(result.safety_reasons))
@@ -106,10 +106,10 @@ async def _run(args: argparse.Namespace) -> int:
     print(f"flight log: {recorder.path}", flush=True)
     try:
         result = await _fly(args, fleet_config, plan, steps, runner_config,
-                            [_printer(time.monotonic()), log_listener])  # fmt: skip
+                            [event_printer(time.monotonic()), log_listener])  # fmt: skip
     finally:
         recorder.close()
-    print(_summary(result), flush=True)
+    print(flight_summary(result), flush=True)
     return 0 if result.ok else 1
 
 

@@ -10,7 +10,9 @@ problem
 whose step is the weighted pseudo-inverse of the wrench Jacobian (the least-norm part) plus a
 projection of −(u − u_ref) onto its null space (the null-space term). u_ref has zero tension
 (least norm of the tensions) and every β at its sector centre, which keeps the cables in their
-sectors. Variables that leave their bounds are fixed at the bound and the rest re-solved.
+sectors. A step that would leave the bounds is replaced by the bounded least-squares step
+(wrench error first, then distance to u_ref), so a wrench the cables cannot make is met as
+closely as the bounds allow and the answer changes continuously with the demand.
 
 The initial guess of the planner uses it at every node; the baseline controller (paper case 2)
 calls it once per control tick, warm-started from the previous tick.
@@ -21,8 +23,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import lsq_linear
 
 from groundstation.model import PayloadModel
+
+
+_WRENCH_PRIORITY = 100.0  # weight of the wrench error against the distance to u_ref
 
 
 @dataclass(frozen=True)
@@ -79,32 +85,33 @@ class CableAllocator:
         u = np.clip(
             self._u_hover if u_start is None else np.array(u_start, float), self._lo, self._hi
         )
-        fixed = np.zeros(u.size, dtype=bool)
         residual = np.inf
         for _ in range(self._iterations):
             w, jac = self._wrench(u)
             r = target - w
             residual = float(np.linalg.norm(r))
-            if residual < self._tol:
-                break
-            free = ~fixed
-            j = jac[:, free]
-            winv = 1.0 / self._weight_sq[free]
-            e = u[free] - self._u_ref[free]
-            # weighted least-norm step for J·du = r + J·e, minus e (null-space pull to u_ref)
-            jw = j * winv
+            e = u - self._u_ref
+            # weighted least-norm step for J·du = r: du = W⁻¹Jᵀλ − e (null-space pull to u_ref)
+            jw = jac / self._weight_sq
             try:
-                lam = np.linalg.solve(jw @ j.T, r + j @ e)
+                lam = np.linalg.solve(jw @ jac.T, r + jac @ e)
             except np.linalg.LinAlgError:
-                lam = np.linalg.lstsq(jw @ j.T, r + j @ e, rcond=None)[0]
-            u[free] += winv * (j.T @ lam) - e
-            out = (u < self._lo) | (u > self._hi)
-            if np.any(out):
-                u = np.clip(u, self._lo, self._hi)
-                fixed |= out
-                if fixed.sum() > u.size - 6:  # too few free inputs left: keep the clipped u
-                    fixed = out
-        else:
-            residual = float(np.linalg.norm(target - self._wrench(u)[0]))
-        saturated = (u <= self._lo + 1e-12) | (u >= self._hi - 1e-12)
+                lam = np.linalg.lstsq(jw @ jac.T, r + jac @ e, rcond=None)[0]
+            du = jw.T @ lam - e
+            if np.any(u + du < self._lo) or np.any(u + du > self._hi):
+                du = self._bounded_step(u, jac, r, e)
+            u = np.clip(u + du, self._lo, self._hi)
+            if residual < self._tol or np.max(np.abs(du)) < self._tol:
+                break
+        residual = float(np.linalg.norm(target - self._wrench(u)[0]))
+        saturated = (u <= self._lo + 1e-9) | (u >= self._hi - 1e-9)
         return Allocation(u=u, residual=residual, saturated=saturated)
+
+    def _bounded_step(self, u, jac, r, e) -> np.ndarray:
+        """The step within the bounds that best meets the wrench (weighted by
+        `_WRENCH_PRIORITY`) and then stays nearest to u_ref: continuous in the demand, so an
+        unreachable wrench degrades smoothly instead of jumping between bounds."""
+        d = np.sqrt(self._weight_sq)
+        a = np.vstack([_WRENCH_PRIORITY * jac, np.diag(d)])
+        b = np.concatenate([_WRENCH_PRIORITY * r, -d * e])
+        return lsq_linear(a, b, bounds=(self._lo - u, self._hi - u), method="bvls").x
