@@ -15,16 +15,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from groundstation.cli import main as groundstation_main
 from groundstation.fleet.config import load_fleet
 from groundstation.mission.flight import fly_mock
 from groundstation.mission.machine import State
+from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
 from groundstation.mission.runner import RunnerConfig
 from groundstation.mission.script import load_script
 from groundstation.mock.process import MockProcess
 from groundstation.planning.planfile import load_plan
+from groundstation.report.cli import report_for
 
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = ROOT / "missions" / "fleet.toml"
@@ -33,24 +36,36 @@ TRACKING_BOUNDS_M = {"ldp": (0.5, 0.3), "baseline": (0.7, 0.45)}  # (max, rms)
 PERIOD_S = 1 / 50
 
 
-def _fly(controller="ldp", faults=(), apply_params=True):
-    """Fly the default script; returns (result, records, final mock truth)."""
+def _fly(controller="ldp", faults=(), apply_params=True, log_dir=None):
+    """Fly the default script; returns (result, records, final mock truth).
+
+    With `log_dir`, the flight is also recorded there as the flight software records it."""
     config = load_fleet(FLEET)
     plan = load_plan(PLAN, config.model)
     records: list = []
-    with MockProcess(faults=list(faults)) as mock:
-        result = asyncio.run(
-            fly_mock(
-                mock,
-                config,
-                plan,
-                load_script(None),
-                RunnerConfig(controller=controller),
-                [records.append],
-                apply_params,
+    listeners = [records.append]
+    recorder = None
+    if log_dir is not None:
+        sysids = tuple(v.system_id for v in config.vehicles)
+        recorder, log_listener = open_flight_log(log_dir, plan, PLAN, controller, sysids, 50.0)
+        listeners.append(log_listener)
+    try:
+        with MockProcess(faults=list(faults)) as mock:
+            result = asyncio.run(
+                fly_mock(
+                    mock,
+                    config,
+                    plan,
+                    load_script(None),
+                    RunnerConfig(controller=controller),
+                    listeners,
+                    apply_params,
+                )
             )
-        )
-        truth = _settled_truth(mock)
+            truth = _settled_truth(mock)
+    finally:
+        if recorder is not None:
+            recorder.close()
     return result, records, truth
 
 
@@ -77,10 +92,17 @@ def _all_down_and_disarmed(truth):
     assert all(v["pos_ned_m"][2] > -0.05 for v in truth["vehicles"]), "a vehicle is not down"
 
 
+@pytest.fixture(scope="session")
+def hardware_logs(tmp_path_factory):
+    """Where the two end-to-end flights leave their logs (one xdist worker runs them all)."""
+    return tmp_path_factory.mktemp("hardware_logs")
+
+
+@pytest.mark.xdist_group("hardware_flights")
 @pytest.mark.timeout(150)
 @pytest.mark.parametrize("controller", ["ldp", "baseline"])
-def test_hardware_mission_end_to_end(controller):
-    result, records, truth = _fly(controller)
+def test_hardware_mission_end_to_end(controller, hardware_logs):
+    result, records, truth = _fly(controller, log_dir=hardware_logs / controller)
     assert result.ok, result
     assert _transitions(records) == [
         State.TAKE_OFF,
@@ -107,6 +129,69 @@ def test_hardware_mission_end_to_end(controller):
     assert np.linalg.norm(pos[-1] - origin) < 0.45
     _all_down_and_disarmed(truth)
     assert truth["payload"]["pos_ned_m"][2] > -0.2  # resting on the ground
+
+
+# The paper's Table 5 comparison, from the logs of the two flights above (the same xdist
+# group runs them on one worker, in this order). The report's figures are checked against an
+# independent computation from the raw messages, read with the mcap package's own reader.
+ENERGY_KEYS = ("avg_tension_variance_n2", "avg_individual_power_w", "avg_total_power_w",
+               "avg_power_std_w")  # fmt: skip
+
+
+def _log(directory):
+    logs = sorted(directory.glob("*.mcap"))
+    assert len(logs) == 1, f"no flight log in {directory}: did the end-to-end flights run?"
+    return logs[0]
+
+
+def _independent_figures(path) -> dict[str, float]:
+    """§V.D of the paper from the raw messages: power V·I per battery sample, each vehicle
+    interpolated onto one 1 ms grid over FOLLOW_TRAJ, total and std across vehicles per
+    instant, averaged; tension variance across cables per commanded tick, averaged."""
+    battery: dict[int, list[tuple[int, float]]] = {}
+    tensions, transitions = [], []
+    with open(path, "rb") as fh:
+        for _schema, channel, message in make_reader(fh).iter_messages():
+            msg = json.loads(message.data)
+            if channel.topic.endswith("/battery"):
+                battery.setdefault(msg["slot"], []).append(
+                    (message.log_time, msg["voltage_v"] * msg["current_a"])
+                )
+            elif channel.topic == "/control/cable_command":
+                tensions.append((message.log_time, msg["tensions_n"]))
+            elif channel.topic == "/mission/transition":
+                transitions.append((message.log_time, msg["from_state"], msg["to_state"]))
+    start = next(t for t, _, to in transitions if to == "FOLLOW_TRAJ")
+    end = next(t for t, frm, _ in transitions if frm == "FOLLOW_TRAJ" and t > start)
+    series = [np.array(sorted(battery[k])) for k in sorted(battery)]
+    lo = max(start, *(s[0, 0] for s in series))
+    hi = min(end, *(s[-1, 0] for s in series))
+    grid = np.arange(lo, hi, 1_000_000)
+    power = np.column_stack([np.interp(grid, s[:, 0], s[:, 1]) for s in series])
+    seg = np.array([v for t, v in tensions if start <= t <= end])
+    return {
+        "avg_tension_variance_n2": float(np.var(seg, axis=1).mean()),
+        "avg_individual_power_w": float(power.mean()),
+        "avg_total_power_w": float(power.sum(axis=1).mean()),
+        "avg_power_std_w": float(power.std(axis=1).mean()),
+    }
+
+
+@pytest.mark.xdist_group("hardware_flights")
+def test_proposed_controller_spends_energy_more_evenly(hardware_logs):
+    ldp_log, base_log = _log(hardware_logs / "ldp"), _log(hardware_logs / "baseline")
+    ldp, base = (report_for(str(p), False, 0.02).figures for p in (ldp_log, base_log))
+    for path, figures in ((ldp_log, ldp), (base_log, base)):
+        independent = _independent_figures(path)
+        for key in ENERGY_KEYS:
+            assert getattr(figures, key) == pytest.approx(independent[key], rel=0.01), key
+    # the paper: 0.0076 vs 0.2092 N²; 6.0 vs 7.6 W; 756.7 vs 765.8 W
+    assert ldp.avg_tension_variance_n2 < 0.5 * base.avg_tension_variance_n2
+    assert ldp.avg_power_std_w < base.avg_power_std_w
+    # Total power is the same to within the flights' noise in the mock (see the closing
+    # notes): no more than 1 % above the baseline.
+    assert ldp.avg_total_power_w <= 1.01 * base.avg_total_power_w
+    assert 150.0 < ldp.avg_individual_power_w < 250.0  # of the order of Table 5's 189 W
 
 
 @pytest.mark.timeout(150)
