@@ -4,6 +4,7 @@ Each scenario flies once and asserts everything it shows. Bounds stated here:
 payload tracking error over FOLLOW_TRAJ (max, rms) ≤ (0.5, 0.3) m with ldp, (0.7, 0.45) m with
 the baseline;
 SAFETY within the 0.5 s link timeout plus two control ticks of a vehicle's last message.
+The two end-to-end flights also record their logs for the energy comparison that follows them.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from mcap.reader import make_reader
 
 from groundstation.cli import main as groundstation_main
 from groundstation.fleet.config import load_fleet
+from groundstation.flightlog import read_flight
 from groundstation.mission.flight import fly_mock
 from groundstation.mission.machine import State
 from groundstation.mission.recording import open_flight_log
@@ -195,28 +197,11 @@ def test_proposed_controller_spends_energy_more_evenly(hardware_logs):
 
 
 @pytest.mark.timeout(150)
-def test_link_cut_in_follow_enters_safety_and_everyone_lands(capsys):
-    rc = groundstation_main(
-        [
-            "fly",
-            "--headless",
-            "--mock",
-            "--plan",
-            str(PLAN),
-            "--mock-fault",
-            "link-loss:vehicle=2,at=FOLLOW_TRAJ+1.5",
-        ]
-    )
-    out = capsys.readouterr().out
-    assert rc == 1
-    assert "FOLLOW_TRAJ → SAFETY" in out and "LINK_LOST" in out and "vehicle2" in out
-    assert "unreachable (left to PX4's offboard-loss Land): vehicle2" in out
-
-
-@pytest.mark.timeout(150)
 def test_link_cut_reaction_time_and_landing():
     result, records, truth = _fly(faults=["link-loss:vehicle=2,at=FOLLOW_TRAJ+1.5"])
     assert not result.ok and result.unreachable == ("vehicle2",)
+    assert "vehicle2" in result.safety_reasons[0]
+    assert _transitions(records)[:3] == [State.TAKE_OFF, State.HOVER, State.FOLLOW_TRAJ]
     first_safety = next(r for r in records if isinstance(r, TickRecord) and r.state is State.SAFETY)
     v2 = first_safety.snapshot.vehicles[1]
     # SAFETY began this long after the last message vehicle 2 sent before the cut
@@ -248,11 +233,22 @@ def test_low_battery_enters_safety():
 
 
 @pytest.mark.timeout(120)
-def test_stale_payload_estimate_enters_safety():
-    result, records, truth = _fly(faults=["link-loss:vehicle=100,at=FOLLOW_TRAJ+1"])
-    assert not result.ok and "payload estimate" in result.safety_reasons[0]
-    assert _transitions(records)[-2:] == [State.SAFETY, State.GROUND]
-    _all_down_and_disarmed(truth)
+def test_stale_payload_estimate_enters_safety_through_the_command_line(tmp_path, capsys):
+    """`groundstation fly --headless --mock` end to end: exit code, printed events, the log."""
+    args = ["fly", "--headless", "--mock", "--plan", str(PLAN), "--log-dir", str(tmp_path),
+            "--mock-fault", "link-loss:vehicle=100,at=FOLLOW_TRAJ+1"]  # fmt: skip
+    rc = groundstation_main(args)
+    out = capsys.readouterr().out
+    assert rc == 1
+    assert "FOLLOW_TRAJ → SAFETY" in out and "PAYLOAD_STALE" in out
+    assert "SAFETY: payload estimate" in out
+    (log_path,) = tmp_path.glob("*_hardware_ldp.mcap")
+    log = read_flight(log_path)
+    assert log.complete
+    assert [e.fields["to_state"] for e in log.transitions][-2:] == ["SAFETY", "GROUND"]
+    assert any(a.fields["monitor"] == "PAYLOAD_STALE" for a in log.alarms)
+    assert all(not series.armed[-1] for series in log.vehicles.values())  # all disarmed
+    assert all(series.pos_ned_m[-1, 2] > -0.05 for series in log.vehicles.values())  # down
 
 
 @pytest.mark.timeout(60)
