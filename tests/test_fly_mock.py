@@ -1,8 +1,7 @@
 """Whole flights against the mock, in real time, through the operator's code path.
 
 Each scenario flies once and asserts everything it shows. Bounds stated here:
-payload tracking error over FOLLOW_TRAJ (max, rms) ≤ (0.5, 0.3) m with ldp, (0.7, 0.45) m with
-the baseline;
+payload tracking error over FOLLOW_TRAJ (max, rms) ≤ (0.4, 0.15) m with either controller;
 SAFETY within the 0.5 s link timeout plus two control ticks of a vehicle's last message.
 The two end-to-end flights also record their logs for the energy comparison that follows them.
 """
@@ -34,7 +33,7 @@ from groundstation.report.cli import report_for
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = ROOT / "missions" / "fleet.toml"
 PLAN = ROOT / "missions" / "plans" / "hardware.plan.json"
-TRACKING_BOUNDS_M = {"ldp": (0.5, 0.3), "baseline": (0.7, 0.45)}  # (max, rms)
+TRACKING_BOUNDS_M = {"ldp": (0.4, 0.15), "baseline": (0.4, 0.15)}  # (max, rms)
 PERIOD_S = 1 / 50
 
 
