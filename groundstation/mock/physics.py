@@ -311,7 +311,7 @@ class MultiliftPhysics:
         """(tension (n,) N, unit direction attachment → vehicle (n, 3) NED, R_L2e)."""
         rot = rotation_body_to_ned(x[3:6])
         att = x[0:3] + self._g_body @ rot.T
-        att_vel = x[6:9] + np.cross(x[9:12], self._g_body) @ rot.T
+        att_vel = x[6:9] + _cross(x[9:12], self._g_body) @ rot.T
         d = pos - att
         length = np.linalg.norm(d, axis=1)
         unit = d / np.maximum(length, 1e-9)[:, None]
@@ -327,7 +327,7 @@ class MultiliftPhysics:
         depth = corners[:, 2]
         if np.all(depth <= 0.0):
             return None
-        corner_vel = x[6:9] + np.cross(x[9:12], self._corners_body) @ rot.T
+        corner_vel = x[6:9] + _cross(x[9:12], self._corners_body) @ rot.T
         c = self.contact
         normal = np.where(
             depth > 0.0, c.stiffness_npm * depth + c.damping_nspm * corner_vel[:, 2], 0.0
@@ -339,7 +339,7 @@ class MultiliftPhysics:
         f_world[touching, 0:2] = -c.friction_nspm * corner_vel[touching, 0:2]
         f_body = f_world @ rot  # row i: R^T f_i
         net = f_body.sum(axis=0)
-        moment = np.cross(self._corners_body, f_body).sum(axis=0)
+        moment = _cross(self._corners_body, f_body).sum(axis=0)
         return (self._wrench_pinv @ np.concatenate([net, moment])).reshape(self.n, 3)
 
     def _deriv(self, pos, vel, thrust, x):
@@ -457,9 +457,9 @@ def attitude_quaternion(thrust_ned_n: np.ndarray, yaw_rad: float) -> tuple[float
     mag = float(np.linalg.norm(thrust_ned_n))
     z_b = -thrust_ned_n / mag if mag > 1e-6 else _DOWN.copy()
     x_c = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-    y_b = np.cross(z_b, x_c)
+    y_b = _cross(z_b, x_c)
     y_b /= max(np.linalg.norm(y_b), 1e-9)
-    x_b = np.cross(y_b, z_b)
+    x_b = _cross(y_b, z_b)
     return rotation_to_quaternion(np.column_stack([x_b, y_b, z_b]))
 
 
@@ -483,6 +483,14 @@ def rotation_to_quaternion(rot: np.ndarray) -> tuple[float, float, float, float]
     q[1 + j] = (rot[j, i] + rot[i, j]) / s
     q[1 + k] = (rot[k, i] + rot[i, k]) / s
     return tuple(q)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b along the last axis, broadcasting (3,) against (n, 3): np.cross's result, a
+    few times faster on the small arrays of every physics step."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def _skew(v) -> np.ndarray:
