@@ -1,7 +1,7 @@
 """The keyboard drives one whole mock flight through every state, in real time, and the screen
 shows it: GROUND (plan picking) → TAKE_OFF → HOVER → FOLLOW_TRAJ → HOVER → LANDING → SAFETY →
 GROUND, then a confirmed kill on the ground. One flight (~50 s); every step asserts what the
-operator sees."""
+operator sees, and the flight side (a child process) wrote the flight's MCAP log."""
 
 from __future__ import annotations
 
@@ -10,12 +10,14 @@ from pathlib import Path
 import pytest
 
 from groundstation.fleet.config import load_fleet
+from groundstation.flightlog import read_flight
 from groundstation.mission.machine import State
 from groundstation.mock.process import MockProcess
 from groundstation.tui.app import GroundStationApp
+from groundstation.tui.flight_side import MockTarget
+from groundstation.tui.link import FlightLink
 from groundstation.tui.logcapture import captured_logs
 from groundstation.tui.plans import list_plans
-from groundstation.tui.session import FlightSession
 
 from .tui_support import log_texts, panel, screen_text, wait_for, wait_state, wait_thread
 
@@ -25,11 +27,12 @@ SIZE = (150, 50)
 
 
 @pytest.mark.timeout(240)
-async def test_keys_fly_every_state_and_the_screen_shows_it():
+async def test_keys_fly_every_state_and_the_screen_shows_it(tmp_path):
     plans = list_plans(ROOT / "missions" / "plans")
     hardware = next(i for i, c in enumerate(plans) if c.mission == "hardware")
     with MockProcess() as mock:
-        session = FlightSession(load_fleet(FLEET), plans, hardware, mock=mock)
+        session = FlightLink(load_fleet(FLEET), plans, hardware, mock=MockTarget.of(mock),
+                             log_dir=tmp_path)  # fmt: skip
         with captured_logs(session.feed):
             session.start()
             app = GroundStationApp(session)
@@ -42,6 +45,18 @@ async def test_keys_fly_every_state_and_the_screen_shows_it():
     assert [r.final_state for r in session.results] == [State.GROUND, State.GROUND]
     assert session.results[0].safety_reasons == ("SAFETY from keyboard",)
     assert session.results[1].reason == "killed by the operator"
+    assert session.exitcode == 0
+    # Both flights recorded, in the order flown: the first through every state.
+    assert len(session.log_paths) == 2 and sorted(tmp_path.glob("*.mcap")) == sorted(
+        session.log_paths
+    )
+    log = read_flight(session.log_paths[0])
+    assert log.complete and log.metadata.mission == "hardware"
+    moves = [(e.fields["from_state"], e.fields["to_state"]) for e in log.transitions]
+    assert ("HOVER", "FOLLOW_TRAJ") in moves and moves[-1] == ("SAFETY", "GROUND"), moves
+    assert log.payload.utc_ns.size > 1000 and log.setpoints.utc_ns.size > 1000
+    commands = [(e.fields["source"], e.fields["command"]) for e in log.operator_commands]
+    assert ("keyboard", "SAFETY (move)") in commands, commands
 
 
 async def _fly(pilot, app, session, plans, hardware):
@@ -58,13 +73,13 @@ async def _fly(pilot, app, session, plans, hardware):
     # Plan picking on the ground swaps the runner; back to the hardware plan.
     await pilot.press("down")
     other = plans[(hardware + 1) % len(plans)]
-    await wait_for(pilot, lambda: session.loaded == other and session.runner.started.is_set(),
+    await wait_for(pilot, lambda: session.loaded == other and session.runner_started,
                    20, "the next plan loaded")  # fmt: skip
     await pilot.pause(0.3)
     assert f"▶ {other.mission}" in screen_text(app)
     await pilot.press("up")
     await wait_for(pilot, lambda: session.loaded == plans[hardware]
-                   and session.runner.started.is_set(), 20, "hardware loaded again")  # fmt: skip
+                   and session.runner_started, 20, "hardware loaded again")  # fmt: skip
     await pilot.pause(0.3)
     assert "▶ hardware" in screen_text(app) and "● loaded" in screen_text(app)
 
@@ -116,7 +131,7 @@ async def _fly(pilot, app, session, plans, hardware):
 
     # On the ground, after the flight: a confirmed kill goes through both prompts.
     await wait_for(pilot, lambda: len(session.results) == 1
-                   and session.runner.started.is_set(), 20, "the next runner")  # fmt: skip
+                   and session.runner_started, 20, "the next runner")  # fmt: skip
     await pilot.press("k", "y")
     await wait_for(pilot, lambda: any("kill requested" in t for t in log_texts(app)), 5, "ask")
     assert "Press y again" in screen_text(app)

@@ -15,17 +15,26 @@ os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
 from groundstation.fleet.config import load_fleet
 from groundstation.mission.machine import Event, State
-from groundstation.mission.records import EventKind, MissionEvent
+from groundstation.mission.records import EventKind
 from groundstation.mock.process import MockProcess
 from groundstation.operator.commands import Command
 from groundstation.operator.mapping import load_mapping
 from groundstation.tui.app import GroundStationApp
+from groundstation.tui.flight_side import MockTarget
 from groundstation.tui.gamepad_link import start_gamepad
+from groundstation.tui.link import FlightLink
 from groundstation.tui.logcapture import captured_logs
 from groundstation.tui.plans import list_plans
-from groundstation.tui.session import FlightSession
 
-from .tui_support import log_texts, panel, screen_text, wait_for, wait_state, wait_thread
+from .tui_support import (
+    TappedFeed,
+    log_texts,
+    panel,
+    screen_text,
+    wait_for,
+    wait_state,
+    wait_thread,
+)
 from .virtual_gamepad import VirtualGamepad
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,24 +42,24 @@ A, HAT_DOWN, HAT_UP, CENTRE = 0, (0, -1), (0, 1), (0, 0)
 
 
 @pytest.mark.timeout(240)
-async def test_gamepad_flies_loss_is_safety_and_reconnect_resumes_nothing():
+async def test_gamepad_flies_loss_is_safety_and_reconnect_resumes_nothing(tmp_path):
     plans = list_plans(ROOT / "missions" / "plans")
     hardware = next(i for i, c in enumerate(plans) if c.mission == "hardware")
-    events: list[MissionEvent] = []
     with MockProcess() as mock:
-        session = FlightSession(load_fleet(ROOT / "missions" / "fleet.toml"), plans, hardware,
-                                mock=mock)  # fmt: skip
+        session = FlightLink(load_fleet(ROOT / "missions" / "fleet.toml"), plans, hardware,
+                             mock=MockTarget.of(mock), log_dir=tmp_path)  # fmt: skip
+        session.feed = feed = TappedFeed()
         with captured_logs(session.feed):
             session.start()
             pad_thread = start_gamepad(session, load_mapping())
             app = GroundStationApp(session)
             try:
                 async with app.run_test(size=(150, 50)) as pilot:
-                    await _fly(pilot, app, session, pad_thread, plans, hardware, events)
+                    await _fly(pilot, app, session, pad_thread, plans, hardware, feed.events)
             finally:
                 pad_thread.stop()
                 session.stop()
-    assert session.error is None and len(session.results) == 1
+    assert session.error is None and session.exitcode == 0 and len(session.results) == 1
     result = session.results[0]
     assert result.final_state is State.GROUND and not result.ok
     assert any("GAMEPAD_LOST from gamepad" in r for r in result.safety_reasons)
@@ -68,13 +77,12 @@ async def _fly(pilot, app, session, pad_thread, plans, hardware, events):
     pad.hat(HAT_DOWN)
     pad.hat(CENTRE)
     nxt = plans[(hardware + 1) % len(plans)]
-    await wait_for(pilot, lambda: session.loaded == nxt and session.runner.started.is_set(), 20,
+    await wait_for(pilot, lambda: session.loaded == nxt and session.runner_started, 20,
                    "the D-pad's plan loaded")  # fmt: skip
     pad.hat(HAT_UP)
     pad.hat(CENTRE)
     await wait_for(pilot, lambda: session.loaded == plans[hardware]
-                   and session.runner.started.is_set(), 20, "hardware again")  # fmt: skip
-    session.runner.add_listener(lambda r: events.append(r) if isinstance(r, MissionEvent) else None)
+                   and session.runner_started, 20, "hardware again")  # fmt: skip
 
     pad.button(A, True)  # NEXT on the ground: take off
     pad.button(A, False)

@@ -5,11 +5,28 @@ from __future__ import annotations
 import asyncio
 import io
 import time
+from collections import deque
 
 from rich.console import Console
 
 from groundstation.mission.machine import State
+from groundstation.mission.records import MissionEvent
 from groundstation.tui.app import GroundStationApp
+
+
+class TappedFeed(deque):
+    """A link's feed that also keeps every MissionEvent the app drains from it (the runner
+    is in another process: this is where the tests can see its events)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.events: list[MissionEvent] = []
+
+    def popleft(self):
+        item = super().popleft()
+        if isinstance(item, MissionEvent):
+            self.events.append(item)
+        return item
 
 
 def screen_text(app: GroundStationApp) -> str:

@@ -32,7 +32,8 @@ PLOT_MIN_WIDTH = 10
 
 
 class OperatorLink(Protocol):
-    """What the app needs from the runner's side (a :class:`FlightSession` in flight)."""
+    """What the app needs from the flight side (a :class:`~groundstation.tui.link.FlightLink`
+    in flight; recorded records in the tests)."""
 
     feed: deque
     plans: tuple[PlanChoice, ...]

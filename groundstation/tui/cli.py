@@ -2,8 +2,11 @@
 
 The fly command (groundstation.mission.cli) parses the shared options (plan, fleet or mock,
 controller, rate, mock faults) and calls :func:`run_ui`; this module is imported only then,
-so the headless path never loads Textual or pygame. Exit status: 0 if every flight flown
-in the session landed through LANDING (or none was flown), 1 otherwise, 2 bad input.
+so the headless path never loads Textual or pygame. The UI runs here, the fleet and the
+runner in a child process (:mod:`groundstation.tui.link`); every flight writes its MCAP log
+to `--log-dir` (the child's own output goes to `flight_side.out` there). Exit status: 0 if
+every flight flown in the session landed through LANDING (or none was flown), 1 otherwise
+(or the flight side failed), 2 bad input.
 """
 
 from __future__ import annotations
@@ -17,10 +20,11 @@ from groundstation.fleet.config import FleetConfigError, load_fleet
 from groundstation.mission.runner import RunnerConfig
 from groundstation.operator.mapping import load_mapping
 from groundstation.tui.app import GroundStationApp
+from groundstation.tui.flight_side import MockTarget
 from groundstation.tui.gamepad_link import start_gamepad
+from groundstation.tui.link import FlightLink
 from groundstation.tui.logcapture import captured_logs
 from groundstation.tui.plans import list_plans
-from groundstation.tui.session import FlightSession
 
 
 def run_ui(args: argparse.Namespace) -> int:
@@ -49,15 +53,21 @@ def run_ui(args: argparse.Namespace) -> int:
         if args.mock:
             from groundstation.mock.process import MockProcess
 
-            mock = stack.enter_context(MockProcess(faults=args.mock_fault))
-        session = FlightSession(fleet_config, plans, paths.index(plan_path), runner_config, mock)
-        stack.enter_context(captured_logs(session.feed))
-        session.start()
-        stack.callback(session.stop)
+            mock = MockTarget.of(stack.enter_context(MockProcess(faults=args.mock_fault)))
+        link = FlightLink(fleet_config, plans, paths.index(plan_path), runner_config, mock,
+                          args.log_dir, Path(args.log_dir) / "flight_side.out")  # fmt: skip
+        stack.enter_context(captured_logs(link.feed))
+        link.start()
+        stack.callback(link.stop)
         if mapping is not None:
-            stack.callback(start_gamepad(session, mapping).stop)
-        GroundStationApp(session).run()
-    if session.error is not None:
-        print(f"groundstation fly: {session.error}", file=sys.stderr)
+            stack.callback(start_gamepad(link, mapping).stop)
+        GroundStationApp(link).run()
+    for path in link.log_paths:
+        print(f"flight log: {path}")
+    if link.error is not None:
+        print(f"groundstation fly: {link.error}", file=sys.stderr)
         return 1
-    return 0 if all(r.ok for r in session.results) else 1
+    if link.exitcode not in (0, None):
+        print(f"groundstation fly: the flight side died (code {link.exitcode})", file=sys.stderr)
+        return 1
+    return 0 if all(r.ok for r in link.results) else 1

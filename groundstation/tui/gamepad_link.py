@@ -1,17 +1,18 @@
 """The gamepad wired to a flight session: its commands go to the runner, its loss is an alarm.
 
-The pad's thread calls back here; :class:`FlightSession` hands everything to the runner's
-loop thread-safely. A reconnected pad is only reported: it sends nothing until pressed.
+The pad lives in the UI process (pygame); its thread calls back here and the
+:class:`FlightLink` sends everything on to the flight side's runner. A reconnected pad is only
+reported: it sends nothing until pressed.
 """
 
 from __future__ import annotations
 
 from groundstation.operator.gamepad import GamepadThread
 from groundstation.operator.mapping import GamepadMapping
-from groundstation.tui.session import FlightSession
+from groundstation.tui.link import FlightLink
 
 
-def start_gamepad(session: FlightSession, mapping: GamepadMapping) -> GamepadThread:
+def start_gamepad(session: FlightLink, mapping: GamepadMapping) -> GamepadThread:
     """Start a pad thread feeding `session`; the session shows its status."""
 
     def on_connection(connected: bool, name: str) -> None:

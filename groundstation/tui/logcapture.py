@@ -12,17 +12,22 @@ import contextlib
 import logging
 from collections import deque
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 from groundstation.tui.view import LogLine
+
+if TYPE_CHECKING:
+    from groundstation.tui.wire import BatchSender
 
 CAPTURED: dict[str, int] = {"mavsdk": logging.INFO, "groundstation": logging.WARNING}
 
 
 class FeedHandler(logging.Handler):
-    """Appends each record as a LogLine to a deque (thread-safe; MAVSDK logs from its own
-    threads)."""
+    """Appends each record as a LogLine to `feed` (a deque, or the flight side's
+    :class:`~groundstation.tui.wire.BatchSender`: appends are thread-safe, and MAVSDK logs
+    from its own threads)."""
 
-    def __init__(self, feed: deque) -> None:
+    def __init__(self, feed: deque | BatchSender) -> None:
         super().__init__()
         self.feed = feed
 
@@ -33,7 +38,7 @@ class FeedHandler(logging.Handler):
 
 
 @contextlib.contextmanager
-def captured_logs(feed: deque) -> Iterator[FeedHandler]:
+def captured_logs(feed: deque | BatchSender) -> Iterator[FeedHandler]:
     """Route the CAPTURED loggers to `feed` only (no propagation to stderr) until exit."""
     handler = FeedHandler(feed)
     saved = []

@@ -51,7 +51,9 @@ def _f(value: float, fmt: str = ".2f", nan: str = "—") -> str:
 
 def banner(view: FlightView) -> tuple[str, str]:
     """The full-width banner: ("alarm", text) in SAFETY or after an alarm, ("warn", text)
-    while a kill awaits confirmation, ("", "") when calm."""
+    while a kill awaits confirmation, ("", "") when calm. A dead flight side outranks all."""
+    if view.side_down:
+        return "alarm", f"FLIGHT SIDE DOWN — no setpoints: PX4 failsafes only\n{view.side_down}"
     if view.state is State.SAFETY:
         why = "; ".join(view.safety_reasons[-2:]) or "SAFETY"
         return "alarm", f"SAFETY — holding, then descending and disarming\n{why}"

@@ -2,8 +2,9 @@
 for the plots, the preflight checklist, alarms and the event log.
 
 `FlightView.ingest` takes every :class:`TickRecord` and :class:`MissionEvent` in order (and
-the UI's own :class:`LogLine` notes). Time comes only from the records, never from a clock,
-so the same records always give the same view.
+the UI's own :class:`LogLine` notes, and :class:`SideDown` if the flight side dies). Time
+comes only from the records, never from a clock, so the same records always give the same
+view.
 """
 
 from __future__ import annotations
@@ -31,6 +32,15 @@ class LogLine:
     ok: bool = True
 
 
+@dataclass(frozen=True)
+class SideDown:
+    """The flight side (fleet and runner, a process of its own) is gone: nothing streams
+    setpoints any more and the vehicles are left to PX4's offboard-loss failsafe."""
+
+    t_utc_ns: int
+    text: str
+
+
 @dataclass
 class FlightView:
     """The folded state of the flight as the UI shows it; see the module docstring."""
@@ -49,6 +59,7 @@ class FlightView:
     safety_reasons: list[str] = field(default_factory=list)
     kill_requested_s: float | None = None
     last_command: LogLine | None = None
+    side_down: str = ""  # why the flight side is gone; shown until the UI ends
     _preflight_open: bool = False
 
     def __post_init__(self) -> None:
@@ -60,6 +71,9 @@ class FlightView:
             self._tick(item)
         elif isinstance(item, MissionEvent):
             self._event(item)
+        elif isinstance(item, SideDown):
+            self.side_down = item.text
+            self.log.append(LogLine(item.t_utc_ns, "alarm", item.text, ok=False))
         else:
             self.log.append(item)
             self._preflight_open = False

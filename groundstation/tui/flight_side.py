@@ -1,0 +1,343 @@
+"""The flight side of `groundstation fly`: a child process that owns the fleet, runs one
+:class:`MissionRunner` at a time, records every flight, and talks to the UI over two pipes.
+
+The UI (Textual, the gamepad) runs in the parent process (:mod:`groundstation.tui.link`), so
+drawing the screen never holds the GIL the control loop needs. Records go to the UI in
+batches (:mod:`groundstation.tui.wire`); commands come back. Picking another plan on the
+ground, or landing, starts a fresh runner for the next flight on the same fleet.
+
+The operator must never be lost silently: if the UI's pipe closes (the parent died) or the
+UI asks to stop, the flight side ends the session — on the ground at once, in the air by
+SAFETY (hold, descend, disarm) and only then. SIGTERM does the same; SIGINT and SIGHUP (a
+Ctrl-C or a closed terminal reaching the whole process group) are ignored: the pipe decides.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from pathlib import Path
+
+from groundstation.fleet.config import FleetConfig, with_urls
+from groundstation.fleet.fleet import Fleet
+from groundstation.fleet.params import apply_fleet
+from groundstation.mission.flight import SETTLE_S, mock_trigger_listener
+from groundstation.mission.machine import AIRBORNE, Event, State
+from groundstation.mission.recording import FlightLogListener, open_flight_log
+from groundstation.mission.records import EventKind, MissionEvent
+from groundstation.mission.runner import MissionRunner, RunnerConfig
+from groundstation.mock.control import ControlClient
+from groundstation.operator.commands import Command, mission_event
+from groundstation.planning.planfile import PlanError, load_plan
+from groundstation.tui.logcapture import captured_logs
+from groundstation.tui.plans import PlanChoice
+from groundstation.tui.view import LogLine
+from groundstation.tui.wire import BatchSender, FlightOver, SideStatus, ToSide
+
+FLIGHT_OVER_SETTLE_S = min(SETTLE_S, 1.0)  # let the last disarm or kill reach the vehicles
+LINK_SOURCE = "ui-link"  # the source of the SAFETY sent when the operator's UI is gone
+
+
+@dataclass(frozen=True)
+class MockTarget:
+    """A running mock, as the flight side reaches it: its MAVLink URLs (vehicles, then the
+    payload) and its control port (for `at=STATE+s` faults)."""
+
+    urls: tuple[str, ...]
+    control_port: int
+
+    @classmethod
+    def of(cls, mock) -> MockTarget:
+        """From a started :class:`~groundstation.mock.process.MockProcess`."""
+        return cls(tuple(mock.ports.urls()), int(mock.ready["control_port"]))
+
+
+class _MockControl:
+    """The mock's control channel from this process (`trigger_state` only)."""
+
+    def __init__(self, target: MockTarget) -> None:
+        self._client = ControlClient("127.0.0.1", target.control_port)
+
+    def trigger_state(self, state: str) -> int:
+        return int(self._client.request(cmd="trigger_state", state=state)["armed"])
+
+    def close(self) -> None:
+        self._client.close()
+
+
+@dataclass(frozen=True)
+class SideSpec:
+    """Everything the child needs (pickled to it at spawn)."""
+
+    fleet_config: FleetConfig
+    plans: tuple[PlanChoice, ...]
+    selected: int
+    runner_config: RunnerConfig
+    log_dir: str
+    mock: MockTarget | None = None
+    output_path: str | None = None  # the child's stdout/stderr (the UI owns the terminal)
+
+
+def side_main(spec: SideSpec, commands: Connection, records: Connection) -> None:
+    """The child process's entry point."""
+    for sig in (signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+    if spec.output_path is not None:
+        Path(spec.output_path).parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(spec.output_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        os.dup2(fd, 1)
+        os.dup2(fd, 2)
+        os.close(fd)
+    side = FlightSide(spec, records)
+    try:
+        asyncio.run(side.main(commands))
+    except BaseException as exc:
+        side.error = f"flight side: {exc!r}"
+        side.note("error", side.error, ok=False)
+        traceback.print_exc()
+    finally:
+        side.sender.close()
+        sys.stdout.flush()
+
+
+class FlightSide:
+    """Fleet + runner on this process's event loop; see the module docstring."""
+
+    def __init__(self, spec: SideSpec, records: Connection) -> None:
+        if not spec.plans:
+            raise ValueError("no plans to fly")
+        self.spec = spec
+        self.selected = spec.selected
+        self.loaded: int | None = None
+        self.runner: MissionRunner | None = None
+        self.error: str | None = None
+        self.sender = BatchSender(records, self._status, self._pipe_broken)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop = asyncio.Event()
+        self._replan = asyncio.Event()
+        self._ending = False  # the operator is gone or asked to stop: no new runner
+        self._takeoff_sent = False
+        self._log: FlightLogListener | None = None
+        self._log_close = None
+        self._log_path: str | None = None
+
+    # ------------------------------------------------------------------ any thread
+
+    def _status(self) -> SideStatus:
+        runner = self.runner
+        return SideStatus(
+            runner.state if runner is not None else State.GROUND,
+            self.selected,
+            self.loaded,
+            runner is not None and runner.started.is_set(),
+            self.error,
+        )
+
+    def note(self, kind: str, text: str, ok: bool = True) -> None:
+        self.sender.append(LogLine(time.time_ns(), kind, text, ok))
+
+    def _pipe_broken(self) -> None:
+        if self._loop is not None:
+            self._loop.call_soon_threadsafe(self._end, "the UI's record pipe broke")
+
+    def _read_commands(self, conn: Connection) -> None:
+        """The command pipe's reader thread: every message onto the loop; EOF ends it all."""
+        loop = self._loop
+        while True:
+            try:
+                msg = conn.recv()
+            except (EOFError, OSError):
+                loop.call_soon_threadsafe(self._end, "the operator's UI is gone (pipe closed)")
+                return
+            loop.call_soon_threadsafe(self._dispatch, msg)
+            if msg[0] == ToSide.STOP:
+                return
+
+    # ------------------------------------------------------------------ the loop
+
+    def _dispatch(self, msg: tuple) -> None:
+        kind = msg[0]
+        if kind == ToSide.COMMAND:
+            self._on_command(msg[1], msg[2])
+        elif kind == ToSide.GAMEPAD_LOST:
+            self._on_gamepad_lost(msg[1])
+        elif kind == ToSide.STOP:
+            self._end("the operator ended the session")
+
+    def _end(self, why: str) -> None:
+        """No operator from now on: on the ground stop now; in the air SAFETY, and the
+        session ends once the runner reports the flight over (landed and disarmed)."""
+        if self._ending:
+            return
+        self._ending = True
+        runner = self.runner
+        if runner is not None and (runner.state in AIRBORNE or runner.state is State.SAFETY):
+            self._safety(runner, why)
+        else:
+            self._stop.set()
+
+    def _safety(self, runner: MissionRunner, why: str) -> None:
+        alarm = MissionEvent(time.monotonic(), time.time_ns(), EventKind.ALARM, runner.state,
+                             f"{why}: SAFETY", ok=False, source=LINK_SOURCE)  # fmt: skip
+        self.sender.append(alarm)
+        if self._log is not None:
+            self._log(alarm)
+        runner.submit(Event.SAFETY, LINK_SOURCE)
+
+    def _on_command(self, command: Command, source: str) -> None:
+        runner = self.runner
+        if command in (Command.PLAN_PREV, Command.PLAN_NEXT):
+            self._pick(+1 if command is Command.PLAN_NEXT else -1, source)
+            return
+        if runner is None or not runner.started.is_set():
+            self.note(source, f"{command.value}: the runner is not ready yet", ok=False)
+            return
+        event = mission_event(command, runner.state)
+        if event is None:
+            self.note(source, f"{command.value}: nothing next in {runner.state.value}", ok=False)
+            return
+        if event in (Event.TAKE_OFF, Event.KILL) and self._log is None:
+            self._open_log(runner)  # this runner flies (or is killed): record it
+        if event is Event.TAKE_OFF and runner.state is State.GROUND:
+            self._takeoff_sent = True
+        runner.submit(event, source)
+
+    def _pick(self, step: int, source: str) -> None:
+        runner = self.runner
+        if runner is not None and (runner.state is not State.GROUND or self._takeoff_sent):
+            state = runner.state.value
+            self.note(source, f"plan: fixed once the take-off is commanded ({state})", ok=False)
+            return
+        self.selected = (self.selected + step) % len(self.spec.plans)
+        self.note(source, f"plan: {self.spec.plans[self.selected].mission} selected")
+        self._replan.set()
+
+    def _on_gamepad_lost(self, name: str) -> None:
+        self.note("gamepad", f"gamepad {name or '?'} lost", ok=False)
+        runner = self.runner
+        if runner is not None and runner.started.is_set():
+            runner.submit(Event.GAMEPAD_LOST, "gamepad")
+
+    def _open_log(self, runner: MissionRunner) -> None:
+        spec, choice = self.spec, self.spec.plans[self.loaded]
+        try:
+            recorder, self._log = open_flight_log(
+                spec.log_dir, runner.plan, choice.path, spec.runner_config.controller,
+                tuple(v.system_id for v in spec.fleet_config.vehicles), spec.runner_config.rate_hz,
+            )  # fmt: skip
+        except OSError as exc:
+            self.note("error", f"flight log: {exc}: this flight is NOT recorded", ok=False)
+            return
+        self._log_close, self._log_path = recorder.close, str(recorder.path)
+        self.note("ui", f"flight log: {recorder.path}")
+
+    def _record(self, record) -> None:
+        if self._log is not None:
+            self._log(record)
+
+    def _close_log(self) -> str | None:
+        path, close = self._log_path, self._log_close
+        self._log = self._log_close = self._log_path = None
+        if close is not None:
+            try:
+                close()
+            except Exception as exc:
+                self.note("error", f"flight log {path}: {exc}", ok=False)
+        return path
+
+    async def main(self, commands: Connection) -> None:
+        self._loop = asyncio.get_running_loop()
+        with contextlib.suppress(NotImplementedError):
+            self._loop.add_signal_handler(signal.SIGTERM, self._end, "SIGTERM")
+        self.sender.start()
+        threading.Thread(target=self._read_commands, args=(commands,), name="commands",
+                         daemon=True).start()  # fmt: skip
+        with captured_logs(self.sender):
+            connecting = asyncio.create_task(self._connect())
+            await _first(connecting, self._stop.wait())
+            if not connecting.done():  # the session ended before the fleet answered
+                connecting.cancel()
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await connecting
+                return
+            try:
+                fleet = connecting.result()
+            except Exception as exc:
+                self.error = f"fleet: {exc}"
+                self.note("error", self.error, ok=False)
+                return
+            mock = _MockControl(self.spec.mock) if self.spec.mock is not None else None
+            try:
+                while not self._stop.is_set() and not self._ending:
+                    await self._one_runner(fleet, mock)
+            finally:
+                with contextlib.suppress(Exception):
+                    fleet.close()
+                if mock is not None:
+                    mock.close()
+
+    async def _connect(self) -> Fleet:
+        config = self.spec.fleet_config
+        if self.spec.mock is not None:
+            urls = self.spec.mock.urls
+            config = with_urls(config, list(urls[:-1]), urls[-1])
+        self.note("ui", f"connecting to {len(config.vehicles)} vehicles and the payload")
+        fleet = await Fleet.connect(config)
+        if self.spec.mock is not None:
+            await apply_fleet(fleet)
+        await fleet.wait_for_telemetry()
+        return fleet
+
+    async def _one_runner(self, fleet: Fleet, mock: _MockControl | None) -> None:
+        """Run one runner until the flight is over, a plan is picked, or the session ends."""
+        index = self.selected
+        choice = self.spec.plans[index]
+        try:
+            plan = load_plan(choice.path)
+        except PlanError as exc:
+            self.note("error", str(exc), ok=False)
+            self._replan.clear()
+            await _first(self._stop.wait(), self._replan.wait())
+            return
+        runner = MissionRunner(fleet, plan, self.spec.runner_config)
+        runner.add_listener(self.sender.append)
+        runner.add_listener(self._record)
+        if mock is not None:
+            runner.add_listener(mock_trigger_listener(mock))
+        self._replan.clear()
+        self._takeoff_sent = False
+        self.runner, self.loaded = runner, index
+        self.note("ui", f"plan {choice.mission}: {choice.describe()}")
+        run = asyncio.create_task(runner.run())
+        await _first(runner.started.wait(), run)
+        await _first(self._stop.wait(), self._replan.wait(), runner.flight_over.wait(), run)
+        took_off = runner.state in AIRBORNE or runner.state is State.SAFETY
+        if self._ending and took_off and not runner.flight_over.is_set() and not run.done():
+            self._safety(runner, "the session ended during the take-off")  # raced the end
+            await _first(runner.flight_over.wait(), run)
+        flown = runner.flight_over.is_set()
+        if flown:
+            await asyncio.sleep(FLIGHT_OVER_SETTLE_S)
+        runner.stop()
+        result = await run
+        self.runner = None  # not started, from the UI's view, until the next one ticks
+        path = self._close_log()
+        if flown:
+            self.sender.append(FlightOver(result, path))
+
+
+async def _first(*aws) -> None:
+    """Wait for the first of `aws` to finish; cancel the rest (tasks passed in are kept)."""
+    tasks = [a if isinstance(a, asyncio.Task) else asyncio.ensure_future(a) for a in aws]
+    _, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+    for task in pending:
+        if not any(task is a for a in aws):
+            task.cancel()
