@@ -9,7 +9,10 @@ real `Fleet` and `MissionRunner` tick loop, streaming its pre-arm ground-hold ph
     .venv/bin/python benchmarks/stream.py [--seconds 20]
 
 Prints per rate: achieved rate (Hz, and vs the request), inter-arrival p50/p99/max (ms) over
-all four vehicles, and the runner process's CPU share (all threads, % of one core).
+all four vehicles, and the runner process's CPU share (all threads, % of one core); then the
+same figures for an empty asyncio loop on the same drift-free schedule in the same process,
+measured right after: what the machine alone does to a periodic task (on these shared
+machines it stalls 100-200 ms a few times a minute), and the ratio of the two.
 """
 
 from __future__ import annotations
@@ -165,6 +168,23 @@ async def _stream(
     return [[t for t in a if wall0 - 0.0 <= t <= wall0 + wall] for a in arrivals], cpu / wall, wall
 
 
+async def _bare_schedule(rate_hz: float, seconds: float) -> np.ndarray:
+    """Tick times (s) of an empty loop on the runner's drift-free schedule: what this machine
+    alone does to a periodic asyncio task, the baseline for the stream's figures."""
+    period = 1.0 / rate_hz
+    t0 = time.monotonic()
+    k, ticks = 0, []
+    while (now := time.monotonic()) - t0 < seconds:
+        delay = t0 + k * period - now
+        if delay > 0:
+            await asyncio.sleep(delay)
+        ticks.append(time.monotonic())
+        k += 1
+        if ticks[-1] - (t0 + (k - 1) * period) > period:
+            k = int((time.monotonic() - t0) / period) + 1
+    return np.array(ticks)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0)
@@ -181,6 +201,20 @@ def main() -> None:
             f"{rate:6.0f} {achieved:9.2f} {100 * (achieved / rate - 1):+6.2f}% "
             f"{np.percentile(gaps, 50):7.2f} {np.percentile(gaps, 99):7.2f} "
             f"{gaps.max():7.2f} {100 * cpu_share:6.1f}"
+        )
+        bare = asyncio.run(_bare_schedule(rate, args.seconds))
+        bare_gaps = np.diff(bare) * 1000
+        print(
+            f"{'':6} {len(bare) / (bare[-1] - bare[0]):9.2f} "
+            f"{100 * (len(bare) / (bare[-1] - bare[0]) / rate - 1):+6.2f}% "
+            f"{np.percentile(bare_gaps, 50):7.2f} {np.percentile(bare_gaps, 99):7.2f} "
+            f"{bare_gaps.max():7.2f}    --  (baseline: an empty asyncio loop on the same "
+            "schedule, this machine alone)"
+        )
+        print(
+            f"{'':6} ratio stream/baseline: p99 "
+            f"{np.percentile(gaps, 99) / np.percentile(bare_gaps, 99):.2f}, "
+            f"max {gaps.max() / bare_gaps.max():.2f}"
         )
 
 
