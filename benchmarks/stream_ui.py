@@ -1,21 +1,28 @@
 """The setpoint stream of benchmarks/stream.py with the operator's UI running beside it.
 
-Three rows per rate, measured side by side in one run at the same receiver (the stand-in
-vehicles of stream.py): the runner headless on the main loop (stream.py's own figure); the
-runner on a background thread's loop with no UI (how `groundstation fly` runs it, to separate
-the thread from the UI); and the same with the Textual app drawing every record on the main
-thread (Textual's headless driver, 150×50: all rendering, no terminal writes). The aim: the
-UI costs the stream's p99 inter-arrival no more than 1 ms.
+Two rows per rate and repeat, measured in one run at the same receiver (the stand-in vehicles
+of stream.py): the runner headless in this process (stream.py's own figure), and the runner
+in a child process as `groundstation fly` runs it, sending its records in batches over a pipe
+(groundstation.tui.wire) to the Textual app drawing them here (Textual's headless driver,
+150×50: all rendering, no terminal writes). The aim: the UI costs the stream's p99
+inter-arrival no more than 1 ms.
 
-    .venv/bin/python benchmarks/stream_ui.py [--seconds 20]
+    .venv/bin/python benchmarks/stream_ui.py [--seconds 20] [--repeats 3]
+
+Per row: achieved rate, inter-arrival p50/p99/max over all four vehicles, the runner
+process's CPU share; with the UI also its refresh rate and its process's CPU share. Then,
+per rate, the spread of p99 over the repeats and the UI − headless difference of each pair.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import multiprocessing as mp
+import os
 import sys
 import threading
+import time
 from collections import deque
 from pathlib import Path
 
@@ -30,6 +37,7 @@ from groundstation.operator.gamepad import GamepadStatus
 from groundstation.tui.app import GroundStationApp
 from groundstation.tui.plans import list_plans
 from groundstation.tui.view import LogLine
+from groundstation.tui.wire import BatchSender, SideStatus, receive_batches
 
 
 class BenchLink:
@@ -54,29 +62,50 @@ class BenchLink:
         self.feed.append(LogLine(0, kind, text, ok))
 
 
-def _threaded(rate_hz: float, seconds: float, ui: bool):
-    """stream.py's measurement with the runner on its own thread, the UI (or nothing) here."""
+def _side(rate_hz: float, seconds: float, records, out) -> None:
+    """The child: stream.py's measurement, its records batched to the UI as the flight side
+    sends them."""
+    sender = BatchSender(records, SideStatus, lambda: None)
+    sender.start()
+    try:
+        out.put(asyncio.run(_stream(rate_hz, seconds, [sender.append])))
+    finally:
+        sender.close()
+        records.close()
+
+
+def _beside_ui(rate_hz: float, seconds: float):
+    """The runner in a child process, the app drawing its records in this one."""
+    ctx = mp.get_context("spawn")
+    records_in, records_out = ctx.Pipe(duplex=False)
+    out = ctx.Queue()
+    child = ctx.Process(target=_side, args=(rate_hz, seconds, records_out, out))
     link = BenchLink()
-    out: list = []
-    thread = threading.Thread(
-        target=lambda: out.append(asyncio.run(_stream(rate_hz, seconds, [link.feed.append])))
-    )
+    received = [0]
+
+    def on_batch(_status, batch) -> None:
+        received[0] += len(batch)
+        link.feed.extend(batch)
+
+    receiver = threading.Thread(target=receive_batches, args=(records_in, on_batch))
     app = GroundStationApp(link)
 
-    async def drive() -> float:
+    async def drive() -> tuple[float, float]:
         async with app.run_test(size=(150, 50)) as pilot:
-            thread.start()
-            while thread.is_alive():
+            child.start()
+            records_out.close()
+            receiver.start()
+            cpu0, wall0 = sum(os.times()[:2]), time.monotonic()
+            while receiver.is_alive():
                 await pilot.pause(0.5)
-        return app.measured_refresh_hz
+            ui_cpu = (sum(os.times()[:2]) - cpu0) / (time.monotonic() - wall0)
+        return app.measured_refresh_hz, ui_cpu
 
-    if ui:
-        refresh_hz = asyncio.run(drive())
-    else:
-        thread.start()
-        thread.join()
-        refresh_hz = float("nan")
-    return (*out[0], refresh_hz)
+    refresh_hz, ui_cpu = asyncio.run(drive())
+    result = out.get(timeout=30)
+    child.join(30)
+    assert received[0] > rate_hz * seconds, f"the UI saw only {received[0]} records"
+    return (*result, refresh_hz, ui_cpu)
 
 
 def _row(label: str, rate: float, arrivals, cpu_share: float, wall: float, extra: str = ""):
@@ -84,31 +113,43 @@ def _row(label: str, rate: float, arrivals, cpu_share: float, wall: float, extra
     achieved = np.mean([len(a) / wall for a in arrivals])
     p99 = np.percentile(gaps, 99)
     print(
-        f"{label:<14} {rate:6.0f} {achieved:9.2f} {100 * (achieved / rate - 1):+6.2f}% "
+        f"{label:<10} {rate:6.0f} {achieved:9.2f} {100 * (achieved / rate - 1):+6.2f}% "
         f"{np.percentile(gaps, 50):7.2f} {p99:7.2f} {gaps.max():7.2f} {100 * cpu_share:6.1f}"
         f"{extra}",
         flush=True,
     )
-    return p99
+    return float(p99)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     print(
-        f"{'mode':<14} {'rate':>6} {'achieved':>9} {'vs req':>7} {'p50 ms':>7} {'p99 ms':>7} "
+        f"{'mode':<10} {'rate':>6} {'achieved':>9} {'vs req':>7} {'p50 ms':>7} {'p99 ms':>7} "
         f"{'max ms':>7} {'CPU %':>6}"
     )
+    p99s: dict[tuple[float, str], list[float]] = {}
+    for rep in range(args.repeats):
+        print(f"-- repeat {rep + 1} of {args.repeats}", flush=True)
+        for rate in (50.0, 100.0):
+            base = _row("headless", rate, *asyncio.run(_stream(rate, args.seconds)))
+            arrivals, cpu, wall, refresh, ui_cpu = _beside_ui(rate, args.seconds)
+            extra = f"   UI {refresh:.1f} Hz, UI process CPU {100 * ui_cpu:.1f} %"
+            ui = _row("UI beside", rate, arrivals, cpu, wall, extra)
+            p99s.setdefault((rate, "headless"), []).append(base)
+            p99s.setdefault((rate, "ui"), []).append(ui)
+    print("\np99 inter-arrival over the repeats (ms): min / median / max")
     for rate in (50.0, 100.0):
-        base = _row("headless", rate, *asyncio.run(_stream(rate, args.seconds)))
-        arrivals, cpu, wall, _ = _threaded(rate, args.seconds, ui=False)
-        thread = _row("thread, no UI", rate, arrivals, cpu, wall)
-        arrivals, cpu, wall, refresh = _threaded(rate, args.seconds, ui=True)
-        ui = _row("thread + UI", rate, arrivals, cpu, wall, f"   UI {refresh:.1f} Hz")
+        base, ui = np.array(p99s[rate, "headless"]), np.array(p99s[rate, "ui"])
+        diff = ui - base
         print(
-            f"  p99 with the UI − headless: {ui - base:+.2f} ms; − thread alone: "
-            f"{ui - thread:+.2f} ms (aim ≤ +1 ms)",
+            f"  {rate:3.0f} Hz  headless {base.min():6.2f} / {np.median(base):6.2f} / "
+            f"{base.max():6.2f}   UI beside {ui.min():6.2f} / {np.median(ui):6.2f} / "
+            f"{ui.max():6.2f}   UI − headless per pair: "
+            + ", ".join(f"{d:+.2f}" for d in diff)
+            + f" (median {np.median(diff):+.2f}; aim ≤ +1 ms)",
             flush=True,
         )
 
