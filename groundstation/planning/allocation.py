@@ -27,7 +27,6 @@ from scipy.optimize import lsq_linear
 
 from groundstation.model import PayloadModel
 
-
 _WRENCH_PRIORITY = 100.0  # weight of the wrench error against the distance to u_ref
 
 
