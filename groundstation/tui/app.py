@@ -109,6 +109,7 @@ class GroundStationApp(App):
         self.link = link
         self.view = FlightView(len(link.fleet_config.vehicles) if link.fleet_config else 4)
         self._shown: dict[str, object] = {}
+        self._panels: dict[str, Static] = {}  # by id, found once: a frame queries nothing
         self.refresh_hz = refresh_hz
         self.frame_times_s: deque[float] = deque(maxlen=200)
 
@@ -136,9 +137,10 @@ class GroundStationApp(App):
             "plans": "plan",
             "log": "event log",
         }
+        self._panels = {w.id: w for w in self.query(Static) if w.id is not None}
         for wid, title in titles.items():
-            self.query_one(f"#{wid}").border_title = title
-        self.query_one("#fleet").styles.height = self.view.n_vehicles + 3
+            self._panels[wid].border_title = title
+        self._panels["fleet"].styles.height = self.view.n_vehicles + 3
         self.call_after_refresh(self.redraw)  # once the panels have their sizes
         self.set_interval(1.0 / self.refresh_hz, self.redraw)
 
@@ -148,31 +150,32 @@ class GroundStationApp(App):
         """Fold what arrived since the last frame, then redraw the panels that changed.
 
         Panel sizes are fixed by the CSS, so no redraw needs a layout pass (which would
-        measure every Rich table again)."""
-        feed, view, link = self.link.feed, self.view, self.link
+        measure every Rich table again). The panels are the ones found at mount, so a frame
+        that fires while the app shuts down draws into them harmlessly."""
+        feed, view, link, panels = self.link.feed, self.view, self.link, self._panels
         while feed:
             view.ingest(feed.popleft())
         level, text = render.banner(view)
         if self._changed("banner", level, text):
-            widget = self.query_one("#banner", Static)
+            widget = panels["banner"]
             widget.set_class(level == "alarm", "alarm")
             widget.set_class(level == "warn", "warn")
             widget.update(text)
         tick = view.last_tick
-        plots = self.query_one("#plots", Static)
+        plots = panels["plots"]
         if self._changed("tick", tick, view.state, plots.size):
-            self._show("#fleet", render.fleet_table(view))
-            self._show("#payload", render.payload_panel(view))
+            self._show("fleet", render.fleet_table(view))
+            self._show("payload", render.payload_panel(view))
             width = max(PLOT_MIN_WIDTH, plots.size.width - 20)
             plots.update(render.plots(view, width), layout=False)
-            self._show("#checks", render.checklist(view, link.fleet_config, link.loaded_plan))
+            self._show("checks", render.checklist(view, link.fleet_config, link.loaded_plan))
         status = link.gamepad_status()
         if self._changed("mission", tick, view.state, status, view.last_command):
-            self._show("#mission", render.mission_panel(view, status))
+            self._show("mission", render.mission_panel(view, status))
         if self._changed("plans", link.selected, link.loaded, view.state):
             plans = render.plan_panel(link.plans, link.selected, link.loaded, view.state)
-            self._show("#plans", plans)
-        log = self.query_one("#log", Static)
+            self._show("plans", plans)
+        log = panels["log"]
         if self._changed("log", len(view.log), view.log[-1] if view.log else None, log.size):
             log.update(render.event_log(view, max(1, log.size.height)), layout=False)
         self.frame_times_s.append(time.monotonic())
@@ -184,8 +187,8 @@ class GroundStationApp(App):
         self._shown[panel] = key
         return True
 
-    def _show(self, selector: str, renderable) -> None:
-        self.query_one(selector, Static).update(renderable, layout=False)
+    def _show(self, panel: str, renderable) -> None:
+        self._panels[panel].update(renderable, layout=False)
 
     @property
     def measured_refresh_hz(self) -> float:
