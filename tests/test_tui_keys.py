@@ -101,6 +101,7 @@ def test_sparkline_bins_scales_and_skips_nan():
 
 
 def test_library_logs_go_to_the_feed_not_the_terminal(capfd, caplog):
+    caplog.set_level(logging.INFO, logger="mavsdk")  # whatever an earlier CLI run configured
     feed: deque = deque()
     with captured_logs(feed):
         logging.getLogger("mavsdk").info("New system on: 127.0.0.1:14540 (system ID: 1)")
