@@ -33,6 +33,7 @@ from stream import ROOT, _stream
 
 from groundstation.fleet.config import load_fleet
 from groundstation.mission.machine import State
+from groundstation.mission.records import TickRecord
 from groundstation.operator.gamepad import GamepadStatus
 from groundstation.tui.app import GroundStationApp
 from groundstation.tui.plans import list_plans
@@ -84,7 +85,7 @@ def _beside_ui(rate_hz: float, seconds: float):
     received = [0]
 
     def on_batch(_status, batch) -> None:
-        received[0] += len(batch)
+        received[0] += sum(isinstance(r, TickRecord) for r in batch)
         link.feed.extend(batch)
 
     receiver = threading.Thread(target=receive_batches, args=(records_in, on_batch))
@@ -104,7 +105,8 @@ def _beside_ui(rate_hz: float, seconds: float):
     refresh_hz, ui_cpu = asyncio.run(drive())
     result = out.get(timeout=30)
     child.join(30)
-    assert received[0] > rate_hz * seconds, f"the UI saw only {received[0]} records"
+    streamed = len(result[0][0])  # setpoints vehicle 1 got in the window: one per tick
+    assert received[0] >= streamed, f"the UI saw {received[0]} ticks of {streamed}+"
     return (*result, refresh_hz, ui_cpu)
 
 

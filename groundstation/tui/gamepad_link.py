@@ -12,18 +12,18 @@ from groundstation.operator.mapping import GamepadMapping
 from groundstation.tui.link import FlightLink
 
 
-def start_gamepad(session: FlightLink, mapping: GamepadMapping) -> GamepadThread:
-    """Start a pad thread feeding `session`; the session shows its status."""
+def start_gamepad(link: FlightLink, mapping: GamepadMapping) -> GamepadThread:
+    """Start a pad thread feeding `link`; the app shows its status."""
 
     def on_connection(connected: bool, name: str) -> None:
         if connected:
-            session.note("gamepad", f"gamepad {name} connected (nothing resumes by itself)")
+            link.note("gamepad", f"gamepad {name} connected (nothing resumes by itself)")
         else:
-            session.gamepad_lost(name)
+            link.gamepad_lost(name)
 
     thread = GamepadThread(
-        mapping, lambda command, _t: session.command(command, "gamepad"), on_connection
+        mapping, lambda command, _t: link.command(command, "gamepad"), on_connection
     )
-    session.gamepad = thread
+    link.gamepad = thread
     thread.start()
     return thread
