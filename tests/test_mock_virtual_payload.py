@@ -57,15 +57,19 @@ def test_virtual_payload_lifts_with_the_vehicles_and_publishes_odometry(mock_aut
             time.sleep(0.2)
         lifted = vp.truth()
         real = mock_autopilots.truth()
-        # ODOMETRY of the virtual payload at >= 50 Hz, matching its state
-        t0, msgs = time.monotonic(), []
+        # ODOMETRY of the virtual payload at >= 50 Hz, matching its state; the cables'
+        # tensions sampled meanwhile (vehicle positions arrive at 20 Hz, so one instant jumps)
+        t0, msgs, tensions = time.monotonic(), [], []
         while time.monotonic() - t0 < 1.0:
             m = odom.recv_match(type="ODOMETRY", blocking=True, timeout=0.2)
             if m is not None:
                 msgs.append(m)
+            if len(msgs) % 10 == 0:
+                tensions.append([v["tension_n"] for v in vp.truth()["vehicles"]])
     odom.close()
     assert lifted["payload"]["pos_ned_m"][2] < -0.35
-    assert all(1.0 < v["tension_n"] < 5.0 for v in lifted["vehicles"])
+    mean_tension_n = [sum(col) / len(col) for col in zip(*tensions, strict=True)]
+    assert all(1.0 < t < 5.0 for t in mean_tension_n), mean_tension_n
     # one-way coupling, same physics: close to the mock's own (two-way) payload
     assert lifted["payload"]["pos_ned_m"][2] == pytest.approx(
         real["payload"]["pos_ned_m"][2], abs=0.25

@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from groundstation.fleet.config import FleetConfig
 from groundstation.fleet.snapshot import FleetSnapshot
-from groundstation.fleet.vehicle import PayloadLink, VehicleLink
+from groundstation.fleet.vehicle import CommandError, PayloadLink, VehicleLink
 
 LOG = logging.getLogger("groundstation.fleet")
 MAVSDK_LOG = logging.getLogger("mavsdk")
@@ -49,6 +49,9 @@ def _udpin_address(url: str) -> tuple[str, int] | None:
         return None
     host, _, port = url[len("udpin://") :].rpartition(":")
     return (host or "0.0.0.0", int(port))
+
+
+BATTERY_RATE_HZ = 10.0  # BATTERY_STATUS rate asked of every vehicle, for the energy report
 
 
 def probe_heartbeats(name: str, url: str, timeout_s: float) -> ProbeResult:
@@ -160,6 +163,11 @@ class Fleet:
             sdk.destroy()
             raise
         LOG.info("fleet connected: systems %s", sorted(wanted))
+        for vehicle in vehicles:
+            try:
+                await vehicle.request_battery_rate(BATTERY_RATE_HZ)
+            except CommandError as exc:  # the report then works from PX4's default rate
+                LOG.warning("%s", exc)
         return cls(config, sdk, vehicles, payload, pool)
 
     def snapshot(self, now_s: float | None = None) -> FleetSnapshot:

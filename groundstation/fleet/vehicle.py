@@ -22,7 +22,7 @@ import numpy as np
 from mavsdk.plugins.action import Action, ActionError
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
 from mavsdk.plugins.param import Param, ParamError
-from mavsdk.plugins.telemetry import LandedState, Telemetry
+from mavsdk.plugins.telemetry import LandedState, Telemetry, TelemetryError
 
 from groundstation.fleet.config import PayloadSource, VehicleSlot
 from groundstation.fleet.snapshot import NAN3, PayloadEstimate, Setpoint, VehicleTelemetry
@@ -204,9 +204,14 @@ class VehicleLink:
         loop = asyncio.get_running_loop()
         try:
             return await loop.run_in_executor(self._pool, fn, *args)
-        except (ActionError, MavlinkDirectError, ParamError) as exc:
+        except (ActionError, MavlinkDirectError, ParamError, TelemetryError) as exc:
             msg = f"{self.slot.name} (system {self.slot.system_id}): {what}: {exc}"
             raise CommandError(msg) from exc
+
+    async def request_battery_rate(self, rate_hz: float) -> None:
+        """Ask for BATTERY_STATUS at `rate_hz` (SET_MESSAGE_INTERVAL): PX4 streams it at
+        0.5 Hz by default, too coarse for per-vehicle power in the energy report."""
+        await self._call("battery rate", self._telemetry.set_rate_battery, rate_hz)
 
     async def arm(self) -> None:
         await self._call("arm", self._action.arm)
