@@ -249,6 +249,9 @@ def test_stale_payload_estimate_enters_safety_through_the_command_line(tmp_path,
     assert log.complete
     assert [e.fields["to_state"] for e in log.transitions][-2:] == ["SAFETY", "GROUND"]
     assert any(a.fields["monitor"] == "PAYLOAD_STALE" for a in log.alarms)
+    for battery in log.batteries.values():  # the fleet asked for 10 Hz, PX4's default is 0.5
+        span_s = (battery.utc_ns[-1] - battery.utc_ns[0]) / 1e9
+        assert len(battery.utc_ns) / span_s > 8.0
     assert all(not series.armed[-1] for series in log.vehicles.values())  # all disarmed
     assert all(series.pos_ned_m[-1, 2] > -0.05 for series in log.vehicles.values())  # down
 
