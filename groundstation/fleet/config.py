@@ -6,11 +6,11 @@ file are relative to the file. Errors name the file, the field and what is allow
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 from groundstation.model import PayloadParams
+from groundstation.tomlfile import read_toml
 
 _URL_SCHEMES = ("udpin://", "udpout://", "udp://", "tcpin://", "tcpout://", "tcp://", "serial://")
 
@@ -166,12 +166,7 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
 def load_fleet(path: str | Path) -> FleetConfig:
     """Read a fleet file (TOML)."""
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise FleetConfigError(f"{path}: no such fleet file") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise FleetConfigError(f"{path}: not valid TOML ({exc})") from exc
+    doc = read_toml(path, "fleet file", FleetConfigError)
     return parse_fleet(doc, str(path), path.parent)
 
 

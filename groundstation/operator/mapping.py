@@ -5,11 +5,11 @@ The default, `xbox.toml` beside this module, documents the format and an Xbox pa
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from groundstation.operator.commands import Command
+from groundstation.tomlfile import read_toml
 
 DEFAULT_MAPPING_PATH = Path(__file__).with_name("xbox.toml")
 _HAT_DIRECTIONS = {"up": (0, 1), "down": (0, -1), "left": (-1, 0), "right": (1, 0)}
@@ -48,12 +48,7 @@ def load_mapping(path: str | Path = DEFAULT_MAPPING_PATH) -> GamepadMapping:
     """Read and validate a mapping file; errors name the file, the field and what is allowed."""
     path = Path(path)
     src = str(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise ValueError(f"{src}: no such gamepad mapping file") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{src}: not valid TOML: {exc}") from exc
+    doc = read_toml(path, "gamepad mapping file", ValueError)
 
     def button_index(value, field: str) -> int:
         try:

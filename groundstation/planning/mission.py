@@ -7,13 +7,13 @@ the allowed range.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from groundstation.model import PayloadParams
+from groundstation.tomlfile import read_toml
 
 DEFAULT_MOVE_POINTS = 31
 DEFAULT_HOLD_POINTS = 6
@@ -140,15 +140,7 @@ class _Fields:
 
 def load_mission(path: str | Path) -> Mission:
     """Read and validate a mission file."""
-    path = Path(path)
-    source = str(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise MissionError(f"{source}: no such mission file") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise MissionError(f"{source}: not valid TOML: {exc}") from exc
-    return parse_mission(doc, source)
+    return parse_mission(read_toml(path, "mission file", MissionError), str(path))
 
 
 def parse_mission(doc: dict, source: str) -> Mission:
