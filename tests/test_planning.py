@@ -219,3 +219,12 @@ def test_min_time_names_the_first_binding_bound(missions_dir, tmp_path, capsys):
         f'[[segments]]\nto = "B"\nduration_s = {report["min_time_s"] * 0.97}\n',
     )
     assert main(["plan", str(faster), "-o", str(tmp_path / "x.json")]) == 1
+
+
+def test_missing_or_malformed_mission_file_is_named(tmp_path):
+    with pytest.raises(MissionError, match=r"nope\.toml: no such mission file"):
+        load_mission(tmp_path / "nope.toml")
+    broken = tmp_path / "broken.toml"
+    broken.write_text('name = "x\n')
+    with pytest.raises(MissionError, match=r"broken\.toml: not valid TOML"):
+        load_mission(broken)
