@@ -128,6 +128,10 @@ def _receiver(ports: list[int], seconds: float, out: mp.Queue) -> None:
             for m in parser.parse_buffer(data) or []:
                 if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
                     arrivals[i].append(t)
+                elif m.get_type() == "COMMAND_LONG":  # e.g. the battery rate request: as PX4
+                    ack = encs[i].command_ack_encode(m.command, mavlink.MAV_RESULT_ACCEPTED)
+                    with contextlib.suppress(ConnectionRefusedError):
+                        s.send(ack.pack(encs[i]))
     out.put(arrivals)
 
 

@@ -163,11 +163,14 @@ class Fleet:
             sdk.destroy()
             raise
         LOG.info("fleet connected: systems %s", sorted(wanted))
-        for vehicle in vehicles:
-            try:
-                await vehicle.request_battery_rate(BATTERY_RATE_HZ)
-            except CommandError as exc:  # the report then works from PX4's default rate
-                LOG.warning("%s", exc)
+        results = await asyncio.gather(
+            *(v.request_battery_rate(BATTERY_RATE_HZ) for v in vehicles), return_exceptions=True
+        )
+        for result in results:
+            if isinstance(result, CommandError):  # the report then works from PX4's default
+                LOG.warning("%s", result)
+            elif isinstance(result, BaseException):
+                raise result
         return cls(config, sdk, vehicles, payload, pool)
 
     def snapshot(self, now_s: float | None = None) -> FleetSnapshot:
