@@ -15,7 +15,7 @@ from collections.abc import Iterable
 from groundstation.fleet.config import FleetConfig, with_urls
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import apply_fleet
-from groundstation.mission.machine import Event
+from groundstation.mission.machine import Event, State
 from groundstation.mission.records import EventKind, Listener, MissionEvent
 from groundstation.mission.runner import FlightResult, MissionRunner, RunnerConfig
 from groundstation.mission.script import ScriptStep, play
@@ -31,7 +31,8 @@ async def fly(
     config: RunnerConfig | None = None,
     listeners: Iterable[Listener] = (),
 ) -> FlightResult:
-    """Fly `steps` with a new runner; returns when the flight is over (or the script ends)."""
+    """Fly `steps` with a new runner; returns when the flight is over, or when the script
+    ends (a script that fails or ends off the ground is SAFETY first: hold, land, disarm)."""
     runner = MissionRunner(fleet, plan, config)
     for listener in listeners:
         runner.add_listener(listener)
@@ -40,13 +41,18 @@ async def fly(
         script = asyncio.create_task(_after_ready(runner, steps))
         over = asyncio.create_task(runner.flight_over.wait())
         done, _ = await asyncio.wait({script, over, run_task}, return_when="FIRST_COMPLETED")
-        if script in done and script.exception() is not None:
-            runner.submit(Event.SAFETY, "script")  # a failed script must not leave it flying
+        failed = script in done and script.exception() is not None
+        in_air = runner.state is not State.GROUND and not runner.flight_over.is_set()
+        if script in done and (failed or in_air):
+            # A failed script, or one that ends in the air, must not leave it flying.
+            runner.submit(Event.SAFETY, "script")
             await asyncio.wait({over, run_task}, timeout=60, return_when="FIRST_COMPLETED")
         for task in (script, over):
             task.cancel()
-        # Let the last actions (disarm after a refusal, kill) reach the vehicles.
-        await asyncio.sleep(min(SETTLE_S, 1.0))
+        if runner.flight_over.is_set():
+            # Let the last actions (disarm after a refusal, kill) reach the vehicles.
+            await asyncio.sleep(min(SETTLE_S, 1.0))
+        # Otherwise it ended on the ground: stopping now cancels a preflight still running.
     finally:
         runner.stop()
         result = await run_task

@@ -148,6 +148,7 @@ class MissionRunner:
         self._tasks: set[asyncio.Task] = set()
         self._phase_task: asyncio.Task | None = None
         self._stop = asyncio.Event()
+        self._closed = False  # run() has ended: commands from now on are refused
         self.flight_over = asyncio.Event()
         self.started = asyncio.Event()
         self._result: FlightResult | None = None
@@ -184,7 +185,7 @@ class MissionRunner:
         tick; safe to call from any thread."""
         if self._loop is None:
             raise RuntimeError("the runner is not running")
-        self._loop.call_soon_threadsafe(self._queue.put_nowait, (event, source))
+        self._loop.call_soon_threadsafe(self._accept, event, source)
 
     def stop(self) -> None:
         self._stop.set()
@@ -198,9 +199,30 @@ class MissionRunner:
         try:
             await self._tick_loop()
         finally:
-            for task in list(self._tasks):
+            tasks = list(self._tasks)
+            for task in tasks:
                 task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)  # their last events first
+            self._closed = True
+            while not self._queue.empty():
+                self._refuse_stopped(*self._queue.get_nowait())
         return self._result or self._finish(False, "runner stopped before the flight ended")
+
+    def _accept(self, event: Event, source: str) -> None:
+        """On the loop: queue a submitted command, or refuse it once the runner stopped."""
+        if self._closed:
+            self._refuse_stopped(event, source)
+        else:
+            self._queue.put_nowait((event, source))
+
+    def _refuse_stopped(self, event: Event, source: str) -> None:
+        """A command that came after the last tick still gets an outcome: refused."""
+        self._event(
+            EventKind.COMMAND,
+            f"{event.label} from {source}: refused (the runner stopped)",
+            ok=False,
+            source=source,
+        )
 
     # ------------------------------------------------------------------ publishing
 
@@ -422,6 +444,14 @@ class MissionRunner:
     async def _preflight_then_take_off(self, source: str) -> None:
         try:
             result = await run_preflight(self.fleet, self.plan)
+        except asyncio.CancelledError:
+            self._event(
+                EventKind.COMMAND,
+                f"TAKE_OFF from {source}: cancelled (the runner stopped during the preflight)",
+                ok=False,
+                source=source,
+            )
+            raise
         finally:
             self._preflight_busy = False
         self._preflight = result
