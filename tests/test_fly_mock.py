@@ -25,7 +25,7 @@ from groundstation.mission.machine import State
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
 from groundstation.mission.runner import RunnerConfig
-from groundstation.mission.script import load_script
+from groundstation.mission.script import load_script, parse_script
 from groundstation.mock.process import MockProcess
 from groundstation.planning.planfile import load_plan
 from groundstation.report.cli import report_for
@@ -37,8 +37,8 @@ TRACKING_BOUNDS_M = {"ldp": (0.4, 0.15), "baseline": (0.4, 0.15)}  # (max, rms)
 PERIOD_S = 1 / 50
 
 
-def _fly(controller="ldp", faults=(), apply_params=True, log_dir=None):
-    """Fly the default script; returns (result, records, final mock truth).
+def _fly(controller="ldp", faults=(), apply_params=True, log_dir=None, script=None):
+    """Fly `script` (default: the default script); returns (result, records, final mock truth).
 
     With `log_dir`, the flight is also recorded there as the flight software records it."""
     config = load_fleet(FLEET)
@@ -57,7 +57,7 @@ def _fly(controller="ldp", faults=(), apply_params=True, log_dir=None):
                     mock,
                     config,
                     plan,
-                    load_script(None),
+                    parse_script(script, "test script") if script else load_script(None),
                     RunnerConfig(controller=controller),
                     listeners,
                     apply_params,
@@ -71,10 +71,15 @@ def _fly(controller="ldp", faults=(), apply_params=True, log_dir=None):
 
 
 def _settled_truth(mock, timeout_s=20.0):
-    """Truth once every vehicle is disarmed (a lost one lands by PX4's own failsafe)."""
+    """Truth once every vehicle is disarmed and still (a lost one lands by PX4's own
+    failsafe, a killed one falls)."""
+
+    def moving(v) -> bool:
+        return v["armed"] or float(np.linalg.norm(v["vel_ned_mps"])) > 0.05
+
     deadline = time.monotonic() + timeout_s
     truth = mock.truth()
-    while any(v["armed"] for v in truth["vehicles"]) and time.monotonic() < deadline:
+    while any(moving(v) for v in truth["vehicles"]) and time.monotonic() < deadline:
         time.sleep(0.25)
         truth = mock.truth()
     return truth
@@ -254,6 +259,25 @@ def test_stale_payload_estimate_enters_safety_through_the_command_line(tmp_path,
         assert len(battery.utc_ns) / span_s > 8.0
     assert all(not series.armed[-1] for series in log.vehicles.values())  # all disarmed
     assert all(series.pos_ned_m[-1, 2] > -0.05 for series in log.vehicles.values())  # down
+
+
+@pytest.mark.timeout(90)
+def test_kill_in_hover_drops_all_four_disarmed():
+    script = "TAKE_OFF\nwait HOVER\nsleep 1\nKILL\nsleep 0.5\nKILL\nsleep 5\n"
+    result, records, truth = _fly(script=script)
+    assert not result.ok and result.final_state is State.GROUND
+    assert result.reason == "killed by the operator"
+    assert _transitions(records) == [State.TAKE_OFF, State.HOVER, State.GROUND]
+    events = [r for r in records if isinstance(r, MissionEvent)]
+    kills = [e for e in events if e.kind is EventKind.COMMAND and e.text.startswith("KILL")]
+    assert len(kills) == 2 and "kill requested" in kills[0].text
+    assert "kill confirmed" in kills[1].text
+    (action,) = [e for e in events if e.kind is EventKind.ACTION and e.text.startswith("kill:")]
+    assert action.ok and action.text == "kill: all four ok"
+    assert action.t_mono_s - kills[1].t_mono_s < 1.0  # four force-disarms ACKed
+    ticks = [r for r in records if isinstance(r, TickRecord)]
+    assert ticks[-1].setpoints is None  # no setpoint after the kill
+    _all_down_and_disarmed(truth)  # fell from the hover: no thrust once disarmed
 
 
 @pytest.mark.timeout(60)
