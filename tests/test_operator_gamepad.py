@@ -23,6 +23,14 @@ class FakeClock:
         return self.now
 
 
+def _run_for(r: GamepadReader, clock: FakeClock, seconds: float, step_s: float = 0.01) -> None:
+    """Poll as the gamepad thread does (100 Hz) while `seconds` pass."""
+    end = clock.now + seconds
+    while clock.now < end - 1e-9:
+        clock.now = min(end, clock.now + step_s)
+        r.poll()
+
+
 @pytest.fixture
 def reader():
     pygame.init()
@@ -61,12 +69,9 @@ def test_buttons_combos_hold_hat_and_dead_zone(reader):
     pad.button(6, True)  # Back + Start must be held 1 s
     pad.button(7, True)
     r.poll()
-    clock.now += 0.5
-    r.poll()
+    _run_for(r, clock, 0.5)
     assert Command.KILL not in commands
-    clock.now += 0.6
-    r.poll()
-    r.poll()
+    _run_for(r, clock, 0.6)
     assert commands.count(Command.KILL) == 1  # once per hold
     pad.button(6, False)
     pad.button(7, False)
@@ -103,14 +108,12 @@ def test_disconnect_drops_held_input_and_reconnect_sends_nothing(reader):
     pad.detach()
     r.poll()
     assert connections == [True, False] and not r.status.connected
-    clock.now += 5.0
-    r.poll()
+    _run_for(r, clock, 5.0)
     assert Command.KILL not in commands  # the held combo died with the pad
     again = VirtualGamepad()
     r.poll()
     assert connections == [True, False, True] and r.status.connected
-    clock.now += 5.0
-    r.poll()
+    _run_for(r, clock, 5.0)
     assert commands == []  # reconnecting resumes nothing by itself
     again.button(0, True)
     r.poll()
@@ -175,3 +178,87 @@ def test_thread_delivers_commands_and_loss():
         assert links == [True, False]
     finally:
         thread.stop()
+
+
+def test_a_stale_reader_drops_the_input_queued_meanwhile(reader):
+    r, commands, connections, clock = reader
+    pad = VirtualGamepad()
+    r.poll()
+    pad.button(6, True)
+    pad.button(7, True)  # a kill hold begins
+    r.poll()
+    clock.now += 0.7  # the reader was not polled for longer than stale_after_s
+    pad.button(0, True)  # A, pressed during the gap
+    pad.button(0, False)
+    r.poll()
+    clock.now += 0.5  # the hold would be complete now, had it survived the gap
+    r.poll()
+    assert commands == []  # neither the late A nor the kill
+    assert r.status.connected  # plug events still count
+    pad.button(1, True)  # B, pressed after the gap
+    clock.now += 0.01
+    r.poll()
+    assert commands == [Command.LAND]
+    pad.detach()
+    r.poll()
+    assert connections == [True, False]
+
+
+def _wait_for(predicate, timeout_s=3.0) -> bool:
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def test_the_watchdog_reports_a_stalled_reader_lost_and_a_dead_one_for_good(monkeypatch):
+    import threading
+    import time
+
+    from groundstation.operator.gamepad import GamepadThread
+
+    got, links = [], []
+    release = threading.Event()
+    thread = GamepadThread(load_mapping(), lambda c, t: got.append(c),
+                           lambda ok, name: links.append((ok, name)), timeout_s=0.3)  # fmt: skip
+    thread.start()
+    pad = VirtualGamepad()
+    try:
+        assert _wait_for(lambda: thread.status.connected)
+        poll = GamepadReader.poll
+
+        def stalled_poll(self):  # the reader thread blocked, e.g. in a driver call
+            release.wait(5.0)
+            poll(self)
+
+        monkeypatch.setattr(GamepadReader, "poll", stalled_poll)
+        assert _wait_for(lambda: len(links) == 2)
+        ok, why = links[1]
+        assert not ok and "reader silent" in why and "gamepad reader silent" in thread.status.fault
+        pad.button(2, True)  # X = HOLD, pressed while nobody reads the pad
+        pad.button(2, False)
+        monkeypatch.setattr(GamepadReader, "poll", poll)
+        time.sleep(0.1)
+        release.set()
+        assert _wait_for(lambda: len(links) == 3)
+        assert links[2][0] and thread.status.fault == ""
+        time.sleep(0.2)
+        assert got == []  # the press made during the stall is never sent
+
+        def failing_poll(self):
+            raise OSError("joystick driver gone")
+
+        monkeypatch.setattr(GamepadReader, "poll", failing_poll)
+        assert _wait_for(lambda: len(links) == 4)
+        assert not links[3][0] and "reader failed" in links[3][1]
+        assert "joystick driver gone" in thread.status.fault
+        time.sleep(0.5)
+        assert len(links) == 4 and "reader failed" in thread.status.fault  # for good
+    finally:
+        release.set()
+        thread.stop()
+        pad.detach()

@@ -6,17 +6,24 @@ when the active pad is removed the reader reports the loss (the runner turns tha
 SAFETY event while airborne) and forgets every held button, so no input is ever held over a
 disconnect. A pad plugged in again is reported as connected and sends nothing by itself.
 
+A reader that was not polled for longer than `stale_after_s` (a stalled or starved thread)
+drops the input queued meanwhile and forgets every held button: a press the operator made
+half a second ago is not sent late, and a hold does not complete across the gap.
+
 `GamepadThread` runs a reader in its own thread (pygame's event queue must be pumped by the
-thread that initialised it) and hands commands and connection changes to callbacks.
+thread that initialised it) and hands commands and connection changes to callbacks. A
+watchdog beside it reports the pad lost when the reader stops polling (stalled, or dead of
+an exception) while a pad is connected: the operator's presses would no longer get through.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from groundstation.operator.commands import Command
 from groundstation.operator.mapping import AxisBinding, Combo, GamepadMapping
@@ -26,6 +33,10 @@ os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 import pygame
+
+LOG = logging.getLogger("groundstation.gamepad")
+DEVICE_EVENTS = (pygame.JOYDEVICEADDED, pygame.JOYDEVICEREMOVED)
+DEFAULT_STALE_AFTER_S = 0.5  # = the fleet file's limits.gamepad_timeout_s default
 
 
 @dataclass(frozen=True)
@@ -37,6 +48,7 @@ class GamepadStatus:
     instance_id: int | None = None
     last_command: Command | None = None
     last_command_s: float | None = None  # monotonic time
+    fault: str = ""  # the reader stalled or failed: the pad's input is not reaching anyone
 
 
 CommandSink = Callable[[Command, float], None]
@@ -52,11 +64,14 @@ class GamepadReader:
         on_command: CommandSink,
         on_connection: ConnectionSink,
         clock: Callable[[], float] = time.monotonic,
+        stale_after_s: float = DEFAULT_STALE_AFTER_S,
     ):
         self._mapping = mapping
         self._on_command = on_command
         self._on_connection = on_connection
         self._clock = clock
+        self._stale_after_s = stale_after_s
+        self._polled_s: float | None = None
         self._joystick: pygame.joystick.JoystickType | None = None
         self._pressed: set[int] = set()
         self._combo_since: dict[Combo, float] = {}
@@ -69,10 +84,16 @@ class GamepadReader:
         return self._status
 
     def poll(self) -> None:
-        """Handle every queued pygame event, then fire held combos that are due."""
-        for event in pygame.event.get():
-            self.handle(event)
+        """Handle every queued pygame event, then fire held combos that are due. After a gap
+        longer than `stale_after_s` only plug and unplug events count (see the module)."""
         now = self._clock()
+        stale = self._polled_s is not None and now - self._polled_s > self._stale_after_s
+        self._polled_s = now
+        if stale:
+            self._release_all()
+        for event in pygame.event.get():
+            if not stale or event.type in DEVICE_EVENTS:
+                self.handle(event)
         for combo, since in list(self._combo_since.items()):
             if combo not in self._combo_fired and now - since >= combo.hold_s:
                 self._combo_fired.add(combo)
@@ -116,13 +137,17 @@ class GamepadReader:
         )
         self._on_connection(True, joystick.get_name())
 
-    def _detach(self) -> None:
-        name = self._status.name
-        self._joystick = None
+    def _release_all(self) -> None:
+        """Forget every held button, combo and deflected stick."""
         self._pressed.clear()
         self._combo_since.clear()
         self._combo_fired.clear()
         self._axis_armed = {a: True for a in self._mapping.axes}
+
+    def _detach(self) -> None:
+        name = self._status.name
+        self._joystick = None
+        self._release_all()
         self._status = GamepadStatus(
             False, "", None, self._status.last_command, self._status.last_command_s
         )
@@ -177,7 +202,10 @@ class GamepadReader:
 
 
 class GamepadThread:
-    """Runs pygame and a `GamepadReader` in a daemon thread at `rate_hz`."""
+    """Runs pygame and a `GamepadReader` in a daemon thread at `rate_hz`, and a watchdog
+    that calls `on_connection(False, why)` when the reader has not polled for
+    `timeout_s` while a pad is connected, and `on_connection(True, name)` once it polls
+    again (which, like a reconnect, sends nothing by itself)."""
 
     def __init__(
         self,
@@ -185,34 +213,69 @@ class GamepadThread:
         on_command: CommandSink,
         on_connection: ConnectionSink,
         rate_hz: float = 100.0,
+        timeout_s: float = DEFAULT_STALE_AFTER_S,
     ) -> None:
-        self._args = (mapping, on_command, on_connection)
+        self._mapping, self._on_command, self._on_connection = mapping, on_command, on_connection
         self._period_s = 1.0 / rate_hz
+        self._timeout_s = timeout_s
         self._stop = threading.Event()
         self._ready = threading.Event()
         self._reader: GamepadReader | None = None
+        self._polled_s = time.monotonic()
+        self._fault = ""
         self._thread = threading.Thread(target=self._run, name="gamepad", daemon=True)
+        self._watchdog = threading.Thread(target=self._watch, name="gamepad-watch", daemon=True)
 
     @property
     def status(self) -> GamepadStatus:
-        return self._reader.status if self._reader else GamepadStatus(connected=False)
+        if self._reader is None:
+            return GamepadStatus(connected=False, fault=self._fault)
+        status = self._reader.status
+        return replace(status, fault=self._fault) if self._fault else status
 
     def start(self) -> None:
         self._thread.start()
         self._ready.wait(5.0)
+        self._watchdog.start()
 
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(2.0)
+        if self._watchdog.is_alive():
+            self._watchdog.join(2.0)
 
     def _run(self) -> None:
         pygame.init()
         pygame.joystick.init()
-        self._reader = GamepadReader(*self._args)
+        self._reader = GamepadReader(
+            self._mapping, self._on_command, self._on_connection,
+            stale_after_s=self._timeout_s,
+        )  # fmt: skip
+        self._polled_s = time.monotonic()
         self._ready.set()
         try:
             while not self._stop.is_set():
                 self._reader.poll()
+                self._polled_s = time.monotonic()
                 time.sleep(self._period_s)
+        except Exception as exc:  # the watchdog reports it: the pad is gone for this session
+            self._fault = f"gamepad reader failed: {exc!r}"
+            LOG.exception("gamepad reader failed")
         finally:
             pygame.quit()
+
+    def _watch(self) -> None:
+        silent = False
+        while not self._stop.wait(self._timeout_s / 5):
+            age_s = time.monotonic() - self._polled_s
+            status = self._reader.status if self._reader is not None else None
+            if age_s > self._timeout_s and not silent:
+                silent = True
+                if not self._fault:
+                    self._fault = f"gamepad reader silent for {age_s:.1f} s"
+                if status is not None and status.connected:
+                    self._on_connection(False, f"{status.name} ({self._fault})")
+            elif age_s <= self._timeout_s and silent:
+                silent, self._fault = False, ""
+                if status is not None and status.connected:
+                    self._on_connection(True, status.name)

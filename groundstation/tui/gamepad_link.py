@@ -1,8 +1,9 @@
 """The gamepad wired to a flight session: its commands go to the runner, its loss is an alarm.
 
 The pad lives in the UI process (pygame); its thread calls back here and the
-:class:`FlightLink` sends everything on to the flight side's runner. A reconnected pad is only
-reported: it sends nothing until pressed.
+:class:`FlightLink` sends everything on to the flight side's runner. A reader silent for the
+fleet file's `limits.gamepad_timeout_s` counts as a lost pad. A reconnected pad (or a reader
+polling again) is only reported: it sends nothing until pressed.
 """
 
 from __future__ import annotations
@@ -22,7 +23,10 @@ def start_gamepad(link: FlightLink, mapping: GamepadMapping) -> GamepadThread:
             link.gamepad_lost(name)
 
     thread = GamepadThread(
-        mapping, lambda command, _t: link.command(command, "gamepad"), on_connection
+        mapping,
+        lambda command, _t: link.command(command, "gamepad"),
+        on_connection,
+        timeout_s=link.fleet_config.limits.gamepad_timeout_s,
     )
     link.gamepad = thread
     thread.start()

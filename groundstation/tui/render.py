@@ -161,7 +161,9 @@ def mission_panel(view: FlightView, gamepad: GamepadStatus) -> Text:
     if view.last_command is not None:
         out.append("last command: ", "bold")
         out.append(f"{view.last_command.text}\n", "" if view.last_command.ok else "bold red")
-    if gamepad.connected:
+    if gamepad.fault:
+        out.append(f"gamepad: {gamepad.fault}", "bold white on red")
+    elif gamepad.connected:
         out.append(f"gamepad: {gamepad.name} connected", "green")
     else:
         out.append("gamepad: none connected", "bold yellow")
