@@ -3,7 +3,9 @@
 The fly command (groundstation.mission.cli) parses the shared options (plan, fleet or mock,
 controller, rate, mock faults) and calls :func:`run_ui`; this module is imported only then,
 so the headless path never loads Textual or pygame. The UI runs here, the fleet and the
-runner in a child process (:mod:`groundstation.tui.link`); every flight writes its MCAP log
+runner in a child process (:mod:`groundstation.tui.link`), which with `--mock` also starts
+and owns the mock, so a UI that dies still leaves the mock's vehicles landed by SAFETY; every
+flight writes its MCAP log
 to `--log-dir` (the child's own output goes to `flight_side.out` there). Exit status: 0 if
 every flight flown in the session landed through LANDING (or none was flown), 1 otherwise
 (or the flight side failed), 2 bad input.
@@ -20,7 +22,7 @@ from groundstation.fleet.config import FleetConfigError, load_fleet
 from groundstation.mission.runner import RunnerConfig
 from groundstation.operator.mapping import load_mapping
 from groundstation.tui.app import GroundStationApp
-from groundstation.tui.flight_side import MockTarget
+from groundstation.tui.flight_side import MockRequest
 from groundstation.tui.gamepad_link import start_gamepad
 from groundstation.tui.link import FlightLink
 from groundstation.tui.logcapture import captured_logs
@@ -49,11 +51,7 @@ def run_ui(args: argparse.Namespace) -> int:
         return 2
     runner_config = RunnerConfig(rate_hz=args.rate, controller=args.controller)
     with contextlib.ExitStack() as stack:
-        mock = None
-        if args.mock:
-            from groundstation.mock.process import MockProcess
-
-            mock = MockTarget.of(stack.enter_context(MockProcess(faults=args.mock_fault)))
+        mock = MockRequest(tuple(args.mock_fault or ())) if args.mock else None
         link = FlightLink(fleet_config, plans, paths.index(plan_path), runner_config, mock,
                           args.log_dir, Path(args.log_dir) / "flight_side.out")  # fmt: skip
         stack.enter_context(captured_logs(link.feed))

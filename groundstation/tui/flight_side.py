@@ -60,6 +60,14 @@ class MockTarget:
         return cls(tuple(mock.ports.urls()), int(mock.ready["control_port"]))
 
 
+@dataclass(frozen=True)
+class MockRequest:
+    """A mock for the flight side to start, own and stop (`groundstation fly --mock`): it
+    lives as long as the flight side, so a dead UI still leaves its vehicles landed."""
+
+    faults: tuple[str, ...] = ()
+
+
 class _MockControl:
     """The mock's control channel from this process (`trigger_state` only)."""
 
@@ -82,7 +90,7 @@ class SideSpec:
     selected: int
     runner_config: RunnerConfig
     log_dir: str
-    mock: MockTarget | None = None
+    mock: MockTarget | MockRequest | None = None
     output_path: str | None = None  # the child's stdout/stderr (the UI owns the terminal)
 
 
@@ -128,6 +136,7 @@ class FlightSide:
         self._log: FlightLogListener | None = None
         self._log_close = None
         self._log_path: str | None = None
+        self._mock: MockTarget | None = spec.mock if isinstance(spec.mock, MockTarget) else None
 
     # ------------------------------------------------------------------ any thread
 
@@ -260,7 +269,14 @@ class FlightSide:
         self.sender.start()
         threading.Thread(target=self._read_commands, args=(commands,), name="commands",
                          daemon=True).start()  # fmt: skip
-        with captured_logs(self.sender):
+        with captured_logs(self.sender), contextlib.ExitStack() as owned:
+            if isinstance(self.spec.mock, MockRequest):
+                try:
+                    self._mock = self._start_mock(owned, self.spec.mock)
+                except (RuntimeError, OSError) as exc:
+                    self.error = f"mock: {exc}"
+                    self.note("error", self.error, ok=False)
+                    return
             connecting = asyncio.create_task(self._connect())
             await _first(connecting, self._stop.wait())
             if not connecting.done():  # the session ended before the fleet answered
@@ -274,7 +290,7 @@ class FlightSide:
                 self.error = f"fleet: {exc}"
                 self.note("error", self.error, ok=False)
                 return
-            mock = _MockControl(self.spec.mock) if self.spec.mock is not None else None
+            mock = _MockControl(self._mock) if self._mock is not None else None
             try:
                 while not self._stop.is_set() and not self._ending:
                     await self._one_runner(fleet, mock)
@@ -284,14 +300,22 @@ class FlightSide:
                 if mock is not None:
                     mock.close()
 
+    def _start_mock(self, owned: contextlib.ExitStack, request: MockRequest) -> MockTarget:
+        """Start the requested mock (a second or two, before anything connects)."""
+        from groundstation.mock.process import MockProcess
+
+        faults = f" with faults {', '.join(request.faults)}" if request.faults else ""
+        self.note("ui", f"starting the SITL mock{faults}")
+        return MockTarget.of(owned.enter_context(MockProcess(faults=list(request.faults))))
+
     async def _connect(self) -> Fleet:
         config = self.spec.fleet_config
-        if self.spec.mock is not None:
-            urls = self.spec.mock.urls
+        if self._mock is not None:
+            urls = self._mock.urls
             config = with_urls(config, list(urls[:-1]), urls[-1])
         self.note("ui", f"connecting to {len(config.vehicles)} vehicles and the payload")
         fleet = await Fleet.connect(config)
-        if self.spec.mock is not None:
+        if self._mock is not None:
             await apply_fleet(fleet)
         await fleet.wait_for_telemetry()
         return fleet

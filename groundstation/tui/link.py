@@ -21,7 +21,7 @@ from groundstation.mission.runner import FlightResult, RunnerConfig
 from groundstation.operator.commands import Command
 from groundstation.operator.gamepad import GamepadStatus, GamepadThread
 from groundstation.planning.planfile import Plan, PlanError, load_plan
-from groundstation.tui.flight_side import MockTarget, SideSpec, side_main
+from groundstation.tui.flight_side import MockRequest, MockTarget, SideSpec, side_main
 from groundstation.tui.plans import PlanChoice
 from groundstation.tui.view import LogLine, SideDown
 from groundstation.tui.wire import FlightOver, SideStatus, ToSide, receive_batches
@@ -30,7 +30,8 @@ from groundstation.tui.wire import FlightOver, SideStatus, ToSide, receive_batch
 class FlightLink:
     """Starts and mirrors the flight side; see the module docstring.
 
-    `mock` is a running mock to fly against (None for the fleet file's vehicles); every
+    `mock` is a running mock to fly against, or a :class:`MockRequest` for the flight side
+    to start its own (None: the fleet file's vehicles); every
     flight's MCAP log goes to `log_dir`; `output_path` takes the child's stdout and stderr
     (where the UI owns the terminal).
     """
@@ -41,7 +42,7 @@ class FlightLink:
         plans: tuple[PlanChoice, ...],
         selected: int = 0,
         runner_config: RunnerConfig | None = None,
-        mock: MockTarget | None = None,
+        mock: MockTarget | MockRequest | None = None,
         log_dir: str | Path = "logs",
         output_path: str | Path | None = None,
     ) -> None:
