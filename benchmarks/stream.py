@@ -11,8 +11,10 @@ real `Fleet` and `MissionRunner` tick loop, streaming its pre-arm ground-hold ph
 Prints per rate: achieved rate (Hz, and vs the request), inter-arrival p50/p99/max (ms) over
 all four vehicles, and the runner process's CPU share (all threads, % of one core); then the
 same figures for an empty asyncio loop on the same drift-free schedule in the same process,
-measured right after: what the machine alone does to a periodic task (on these shared
-machines it stalls 100-200 ms a few times a minute), and the ratio of the two.
+measured right after: what the machine alone does to a periodic task, and the ratio of the
+two. Each row also gives what benchmarks/machine_pauses.py separates out: the share of the
+window the whole VM was paused (on these shared machines 3-6 %, in 5-80 ms pieces), the rate
+over the rest of the window, and p99/max over the gaps that overlap no pause.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine_pauses import PauseProbe, outside_pauses, paused_share
 from pymavlink.dialects.v20 import common as mavlink
 
 from groundstation.fleet.config import load_fleet, with_urls
@@ -189,36 +192,50 @@ async def _bare_schedule(rate_hz: float, seconds: float) -> np.ndarray:
     return np.array(ticks)
 
 
+HEADER = (
+    f"{'':<10} {'rate':>6} {'achieved':>9} {'vs req':>7} {'p50 ms':>7} {'p99 ms':>7} "
+    f"{'max ms':>7} {'CPU %':>6} {'pause%':>6} {'vs req*':>7} {'kept%':>6} {'p99 kept':>8} "
+    f"{'max kept':>8}\n(pause%: the share of the window the whole machine was paused; vs req*: "
+    "the achieved rate over the rest; kept: the gaps overlapping no pause)"
+)
+
+
+def row(label, rate, pauses, arrivals, cpu_share, wall, extra="") -> tuple[float, float]:
+    """Print one row of HEADER for per-vehicle arrival times (s); returns (p99, p99 of the
+    kept gaps) in ms."""
+    gaps = np.concatenate([np.diff(a) for a in arrivals]) * 1000
+    kept = np.concatenate([outside_pauses(a, pauses) for a in arrivals]) * 1000
+    achieved = np.mean([len(a) / wall for a in arrivals])
+    p99, p99_kept = np.percentile(gaps, 99), np.percentile(kept, 99)
+    t0, t1 = min(a[0] for a in arrivals), max(a[-1] for a in arrivals)
+    paused = paused_share(pauses, t0, t1)
+    cpu = f"{100 * cpu_share:6.1f}" if cpu_share is not None else f"{'--':>6}"
+    print(
+        f"{label:<10} {rate:6.0f} {achieved:9.2f} {100 * (achieved / rate - 1):+6.2f}% "
+        f"{np.percentile(gaps, 50):7.2f} {p99:7.2f} {gaps.max():7.2f} {cpu} "
+        f"{100 * paused:6.1f} {100 * (achieved / (1 - paused) / rate - 1):+6.2f}% "
+        f"{100 * len(kept) / len(gaps):6.1f} {p99_kept:8.2f} {kept.max():8.2f}{extra}",
+        flush=True,
+    )
+    return float(p99), float(p99_kept)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0)
     args = ap.parse_args()
-    print(
-        f"{'rate':>6} {'achieved':>9} {'vs req':>7} {'p50 ms':>7} {'p99 ms':>7} "
-        f"{'max ms':>7} {'CPU %':>6}"
-    )
+    print(HEADER)
     for rate in (50.0, 100.0):
-        arrivals, cpu_share, wall = asyncio.run(_stream(rate, args.seconds))
-        gaps = np.concatenate([np.diff(a) for a in arrivals]) * 1000
-        achieved = np.mean([len(a) / wall for a in arrivals])
+        with PauseProbe() as probe:
+            arrivals, cpu_share, wall = asyncio.run(_stream(rate, args.seconds))
+        stream = row("stream", rate, probe.pauses(), arrivals, cpu_share, wall)
+        with PauseProbe() as probe:
+            bare = asyncio.run(_bare_schedule(rate, args.seconds))
+        base = row("empty loop", rate, probe.pauses(), [bare], None, bare[-1] - bare[0])
         print(
-            f"{rate:6.0f} {achieved:9.2f} {100 * (achieved / rate - 1):+6.2f}% "
-            f"{np.percentile(gaps, 50):7.2f} {np.percentile(gaps, 99):7.2f} "
-            f"{gaps.max():7.2f} {100 * cpu_share:6.1f}"
-        )
-        bare = asyncio.run(_bare_schedule(rate, args.seconds))
-        bare_gaps = np.diff(bare) * 1000
-        print(
-            f"{'':6} {len(bare) / (bare[-1] - bare[0]):9.2f} "
-            f"{100 * (len(bare) / (bare[-1] - bare[0]) / rate - 1):+6.2f}% "
-            f"{np.percentile(bare_gaps, 50):7.2f} {np.percentile(bare_gaps, 99):7.2f} "
-            f"{bare_gaps.max():7.2f}    --  (baseline: an empty asyncio loop on the same "
-            "schedule, this machine alone)"
-        )
-        print(
-            f"{'':6} ratio stream/baseline: p99 "
-            f"{np.percentile(gaps, 99) / np.percentile(bare_gaps, 99):.2f}, "
-            f"max {gaps.max() / bare_gaps.max():.2f}"
+            f"{'':<10} ratio stream/empty loop: p99 {stream[0] / base[0]:.2f}, "
+            f"p99 kept {stream[1] / base[1]:.2f}",
+            flush=True,
         )
 
 

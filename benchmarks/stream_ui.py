@@ -10,8 +10,13 @@ inter-arrival no more than 1 ms.
     .venv/bin/python benchmarks/stream_ui.py [--seconds 20] [--repeats 3]
 
 Per row: achieved rate, inter-arrival p50/p99/max over all four vehicles, the runner
-process's CPU share; with the UI also its refresh rate and its process's CPU share. Then,
-per rate, the spread of p99 over the repeats and the UI − headless difference of each pair.
+process's CPU share; the share of the window the whole machine was paused (every CPU's
+real-time probe stalled at once, benchmarks/machine_pauses.py) and the achieved rate over
+the rest of the window (the runner skips the slots a pause swallows), the share of gaps kept once
+the gaps overlapping a pause are dropped, and p99/max of the kept gaps; with the UI also its
+refresh rate and its process's CPU share. Then, per rate, the spread of p99 over the repeats
+and the UI − headless difference of each pair: over all gaps, and over the kept gaps, which
+leave out what the hypervisor does to every process alike.
 """
 
 from __future__ import annotations
@@ -29,7 +34,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from stream import ROOT, _stream
+from machine_pauses import PauseProbe
+from stream import HEADER, ROOT, _stream, row
 
 from groundstation.fleet.config import load_fleet
 from groundstation.mission.machine import State
@@ -110,41 +116,11 @@ def _beside_ui(rate_hz: float, seconds: float):
     return (*result, refresh_hz, ui_cpu)
 
 
-def _row(label: str, rate: float, arrivals, cpu_share: float, wall: float, extra: str = ""):
-    gaps = np.concatenate([np.diff(a) for a in arrivals]) * 1000
-    achieved = np.mean([len(a) / wall for a in arrivals])
-    p99 = np.percentile(gaps, 99)
-    print(
-        f"{label:<10} {rate:6.0f} {achieved:9.2f} {100 * (achieved / rate - 1):+6.2f}% "
-        f"{np.percentile(gaps, 50):7.2f} {p99:7.2f} {gaps.max():7.2f} {100 * cpu_share:6.1f}"
-        f"{extra}",
-        flush=True,
-    )
-    return float(p99)
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=20.0)
-    ap.add_argument("--repeats", type=int, default=3)
-    args = ap.parse_args()
-    print(
-        f"{'mode':<10} {'rate':>6} {'achieved':>9} {'vs req':>7} {'p50 ms':>7} {'p99 ms':>7} "
-        f"{'max ms':>7} {'CPU %':>6}"
-    )
-    p99s: dict[tuple[float, str], list[float]] = {}
-    for rep in range(args.repeats):
-        print(f"-- repeat {rep + 1} of {args.repeats}", flush=True)
-        for rate in (50.0, 100.0):
-            base = _row("headless", rate, *asyncio.run(_stream(rate, args.seconds)))
-            arrivals, cpu, wall, refresh, ui_cpu = _beside_ui(rate, args.seconds)
-            extra = f"   UI {refresh:.1f} Hz, UI process CPU {100 * ui_cpu:.1f} %"
-            ui = _row("UI beside", rate, arrivals, cpu, wall, extra)
-            p99s.setdefault((rate, "headless"), []).append(base)
-            p99s.setdefault((rate, "ui"), []).append(ui)
-    print("\np99 inter-arrival over the repeats (ms): min / median / max")
+def _summary(title: str, p99s: dict, column: int) -> None:
+    print(f"\n{title} (ms): min / median / max over the repeats")
     for rate in (50.0, 100.0):
-        base, ui = np.array(p99s[rate, "headless"]), np.array(p99s[rate, "ui"])
+        base = np.array([p[column] for p in p99s[rate, "headless"]])
+        ui = np.array([p[column] for p in p99s[rate, "ui"]])
         diff = ui - base
         print(
             f"  {rate:3.0f} Hz  headless {base.min():6.2f} / {np.median(base):6.2f} / "
@@ -154,6 +130,35 @@ def main() -> None:
             + f" (median {np.median(diff):+.2f}; aim ≤ +1 ms)",
             flush=True,
         )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    print(HEADER)
+    p99s: dict[tuple[float, str], list[tuple[float, float]]] = {}
+    realtime = True
+    for rep in range(args.repeats):
+        print(f"-- repeat {rep + 1} of {args.repeats}", flush=True)
+        for rate in (50.0, 100.0):
+            with PauseProbe() as probe:
+                headless = asyncio.run(_stream(rate, args.seconds))
+            base = row("headless", rate, probe.pauses(), *headless)
+            realtime &= probe.realtime
+            with PauseProbe() as probe:
+                arrivals, cpu, wall, refresh, ui_cpu = _beside_ui(rate, args.seconds)
+            extra = f"   UI {refresh:.1f} Hz, UI process CPU {100 * ui_cpu:.1f} %"
+            ui = row("UI beside", rate, probe.pauses(), arrivals, cpu, wall, extra)
+            realtime &= probe.realtime
+            p99s.setdefault((rate, "headless"), []).append(base)
+            p99s.setdefault((rate, "ui"), []).append(ui)
+    if not realtime:
+        print("\nWARNING: the pause probes ran without SCHED_FIFO: 'kept' may drop gaps the "
+              "ground station's own load caused")  # fmt: skip
+    _summary("p99 inter-arrival, all gaps", p99s, 0)
+    _summary("p99 inter-arrival outside the machine's pauses (kept gaps)", p99s, 1)
 
 
 if __name__ == "__main__":
