@@ -23,7 +23,7 @@ import numpy as np
 
 PROBE_PERIOD_S = 0.001
 STALL_S = 0.002  # a probe waking this late counts as stalled
-MARGIN_S = 0.005  # a gap ending this soon after a pause still carries the wake-up
+MARGIN_S = 0.005  # a gap starting this soon after a pause starts from a wake-up stamp
 
 
 def _probe(cpu: int, stop, out) -> None:
@@ -99,7 +99,8 @@ def _intersect(a, b) -> list[tuple[float, float]]:
 
 def outside_pauses(arrivals: np.ndarray, pauses, margin_s: float = MARGIN_S) -> np.ndarray:
     """The gaps (s) between successive `arrivals` that overlap no pause (a pause also
-    spoils a gap ending within `margin_s` of it)."""
+    spoils the gap starting within `margin_s` after it: its first arrival was stamped by a
+    receiver just waking up)."""
     arrivals = np.asarray(arrivals)
     starts, ends = arrivals[:-1], arrivals[1:]
     keep = np.ones(len(starts), dtype=bool)

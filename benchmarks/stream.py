@@ -13,8 +13,8 @@ all four vehicles, and the runner process's CPU share (all threads, % of one cor
 same figures for an empty asyncio loop on the same drift-free schedule in the same process,
 measured right after: what the machine alone does to a periodic task, and the ratio of the
 two. Each row also gives what benchmarks/machine_pauses.py separates out: the share of the
-window the whole VM was paused (on these shared machines 3-6 %, in 5-80 ms pieces), the rate
-over the rest of the window, and p99/max over the gaps that overlap no pause.
+window the whole VM was paused (on these shared machines 2-8 %, in 5-80 ms pieces), and
+p99/max over the gaps that overlap no pause.
 """
 
 from __future__ import annotations
@@ -194,9 +194,9 @@ async def _bare_schedule(rate_hz: float, seconds: float) -> np.ndarray:
 
 HEADER = (
     f"{'':<10} {'rate':>6} {'achieved':>9} {'vs req':>7} {'p50 ms':>7} {'p99 ms':>7} "
-    f"{'max ms':>7} {'CPU %':>6} {'pause%':>6} {'vs req*':>7} {'kept%':>6} {'p99 kept':>8} "
-    f"{'max kept':>8}\n(pause%: the share of the window the whole machine was paused; vs req*: "
-    "the achieved rate over the rest; kept: the gaps overlapping no pause)"
+    f"{'max ms':>7} {'CPU %':>6} {'pause%':>6} {'kept%':>6} {'p99 kept':>8} {'max kept':>8}"
+    "\n(pause%: the share of the window the whole machine was paused; kept: the gaps "
+    "overlapping no pause)"
 )
 
 
@@ -213,8 +213,8 @@ def row(label, rate, pauses, arrivals, cpu_share, wall, extra="") -> tuple[float
     print(
         f"{label:<10} {rate:6.0f} {achieved:9.2f} {100 * (achieved / rate - 1):+6.2f}% "
         f"{np.percentile(gaps, 50):7.2f} {p99:7.2f} {gaps.max():7.2f} {cpu} "
-        f"{100 * paused:6.1f} {100 * (achieved / (1 - paused) / rate - 1):+6.2f}% "
-        f"{100 * len(kept) / len(gaps):6.1f} {p99_kept:8.2f} {kept.max():8.2f}{extra}",
+        f"{100 * paused:6.1f} {100 * len(kept) / len(gaps):6.1f} {p99_kept:8.2f} "
+        f"{kept.max():8.2f}{extra}",
         flush=True,
     )
     return float(p99), float(p99_kept)

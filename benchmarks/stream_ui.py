@@ -11,8 +11,7 @@ inter-arrival no more than 1 ms.
 
 Per row: achieved rate, inter-arrival p50/p99/max over all four vehicles, the runner
 process's CPU share; the share of the window the whole machine was paused (every CPU's
-real-time probe stalled at once, benchmarks/machine_pauses.py) and the achieved rate over
-the rest of the window (the runner skips the slots a pause swallows), the share of gaps kept once
+real-time probe stalled at once, benchmarks/machine_pauses.py), the share of gaps kept once
 the gaps overlapping a pause are dropped, and p99/max of the kept gaps; with the UI also its
 refresh rate and its process's CPU share. Then, per rate, the spread of p99 over the repeats
 and the UI − headless difference of each pair: over all gaps, and over the kept gaps, which
