@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
 
@@ -72,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         from groundstation.mock.virtual_payload import run_virtual_payload
 
         return run_virtual_payload(args)
-    from groundstation.mock.control import ControlServer
+    from groundstation.mock.control import ControlServer, serve_until_stopped
     from groundstation.mock.fleet import MockConfig, MockFleet, MockPorts
 
     n = args.vehicles
@@ -103,7 +102,6 @@ def run(args: argparse.Namespace) -> int:
         return 2
     stop = threading.Event()
     server = ControlServer(fleet, stop.set, port=args.control_port).start()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     fleet.start()
     print(
         json.dumps(
@@ -119,11 +117,7 @@ def run(args: argparse.Namespace) -> int:
         flush=True,
     )
     try:
-        while not stop.wait(args.status_interval if args.status_interval > 0 else 1.0):
-            if args.status_interval > 0:
-                print(fleet.status_line(), flush=True)
-    except KeyboardInterrupt:
-        pass
+        serve_until_stopped(stop, args.status_interval, fleet.status_line)
     finally:
         fleet.stop()
         server.close()

@@ -13,6 +13,7 @@ Errors come back as `{"ok": false, "error": "…"}`; a malformed line never stop
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import socketserver
 import threading
@@ -93,3 +94,17 @@ class ControlClient:
     def close(self) -> None:
         self._file.close()
         self._sock.close()
+
+
+def serve_until_stopped(
+    stop: threading.Event, status_interval_s: float, status_line: Callable[[], str]
+) -> None:
+    """Block until `stop` is set (the control channel's `stop`), SIGTERM or Ctrl-C, printing
+    `status_line()` every `status_interval_s` (never if ≤ 0). Call from the main thread."""
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        while not stop.wait(status_interval_s if status_interval_s > 0 else 1.0):
+            if status_interval_s > 0:
+                print(status_line(), flush=True)
+    except KeyboardInterrupt:
+        pass

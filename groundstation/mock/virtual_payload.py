@@ -201,7 +201,7 @@ class VirtualPayload:
 
 def run_virtual_payload(args: argparse.Namespace) -> int:
     """CLI body of `groundstation mock --virtual-payload URL…`."""
-    from groundstation.mock.control import ControlServer
+    from groundstation.mock.control import ControlServer, serve_until_stopped
 
     n = len(args.virtual_payload)
     send = args.payload_port or args.base_port + n
@@ -228,11 +228,7 @@ def run_virtual_payload(args: argparse.Namespace) -> int:
         flush=True,
     )
     try:
-        while not stop.wait(max(args.status_interval, 0.1)):
-            if args.status_interval > 0:
-                print(vp.status_line(), flush=True)
-    except KeyboardInterrupt:
-        pass
+        serve_until_stopped(stop, args.status_interval, vp.status_line)
     finally:
         vp.stop()
         server.close()
