@@ -13,10 +13,12 @@ Errors come back as `{"ok": false, "error": "…"}`; a malformed line never stop
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import socketserver
 import threading
+import time
 from collections.abc import Callable
 
 from groundstation.mock.faults import parse_fault
@@ -99,12 +101,19 @@ class ControlClient:
 def serve_until_stopped(
     stop: threading.Event, status_interval_s: float, status_line: Callable[[], str]
 ) -> None:
-    """Block until `stop` is set (the control channel's `stop`), SIGTERM or Ctrl-C, printing
+    """Block until `stop` is set (the control channel's `stop`), SIGTERM, Ctrl-C, or the
+    process that started this one dies (an orphaned mock would fly on unseen), printing
     `status_line()` every `status_interval_s` (never if ≤ 0). Call from the main thread."""
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    parent = os.getppid()
+    next_status_s = time.monotonic() + status_interval_s
     try:
-        while not stop.wait(status_interval_s if status_interval_s > 0 else 1.0):
-            if status_interval_s > 0:
+        while not stop.wait(min(1.0, status_interval_s) if status_interval_s > 0 else 1.0):
+            if os.getppid() != parent:
+                print(f"the parent process {parent} is gone: stopping", flush=True)
+                return
+            if status_interval_s > 0 and time.monotonic() >= next_status_s:
+                next_status_s += status_interval_s
                 print(status_line(), flush=True)
     except KeyboardInterrupt:
         pass
