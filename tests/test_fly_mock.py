@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import asyncio
 import json
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -278,6 +281,52 @@ def test_kill_in_hover_drops_all_four_disarmed():
     ticks = [r for r in records if isinstance(r, TickRecord)]
     assert ticks[-1].setpoints is None  # no setpoint after the kill
     _all_down_and_disarmed(truth)  # fell from the hover: no thrust once disarmed
+
+
+@pytest.mark.timeout(90)
+def test_a_script_that_ends_in_the_air_lands_by_safety():
+    result, records, truth = _fly(script="TAKE_OFF\nwait HOVER\nsleep 1\n")
+    assert not result.ok and result.reason == "landed in SAFETY"
+    assert result.safety_reasons == ("SAFETY from script",)
+    assert _transitions(records) == [State.TAKE_OFF, State.HOVER, State.SAFETY, State.GROUND]
+    _all_down_and_disarmed(truth)
+
+
+@pytest.mark.timeout(120)
+def test_ctrl_c_in_the_air_is_safety_through_the_command_line(tmp_path):
+    """`groundstation fly --headless --mock`: the first Ctrl-C lands by SAFETY and logs it."""
+    script = tmp_path / "hover.txt"
+    script.write_text("TAKE_OFF\nwait HOVER\nsleep 60\n")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "groundstation", "fly", "--headless", "--mock", "--plan",
+         str(PLAN), "--script", str(script), "--log-dir", str(tmp_path)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    out = []
+    try:
+        for line in proc.stdout:
+            out.append(line)
+            if "TAKE_OFF → HOVER" in line:
+                proc.send_signal(signal.SIGINT)
+                break
+        out += proc.stdout.readlines()
+        assert proc.wait(60) == 1, "".join(out)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = "".join(out)
+    assert "Ctrl-C: SAFETY" in text and "SAFETY from ctrl-c: move → SAFETY" in text, text
+    assert "SAFETY → GROUND" in text and "flight over: landed in SAFETY" in text, text
+    (log_path,) = tmp_path.glob("*_hardware_ldp.mcap")
+    log = read_flight(log_path)
+    assert log.complete
+    assert [e.fields["to_state"] for e in log.transitions] == [
+        "TAKE_OFF", "HOVER", "SAFETY", "GROUND"]  # fmt: skip
+    assert ("ctrl-c", "SAFETY (move)") in [
+        (e.fields["source"], e.fields["command"]) for e in log.operator_commands
+    ]
+    assert all(not series.armed[-1] for series in log.vehicles.values())
 
 
 @pytest.mark.timeout(60)

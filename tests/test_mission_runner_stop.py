@@ -1,8 +1,9 @@
 """A runner stopped on the ground, against the mock: every command still gets an outcome.
 
 The session can end (the operator's UI quits, a script ends) while a TAKE_OFF waits on its
-preflight, or while commands are still on their way: the take-off is cancelled and said so,
-later commands are refused and said so, and nothing arms.
+preflight, or while commands are still on their way: the take-off is called off and said so
+(even when the preflight answers right after the stop), SAFETY on the ground calls it off
+too, later commands are refused and said so, and nothing arms.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from groundstation.fleet.config import load_fleet, with_urls
 from groundstation.fleet.fleet import Fleet
 from groundstation.mission import runner as runner_module
 from groundstation.mission.machine import Event, State
+from groundstation.mission.preflight import PreflightResult
 from groundstation.mission.records import EventKind, MissionEvent
 from groundstation.mission.runner import MissionRunner
 from groundstation.mock.process import MockProcess
@@ -24,49 +26,83 @@ from groundstation.planning.planfile import load_plan
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.timeout(60)
-def test_stopping_during_the_preflight_cancels_the_take_off_and_refuses_later_commands(
-    monkeypatch,
-):
-    preflight_started = asyncio.Event()
+class HeldPreflight:
+    """A preflight that passes, but only once released (a slow parameter download)."""
 
-    async def slow_preflight(fleet, plan):  # a parameter download that outlasts the session
-        preflight_started.set()
-        await asyncio.sleep(3600)
+    def __init__(self) -> None:
+        self.started = asyncio.Event()
+        self.release = asyncio.Event()
 
-    monkeypatch.setattr(runner_module, "run_preflight", slow_preflight)
+    async def __call__(self, fleet, plan) -> PreflightResult:
+        self.started.set()
+        await self.release.wait()
+        return PreflightResult(checks=())  # every check passed: the take-off would go on
+
+
+@pytest.mark.timeout(90)
+def test_a_take_off_in_preflight_is_called_off_by_a_stop_or_safety(monkeypatch):
     config = load_fleet(ROOT / "missions" / "fleet.toml")
     plan = load_plan(ROOT / "missions" / "plans" / "hardware.plan.json", config.model)
-    events: list[MissionEvent] = []
+    runs: list[list[MissionEvent]] = []
+
+    async def one_runner(fleet, finish) -> None:
+        preflight = HeldPreflight()
+        monkeypatch.setattr(runner_module, "run_preflight", preflight)
+        events: list[MissionEvent] = []
+        runs.append(events)
+        runner = MissionRunner(fleet, plan)
+        runner.add_listener(lambda r: events.append(r) if isinstance(r, MissionEvent) else 0)
+        run = asyncio.create_task(runner.run())
+        await runner.started.wait()
+        runner.submit(Event.TAKE_OFF, "keyboard")
+        await asyncio.wait_for(preflight.started.wait(), 5)
+        await finish(runner, preflight)
+        result = await run
+        runner.submit(Event.FOLLOW, "gamepad")  # after the runner ended
+        await asyncio.sleep(0.3)  # a preflight that would still take off has armed by now
+        assert not result.ok and result.final_state is State.GROUND
+        assert runner.state is State.GROUND
+
+    async def stop_then_answer(runner, preflight) -> None:
+        runner.stop()
+        preflight.release.set()  # the preflight passes just after the session ended
+
+    async def safety_then_stop(runner, preflight) -> None:
+        runner.submit(Event.SAFETY, "keyboard")
+        await runner.next_tick()
+        await asyncio.sleep(0.05)
+        preflight.release.set()  # too late: called off
+        await asyncio.sleep(0.3)
+        runner.stop()
 
     async def session(mock) -> None:
         urls = mock.ports.urls()
         fleet = await Fleet.connect(with_urls(config, urls[:-1], urls[-1]))
         try:
             await fleet.wait_for_telemetry()
-            runner = MissionRunner(fleet, plan)
-            runner.add_listener(lambda r: events.append(r) if isinstance(r, MissionEvent) else 0)
-            run = asyncio.create_task(runner.run())
-            await runner.started.wait()
-            runner.submit(Event.TAKE_OFF, "keyboard")
-            await asyncio.wait_for(preflight_started.wait(), 5)
-            runner.stop()
-            result = await run
-            runner.submit(Event.FOLLOW, "gamepad")  # after the runner ended
-            await asyncio.sleep(0.1)
-            assert not result.ok and result.final_state is State.GROUND
-            assert result.reason == "runner stopped before the flight ended"
+            await one_runner(fleet, stop_then_answer)
+            await one_runner(fleet, safety_then_stop)
         finally:
             fleet.close()
 
     with MockProcess() as mock:
         asyncio.run(session(mock))
         truth = mock.truth()
-    commands = [(e.source, e.text, e.ok) for e in events if e.kind is EventKind.COMMAND]
-    assert commands == [
+    stopped, called_off = (
+        [(e.source, e.text, e.ok) for e in events if e.kind is EventKind.COMMAND] for events in runs
+    )
+    assert stopped == [
         ("keyboard", "TAKE_OFF from keyboard: cancelled (the runner stopped during the preflight)",
          False),
         ("gamepad", "FOLLOW from gamepad: refused (the runner stopped)", False),
     ]  # fmt: skip
-    assert not any(e.kind is EventKind.TRANSITION for e in events)
+    assert called_off[1:] == [
+        ("keyboard", "TAKE_OFF from keyboard: cancelled (called off by SAFETY from keyboard)",
+         False),
+        ("gamepad", "FOLLOW from gamepad: refused (the runner stopped)", False),
+    ]  # fmt: skip
+    assert called_off[0][1].startswith("SAFETY from keyboard")
+    for events in runs:
+        assert not any(e.kind is EventKind.TRANSITION for e in events)
+        assert not any(e.kind is EventKind.ACTION for e in events)  # no arm, no offboard
     assert not any(v["armed"] for v in truth["vehicles"])

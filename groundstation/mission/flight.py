@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import signal
+import sys
+import threading
 from collections.abc import Iterable
 
 from groundstation.fleet.config import FleetConfig, with_urls
@@ -32,33 +35,88 @@ async def fly(
     listeners: Iterable[Listener] = (),
 ) -> FlightResult:
     """Fly `steps` with a new runner; returns when the flight is over, or when the script
-    ends (a script that fails or ends off the ground is SAFETY first: hold, land, disarm)."""
+    ends. A script that fails or ends in the air is SAFETY first (hold, land, disarm); one
+    that ends on the ground stops the runner, calling off a take-off still in preflight.
+    Ctrl-C is SAFETY too (on the ground: stop); a second Ctrl-C stops the runner at once,
+    leaving any vehicle in the air to PX4's offboard-loss failsafe."""
     runner = MissionRunner(fleet, plan, config)
     for listener in listeners:
         runner.add_listener(listener)
     run_task = asyncio.create_task(runner.run())
     try:
-        script = asyncio.create_task(_after_ready(runner, steps))
-        over = asyncio.create_task(runner.flight_over.wait())
-        done, _ = await asyncio.wait({script, over, run_task}, return_when="FIRST_COMPLETED")
-        failed = script in done and script.exception() is not None
-        in_air = runner.state is not State.GROUND and not runner.flight_over.is_set()
-        if script in done and (failed or in_air):
-            # A failed script, or one that ends in the air, must not leave it flying.
-            runner.submit(Event.SAFETY, "script")
-            await asyncio.wait({over, run_task}, timeout=60, return_when="FIRST_COMPLETED")
-        for task in (script, over):
-            task.cancel()
-        if runner.flight_over.is_set():
-            # Let the last actions (disarm after a refusal, kill) reach the vehicles.
-            await asyncio.sleep(min(SETTLE_S, 1.0))
-        # Otherwise it ended on the ground: stopping now cancels a preflight still running.
+        with _ctrl_c_is_safety(runner):
+            script = asyncio.create_task(_after_ready(runner, steps))
+            over = asyncio.create_task(runner.flight_over.wait())
+            done, _ = await asyncio.wait({script, over, run_task}, return_when="FIRST_COMPLETED")
+            if script in done and not run_task.done():
+                failed = script.exception() is not None
+                await _land_if_left_flying(runner, run_task, failed)
+            for task in (script, over):
+                task.cancel()
+            if runner.flight_over.is_set():
+                # Let the last actions (disarm after a refusal, kill) reach the vehicles.
+                await asyncio.sleep(min(SETTLE_S, 1.0))
+            # Otherwise it ended on the ground: stopping now calls off a preflight.
     finally:
         runner.stop()
         result = await run_task
     if script.done() and not script.cancelled() and script.exception() is not None:
         raise script.exception()
     return result
+
+
+async def _land_if_left_flying(runner: MissionRunner, run_task: asyncio.Task, failed: bool):
+    """After the script: once its last command has been applied, a flight still in the air
+    is SAFETY (a LANDING or SAFETY under way just goes on), and this waits until it is down
+    and disarmed, however long that takes. A failed script on the ground calls off a
+    pending take-off."""
+    await runner.next_tick()
+    if runner.flight_over.is_set():
+        return
+    state = runner.state
+    if state in (State.TAKE_OFF, State.HOVER, State.FOLLOW_TRAJ) or (
+        failed and state is State.GROUND
+    ):
+        runner.submit(Event.SAFETY, "script")  # on the ground: calls off a take-off
+        await runner.next_tick()
+    if runner.state is not State.GROUND:
+        over = asyncio.create_task(runner.flight_over.wait())
+        await asyncio.wait({over, run_task}, return_when="FIRST_COMPLETED")
+        over.cancel()
+
+
+@contextlib.contextmanager
+def _ctrl_c_is_safety(runner: MissionRunner):
+    """While flying from the main thread: the first SIGINT is SAFETY (on the ground it
+    stops the runner), the second stops the runner whatever it is doing."""
+    loop = asyncio.get_running_loop()
+    presses = [0]
+
+    def on_sigint() -> None:
+        presses[0] += 1
+        if presses[0] == 1 and runner.state is not State.GROUND:
+            print(
+                "Ctrl-C: SAFETY (hold, descend, disarm); Ctrl-C again stops the ground "
+                "station and leaves the vehicles to PX4's failsafes",
+                file=sys.stderr,
+            )
+            runner.submit(Event.SAFETY, "ctrl-c")
+        else:
+            print("Ctrl-C: stopping the runner", file=sys.stderr)
+            runner.stop()
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    try:
+        loop.add_signal_handler(signal.SIGINT, on_sigint)
+    except (NotImplementedError, RuntimeError):  # no signal handlers on this loop
+        yield
+        return
+    try:
+        yield
+    finally:
+        loop.remove_signal_handler(signal.SIGINT)
 
 
 async def _after_ready(runner: MissionRunner, steps: tuple[ScriptStep, ...]) -> None:

@@ -9,6 +9,11 @@ sends one setpoint to each vehicle and publishes one :class:`TickRecord`. Everyt
 :class:`MissionEvent`. Slow work (arming, preflight, disarming) runs in tasks beside the loop,
 never inside a tick. If the loop itself stalls, no setpoints go out at all (PX4's offboard
 loss takes over) and, once it runs again, the stall is an alarm.
+
+Every command gets an outcome. A TAKE_OFF waits on its preflight; SAFETY, LAND or KILL on
+the ground calls it off, and so does a stop (then no take-off follows, even if the preflight
+answers late). Commands that arrive after the last tick are refused. A stop waits up to
+ACTION_GRACE_S for a disarm or kill already sent.
 """
 
 from __future__ import annotations
@@ -62,6 +67,9 @@ LOG = logging.getLogger("groundstation.mission")
 MAX_RATE_HZ = 100.0
 ACC_FEEDFORWARD_MAX_MPS2 = 3.0  # = MPC_ACC_HOR_MAX: no kinematic feed-forward beyond it
 AIRBORNE_MARGIN_M = 0.05  # payload this far above its ground height counts as hanging
+ACTION_GRACE_S = 5.0  # a stopping runner still waits this long for a disarm or kill in flight
+# Operator commands that, on the ground, call off a TAKE_OFF still in its preflight.
+CALL_OFF_TAKE_OFF = frozenset({Event.SAFETY, Event.LAND, Event.KILL})
 
 # A phase's setpoint source: (now, snapshot) → setpoints, controller command, plan time.
 Source = Callable[[float, FleetSnapshot], tuple[VehicleSetpoints, Command | None, float | None]]
@@ -146,7 +154,11 @@ class MissionRunner:
         self._last_sp: VehicleSetpoints | None = None
         self._active_alarms: set[str] = set()
         self._tasks: set[asyncio.Task] = set()
+        self._actions: set[asyncio.Task] = set()  # disarm / kill: never cut short by a stop
         self._phase_task: asyncio.Task | None = None
+        self._preflight_task: asyncio.Task | None = None
+        self._call_off_reason = ""
+        self._tick_waiters: list[asyncio.Future] = []
         self._stop = asyncio.Event()
         self._closed = False  # run() has ended: commands from now on are refused
         self.flight_over = asyncio.Event()
@@ -154,7 +166,6 @@ class MissionRunner:
         self._result: FlightResult | None = None
         self._safety_reasons: list[str] = []
         self._preflight: PreflightResult | None = None
-        self._preflight_busy = False
         self._track = _Track()
         self._ticks = 0
         self._late_ticks = 0
@@ -190,6 +201,14 @@ class MissionRunner:
     def stop(self) -> None:
         self._stop.set()
 
+    async def next_tick(self) -> None:
+        """Return once the next tick has run, and with it every command submitted before."""
+        if self._closed:
+            return
+        waiter = asyncio.get_running_loop().create_future()
+        self._tick_waiters.append(waiter)
+        await waiter
+
     async def run(self) -> FlightResult:
         """Prepare the controllers, then tick until :meth:`stop`."""
         self._loop = asyncio.get_running_loop()
@@ -199,10 +218,15 @@ class MissionRunner:
         try:
             await self._tick_loop()
         finally:
+            if self._actions:  # a disarm or kill the vehicles have not ACKed yet
+                await asyncio.wait(list(self._actions), timeout=ACTION_GRACE_S)
             tasks = list(self._tasks)
             for task in tasks:
                 task.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)  # their last events first
+            for waiter in self._tick_waiters:  # no tick will come: let them go on
+                if not waiter.done():
+                    waiter.set_result(None)
             self._closed = True
             while not self._queue.empty():
                 self._refuse_stopped(*self._queue.get_nowait())
@@ -250,14 +274,19 @@ class MissionRunner:
     def _info(self, text: str, ok: bool = True) -> None:
         self._event(EventKind.INFO, text, ok)
 
-    def _spawn(self, coro) -> asyncio.Task:
+    def _spawn(self, coro, action: bool = False) -> asyncio.Task:
+        """A task beside the loop; an `action` (disarm, kill) outlives a stop by up to
+        ACTION_GRACE_S."""
         task = asyncio.create_task(coro)
         self._tasks.add(task)
+        if action:
+            self._actions.add(task)
         task.add_done_callback(self._task_done)
         return task
 
     def _task_done(self, task: asyncio.Task) -> None:
         self._tasks.discard(task)
+        self._actions.discard(task)
         if not task.cancelled() and task.exception() is not None:
             exc = task.exception()
             LOG.error("runner task failed", exc_info=exc)
@@ -313,11 +342,11 @@ class MissionRunner:
             self._start_descent(now, snap, hold_until_s=self._safety_hold_until(now, snap))
         elif a is Action.DISARM:
             self._source = None
-            self._spawn(self._all(lambda v: v.disarm(), "disarm"))
+            self._spawn(self._all(lambda v: v.disarm(), "disarm"), action=True)
             self._finish(False, out.reason or "arming refused")
         elif a is Action.KILL_ALL:
             self._source = None
-            self._spawn(self._all(lambda v: v.kill(), "kill"))
+            self._spawn(self._all(lambda v: v.kill(), "kill"), action=True)
             self._finish(False, "killed by the operator")
         elif a is Action.END:
             self._source = None
@@ -396,6 +425,10 @@ class MissionRunner:
         follow = self._follow
         if follow and self.state is State.FOLLOW_TRAJ and t_plan and t_plan >= follow[0].t_end_s:
             self._apply(Event.TRAJECTORY_DONE, "runner", EventKind.INFO)
+        waiters, self._tick_waiters = self._tick_waiters, []
+        for waiter in waiters:
+            if not waiter.done():
+                waiter.set_result(None)
 
     def _raise(self, alarms: list[monitors.Alarm]) -> bool:
         """Apply each newly firing alarm; True if the machine moved."""
@@ -425,9 +458,11 @@ class MissionRunner:
     # ------------------------------------------------------------------ commands
 
     def _on_command(self, event: Event, source: str) -> None:
+        preflight = self._preflight_task
+        preflight_running = preflight is not None and not preflight.done()
         if event is Event.TAKE_OFF and self.state is State.GROUND:
-            if self._preflight_busy or self._result is not None:
-                why = "preflight already running" if self._preflight_busy else "flight over"
+            if preflight_running or self._result is not None:
+                why = "preflight already running" if preflight_running else "flight over"
                 self._event(
                     EventKind.COMMAND,
                     f"TAKE_OFF from {source}: refused ({why})",
@@ -435,25 +470,31 @@ class MissionRunner:
                     source=source,
                 )
                 return
-            self._preflight_busy = True
-            self._spawn(self._preflight_then_take_off(source))
+            self._call_off_reason = ""
+            self._preflight_task = self._spawn(self._preflight_then_take_off(source))
             return
+        if preflight_running and event in CALL_OFF_TAKE_OFF and self.state is State.GROUND:
+            self._call_off_reason = f"called off by {event.label} from {source}"
+            preflight.cancel()
         kind = EventKind.ALARM if event.kind.value == "alarm" else EventKind.COMMAND
         self._apply(event, source, kind)
+
+    def _take_off_cancelled(self, source: str, reason: str) -> None:
+        self._event(
+            EventKind.COMMAND, f"TAKE_OFF from {source}: cancelled ({reason})", ok=False,
+            source=source,
+        )  # fmt: skip
 
     async def _preflight_then_take_off(self, source: str) -> None:
         try:
             result = await run_preflight(self.fleet, self.plan)
         except asyncio.CancelledError:
-            self._event(
-                EventKind.COMMAND,
-                f"TAKE_OFF from {source}: cancelled (the runner stopped during the preflight)",
-                ok=False,
-                source=source,
-            )
+            why = self._call_off_reason or "the runner stopped during the preflight"
+            self._take_off_cancelled(source, why)
             raise
-        finally:
-            self._preflight_busy = False
+        if self._stop.is_set():  # the preflight ended after the session did: no take-off
+            self._take_off_cancelled(source, "the runner stopped during the preflight")
+            return
         self._preflight = result
         for c in result.checks:
             self._event(EventKind.PREFLIGHT, f"{c.name}: {c.reason}", c.ok)
