@@ -1,4 +1,5 @@
-"""`groundstation mock`: four PX4-like vehicles and the payload until Ctrl-C.
+"""`groundstation mock`: four PX4-like vehicles and the payload until Ctrl-C, SIGTERM, the
+control channel's `stop`, or (`--exit-with-parent`) the death of the process that started it.
 
 Prints one JSON line `{"mock": "ready", ...}` (ports, system IDs, control port) first, then
 one status line per second. With `--virtual-payload URL…` it instead simulates only the
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 
@@ -59,9 +61,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=1.0,
         help="seconds between status lines (≤ 0: none)",
     )
+    parser.add_argument(
+        "--exit-with-parent",
+        action="store_true",
+        help="stop when the process that started this one dies (MockProcess sets it)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
+    args.parent_pid = os.getppid() if args.exit_with_parent else None  # before any setup
     try:
         faults = tuple(parse_fault(f) for f in args.fault)
     except ValueError as exc:
@@ -117,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
         flush=True,
     )
     try:
-        serve_until_stopped(stop, args.status_interval, fleet.status_line)
+        serve_until_stopped(stop, args.status_interval, fleet.status_line, args.parent_pid)
     finally:
         fleet.stop()
         server.close()

@@ -12,6 +12,7 @@ Errors come back as `{"ok": false, "error": "…"}`; a malformed line never stop
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -99,18 +100,22 @@ class ControlClient:
 
 
 def serve_until_stopped(
-    stop: threading.Event, status_interval_s: float, status_line: Callable[[], str]
+    stop: threading.Event,
+    status_interval_s: float,
+    status_line: Callable[[], str],
+    parent_pid: int | None = None,
 ) -> None:
-    """Block until `stop` is set (the control channel's `stop`), SIGTERM, Ctrl-C, or the
-    process that started this one dies (an orphaned mock would fly on unseen), printing
-    `status_line()` every `status_interval_s` (never if ≤ 0). Call from the main thread."""
+    """Block until `stop` is set (the control channel's `stop`), SIGTERM or Ctrl-C, or, with
+    `parent_pid`, until that process is no longer this one's parent (it died: an orphaned
+    mock would fly on unseen), printing `status_line()` every `status_interval_s` (never if
+    ≤ 0). Call from the main thread."""
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    parent = os.getppid()
     next_status_s = time.monotonic() + status_interval_s
     try:
         while not stop.wait(min(1.0, status_interval_s) if status_interval_s > 0 else 1.0):
-            if os.getppid() != parent:
-                print(f"the parent process {parent} is gone: stopping", flush=True)
+            if parent_pid is not None and os.getppid() != parent_pid:
+                with contextlib.suppress(OSError):  # its end of our stdout may be gone too
+                    print(f"the parent process {parent_pid} is gone: stopping", flush=True)
                 return
             if status_interval_s > 0 and time.monotonic() >= next_status_s:
                 next_status_s += status_interval_s

@@ -60,6 +60,7 @@ class MockProcess:
             str(self.ports.payload_listen_port),
             "--status-interval",
             "1",
+            "--exit-with-parent",
         ]
         if sysids:
             args += ["--sysids", ",".join(map(str, sysids))]
@@ -73,9 +74,12 @@ class MockProcess:
         self.ready: dict = {}
 
     def start(self) -> MockProcess:
+        # A session of its own: a Ctrl-C at the owner's terminal is the owner's to handle
+        # (SAFETY first); the mock stops when the owner says so, or dies.
         self._proc = subprocess.Popen(
-            self._args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
-        )
+            self._args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
+            start_new_session=True,
+        )  # fmt: skip
         ready = threading.Event()
 
         def drain() -> None:

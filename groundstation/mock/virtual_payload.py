@@ -228,7 +228,7 @@ def run_virtual_payload(args: argparse.Namespace) -> int:
         flush=True,
     )
     try:
-        serve_until_stopped(stop, args.status_interval, vp.status_line)
+        serve_until_stopped(stop, args.status_interval, vp.status_line, args.parent_pid)
     finally:
         vp.stop()
         server.close()
