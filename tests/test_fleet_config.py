@@ -55,6 +55,7 @@ def test_params_files_match_slots_and_limits():
         (lambda d: d["vehicles"][0].update(params="nope.params"), "no such file"),
         (lambda d: d["limits"].update(link_timeout_s=-1), "link_timeout_s"),
         (lambda d: d["limits"].update(warp=1), "unknown limits"),
+        (lambda d: d["limits"].update(gamepad_timeout_s=0.02), "gamepad_timeout_s = 0.02: allowed"),
         (lambda d: d["payload"].update(model={"cable_length_m": 0}), "cable_length_m"),
         (lambda d: d.pop("payload"), "missing table [payload]"),
     ],

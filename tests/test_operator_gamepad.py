@@ -180,28 +180,47 @@ def test_thread_delivers_commands_and_loss():
         thread.stop()
 
 
-def test_a_stale_reader_drops_the_input_queued_meanwhile(reader):
-    r, commands, connections, clock = reader
+def test_a_stale_reader_drops_the_input_queued_meanwhile_and_says_so():
+    pygame.init()
+    pygame.joystick.init()
+    clock, commands, connections, gaps = FakeClock(), [], [], []
+    r = GamepadReader(
+        load_mapping(),
+        lambda c, t: commands.append(c),
+        lambda ok, name: connections.append(ok),
+        clock,
+        on_stale=gaps.append,
+    )
     pad = VirtualGamepad()
-    r.poll()
-    pad.button(6, True)
-    pad.button(7, True)  # a kill hold begins
-    r.poll()
-    clock.now += 0.7  # the reader was not polled for longer than stale_after_s
-    pad.button(0, True)  # A, pressed during the gap
-    pad.button(0, False)
-    r.poll()
-    clock.now += 0.5  # the hold would be complete now, had it survived the gap
-    r.poll()
-    assert commands == []  # neither the late A nor the kill
-    assert r.status.connected  # plug events still count
-    pad.button(1, True)  # B, pressed after the gap
-    clock.now += 0.01
-    r.poll()
-    assert commands == [Command.LAND]
-    pad.detach()
-    r.poll()
-    assert connections == [True, False]
+    try:
+        r.poll()
+        pad.axis(1, -0.9)  # stick up: PLAN_PREV, once
+        pad.button(6, True)
+        pad.button(7, True)  # a kill hold begins
+        r.poll()
+        assert commands == [Command.PLAN_PREV]
+        clock.now += 0.7  # the reader was not polled for longer than stale_after_s
+        pad.button(0, True)  # A, pressed during the gap
+        pad.button(0, False)
+        pad.axis(1, -1.0)  # the stick, still up
+        r.poll()
+        assert gaps == [pytest.approx(0.7)]
+        _run_for(r, clock, 1.5)  # the kill hold would be complete, had it survived the gap
+        pad.axis(1, -0.95)  # still held up after the gap: not a new deflection
+        _run_for(r, clock, 0.1)
+        assert commands == [Command.PLAN_PREV]  # neither the late A, the kill, nor the stick
+        assert r.status.connected  # plug events still count
+        pad.button(1, True)  # B, pressed after the gap
+        pad.axis(1, 0.0)  # the stick centred ...
+        pad.axis(1, -0.95)  # ... and pushed again
+        _run_for(r, clock, 0.1)
+        assert commands == [Command.PLAN_PREV, Command.LAND, Command.PLAN_PREV]
+        assert len(gaps) == 1
+        pad.detach()
+        r.poll()
+        assert connections == [True, False]
+    finally:
+        pygame.quit()
 
 
 def _wait_for(predicate, timeout_s=3.0) -> bool:
@@ -238,7 +257,8 @@ def test_the_watchdog_reports_a_stalled_reader_lost_and_a_dead_one_for_good(monk
         monkeypatch.setattr(GamepadReader, "poll", stalled_poll)
         assert _wait_for(lambda: len(links) == 2)
         ok, why = links[1]
-        assert not ok and "reader silent" in why and "gamepad reader silent" in thread.status.fault
+        assert not ok and "reader silent since" in why
+        assert "reader silent since" in thread.status.fault
         pad.button(2, True)  # X = HOLD, pressed while nobody reads the pad
         pad.button(2, False)
         monkeypatch.setattr(GamepadReader, "poll", poll)

@@ -12,6 +12,7 @@ from pathlib import Path
 from groundstation.model import PayloadParams
 from groundstation.tomlfile import read_toml
 
+GAMEPAD_TIMEOUT_MIN_S = 0.1
 _URL_SCHEMES = ("udpin://", "udpout://", "udp://", "tcpin://", "tcpout://", "tcp://", "serial://")
 
 
@@ -65,6 +66,11 @@ class Limits:
         for name in ("battery_reserve_frac", "battery_critical_frac"):
             if not getattr(self, name) < 1:
                 raise ValueError(f"limits.{name} = {getattr(self, name)!r}: allowed (0, 1)")
+        if self.gamepad_timeout_s < GAMEPAD_TIMEOUT_MIN_S:
+            raise ValueError(
+                f"limits.gamepad_timeout_s = {self.gamepad_timeout_s!r}: allowed ≥ "
+                f"{GAMEPAD_TIMEOUT_MIN_S} (10 polls of the 100 Hz gamepad reader)"
+            )
         if self.battery_critical_frac >= self.battery_reserve_frac:
             raise ValueError("limits.battery_critical_frac must be below battery_reserve_frac")
 

@@ -7,8 +7,9 @@ SAFETY event while airborne) and forgets every held button, so no input is ever 
 disconnect. A pad plugged in again is reported as connected and sends nothing by itself.
 
 A reader that was not polled for longer than `stale_after_s` (a stalled or starved thread)
-drops the input queued meanwhile and forgets every held button: a press the operator made
-half a second ago is not sent late, and a hold does not complete across the gap.
+drops the input queued meanwhile, forgets every held button and ignores a stick until it
+has been back in its dead zone: a press the operator made half a second ago is not sent
+late, and a hold does not complete across the gap. It says so through `on_stale(gap_s)`.
 
 `GamepadThread` runs a reader in its own thread (pygame's event queue must be pumped by the
 thread that initialised it) and hands commands and connection changes to callbacks. A
@@ -25,6 +26,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
+from groundstation.fleet.config import Limits
 from groundstation.operator.commands import Command
 from groundstation.operator.mapping import AxisBinding, Combo, GamepadMapping
 
@@ -36,7 +38,8 @@ import pygame
 
 LOG = logging.getLogger("groundstation.gamepad")
 DEVICE_EVENTS = (pygame.JOYDEVICEADDED, pygame.JOYDEVICEREMOVED)
-DEFAULT_STALE_AFTER_S = 0.5  # = the fleet file's limits.gamepad_timeout_s default
+DEFAULT_STALE_AFTER_S = Limits.gamepad_timeout_s  # the fleet file's default
+MIN_TIMEOUT_POLLS = 10  # a timeout shorter than this many poll periods would drop all input
 
 
 @dataclass(frozen=True)
@@ -53,6 +56,7 @@ class GamepadStatus:
 
 CommandSink = Callable[[Command, float], None]
 ConnectionSink = Callable[[bool, str], None]
+StaleSink = Callable[[float], None]
 
 
 class GamepadReader:
@@ -65,12 +69,14 @@ class GamepadReader:
         on_connection: ConnectionSink,
         clock: Callable[[], float] = time.monotonic,
         stale_after_s: float = DEFAULT_STALE_AFTER_S,
+        on_stale: StaleSink | None = None,
     ):
         self._mapping = mapping
         self._on_command = on_command
         self._on_connection = on_connection
         self._clock = clock
         self._stale_after_s = stale_after_s
+        self._on_stale = on_stale
         self._polled_s: float | None = None
         self._joystick: pygame.joystick.JoystickType | None = None
         self._pressed: set[int] = set()
@@ -86,12 +92,17 @@ class GamepadReader:
     def poll(self) -> None:
         """Handle every queued pygame event, then fire held combos that are due. After a gap
         longer than `stale_after_s` only plug and unplug events count (see the module)."""
+        events = pygame.event.get()  # timed after: a stall inside the fetch counts too
         now = self._clock()
-        stale = self._polled_s is not None and now - self._polled_s > self._stale_after_s
+        gap_s = now - self._polled_s if self._polled_s is not None else 0.0
         self._polled_s = now
+        stale = gap_s > self._stale_after_s
         if stale:
             self._release_all()
-        for event in pygame.event.get():
+            self._axis_armed = {a: False for a in self._mapping.axes}  # until centred again
+            if self._on_stale is not None:
+                self._on_stale(gap_s)
+        for event in events:
             if not stale or event.type in DEVICE_EVENTS:
                 self.handle(event)
         for combo, since in list(self._combo_since.items()):
@@ -202,10 +213,11 @@ class GamepadReader:
 
 
 class GamepadThread:
-    """Runs pygame and a `GamepadReader` in a daemon thread at `rate_hz`, and a watchdog
-    that calls `on_connection(False, why)` when the reader has not polled for
-    `timeout_s` while a pad is connected, and `on_connection(True, name)` once it polls
-    again (which, like a reconnect, sends nothing by itself)."""
+    """Runs pygame and a `GamepadReader` in a daemon thread at `rate_hz`. The pad counts as
+    lost, `on_connection(False, why)`, when the reader drops input after a gap, or when a
+    watchdog finds it has not polled for `timeout_s` (stalled, or dead of an exception);
+    `on_connection(True, name)` follows once it polls again (which, like a reconnect, sends
+    nothing by itself). A dead reader stays a fault for the rest of the session."""
 
     def __init__(
         self,
@@ -215,6 +227,11 @@ class GamepadThread:
         rate_hz: float = 100.0,
         timeout_s: float = DEFAULT_STALE_AFTER_S,
     ) -> None:
+        if timeout_s < MIN_TIMEOUT_POLLS / rate_hz:
+            raise ValueError(
+                f"gamepad timeout {timeout_s} s: allowed ≥ {MIN_TIMEOUT_POLLS / rate_hz:g} s "
+                f"({MIN_TIMEOUT_POLLS} polls at {rate_hz:g} Hz)"
+            )
         self._mapping, self._on_command, self._on_connection = mapping, on_command, on_connection
         self._period_s = 1.0 / rate_hz
         self._timeout_s = timeout_s
@@ -222,6 +239,8 @@ class GamepadThread:
         self._ready = threading.Event()
         self._reader: GamepadReader | None = None
         self._polled_s = time.monotonic()
+        self._lock = threading.Lock()
+        self._silent = False  # a silence was reported and the reader has not polled since
         self._fault = ""
         self._thread = threading.Thread(target=self._run, name="gamepad", daemon=True)
         self._watchdog = threading.Thread(target=self._watch, name="gamepad-watch", daemon=True)
@@ -250,6 +269,7 @@ class GamepadThread:
         self._reader = GamepadReader(
             self._mapping, self._on_command, self._on_connection,
             stale_after_s=self._timeout_s,
+            on_stale=lambda gap_s: self._silence(f"reader paused {gap_s:.1f} s, input dropped"),
         )  # fmt: skip
         self._polled_s = time.monotonic()
         self._ready.set()
@@ -257,25 +277,39 @@ class GamepadThread:
             while not self._stop.is_set():
                 self._reader.poll()
                 self._polled_s = time.monotonic()
+                self._polling_again()
                 time.sleep(self._period_s)
         except Exception as exc:  # the watchdog reports it: the pad is gone for this session
-            self._fault = f"gamepad reader failed: {exc!r}"
+            self._fault = f"reader failed {time.strftime('%H:%M:%S')}: {exc!r}"
             LOG.exception("gamepad reader failed")
         finally:
             pygame.quit()
 
     def _watch(self) -> None:
-        silent = False
         while not self._stop.wait(self._timeout_s / 5):
-            age_s = time.monotonic() - self._polled_s
+            try:
+                age_s = time.monotonic() - self._polled_s
+                if age_s > self._timeout_s:
+                    self._silence(f"reader silent since {time.strftime('%H:%M:%S')}")
+            except Exception:  # keep watching: the next check may still get through
+                LOG.exception("gamepad watchdog")
+
+    def _silence(self, why: str) -> None:
+        """Report the pad lost once per silence (from either thread)."""
+        with self._lock:
+            if self._silent:
+                return
+            self._silent = True
+            self._fault = self._fault or why
             status = self._reader.status if self._reader is not None else None
-            if age_s > self._timeout_s and not silent:
-                silent = True
-                if not self._fault:
-                    self._fault = f"gamepad reader silent for {age_s:.1f} s"
-                if status is not None and status.connected:
-                    self._on_connection(False, f"{status.name} ({self._fault})")
-            elif age_s <= self._timeout_s and silent:
-                silent, self._fault = False, ""
-                if status is not None and status.connected:
-                    self._on_connection(True, status.name)
+            if status is not None and status.connected:
+                self._on_connection(False, f"{status.name} ({self._fault})")
+
+    def _polling_again(self) -> None:
+        with self._lock:
+            if not self._silent:
+                return
+            self._silent, self._fault = False, ""
+            status = self._reader.status
+            if status.connected:
+                self._on_connection(True, status.name)
