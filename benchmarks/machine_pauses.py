@@ -1,12 +1,17 @@
-"""Machine pauses: stretches when the whole (virtual) machine stopped running anything.
+"""Machine pauses: stretches when the (virtual) machine stopped running a CPU.
 
 On these shared 2-core VMs every process stops for 5-80 ms a few times a second: one
 SCHED_FIFO probe pinned to each CPU, with nothing else running, saw 57 and 62 stalls in 20 s,
-55 of the first CPU's overlapping one of the second's. No process on the machine can cause
-that (a real-time probe preempts every normal task), so a stretch when *every* CPU's probe
-was stalled is the hypervisor's, and a setpoint gap that overlaps one says nothing about the
-ground station. :func:`outside_pauses` drops those gaps; what is left is the stream as the
-ground station's own load shapes it, comparable between runs.
+55 of the first CPU's overlapping one of the second's: mostly the whole VM pauses. A
+normal-priority process cannot cause such a stall (a real-time probe preempts every one of
+them; an interrupt or a kernel section might delay a probe, hardly for the 2 ms that count
+here), so a stalled probe means the hypervisor had taken its CPU. Which CPU the ground
+station's thread was on is not known, so :func:`net_gaps` takes the time when *any* probe
+was stalled out of each setpoint gap. What is left is the stream as the ground station's
+own load shapes it, comparable between runs; no gap is dropped, so a gap the ground station
+made longer stays longer. (Subtracting only the stretches when every probe stalled at once
+left the part of a pause one CPU had beyond the other's: p99s of 17-29 ms where every other
+variant gave 11-21 ms.)
 
     with PauseProbe() as probe:
         ...  # the measurement
@@ -23,19 +28,19 @@ import numpy as np
 
 PROBE_PERIOD_S = 0.001
 STALL_S = 0.002  # a probe waking this late counts as stalled
-MARGIN_S = 0.005  # a gap starting this soon after a pause starts from a wake-up stamp
 
 
-def _probe(cpu: int, stop, out) -> None:
+def _probe(cpu: int, ready, stop, out) -> None:
     """Sleep in PROBE_PERIOD_S steps on `cpu`; report every late wake-up as (due, woke)."""
     os.sched_setaffinity(0, {cpu})
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
         realtime = True
-    except (PermissionError, OSError):
+    except OSError:
         realtime = False
     stalls = []
     due = time.monotonic()
+    ready.release()
     while not stop.is_set():
         due += PROBE_PERIOD_S
         delay = due - time.monotonic()
@@ -49,15 +54,18 @@ def _probe(cpu: int, stop, out) -> None:
 
 
 class PauseProbe:
-    """One probe process per CPU this process may run on, for the life of the `with`."""
+    """One probe process per CPU this process may run on, probing for the whole `with`
+    (entering returns once every probe runs). `realtime` says whether they all got
+    SCHED_FIFO: without it, a "pause" may be the ground station's own load."""
 
     def __init__(self) -> None:
         ctx = mp.get_context("spawn")
+        self._ready = ctx.Semaphore(0)
         self._stop = ctx.Event()
         self._out = ctx.Queue()
         self._cpus = sorted(os.sched_getaffinity(0))
         self._procs = [
-            ctx.Process(target=_probe, args=(cpu, self._stop, self._out), daemon=True)
+            ctx.Process(target=_probe, args=(cpu, self._ready, self._stop, self._out), daemon=True)
             for cpu in self._cpus
         ]
         self._stalls: dict[int, list[tuple[float, float]]] = {}
@@ -66,6 +74,10 @@ class PauseProbe:
     def __enter__(self) -> PauseProbe:
         for p in self._procs:
             p.start()
+        for _ in self._procs:
+            if not self._ready.acquire(timeout=30):
+                self._stop.set()
+                raise RuntimeError("a pause probe did not start")
         return self
 
     def __exit__(self, *exc) -> None:
@@ -77,36 +89,29 @@ class PauseProbe:
         self.realtime = all(rt for _, rt, _ in results)
 
     def pauses(self) -> list[tuple[float, float]]:
-        """Stretches (monotonic s) when every CPU's probe was stalled at once."""
-        common = self._stalls[self._cpus[0]]
-        for cpu in self._cpus[1:]:
-            common = _intersect(common, self._stalls[cpu])
-        return common
+        """Stretches (monotonic s, sorted, disjoint) when any CPU's probe was stalled."""
+        return _union([stall for stalls in self._stalls.values() for stall in stalls])
 
 
-def _intersect(a, b) -> list[tuple[float, float]]:
-    out, i, j = [], 0, 0
-    while i < len(a) and j < len(b):
-        lo, hi = max(a[i][0], b[j][0]), min(a[i][1], b[j][1])
-        if lo < hi:
-            out.append((lo, hi))
-        if a[i][1] < b[j][1]:
-            i += 1
+def _union(intervals) -> list[tuple[float, float]]:
+    out: list[tuple[float, float]] = []
+    for lo, hi in sorted(intervals):
+        if out and lo <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], hi))
         else:
-            j += 1
+            out.append((lo, hi))
     return out
 
 
-def outside_pauses(arrivals: np.ndarray, pauses, margin_s: float = MARGIN_S) -> np.ndarray:
-    """The gaps (s) between successive `arrivals` that overlap no pause (a pause also
-    spoils the gap starting within `margin_s` after it: its first arrival was stamped by a
-    receiver just waking up)."""
+def net_gaps(arrivals: np.ndarray, pauses) -> np.ndarray:
+    """The gaps (s) between successive `arrivals`, each less the time the machine was
+    paused within it."""
     arrivals = np.asarray(arrivals)
     starts, ends = arrivals[:-1], arrivals[1:]
-    keep = np.ones(len(starts), dtype=bool)
+    paused = np.zeros(len(starts))
     for lo, hi in pauses:
-        keep &= ~((starts < hi + margin_s) & (ends > lo))
-    return (ends - starts)[keep]
+        paused += np.clip(np.minimum(ends, hi) - np.maximum(starts, lo), 0.0, None)
+    return ends - starts - paused
 
 
 def paused_share(pauses, t0_s: float, t1_s: float) -> float:

@@ -13,8 +13,8 @@ all four vehicles, and the runner process's CPU share (all threads, % of one cor
 same figures for an empty asyncio loop on the same drift-free schedule in the same process,
 measured right after: what the machine alone does to a periodic task, and the ratio of the
 two. Each row also gives what benchmarks/machine_pauses.py separates out: the share of the
-window the whole VM was paused (on these shared machines 2-8 %, in 5-80 ms pieces), and
-p99/max over the gaps that overlap no pause.
+window a CPU of the VM was paused (on these shared machines 3-20 %, in 5-80 ms pieces), and
+p99/max of the net gaps, each gap less the paused time inside it.
 """
 
 from __future__ import annotations
@@ -22,15 +22,17 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import math
 import multiprocessing as mp
 import os
 import select
 import socket
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
-from machine_pauses import PauseProbe, outside_pauses, paused_share
+from machine_pauses import PauseProbe, net_gaps, paused_share
 from pymavlink.dialects.v20 import common as mavlink
 
 from groundstation.fleet.config import load_fleet, with_urls
@@ -194,30 +196,48 @@ async def _bare_schedule(rate_hz: float, seconds: float) -> np.ndarray:
 
 HEADER = (
     f"{'':<10} {'rate':>6} {'achieved':>9} {'vs req':>7} {'p50 ms':>7} {'p99 ms':>7} "
-    f"{'max ms':>7} {'CPU %':>6} {'pause%':>6} {'kept%':>6} {'p99 kept':>8} {'max kept':>8}"
-    "\n(pause%: the share of the window the whole machine was paused; kept: the gaps "
-    "overlapping no pause)"
+    f"{'max ms':>7} {'CPU %':>6} {'pause%':>6} {'p99 net':>8} {'max net':>8}"
+    "\n(pause%: the share of the window a CPU of the machine was paused; net: each gap less "
+    "the paused time inside it)"
 )
 
 
-def row(label, rate, pauses, arrivals, cpu_share, wall, extra="") -> tuple[float, float]:
-    """Print one row of HEADER for per-vehicle arrival times (s); returns (p99, p99 of the
-    kept gaps) in ms."""
+class StreamFigures(NamedTuple):
+    """One row's p99 inter-arrival (ms): over the gaps as measured, and net of pauses."""
+
+    p99_ms: float
+    p99_net_ms: float
+
+
+def row(label, rate, probe: PauseProbe, arrivals, cpu_share, wall, extra="") -> StreamFigures:
+    """Print one row of HEADER for per-vehicle arrival times (s) measured inside `probe`.
+    Without real-time probes the net columns are `--`: their "pauses" could be the
+    ground station's own load."""
+    pauses = probe.pauses()
     gaps = np.concatenate([np.diff(a) for a in arrivals]) * 1000
-    kept = np.concatenate([outside_pauses(a, pauses) for a in arrivals]) * 1000
+    net = np.concatenate([net_gaps(a, pauses) for a in arrivals]) * 1000
     achieved = np.mean([len(a) / wall for a in arrivals])
-    p99, p99_kept = np.percentile(gaps, 99), np.percentile(kept, 99)
+    p99 = float(np.percentile(gaps, 99))
+    p99_net = float(np.percentile(net, 99)) if probe.realtime else math.nan
     t0, t1 = min(a[0] for a in arrivals), max(a[-1] for a in arrivals)
-    paused = paused_share(pauses, t0, t1)
     cpu = f"{100 * cpu_share:6.1f}" if cpu_share is not None else f"{'--':>6}"
+    net_cols = f"{p99_net:8.2f} {net.max():8.2f}" if probe.realtime else f"{'--':>8} {'--':>8}"
     print(
         f"{label:<10} {rate:6.0f} {achieved:9.2f} {100 * (achieved / rate - 1):+6.2f}% "
         f"{np.percentile(gaps, 50):7.2f} {p99:7.2f} {gaps.max():7.2f} {cpu} "
-        f"{100 * paused:6.1f} {100 * len(kept) / len(gaps):6.1f} {p99_kept:8.2f} "
-        f"{kept.max():8.2f}{extra}",
+        f"{100 * paused_share(pauses, t0, t1):6.1f} {net_cols}{extra}",
         flush=True,
     )
-    return float(p99), float(p99_kept)
+    return StreamFigures(p99, p99_net)
+
+
+def warn_unless_realtime(realtime: bool) -> None:
+    if not realtime:
+        print(
+            "WARNING: the pause probes ran without SCHED_FIFO (needs root or CAP_SYS_NICE): "
+            "no net figures",
+            flush=True,
+        )
 
 
 def main() -> None:
@@ -225,18 +245,22 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0)
     args = ap.parse_args()
     print(HEADER)
+    realtime = True
     for rate in (50.0, 100.0):
         with PauseProbe() as probe:
             arrivals, cpu_share, wall = asyncio.run(_stream(rate, args.seconds))
-        stream = row("stream", rate, probe.pauses(), arrivals, cpu_share, wall)
+        stream = row("stream", rate, probe, arrivals, cpu_share, wall)
+        realtime &= probe.realtime
         with PauseProbe() as probe:
             bare = asyncio.run(_bare_schedule(rate, args.seconds))
-        base = row("empty loop", rate, probe.pauses(), [bare], None, bare[-1] - bare[0])
+        base = row("empty loop", rate, probe, [bare], None, bare[-1] - bare[0])
+        realtime &= probe.realtime
         print(
-            f"{'':<10} ratio stream/empty loop: p99 {stream[0] / base[0]:.2f}, "
-            f"p99 kept {stream[1] / base[1]:.2f}",
+            f"{'':<10} ratio stream/empty loop: p99 {stream.p99_ms / base.p99_ms:.2f}, "
+            f"p99 net {stream.p99_net_ms / base.p99_net_ms:.2f}",
             flush=True,
         )
+    warn_unless_realtime(realtime)
 
 
 if __name__ == "__main__":

@@ -10,12 +10,12 @@ inter-arrival no more than 1 ms.
     .venv/bin/python benchmarks/stream_ui.py [--seconds 20] [--repeats 3]
 
 Per row: achieved rate, inter-arrival p50/p99/max over all four vehicles, the runner
-process's CPU share; the share of the window the whole machine was paused (every CPU's
-real-time probe stalled at once, benchmarks/machine_pauses.py), the share of gaps kept once
-the gaps overlapping a pause are dropped, and p99/max of the kept gaps; with the UI also its
-refresh rate and its process's CPU share. Then, per rate, the spread of p99 over the repeats
-and the UI − headless difference of each pair: over all gaps, and over the kept gaps, which
-leave out what the hypervisor does to every process alike.
+process's CPU share; the share of the window a CPU of the machine was paused (its
+real-time probe stalled, benchmarks/machine_pauses.py) and p99/max of the net gaps
+(each gap less the paused time inside it); with the UI also its refresh rate and its
+process's CPU share. Then, per rate, the spread of p99 over the repeats and the
+UI − headless difference of each pair: over the gaps as measured, and net of the pauses,
+which leaves out what the hypervisor does to every process alike.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine_pauses import PauseProbe
-from stream import HEADER, ROOT, _stream, row
+from stream import HEADER, ROOT, StreamFigures, _stream, row, warn_unless_realtime
 
 from groundstation.fleet.config import load_fleet
 from groundstation.mission.machine import State
@@ -115,11 +115,11 @@ def _beside_ui(rate_hz: float, seconds: float):
     return (*result, refresh_hz, ui_cpu)
 
 
-def _summary(title: str, p99s: dict, column: int) -> None:
+def _summary(title: str, figures: dict, field: str) -> None:
     print(f"\n{title} (ms): min / median / max over the repeats")
     for rate in (50.0, 100.0):
-        base = np.array([p[column] for p in p99s[rate, "headless"]])
-        ui = np.array([p[column] for p in p99s[rate, "ui"]])
+        base = np.array([getattr(f, field) for f in figures[rate, "headless"]])
+        ui = np.array([getattr(f, field) for f in figures[rate, "ui"]])
         diff = ui - base
         print(
             f"  {rate:3.0f} Hz  headless {base.min():6.2f} / {np.median(base):6.2f} / "
@@ -137,27 +137,26 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     print(HEADER)
-    p99s: dict[tuple[float, str], list[tuple[float, float]]] = {}
+    figures: dict[tuple[float, str], list[StreamFigures]] = {}
     realtime = True
     for rep in range(args.repeats):
         print(f"-- repeat {rep + 1} of {args.repeats}", flush=True)
         for rate in (50.0, 100.0):
             with PauseProbe() as probe:
                 headless = asyncio.run(_stream(rate, args.seconds))
-            base = row("headless", rate, probe.pauses(), *headless)
+            base = row("headless", rate, probe, *headless)
             realtime &= probe.realtime
             with PauseProbe() as probe:
                 arrivals, cpu, wall, refresh, ui_cpu = _beside_ui(rate, args.seconds)
             extra = f"   UI {refresh:.1f} Hz, UI process CPU {100 * ui_cpu:.1f} %"
-            ui = row("UI beside", rate, probe.pauses(), arrivals, cpu, wall, extra)
+            ui = row("UI beside", rate, probe, arrivals, cpu, wall, extra)
             realtime &= probe.realtime
-            p99s.setdefault((rate, "headless"), []).append(base)
-            p99s.setdefault((rate, "ui"), []).append(ui)
-    if not realtime:
-        print("\nWARNING: the pause probes ran without SCHED_FIFO: 'kept' may drop gaps the "
-              "ground station's own load caused")  # fmt: skip
-    _summary("p99 inter-arrival, all gaps", p99s, 0)
-    _summary("p99 inter-arrival outside the machine's pauses (kept gaps)", p99s, 1)
+            figures.setdefault((rate, "headless"), []).append(base)
+            figures.setdefault((rate, "ui"), []).append(ui)
+    _summary("p99 inter-arrival, all gaps", figures, "p99_ms")
+    if realtime:
+        _summary("p99 inter-arrival net of the machine's pauses", figures, "p99_net_ms")
+    warn_unless_realtime(realtime)
 
 
 if __name__ == "__main__":
