@@ -9,7 +9,8 @@ here), so a stalled probe means the hypervisor had taken its CPU. Which CPU the 
 station's thread was on is not known, so :func:`net_gaps` takes the time when *any* probe
 was stalled out of each setpoint gap. What is left is the stream as the ground station's
 own load shapes it, comparable between runs; no gap is dropped, so a gap the ground station
-made longer stays longer. (Subtracting only the stretches when every probe stalled at once
+made longer stays longer. :func:`outside_pauses`, which drops the gaps a pause touched,
+is the cross-check. (Subtracting only the stretches when every probe stalled at once
 left the part of a pause one CPU had beyond the other's: p99s of 17-29 ms where every other
 variant gave 11-21 ms.)
 
@@ -28,6 +29,7 @@ import numpy as np
 
 PROBE_PERIOD_S = 0.001
 STALL_S = 0.002  # a probe waking this late counts as stalled
+MARGIN_S = 0.005  # a gap starting this soon after a pause starts from a wake-up
 
 
 def _probe(cpu: int, ready, stop, out) -> None:
@@ -112,6 +114,19 @@ def net_gaps(arrivals: np.ndarray, pauses) -> np.ndarray:
     for lo, hi in pauses:
         paused += np.clip(np.minimum(ends, hi) - np.maximum(starts, lo), 0.0, None)
     return ends - starts - paused
+
+
+def outside_pauses(arrivals: np.ndarray, pauses, margin_s: float = MARGIN_S) -> np.ndarray:
+    """The gaps (s) between successive `arrivals` that overlap no pause, nor start within
+    `margin_s` after one: the cross-check of :func:`net_gaps`, which also leaves out the
+    scramble for the CPUs right after a pause (a gap's chance of being dropped grows with
+    its length, so this shaves the tail a little more where gaps are longer)."""
+    arrivals = np.asarray(arrivals)
+    starts, ends = arrivals[:-1], arrivals[1:]
+    keep = np.ones(len(starts), dtype=bool)
+    for lo, hi in pauses:
+        keep &= ~((starts < hi + margin_s) & (ends > lo))
+    return (ends - starts)[keep]
 
 
 def paused_share(pauses, t0_s: float, t1_s: float) -> float:

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from machine_pauses import PauseProbe, net_gaps, paused_share
+from machine_pauses import PauseProbe, net_gaps, outside_pauses, paused_share
 from pymavlink.dialects.v20 import common as mavlink
 
 from groundstation.fleet.config import load_fleet, with_urls
@@ -196,17 +196,19 @@ async def _bare_schedule(rate_hz: float, seconds: float) -> np.ndarray:
 
 HEADER = (
     f"{'':<10} {'rate':>6} {'achieved':>9} {'vs req':>7} {'p50 ms':>7} {'p99 ms':>7} "
-    f"{'max ms':>7} {'CPU %':>6} {'pause%':>6} {'p99 net':>8} {'max net':>8}"
+    f"{'max ms':>7} {'CPU %':>6} {'pause%':>6} {'p99 net':>8} {'max net':>8} {'p99 out':>8}"
     "\n(pause%: the share of the window a CPU of the machine was paused; net: each gap less "
-    "the paused time inside it)"
+    "the paused time inside it; out: only the gaps no pause touched)"
 )
 
 
 class StreamFigures(NamedTuple):
-    """One row's p99 inter-arrival (ms): over the gaps as measured, and net of pauses."""
+    """One row's p99 inter-arrival (ms): over the gaps as measured, net of pauses, and over
+    the gaps no pause touched."""
 
     p99_ms: float
     p99_net_ms: float
+    p99_out_ms: float
 
 
 def row(label, rate, probe: PauseProbe, arrivals, cpu_share, wall, extra="") -> StreamFigures:
@@ -218,17 +220,23 @@ def row(label, rate, probe: PauseProbe, arrivals, cpu_share, wall, extra="") -> 
     net = np.concatenate([net_gaps(a, pauses) for a in arrivals]) * 1000
     achieved = np.mean([len(a) / wall for a in arrivals])
     p99 = float(np.percentile(gaps, 99))
+    out = np.concatenate([outside_pauses(a, pauses) for a in arrivals]) * 1000
     p99_net = float(np.percentile(net, 99)) if probe.realtime else math.nan
+    p99_out = float(np.percentile(out, 99)) if probe.realtime else math.nan
     t0, t1 = min(a[0] for a in arrivals), max(a[-1] for a in arrivals)
     cpu = f"{100 * cpu_share:6.1f}" if cpu_share is not None else f"{'--':>6}"
-    net_cols = f"{p99_net:8.2f} {net.max():8.2f}" if probe.realtime else f"{'--':>8} {'--':>8}"
+    net_cols = (
+        f"{p99_net:8.2f} {net.max():8.2f} {p99_out:8.2f}"
+        if probe.realtime
+        else f"{'--':>8} {'--':>8} {'--':>8}"
+    )
     print(
         f"{label:<10} {rate:6.0f} {achieved:9.2f} {100 * (achieved / rate - 1):+6.2f}% "
         f"{np.percentile(gaps, 50):7.2f} {p99:7.2f} {gaps.max():7.2f} {cpu} "
         f"{100 * paused_share(pauses, t0, t1):6.1f} {net_cols}{extra}",
         flush=True,
     )
-    return StreamFigures(p99, p99_net)
+    return StreamFigures(p99, p99_net, p99_out)
 
 
 def warn_unless_realtime(realtime: bool) -> None:

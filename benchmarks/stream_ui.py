@@ -156,6 +156,7 @@ def main() -> None:
     _summary("p99 inter-arrival, all gaps", figures, "p99_ms")
     if realtime:
         _summary("p99 inter-arrival net of the machine's pauses", figures, "p99_net_ms")
+        _summary("p99 inter-arrival over the gaps no pause touched", figures, "p99_out_ms")
     warn_unless_realtime(realtime)
 
 

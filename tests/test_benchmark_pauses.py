@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from machine_pauses import _union, net_gaps, paused_share
+from machine_pauses import _union, net_gaps, outside_pauses, paused_share
 
 
 def test_a_pause_is_when_any_cpu_stalled():
@@ -24,3 +24,11 @@ def test_each_gap_loses_the_paused_time_inside_it_and_nothing_else():
     assert np.allclose(net_gaps(arrivals, []), np.diff(arrivals))
     assert np.allclose(net_gaps(arrivals, [(0.0, 0.3)]), 0.0)  # a pause over everything
     assert np.isclose(paused_share(pauses, 0.0, 0.5), 0.09)
+
+
+def test_the_cross_check_drops_the_gaps_a_pause_touched():
+    arrivals = np.array([0.00, 0.02, 0.04, 0.10, 0.12, 0.14, 0.16])
+    kept = outside_pauses(arrivals, [(0.045, 0.095)], margin_s=0.005)
+    assert np.allclose(kept, [0.02, 0.02, 0.02, 0.02, 0.02])
+    # the gap starting within the margin after a pause starts from a wake-up: dropped too
+    assert len(outside_pauses(arrivals, [(0.119, 0.1195)], margin_s=0.005)) == 4

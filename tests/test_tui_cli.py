@@ -52,6 +52,10 @@ def _descendants(pid: int) -> dict[int, str]:
     return found
 
 
+def _parent(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+
+
 def _alive(pid: int) -> bool:
     try:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
@@ -78,6 +82,7 @@ def test_fly_mock_ui_starts_shows_ground_and_quits():
         assert "starting the SITL mock" in text  # by the flight side, which owns it
         mocks = [p for p, cmd in _descendants(proc.pid).items() if "groundstation mock" in cmd]
         assert len(mocks) == 1, _descendants(proc.pid)
+        assert _parent(mocks[0]) != proc.pid  # the flight side's child, not the UI's
         os.write(leader, b"q")
         assert proc.wait(20) == 0
         assert not _alive(mocks[0]), "the mock outlived the session"

@@ -10,10 +10,10 @@ sends one setpoint to each vehicle and publishes one :class:`TickRecord`. Everyt
 never inside a tick. If the loop itself stalls, no setpoints go out at all (PX4's offboard
 loss takes over) and, once it runs again, the stall is an alarm.
 
-Every command gets an outcome. A TAKE_OFF waits on its preflight; SAFETY, LAND or KILL on
-the ground calls it off, and so does a stop (then no take-off follows, even if the preflight
-answers late). Commands that arrive after the last tick are refused. A stop waits up to
-ACTION_GRACE_S for a disarm or kill already sent.
+Every command gets an outcome. A TAKE_OFF waits on its preflight; SAFETY, LAND, KILL or a
+lost gamepad on the ground calls it off, and so does a stop (then no take-off follows, even
+if the preflight answers late). Commands that arrive after the last tick are refused. A
+stop waits up to ACTION_GRACE_S for a disarm or kill already sent.
 """
 
 from __future__ import annotations
@@ -68,8 +68,9 @@ MAX_RATE_HZ = 100.0
 ACC_FEEDFORWARD_MAX_MPS2 = 3.0  # = MPC_ACC_HOR_MAX: no kinematic feed-forward beyond it
 AIRBORNE_MARGIN_M = 0.05  # payload this far above its ground height counts as hanging
 ACTION_GRACE_S = 5.0  # a stopping runner still waits this long for a disarm or kill in flight
-# Operator commands that, on the ground, call off a TAKE_OFF still in its preflight.
-CALL_OFF_TAKE_OFF = frozenset({Event.SAFETY, Event.LAND, Event.KILL})
+# Operator commands (and the lost gamepad) that, on the ground, call off a TAKE_OFF still
+# in its preflight.
+CALL_OFF_TAKE_OFF = frozenset({Event.SAFETY, Event.LAND, Event.KILL, Event.GAMEPAD_LOST})
 
 # A phase's setpoint source: (now, snapshot) → setpoints, controller command, plan time.
 Source = Callable[[float, FleetSnapshot], tuple[VehicleSetpoints, Command | None, float | None]]

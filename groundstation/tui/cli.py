@@ -3,12 +3,11 @@
 The fly command (groundstation.mission.cli) parses the shared options (plan, fleet or mock,
 controller, rate, mock faults) and calls :func:`run_ui`; this module is imported only then,
 so the headless path never loads Textual or pygame. The UI runs here, the fleet and the
-runner in a child process (:mod:`groundstation.tui.link`), which with `--mock` also starts
-and owns the mock, so a UI that dies still leaves the mock's vehicles landed by SAFETY; every
-flight writes its MCAP log
-to `--log-dir` (the child's own output goes to `flight_side.out` there). Exit status: 0 if
-every flight flown in the session landed through LANDING (or none was flown), 1 otherwise
-(or the flight side failed), 2 bad input.
+runner in a child process (:mod:`groundstation.tui.link`). With `--mock` that child also
+starts and owns the mock, so a UI that dies still leaves the mock's vehicles landed by
+SAFETY. Every flight writes its MCAP log to `--log-dir` (the child's own output goes to
+`flight_side.out` there). Exit status: 0 if every flight flown in the session landed
+through LANDING (or none was flown), 1 otherwise (or the flight side failed), 2 bad input.
 """
 
 from __future__ import annotations

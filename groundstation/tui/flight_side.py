@@ -272,7 +272,7 @@ class FlightSide:
         with captured_logs(self.sender), contextlib.ExitStack() as owned:
             if isinstance(self.spec.mock, MockRequest):
                 try:
-                    self._mock = self._start_mock(owned, self.spec.mock)
+                    self._mock = await asyncio.to_thread(self._start_mock, owned, self.spec.mock)
                 except (RuntimeError, OSError) as exc:
                     self.error = f"mock: {exc}"
                     self.note("error", self.error, ok=False)
@@ -301,7 +301,8 @@ class FlightSide:
                     mock.close()
 
     def _start_mock(self, owned: contextlib.ExitStack, request: MockRequest) -> MockTarget:
-        """Start the requested mock (a second or two, before anything connects)."""
+        """Start the requested mock (a second or two, off the loop, before anything
+        connects); it stops when `owned` closes, or when this process dies."""
         from groundstation.mock.process import MockProcess
 
         faults = f" with faults {', '.join(request.faults)}" if request.faults else ""
