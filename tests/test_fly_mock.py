@@ -281,6 +281,9 @@ def test_kill_in_hover_drops_all_four_disarmed():
     ticks = [r for r in records if isinstance(r, TickRecord)]
     assert ticks[-1].setpoints is None  # no setpoint after the kill
     _all_down_and_disarmed(truth)  # fell from the hover: no thrust once disarmed
+    assert {v["disarm_reason"] for v in truth["vehicles"]} == {
+        "Disarmed by external command (kill)"
+    }
 
 
 @pytest.mark.timeout(90)

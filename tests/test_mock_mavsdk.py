@@ -327,7 +327,11 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
             4,
             "everyone disarmed (2 and 3 by landing)",
         )
-        assert any("Disarmed by landing" in t for t in texts[2])
+        reasons = [v["disarm_reason"] for v in mock_process.truth()["vehicles"]]
+        assert reasons[1:3] == ["Disarmed by landing"] * 2  # 2 and 3 disarmed themselves
+        assert reasons[3] == "Disarmed by external command (kill)"
+        # ... and said so over MAVLink (one STATUSTEXT each: under load one may be lost)
+        assert any("Disarmed by landing" in t for t in texts[2] + texts[3])
         assert not await first(tel[1].subscribe_armed(), lambda a: not a, 3)
         for c in collectors:
             c.cancel()

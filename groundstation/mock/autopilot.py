@@ -112,6 +112,7 @@ class Autopilot:
         self.armed = False
         self.mode = "HOLD"
         self.failsafe: str | None = None
+        self.disarm_reason = ""  # the STATUSTEXT of the last disarm (ground truth for tests)
         self.arm_refusal: str | None = None  # set by the arm-refuse fault
         self.in_air = False
         self._outbox: list = []
@@ -244,6 +245,7 @@ class Autopilot:
     def _disarm(self, reason: str) -> None:
         self.armed = False
         self.failsafe = None
+        self.disarm_reason = reason
         self._sp = None if self.mode != "OFFBOARD" else self._sp
         self._text(SEV_INFO, reason)
 

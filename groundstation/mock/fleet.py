@@ -304,6 +304,7 @@ class MockFleet:
                         "armed": ap.armed,
                         "mode": ap.mode,
                         "failsafe": ap.failsafe,
+                        "disarm_reason": ap.disarm_reason,
                         "in_air": ap.in_air,
                         "pos_ned_m": s.veh_pos_ned_m[i].tolist(),
                         "vel_ned_mps": s.veh_vel_ned_mps[i].tolist(),
