@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+from .procfs import alive
+
 ROOT = Path(__file__).resolve().parents[1]
 OWNER = """
 from groundstation.mock.process import MockProcess
@@ -19,28 +21,21 @@ time.sleep(120)
 """
 
 
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
 def test_a_mock_whose_owner_is_killed_stops_by_itself():
     owner = subprocess.Popen([sys.executable, "-c", OWNER], cwd=ROOT, stdout=subprocess.PIPE,
                              text=True)  # fmt: skip
     mock_pid = None
     try:
         mock_pid = int(owner.stdout.readline())
-        assert _alive(mock_pid)
+        assert alive(mock_pid)
         owner.kill()  # SIGKILL: no cleanup in the owner at all
         owner.wait(10)
         deadline = time.monotonic() + 5
-        while _alive(mock_pid) and time.monotonic() < deadline:
+        while alive(mock_pid) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert not _alive(mock_pid), "the orphaned mock is still running"
+        assert not alive(mock_pid), "the orphaned mock is still running"
     finally:
         if owner.poll() is None:
             owner.kill()
-        if mock_pid is not None and _alive(mock_pid):
+        if mock_pid is not None and alive(mock_pid):
             os.kill(mock_pid, signal.SIGKILL)

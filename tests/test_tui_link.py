@@ -22,19 +22,11 @@ from groundstation.tui.flight_side import LINK_SOURCE, MockTarget
 from groundstation.tui.link import FlightLink
 from groundstation.tui.plans import list_plans
 
+from .procfs import alive
 from .tui_support import screen_text, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = ROOT / "missions" / "fleet.toml"
-
-
-def _gone(pid: int) -> bool:
-    """Exited (or a zombie nobody has reaped yet: exited too)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
-        return True
-    return stat.rsplit(")", 1)[1].split()[0] == "Z"
 
 
 @pytest.mark.timeout(180)
@@ -58,9 +50,9 @@ def test_a_killed_ui_is_safety_and_the_flight_side_lands_disarmed(tmp_path):
             ui.kill()  # SIGKILL: no goodbye on the pipe, the kernel just closes it
             ui.wait(10)
             deadline = time.monotonic() + 60
-            while not _gone(side_pid) and time.monotonic() < deadline:
+            while alive(side_pid) and time.monotonic() < deadline:
                 time.sleep(0.2)
-            assert _gone(side_pid), "the flight side did not end after SAFETY"
+            assert not alive(side_pid), "the flight side did not end after SAFETY"
             vehicles = mock.truth()["vehicles"]
             assert not any(v["armed"] or v["in_air"] for v in vehicles), vehicles
             assert all(-v["pos_ned_m"][2] < 0.2 for v in vehicles), vehicles
@@ -68,7 +60,7 @@ def test_a_killed_ui_is_safety_and_the_flight_side_lands_disarmed(tmp_path):
             if ui.poll() is None:
                 ui.kill()
                 ui.wait()
-            if side_pid is not None and not _gone(side_pid):
+            if side_pid is not None and alive(side_pid):
                 os.kill(side_pid, signal.SIGKILL)
     logs = list(tmp_path.glob("*.mcap"))
     assert len(logs) == 1, logs

@@ -23,6 +23,7 @@ import threading
 import time
 import traceback
 from dataclasses import dataclass
+from datetime import datetime
 from multiprocessing.connection import Connection
 from pathlib import Path
 
@@ -187,6 +188,7 @@ class FlightSide:
         if self._ending:
             return
         self._ending = True
+        _trace(f"session ending: {why}")
         runner = self.runner
         if runner is not None and (runner.state in AIRBORNE or runner.state is State.SAFETY):
             self._safety(runner, why)
@@ -295,10 +297,13 @@ class FlightSide:
                 while not self._stop.is_set() and not self._ending:
                     await self._one_runner(fleet, mock)
             finally:
+                _trace("runners done; closing the fleet")
                 with contextlib.suppress(Exception):
                     fleet.close()
                 if mock is not None:
                     mock.close()
+                _trace("fleet closed")
+        _trace("done (a mock this side started is stopped)")
 
     def _start_mock(self, owned: contextlib.ExitStack, request: MockRequest) -> MockTarget:
         """Start the requested mock (a second or two, off the loop, before anything
@@ -357,6 +362,11 @@ class FlightSide:
         path = self._close_log()
         if flown:
             self.sender.append(FlightOver(result, path))
+
+
+def _trace(text: str) -> None:
+    """A line on this side's own output (`flight_side.out` under `groundstation fly`)."""
+    print(f"{datetime.now().isoformat(timespec='milliseconds')} flight side: {text}", flush=True)
 
 
 async def _first(*aws) -> None:
