@@ -13,7 +13,7 @@ all four vehicles, and the runner process's CPU share (all threads, % of one cor
 same figures for an empty asyncio loop on the same drift-free schedule in the same process,
 measured right after: what the machine alone does to a periodic task, and the ratio of the
 two. Each row also gives what benchmarks/machine_pauses.py separates out: the share of the
-window a CPU of the VM was paused (on these shared machines 3-20 %, in 5-80 ms pieces), and
+window a CPU of the VM was paused (on these shared machines 3-20 %, in 5-200 ms pieces), and
 p99/max of the net gaps, each gap less the paused time inside it.
 """
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -27,7 +28,7 @@ from groundstation.mission.flight import fly_mock
 from groundstation.mission.machine import State
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
-from groundstation.mission.runner import RunnerConfig
+from groundstation.mission.runner import MissionRunner, RunnerConfig
 from groundstation.mission.script import load_script, parse_script
 from groundstation.mock.process import MockProcess
 from groundstation.planning.planfile import load_plan
@@ -295,6 +296,30 @@ def test_a_script_that_ends_in_the_air_lands_by_safety():
     _all_down_and_disarmed(truth)
 
 
+@pytest.mark.timeout(90)
+def test_a_script_that_ends_in_land_just_lands():
+    result, records, truth = _fly(script="TAKE_OFF\nwait HOVER\nsleep 1\nLAND\n")
+    assert result.ok and result.reason == "landed" and result.safety_reasons == ()
+    assert _transitions(records) == [State.TAKE_OFF, State.HOVER, State.LANDING, State.GROUND]
+    _all_down_and_disarmed(truth)
+
+
+@pytest.mark.timeout(90)
+def test_a_failing_control_tick_is_safety_and_lands(monkeypatch):
+    def broken(self, cmd):  # the hover's setpoint computation fails, every tick
+        raise FloatingPointError("controller blew up")
+
+    monkeypatch.setattr(MissionRunner, "_controlled", broken)
+    result, records, truth = _fly(script="TAKE_OFF\nwait HOVER\nsleep 30\n")
+    assert not result.ok and result.reason == "landed in SAFETY"
+    assert "control tick failed" in result.safety_reasons[0]
+    assert "controller blew up" in result.safety_reasons[0]
+    assert _transitions(records) == [State.TAKE_OFF, State.HOVER, State.SAFETY, State.GROUND]
+    safety = [r for r in records if isinstance(r, TickRecord) and r.state is State.SAFETY]
+    assert all(r.setpoints is not None for r in safety[:-1])  # the descent kept streaming
+    _all_down_and_disarmed(truth)
+
+
 @pytest.mark.timeout(120)
 def test_ctrl_c_in_the_air_is_safety_through_the_command_line(tmp_path):
     """`groundstation fly --headless --mock`: the first Ctrl-C lands by SAFETY and logs it."""
@@ -304,13 +329,14 @@ def test_ctrl_c_in_the_air_is_safety_through_the_command_line(tmp_path):
         [sys.executable, "-m", "groundstation", "fly", "--headless", "--mock", "--plan",
          str(PLAN), "--script", str(script), "--log-dir", str(tmp_path)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        start_new_session=True,
     )  # fmt: skip
     out = []
     try:
         for line in proc.stdout:
             out.append(line)
             if "TAKE_OFF → HOVER" in line:
-                proc.send_signal(signal.SIGINT)
+                os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: the whole group
                 break
         out += proc.stdout.readlines()
         assert proc.wait(60) == 1, "".join(out)
@@ -319,14 +345,14 @@ def test_ctrl_c_in_the_air_is_safety_through_the_command_line(tmp_path):
             proc.kill()
             proc.wait()
     text = "".join(out)
-    assert "Ctrl-C: SAFETY" in text and "SAFETY from ctrl-c: move → SAFETY" in text, text
+    assert "SIGINT: SAFETY" in text and "SAFETY from sigint: move → SAFETY" in text, text
     assert "SAFETY → GROUND" in text and "flight over: landed in SAFETY" in text, text
     (log_path,) = tmp_path.glob("*_hardware_ldp.mcap")
     log = read_flight(log_path)
     assert log.complete
     assert [e.fields["to_state"] for e in log.transitions] == [
         "TAKE_OFF", "HOVER", "SAFETY", "GROUND"]  # fmt: skip
-    assert ("ctrl-c", "SAFETY (move)") in [
+    assert ("sigint", "SAFETY (move)") in [
         (e.fields["source"], e.fields["command"]) for e in log.operator_commands
     ]
     assert all(not series.armed[-1] for series in log.vehicles.values())

@@ -3,7 +3,8 @@
 The session can end (the operator's UI quits, a script ends) while a TAKE_OFF waits on its
 preflight, or while commands are still on their way: the take-off is called off and said so
 (even when the preflight answers right after the stop), SAFETY on the ground calls it off
-too, later commands are refused and said so, and nothing arms.
+too, and so does a headless script that fails on the ground; later commands are refused and
+said so, and nothing arms.
 """
 
 from __future__ import annotations
@@ -16,10 +17,12 @@ import pytest
 from groundstation.fleet.config import load_fleet, with_urls
 from groundstation.fleet.fleet import Fleet
 from groundstation.mission import runner as runner_module
+from groundstation.mission.flight import fly
 from groundstation.mission.machine import Event, State
 from groundstation.mission.preflight import PreflightResult
 from groundstation.mission.records import EventKind, MissionEvent
 from groundstation.mission.runner import MissionRunner
+from groundstation.mission.script import ScriptError, parse_script
 from groundstation.mock.process import MockProcess
 from groundstation.planning.planfile import load_plan
 
@@ -59,7 +62,7 @@ def test_a_take_off_in_preflight_is_called_off_by_a_stop_or_safety(monkeypatch):
         await finish(runner, preflight)
         result = await run
         runner.submit(Event.FOLLOW, "gamepad")  # after the runner ended
-        await asyncio.sleep(0.3)  # a preflight that would still take off has armed by now
+        await asyncio.sleep(0.3)  # a take-off that went ahead would be in TAKE_OFF by now
         assert not result.ok and result.final_state is State.GROUND
         assert runner.state is State.GROUND
 
@@ -75,6 +78,19 @@ def test_a_take_off_in_preflight_is_called_off_by_a_stop_or_safety(monkeypatch):
         await asyncio.sleep(0.3)
         runner.stop()
 
+    async def failed_script(fleet) -> None:
+        """Headless: a script whose wait fails while the preflight still runs."""
+        preflight = HeldPreflight()
+        monkeypatch.setattr(runner_module, "run_preflight", preflight)
+        events: list[MissionEvent] = []
+        runs.append(events)
+        record = [lambda r: events.append(r) if isinstance(r, MissionEvent) else 0]
+        steps = parse_script("TAKE_OFF\nwait HOVER 0.5\n", "failing script")
+        with pytest.raises(ScriptError, match=r"still GROUND after 0\.5 s waiting for HOVER"):
+            await fly(fleet, plan, steps, listeners=record)
+        preflight.release.set()  # too late: called off, and the runner is gone
+        await asyncio.sleep(0.3)
+
     async def session(mock) -> None:
         urls = mock.ports.urls()
         fleet = await Fleet.connect(with_urls(config, urls[:-1], urls[-1]))
@@ -82,13 +98,14 @@ def test_a_take_off_in_preflight_is_called_off_by_a_stop_or_safety(monkeypatch):
             await fleet.wait_for_telemetry()
             await one_runner(fleet, stop_then_answer)
             await one_runner(fleet, safety_then_stop)
+            await failed_script(fleet)
         finally:
             fleet.close()
 
     with MockProcess() as mock:
         asyncio.run(session(mock))
         truth = mock.truth()
-    stopped, called_off = (
+    stopped, called_off, failed = (
         [(e.source, e.text, e.ok) for e in events if e.kind is EventKind.COMMAND] for events in runs
     )
     assert stopped == [
@@ -102,6 +119,10 @@ def test_a_take_off_in_preflight_is_called_off_by_a_stop_or_safety(monkeypatch):
         ("gamepad", "FOLLOW from gamepad: refused (the runner stopped)", False),
     ]  # fmt: skip
     assert called_off[0][1].startswith("SAFETY from keyboard")
+    assert failed[0][1].startswith("SAFETY from script")
+    assert failed[1:] == [
+        ("script", "TAKE_OFF from script: cancelled (called off by SAFETY from script)", False)
+    ]
     for events in runs:
         assert not any(e.kind is EventKind.TRANSITION for e in events)
         assert not any(e.kind is EventKind.ACTION for e in events)  # no arm, no offboard

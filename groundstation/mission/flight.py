@@ -37,14 +37,15 @@ async def fly(
     """Fly `steps` with a new runner; returns when the flight is over, or when the script
     ends. A script that fails or ends in the air is SAFETY first (hold, land, disarm); one
     that ends on the ground stops the runner, calling off a take-off still in preflight.
-    Ctrl-C is SAFETY too (on the ground: stop); a second Ctrl-C stops the runner at once,
-    leaving any vehicle in the air to PX4's offboard-loss failsafe."""
+    Ctrl-C, SIGTERM and SIGHUP (a closed terminal) are SAFETY too (on the ground: stop); a
+    second one stops the runner at once, leaving any vehicle in the air to PX4's
+    offboard-loss failsafe."""
     runner = MissionRunner(fleet, plan, config)
     for listener in listeners:
         runner.add_listener(listener)
-    run_task = asyncio.create_task(runner.run())
-    try:
-        with _ctrl_c_is_safety(runner):
+    with _signals_are_safety(runner):
+        run_task = asyncio.create_task(runner.run())
+        try:
             script = asyncio.create_task(_after_ready(runner, steps))
             over = asyncio.create_task(runner.flight_over.wait())
             done, _ = await asyncio.wait({script, over, run_task}, return_when="FIRST_COMPLETED")
@@ -57,9 +58,9 @@ async def fly(
                 # Let the last actions (disarm after a refusal, kill) reach the vehicles.
                 await asyncio.sleep(min(SETTLE_S, 1.0))
             # Otherwise it ended on the ground: stopping now calls off a preflight.
-    finally:
-        runner.stop()
-        result = await run_task
+        finally:
+            runner.stop()
+            result = await run_task
     if script.done() and not script.cancelled() and script.exception() is not None:
         raise script.exception()
     return result
@@ -81,42 +82,56 @@ async def _land_if_left_flying(runner: MissionRunner, run_task: asyncio.Task, fa
         await runner.next_tick()
     if runner.state is not State.GROUND:
         over = asyncio.create_task(runner.flight_over.wait())
-        await asyncio.wait({over, run_task}, return_when="FIRST_COMPLETED")
-        over.cancel()
+        try:
+            await asyncio.wait({over, run_task}, return_when="FIRST_COMPLETED")
+        finally:
+            over.cancel()
+
+
+SAFETY_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 @contextlib.contextmanager
-def _ctrl_c_is_safety(runner: MissionRunner):
-    """While flying from the main thread: the first SIGINT is SAFETY (on the ground it
-    stops the runner), the second stops the runner whatever it is doing."""
-    loop = asyncio.get_running_loop()
-    presses = [0]
-
-    def on_sigint() -> None:
-        presses[0] += 1
-        if presses[0] == 1 and runner.state is not State.GROUND:
-            print(
-                "Ctrl-C: SAFETY (hold, descend, disarm); Ctrl-C again stops the ground "
-                "station and leaves the vehicles to PX4's failsafes",
-                file=sys.stderr,
-            )
-            runner.submit(Event.SAFETY, "ctrl-c")
-        else:
-            print("Ctrl-C: stopping the runner", file=sys.stderr)
-            runner.stop()
-
+def _signals_are_safety(runner: MissionRunner):
+    """While flying from the main thread: the first SIGINT, SIGTERM or SIGHUP is SAFETY
+    (on the ground it stops the runner), the second stops the runner whatever it is
+    doing. The handlers in place before come back afterwards."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    loop = asyncio.get_running_loop()
+    received = []
+
+    def on_signal(sig: signal.Signals) -> None:
+        received.append(sig)
+        first = len(received) == 1 and runner.state is not State.GROUND
+        if first:
+            runner.submit(Event.SAFETY, sig.name.lower())
+        else:
+            runner.stop()
+        with contextlib.suppress(OSError):  # a closed terminal may have taken stderr too
+            print(
+                f"{sig.name}: SAFETY (hold, descend, disarm); again stops the ground station "
+                "and leaves the vehicles to PX4's failsafes"
+                if first
+                else f"{sig.name}: stopping the runner",
+                file=sys.stderr,
+            )
+
+    before = {sig: signal.getsignal(sig) for sig in SAFETY_SIGNALS}
+    installed = []
     try:
-        loop.add_signal_handler(signal.SIGINT, on_sigint)
+        for sig in SAFETY_SIGNALS:
+            loop.add_signal_handler(sig, on_signal, sig)
+            installed.append(sig)
     except (NotImplementedError, RuntimeError):  # no signal handlers on this loop
-        yield
-        return
+        pass
     try:
         yield
     finally:
-        loop.remove_signal_handler(signal.SIGINT)
+        for sig in installed:
+            loop.remove_signal_handler(sig)
+            signal.signal(sig, before[sig])  # e.g. asyncio.run's own Ctrl-C handler
 
 
 async def _after_ready(runner: MissionRunner, steps: tuple[ScriptStep, ...]) -> None:

@@ -158,6 +158,7 @@ class MissionRunner:
         self._actions: set[asyncio.Task] = set()  # disarm / kill: never cut short by a stop
         self._phase_task: asyncio.Task | None = None
         self._preflight_task: asyncio.Task | None = None
+        self._arming: asyncio.Task | None = None  # the arm + OFFBOARD commands, once sent
         self._call_off_reason = ""
         self._tick_waiters: list[asyncio.Future] = []
         self._stop = asyncio.Event()
@@ -170,6 +171,8 @@ class MissionRunner:
         self._track = _Track()
         self._ticks = 0
         self._late_ticks = 0
+        self._tick_errors = 0
+        self._tick_error_reported_s = -math.inf
         self._unreachable: set[str] = set()
         self._controller_zero: Controller | None = None
         self._hover_zero: Controller | None = None
@@ -387,7 +390,10 @@ class MissionRunner:
                 await asyncio.sleep(delay)
             now = time.monotonic()
             late = now - scheduled
-            self._tick(k, scheduled, now, late)
+            try:
+                self._tick(k, scheduled, now, late)
+            except Exception as exc:  # a bug in a phase must not end the control loop
+                self._tick_failed(exc)
             k += 1
             if late > self.period_s:  # never burst to catch up: skip the missed slots
                 self._late_ticks += 1
@@ -431,6 +437,24 @@ class MissionRunner:
             if not waiter.done():
                 waiter.set_result(None)
 
+    def _tick_failed(self, exc: Exception) -> None:
+        """A tick raised: SAFETY (its descent needs no controller), reported once a second.
+        If the SAFETY phase itself fails, no setpoints go out and PX4's offboard-loss
+        failsafe lands the vehicles."""
+        self._tick_errors += 1
+        now = time.monotonic()
+        if now - self._tick_error_reported_s >= 1.0:
+            self._tick_error_reported_s = now
+            LOG.error("control tick failed", exc_info=exc)
+            self._info(f"control tick failed ({self._tick_errors} so far): {exc!r}", ok=False)
+        if self.state not in (State.GROUND, State.SAFETY):
+            try:
+                self._apply(
+                    Event.SAFETY, "runner", EventKind.ALARM, f"control tick failed: {exc!r}"
+                )
+            except Exception:
+                LOG.exception("entering SAFETY after a failed tick")
+
     def _raise(self, alarms: list[monitors.Alarm]) -> bool:
         """Apply each newly firing alarm; True if the machine moved."""
         moved = False
@@ -459,6 +483,9 @@ class MissionRunner:
     # ------------------------------------------------------------------ commands
 
     def _on_command(self, event: Event, source: str) -> None:
+        if self._stop.is_set():  # the tick after stop(): nothing new starts
+            self._refuse_stopped(event, source)
+            return
         preflight = self._preflight_task
         preflight_running = preflight is not None and not preflight.done()
         if event is Event.TAKE_OFF and self.state is State.GROUND:
@@ -564,9 +591,10 @@ class MissionRunner:
         self._ground = (ground, payload0, yaw0)
         self._source = lambda now, s: (hold(ground), None, None)
         await asyncio.sleep(self.config.prearm_stream_s)
-        failures = await self._all(lambda v: v.arm(), "arm")
-        if not failures:
-            failures = await self._all(lambda v: v.start_offboard(), "offboard")
+        # Arming runs on as an action of its own: a SAFETY now cancels this phase, not the
+        # arm commands already on their way, and the landing waits for them.
+        self._arming = self._spawn(self._arm_all(), action=True)
+        failures = await asyncio.shield(self._arming)
         if failures:
             self._apply(Event.ARM_FAILED, "runner", EventKind.ACTION, "; ".join(failures))
             return
@@ -594,6 +622,13 @@ class MissionRunner:
         lifted = payload0[2] - self.fleet.snapshot().payload.pos_ned_m[2]
         self._info(f"payload lifted {lifted:.2f} m", lifted > 0.5 * self.limits.lift_height_m)
         self._apply(Event.LIFTED, "runner", EventKind.INFO)
+
+    async def _arm_all(self) -> list[str]:
+        """Arm all four, then OFFBOARD; the failures' messages."""
+        failures = await self._all(lambda v: v.arm(), "arm")
+        if not failures:
+            failures = await self._all(lambda v: v.start_offboard(), "offboard")
+        return failures
 
     def _start_hover(self, out: Outcome, before: State, snap: FleetSnapshot) -> None:
         if before is State.FOLLOW_TRAJ and out.event is Event.TRAJECTORY_DONE:
@@ -687,9 +722,18 @@ class MissionRunner:
 
     async def _land_and_disarm(self) -> None:
         """Disarm each reachable vehicle once it reports being on the ground; LANDED when all
-        reachable ones are disarmed (unreachable ones are in PX4's own Land)."""
+        reachable ones are disarmed (unreachable ones are in PX4's own Land).
+
+        Once this runner has armed (or is arming), telemetry saying "disarmed" may predate
+        the arm ACKs, so LANDED also needs an ACKed disarm from every reachable vehicle;
+        an arming still under way is waited for first."""
+        arming = self._arming
+        if arming is not None and not arming.done():
+            self._info("waiting for the arming under way, then disarming")
+            await asyncio.wait([arming])
         deadline = time.monotonic() + self.config.landed_timeout_s
         tried: dict[int, float] = {}
+        confirmed: set[int] = set()  # disarm ACKed by these system IDs
         while True:
             snap = self.fleet.snapshot()
             reachable = [
@@ -698,17 +742,21 @@ class MissionRunner:
                 if v.link_alive
             ]
             self._unreachable |= {f"vehicle{v.cable}" for v in snap.vehicles if not v.link_alive}
-            if all(not v.armed for _, v in reachable):
+            if all(not v.armed for _, v in reachable) and (
+                arming is None or all(v.system_id in confirmed for _, v in reachable)
+            ):
                 self._source = None
                 self._apply(Event.LANDED, "runner", EventKind.INFO)
                 return
             now = time.monotonic()
             for link, v in reachable:
                 due = now - tried.get(v.system_id, -math.inf) > self.config.disarm_retry_s
-                if v.armed and not v.in_air and due:
+                unconfirmed = arming is not None and v.system_id not in confirmed
+                if (v.armed or unconfirmed) and not v.in_air and due:
                     tried[v.system_id] = now
                     with contextlib.suppress(CommandError):
                         await link.disarm()
+                        confirmed.add(v.system_id)
             if now > deadline:
                 self._info("vehicles still armed after the landing timeout", ok=False)
                 deadline = now + self.config.landed_timeout_s

@@ -295,15 +295,20 @@ class GamepadThread:
                 LOG.exception("gamepad watchdog")
 
     def _silence(self, why: str) -> None:
-        """Report the pad lost once per silence (from either thread)."""
+        """Report the pad lost once per silence (from either thread); a report that fails
+        is tried again at the watchdog's next look."""
         with self._lock:
             if self._silent:
                 return
-            self._silent = True
             self._fault = self._fault or why
             status = self._reader.status if self._reader is not None else None
             if status is not None and status.connected:
-                self._on_connection(False, f"{status.name} ({self._fault})")
+                try:
+                    self._on_connection(False, f"{status.name} ({self._fault})")
+                except Exception:
+                    LOG.exception("reporting the gamepad lost")
+                    return
+            self._silent = True
 
     def _polling_again(self) -> None:
         with self._lock:
@@ -312,4 +317,7 @@ class GamepadThread:
             self._silent, self._fault = False, ""
             status = self._reader.status
             if status.connected:
-                self._on_connection(True, status.name)
+                try:
+                    self._on_connection(True, status.name)
+                except Exception:  # a note only: nothing resumes by itself anyway
+                    LOG.exception("reporting the gamepad back")
