@@ -4,15 +4,17 @@ On these shared 2-core VMs every process stops for 5-80 ms a few times a second:
 SCHED_FIFO probe pinned to each CPU, with nothing else running, saw 57 and 62 stalls in 20 s,
 55 of the first CPU's overlapping one of the second's: mostly the whole VM pauses. A
 normal-priority process cannot cause such a stall (a real-time probe preempts every one of
-them; an interrupt or a kernel section might delay a probe, hardly for the 2 ms that count
-here), so a stalled probe means the hypervisor had taken its CPU. Which CPU the ground
-station's thread was on is not known, so :func:`net_gaps` takes the time when *any* probe
-was stalled out of each setpoint gap. What is left is the stream as the ground station's
-own load shapes it, comparable between runs; no gap is dropped, so a gap the ground station
-made longer stays longer. :func:`outside_pauses`, which drops the gaps a pause touched,
-is the cross-check. (Subtracting only the stretches when every probe stalled at once
-left the part of a pause one CPU had beyond the other's: p99s of 17-29 ms where every other
-variant gave 11-21 ms.)
+them), so something below the processes took the CPU: the hypervisor (the steal counters in
+/proc/stat read 0.0 % over windows where each probe was stalled 8-9 % of the time, so it
+does not report it) or a kernel section with interrupts off.
+
+Which CPU the ground station's thread was on is not known, so :func:`net_gaps` takes the
+time when *any* probe was stalled out of each setpoint gap. What is left is the stream as
+the ground station's own load shapes it, comparable between runs; no gap is dropped, so a
+gap the ground station made longer stays longer. :func:`outside_pauses`, which drops the
+gaps a pause touched, is the cross-check. (Subtracting only the stretches when every probe
+stalled at once left the part of a pause one CPU had beyond the other's: p99s of 17-29 ms
+where every other variant gave 11-21 ms.)
 
     with PauseProbe() as probe:
         ...  # the measurement
