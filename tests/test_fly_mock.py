@@ -358,6 +358,40 @@ def test_ctrl_c_in_the_air_is_safety_through_the_command_line(tmp_path):
     assert all(not series.armed[-1] for series in log.vehicles.values())
 
 
+@pytest.mark.timeout(120)
+def test_a_second_signal_stops_the_ground_station_in_the_air(tmp_path):
+    """SIGTERM in the air is SAFETY; a second one stops at once, and says so."""
+    script = tmp_path / "hover.txt"
+    script.write_text("TAKE_OFF\nwait HOVER\nsleep 60\n")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "groundstation", "fly", "--headless", "--mock", "--plan",
+         str(PLAN), "--script", str(script), "--log-dir", str(tmp_path)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    out = []
+    try:
+        for line in proc.stdout:
+            out.append(line)
+            if "TAKE_OFF → HOVER" in line:
+                proc.send_signal(signal.SIGTERM)
+            if "HOVER → SAFETY" in line:
+                proc.send_signal(signal.SIGTERM)
+                break
+        out += proc.stdout.readlines()
+        assert proc.wait(30) == 1, "".join(out)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = "".join(out)
+    assert "SAFETY from sigterm: move → SAFETY" in text and "SIGTERM: stopping the runner" in text
+    assert "runner stopped before the flight ended" in text, text
+    (log_path,) = tmp_path.glob("*_hardware_ldp.mcap")
+    log = read_flight(log_path)
+    assert log.complete  # the log is closed even when the flight is abandoned
+    assert [e.fields["to_state"] for e in log.transitions] == ["TAKE_OFF", "HOVER", "SAFETY"]
+
+
 @pytest.mark.timeout(60)
 def test_parameter_mismatch_refuses_take_off():
     result, records, truth = _fly(apply_params=False)

@@ -282,3 +282,38 @@ def test_the_watchdog_reports_a_stalled_reader_lost_and_a_dead_one_for_good(monk
         release.set()
         thread.stop()
         pad.detach()
+
+
+def test_the_thread_reports_a_gap_the_reader_dropped_input_over(monkeypatch):
+    """Without the watchdog: a stall inside pygame's event fetch is reported by the reader."""
+    import threading
+
+    from groundstation.operator.gamepad import GamepadThread
+
+    links = []
+    stall = threading.Event()
+    monkeypatch.setattr(GamepadThread, "_watch", lambda self: None)  # the reader alone
+    thread = GamepadThread(load_mapping(), lambda c, t: None,
+                           lambda ok, name: links.append((ok, name)), timeout_s=0.2)  # fmt: skip
+    thread.start()
+    pad = VirtualGamepad()
+    try:
+        assert _wait_for(lambda: thread.status.connected)
+        fetch = pygame.event.get
+
+        def stalled_fetch(*args, **kwargs):
+            if stall.is_set():
+                stall.clear()
+                import time
+
+                time.sleep(0.4)  # e.g. a driver call that blocks
+            return fetch(*args, **kwargs)
+
+        monkeypatch.setattr(pygame.event, "get", stalled_fetch)
+        stall.set()
+        assert _wait_for(lambda: len(links) == 3)
+        assert links[1][0] is False and "input dropped" in links[1][1]
+        assert links[2][0] is True  # polling again: reported, nothing resumed
+    finally:
+        thread.stop()
+        pad.detach()
