@@ -320,23 +320,23 @@ def test_a_failing_control_tick_is_safety_and_lands(monkeypatch):
     _all_down_and_disarmed(truth)
 
 
-@pytest.mark.timeout(120)
-def test_ctrl_c_in_the_air_is_safety_through_the_command_line(tmp_path):
-    """`groundstation fly --headless --mock`: the first Ctrl-C lands by SAFETY and logs it."""
+def _hover_through_the_command_line(tmp_path, on_line, own_session=False) -> str:
+    """`groundstation fly --headless --mock` with a script that hovers for a minute; each
+    output line goes to `on_line(proc, line)` until it returns True. Exit 1 expected; the
+    whole output is returned."""
     script = tmp_path / "hover.txt"
     script.write_text("TAKE_OFF\nwait HOVER\nsleep 60\n")
     proc = subprocess.Popen(
         [sys.executable, "-m", "groundstation", "fly", "--headless", "--mock", "--plan",
          str(PLAN), "--script", str(script), "--log-dir", str(tmp_path)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        start_new_session=True,
+        start_new_session=own_session,
     )  # fmt: skip
     out = []
     try:
         for line in proc.stdout:
             out.append(line)
-            if "TAKE_OFF → HOVER" in line:
-                os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: the whole group
+            if on_line(proc, line):
                 break
         out += proc.stdout.readlines()
         assert proc.wait(60) == 1, "".join(out)
@@ -344,7 +344,20 @@ def test_ctrl_c_in_the_air_is_safety_through_the_command_line(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    text = "".join(out)
+    return "".join(out)
+
+
+@pytest.mark.timeout(120)
+def test_ctrl_c_in_the_air_is_safety_through_the_command_line(tmp_path):
+    """`groundstation fly --headless --mock`: the first Ctrl-C lands by SAFETY and logs it."""
+
+    def ctrl_c_in_hover(proc, line) -> bool:
+        if "TAKE_OFF → HOVER" in line:
+            os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: the whole group
+            return True
+        return False
+
+    text = _hover_through_the_command_line(tmp_path, ctrl_c_in_hover, own_session=True)
     assert "SIGINT: SAFETY" in text and "SAFETY from sigint: move → SAFETY" in text, text
     assert "SAFETY → GROUND" in text and "flight over: landed in SAFETY" in text, text
     (log_path,) = tmp_path.glob("*_hardware_ldp.mcap")
@@ -361,29 +374,13 @@ def test_ctrl_c_in_the_air_is_safety_through_the_command_line(tmp_path):
 @pytest.mark.timeout(120)
 def test_a_second_signal_stops_the_ground_station_in_the_air(tmp_path):
     """SIGTERM in the air is SAFETY; a second one stops at once, and says so."""
-    script = tmp_path / "hover.txt"
-    script.write_text("TAKE_OFF\nwait HOVER\nsleep 60\n")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "groundstation", "fly", "--headless", "--mock", "--plan",
-         str(PLAN), "--script", str(script), "--log-dir", str(tmp_path)],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
-    out = []
-    try:
-        for line in proc.stdout:
-            out.append(line)
-            if "TAKE_OFF → HOVER" in line:
-                proc.send_signal(signal.SIGTERM)
-            if "HOVER → SAFETY" in line:
-                proc.send_signal(signal.SIGTERM)
-                break
-        out += proc.stdout.readlines()
-        assert proc.wait(30) == 1, "".join(out)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    text = "".join(out)
+
+    def sigterm_in_hover_and_again_in_safety(proc, line) -> bool:
+        if "TAKE_OFF → HOVER" in line or "HOVER → SAFETY" in line:
+            proc.send_signal(signal.SIGTERM)
+        return "HOVER → SAFETY" in line
+
+    text = _hover_through_the_command_line(tmp_path, sigterm_in_hover_and_again_in_safety)
     assert "SAFETY from sigterm: move → SAFETY" in text and "SIGTERM: stopping the runner" in text
     assert "runner stopped before the flight ended" in text, text
     (log_path,) = tmp_path.glob("*_hardware_ldp.mcap")

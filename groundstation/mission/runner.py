@@ -71,6 +71,7 @@ ACTION_GRACE_S = 5.0  # a stopping runner still waits this long for a disarm or 
 # Operator commands (and the lost gamepad) that, on the ground, call off a TAKE_OFF still
 # in its preflight.
 CALL_OFF_TAKE_OFF = frozenset({Event.SAFETY, Event.LAND, Event.KILL, Event.GAMEPAD_LOST})
+STOPPED_IN_PREFLIGHT = "the runner stopped during the preflight"
 
 # A phase's setpoint source: (now, snapshot) → setpoints, controller command, plan time.
 Source = Callable[[float, FleetSnapshot], tuple[VehicleSetpoints, Command | None, float | None]]
@@ -243,14 +244,16 @@ class MissionRunner:
         else:
             self._queue.put_nowait((event, source))
 
+    def _not_done(self, event: Event, source: str, verdict: str, why: str) -> None:
+        """The outcome of a command the machine never saw: refused, or cancelled."""
+        self._event(
+            EventKind.COMMAND, f"{event.label} from {source}: {verdict} ({why})", ok=False,
+            source=source,
+        )  # fmt: skip
+
     def _refuse_stopped(self, event: Event, source: str) -> None:
         """A command that came after the last tick still gets an outcome: refused."""
-        self._event(
-            EventKind.COMMAND,
-            f"{event.label} from {source}: refused (the runner stopped)",
-            ok=False,
-            source=source,
-        )
+        self._not_done(event, source, "refused", "the runner stopped")
 
     # ------------------------------------------------------------------ publishing
 
@@ -491,12 +494,7 @@ class MissionRunner:
         if event is Event.TAKE_OFF and self.state is State.GROUND:
             if preflight_running or self._result is not None:
                 why = "preflight already running" if preflight_running else "flight over"
-                self._event(
-                    EventKind.COMMAND,
-                    f"TAKE_OFF from {source}: refused ({why})",
-                    ok=False,
-                    source=source,
-                )
+                self._not_done(event, source, "refused", why)
                 return
             self._call_off_reason = ""
             self._preflight_task = self._spawn(self._preflight_then_take_off(source))
@@ -507,21 +505,15 @@ class MissionRunner:
         kind = EventKind.ALARM if event.kind.value == "alarm" else EventKind.COMMAND
         self._apply(event, source, kind)
 
-    def _take_off_cancelled(self, source: str, reason: str) -> None:
-        self._event(
-            EventKind.COMMAND, f"TAKE_OFF from {source}: cancelled ({reason})", ok=False,
-            source=source,
-        )  # fmt: skip
-
     async def _preflight_then_take_off(self, source: str) -> None:
         try:
             result = await run_preflight(self.fleet, self.plan)
         except asyncio.CancelledError:
-            why = self._call_off_reason or "the runner stopped during the preflight"
-            self._take_off_cancelled(source, why)
+            why = self._call_off_reason or STOPPED_IN_PREFLIGHT
+            self._not_done(Event.TAKE_OFF, source, "cancelled", why)
             raise
         if self._stop.is_set():  # the preflight ended after the session did: no take-off
-            self._take_off_cancelled(source, "the runner stopped during the preflight")
+            self._not_done(Event.TAKE_OFF, source, "cancelled", STOPPED_IN_PREFLIGHT)
             return
         self._preflight = result
         for c in result.checks:
