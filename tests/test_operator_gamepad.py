@@ -285,8 +285,10 @@ def test_the_watchdog_reports_a_stalled_reader_lost_and_a_dead_one_for_good(monk
 
 
 def test_the_thread_reports_a_gap_the_reader_dropped_input_over(monkeypatch):
-    """Without the watchdog: a stall inside pygame's event fetch is reported by the reader."""
+    """Without the watchdog: input dropped after a stall inside pygame's event fetch is
+    reported by the reader."""
     import threading
+    import time
 
     from groundstation.operator.gamepad import GamepadThread
 
@@ -304,13 +306,13 @@ def test_the_thread_reports_a_gap_the_reader_dropped_input_over(monkeypatch):
         def stalled_fetch(*args, **kwargs):
             if stall.is_set():
                 stall.clear()
-                import time
-
                 time.sleep(0.4)  # e.g. a driver call that blocks
             return fetch(*args, **kwargs)
 
         monkeypatch.setattr(pygame.event, "get", stalled_fetch)
         stall.set()
+        time.sleep(0.15)
+        pad.button(0, True)  # A, pressed while the reader is stuck: dropped, and said so
         assert _wait_for(lambda: len(links) == 3)
         assert links[1][0] is False and "input dropped" in links[1][1]
         assert links[2][0] is True  # polling again: reported, nothing resumed

@@ -9,7 +9,8 @@ disconnect. A pad plugged in again is reported as connected and sends nothing by
 A reader that was not polled for longer than `stale_after_s` (a stalled or starved thread)
 drops the input queued meanwhile, forgets every held button and ignores a stick until it
 has been back in its dead zone: a press the operator made half a second ago is not sent
-late, and a hold does not complete across the gap. It says so through `on_stale(gap_s)`.
+late, and a hold does not complete across the gap. If that dropped any input, it says so
+through `on_stale(gap_s)`.
 
 `GamepadThread` runs a reader in its own thread (pygame's event queue must be pumped by the
 thread that initialised it) and hands commands and connection changes to callbacks. A
@@ -100,7 +101,8 @@ class GamepadReader:
         if stale:
             self._release_all()
             self._axis_armed = {a: False for a in self._mapping.axes}  # until centred again
-            if self._on_stale is not None:
+            dropped = [e for e in events if e.type not in DEVICE_EVENTS]
+            if dropped and self._on_stale is not None:  # an input the operator made is lost
                 self._on_stale(gap_s)
         for event in events:
             if not stale or event.type in DEVICE_EVENTS:
@@ -215,7 +217,8 @@ class GamepadReader:
 class GamepadThread:
     """Runs pygame and a `GamepadReader` in a daemon thread at `rate_hz`. The pad counts as
     lost, `on_connection(False, why)`, when the reader drops input after a gap, or when a
-    watchdog finds it has not polled for `timeout_s` (stalled, or dead of an exception);
+    watchdog, itself on time, finds it has not polled for `timeout_s` (stalled, or dead of
+    an exception: a hold-up of the whole process is neither);
     `on_connection(True, name)` follows once it polls again (which, like a reconnect, sends
     nothing by itself). A dead reader stays a fault for the rest of the session."""
 
@@ -286,10 +289,17 @@ class GamepadThread:
             pygame.quit()
 
     def _watch(self) -> None:
-        while not self._stop.wait(self._timeout_s / 5):
+        """Every timeout/5: is the reader silent? A look that itself came late only means
+        the whole process was held up (load, a machine pause), not the reader: the reader
+        gets one look on time to show it polls again."""
+        step_s = self._timeout_s / 5
+        due_s = time.monotonic() + step_s
+        while not self._stop.wait(max(0.0, due_s - time.monotonic())):
+            now = time.monotonic()
+            on_time = now - due_s < step_s
+            due_s = now + step_s
             try:
-                age_s = time.monotonic() - self._polled_s
-                if age_s > self._timeout_s:
+                if on_time and now - self._polled_s > self._timeout_s:
                     self._silence(f"reader silent since {time.strftime('%H:%M:%S')}")
             except Exception:  # keep watching: the next check may still get through
                 LOG.exception("gamepad watchdog")
