@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation.geo import GeoOrigin
 from groundstation.mock import telemetry as tm
 from groundstation.mock.physics import VehicleCommand
 from groundstation.mock.px4_params import (
@@ -103,12 +104,12 @@ class Autopilot:
         sysid: int,
         home_ned_m,
         params: ParamStore | None = None,
-        origin: tm.GeoOrigin | None = None,
+        origin: GeoOrigin | None = None,
     ) -> None:
         self.sysid = sysid
         self.params = params or ParamStore({"MAV_SYS_ID": sysid})
         self.home_ned_m = tuple(float(v) for v in home_ned_m)
-        self.origin = origin = origin or tm.GeoOrigin()
+        self.origin = origin = origin or GeoOrigin()
         self.armed = False
         self.mode = "HOLD"
         self.failsafe: str | None = None

@@ -12,15 +12,10 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation.geo import GeoOrigin
 from groundstation.mock.battery import BatteryState
 
-EARTH_RADIUS_M = 6_378_137.0
 UINT16_MAX = 65535
-
-# PX4 SITL's default home (Zürich), the origin of the mock's shared local NED frame.
-DEFAULT_ORIGIN_LAT_DEG = 47.397742
-DEFAULT_ORIGIN_LON_DEG = 8.545594
-DEFAULT_ORIGIN_ALT_M = 488.0
 
 _SENSORS = (
     mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -37,34 +32,6 @@ _SENSORS = (
     | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
 )
 _PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
-
-
-@dataclass(frozen=True)
-class GeoOrigin:
-    """Latitude/longitude (deg) and AMSL altitude (m) of local NED (0, 0, 0)."""
-
-    lat_deg: float = DEFAULT_ORIGIN_LAT_DEG
-    lon_deg: float = DEFAULT_ORIGIN_LON_DEG
-    alt_m: float = DEFAULT_ORIGIN_ALT_M
-
-    def to_global(self, pos_ned_m) -> tuple[float, float, float]:
-        """(lat deg, lon deg, alt AMSL m) of a local NED position (flat earth)."""
-        n, e, d = pos_ned_m
-        lat = self.lat_deg + math.degrees(n / EARTH_RADIUS_M)
-        lon = self.lon_deg + math.degrees(
-            e / (EARTH_RADIUS_M * math.cos(math.radians(self.lat_deg)))
-        )
-        return lat, lon, self.alt_m - d
-
-    def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, ...]:
-        """Inverse of :meth:`to_global`."""
-        n = math.radians(lat_deg - self.lat_deg) * EARTH_RADIUS_M
-        e = (
-            math.radians(lon_deg - self.lon_deg)
-            * EARTH_RADIUS_M
-            * math.cos(math.radians(self.lat_deg))
-        )
-        return n, e, self.alt_m - alt_m
 
 
 @dataclass(frozen=True)

@@ -23,10 +23,10 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation.geo import GeoOrigin
 from groundstation.mock.faults import Fault
 from groundstation.mock.payload_link import PAYLOAD_SYSID, PayloadLink
 from groundstation.mock.physics import MultiliftPhysics
-from groundstation.mock.telemetry import GeoOrigin
 from groundstation.model import PayloadParams
 
 SOURCE_SYSID = 252  # what the virtual payload calls itself toward the real autopilots
