@@ -12,6 +12,7 @@ from groundstation.fleet.config import load_fleet, with_urls
 from groundstation.fleet.fleet import Fleet, FleetError
 from groundstation.fleet.params import apply_fleet, compare_fleet
 from groundstation.fleet.snapshot import Setpoint
+from groundstation.mission.flight import fleet_on_mock
 from groundstation.mock.link import free_udp_ports
 from groundstation.mock.process import MockProcess
 
@@ -20,16 +21,26 @@ FLEET = Path(__file__).resolve().parents[1] / "missions" / "fleet.toml"
 
 def _config(mock: MockProcess, vehicle_urls=None):
     urls = mock.ports.urls()
-    return with_urls(load_fleet(FLEET), vehicle_urls or urls[:4], urls[4])
+    return fleet_on_mock(load_fleet(FLEET), [*(vehicle_urls or urls[:4]), urls[4]], "own")
 
 
 @pytest.mark.timeout(90)
 async def test_telemetry_setpoints_and_parameters_against_the_mock():
     with MockProcess() as mock:
+        # Each mock vehicle's local frame starts where it stands, as PX4's EKF does: flown
+        # as one shared frame they would be refused, naming two whose origins differ.
+        urls = mock.ports.urls()
+        refusal = r"'shared', but the local origins of vehicle1 and vehicle2 lie \d\.\d\d m apart"
+        with pytest.raises(FleetError, match=refusal):
+            await Fleet.connect(with_urls(load_fleet(FLEET), urls[:4], urls[4]))
         fleet = await Fleet.connect(_config(mock))
         try:
             snap = await fleet.wait_for_telemetry()
             truth = mock.truth()
+            # Carried into the payload's frame by each vehicle's GPS_GLOBAL_ORIGIN: where it
+            # started (GPS_GLOBAL_ORIGIN holds 1e-7 degrees, about a centimetre).
+            start = np.array([t["pos_ned_m"] for t in truth["vehicles"]])
+            assert np.allclose(fleet.frame_offsets_ned_m(), start, atol=0.03)
             for v, t in zip(snap.vehicles, truth["vehicles"], strict=True):
                 assert v.system_id == t["sysid"] and v.link_alive and not v.armed
                 assert np.allclose(v.pos_ned_m, t["pos_ned_m"], atol=0.05)
@@ -98,4 +109,4 @@ async def test_missing_vehicle_is_refused():
         vehicle_urls = [*urls[:3], f"udpin://127.0.0.1:{free_udp_ports(1)[0]}"]
         with pytest.raises(FleetError, match=r"vehicle4 .*no heartbeat heard; expected "
                                              r"system 4"):  # fmt: skip
-            await Fleet.connect(with_urls(load_fleet(FLEET), vehicle_urls, urls[3]))
+            await Fleet.connect(fleet_on_mock(load_fleet(FLEET), [*vehicle_urls, urls[3]], "own"))

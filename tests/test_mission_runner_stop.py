@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.fleet.config import load_fleet, with_urls
+from groundstation.fleet.config import load_fleet
 from groundstation.fleet.fleet import Fleet
 from groundstation.mission import runner as runner_module
-from groundstation.mission.flight import fly
+from groundstation.mission.flight import fleet_on_mock, fly
 from groundstation.mission.machine import Event, State
 from groundstation.mission.preflight import PreflightResult
 from groundstation.mission.records import EventKind, MissionEvent
@@ -93,7 +93,7 @@ def test_a_take_off_in_preflight_is_called_off_by_a_stop_or_safety(monkeypatch):
 
     async def session(mock) -> None:
         urls = mock.ports.urls()
-        fleet = await Fleet.connect(with_urls(config, urls[:-1], urls[-1]))
+        fleet = await Fleet.connect(fleet_on_mock(config, urls, "own"))
         try:
             await fleet.wait_for_telemetry()
             await one_runner(fleet, stop_then_answer)

@@ -6,6 +6,8 @@ file are relative to the file. Errors name the file, the field and what is allow
 
 from __future__ import annotations
 
+import json
+import os
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
@@ -36,10 +38,30 @@ class VehicleSlot:
 
 @dataclass(frozen=True)
 class PayloadSource:
-    """The MAVLink system that sends the payload's ODOMETRY (payload autopilot or mocap)."""
+    """The MAVLink system that sends the payload's ODOMETRY (payload autopilot or mocap).
+
+    `virtual`: the payload is simulated from the vehicles' positions (`groundstation mock
+    --virtual-payload`), so the vehicles feel no cables: the runner sends no cable-pull
+    feed-forward, and the vehicles' battery power carries no payload load."""
 
     url: str
     system_id: int
+    virtual: bool = False
+
+
+FRAME_ORIGINS = ("shared", "gps")
+
+
+@dataclass(frozen=True)
+class Frames:
+    """How each vehicle's local NED frame relates to the payload source's.
+
+    `shared`: every vehicle reports positions in the payload's frame (motion capture, or the
+    mock's one frame). `gps`: each vehicle's EKF has its own origin (its first GPS fix); the
+    fleet reads every vehicle's and the payload source's GPS_GLOBAL_ORIGIN and carries each
+    vehicle's positions and setpoints across by the difference."""
+
+    origins: str = "shared"
 
 
 @dataclass(frozen=True)
@@ -85,6 +107,7 @@ class FleetConfig:
     limits: Limits = field(default_factory=Limits)
     source: str = "fleet"
     vehicle_mass_kg: float = 1.5
+    frames: Frames = field(default_factory=Frames)
 
     def slot_for(self, system_id: int) -> VehicleSlot:
         return next(v for v in self.vehicles if v.system_id == system_id)
@@ -114,7 +137,7 @@ def _check_sysid(value: int, where: str) -> int:
 def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) -> FleetConfig:
     """Build a FleetConfig from a parsed TOML document; refuses duplicate IDs or cables."""
     base_dir = base_dir or Path.cwd()
-    known = {"vehicles", "payload", "limits", "airframe"}
+    known = {"vehicles", "payload", "limits", "airframe", "frames"}
     if unknown := sorted(set(doc) - known):
         raise FleetConfigError(f"{source}: unknown table(s) {unknown}; allowed {sorted(known)}")
     raw_vehicles = doc.get("vehicles")
@@ -147,9 +170,13 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
             f"each needs exactly one vehicle (1..{model.n_cables})"
         )
     where = f"{source}: payload"
+    virtual = payload_doc.get("virtual", False)
+    if not isinstance(virtual, bool):
+        raise FleetConfigError(f"{where}.virtual = {virtual!r}: allowed true or false")
     payload = PayloadSource(
         _check_url(_need(payload_doc, "url", where, str), where),
         _check_sysid(_need(payload_doc, "system_id", where, int), where),
+        virtual,
     )
     ids = [s.system_id for s in vehicles] + [payload.system_id]
     if len(set(ids)) != len(ids):
@@ -166,7 +193,17 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
     mass = airframe.get("mass_kg", 1.5)
     if not isinstance(mass, int | float) or not 0 < mass < 100:
         raise FleetConfigError(f"{source}: airframe.mass_kg = {mass!r}: allowed (0, 100) kg")
-    return FleetConfig(tuple(vehicles), payload, model, limits, source, float(mass))
+    frames_doc = doc.get("frames", {})
+    if not isinstance(frames_doc, dict) or sorted(set(frames_doc) - {"origins"}):
+        raise FleetConfigError(f"{source}: [frames] allows only the field origins")
+    origins = frames_doc.get("origins", "shared")
+    if origins not in FRAME_ORIGINS:
+        raise FleetConfigError(
+            f"{source}: frames.origins = {origins!r}: allowed {', '.join(FRAME_ORIGINS)}"
+        )
+    return FleetConfig(
+        tuple(vehicles), payload, model, limits, source, float(mass), Frames(origins)
+    )
 
 
 def load_fleet(path: str | Path) -> FleetConfig:
@@ -174,6 +211,40 @@ def load_fleet(path: str | Path) -> FleetConfig:
     path = Path(path)
     doc = read_toml(path, "fleet file", FleetConfigError)
     return parse_fleet(doc, str(path), path.parent)
+
+
+def dump_fleet(config: FleetConfig, base_dir: Path) -> str:
+    """The fleet file (TOML) of `config`, its params paths relative to `base_dir`; the
+    payload model is written only where it differs from the paper's."""
+
+    def value(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, tuple | list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v) if isinstance(v, int | float) else json.dumps(str(v))
+
+    p = config.payload
+    lines = [f"# Fleet file written by the ground station ({config.source}).", "",
+             "[payload]", f"url = {value(p.url)}", f"system_id = {p.system_id}",
+             f"virtual = {value(p.virtual)}"]  # fmt: skip
+    model = {
+        f.name: getattr(config.model, f.name)
+        for f in fields(config.model)
+        if getattr(config.model, f.name) != getattr(PayloadParams(), f.name)
+    }
+    if model:
+        lines += ["", "[payload.model]", *(f"{k} = {value(v)}" for k, v in model.items())]
+    lines += ["", "[frames]", f"origins = {value(config.frames.origins)}"]
+    lines += ["", "[airframe]", f"mass_kg = {config.vehicle_mass_kg!r}", "", "[limits]"]
+    lines += [f"{f.name} = {getattr(config.limits, f.name)!r}" for f in fields(Limits)]
+    for v in config.vehicles:
+        lines += ["", "[[vehicles]]", f"cable = {v.cable}", f"url = {value(v.url)}",
+                  f"system_id = {v.system_id}"]  # fmt: skip
+        if v.params_path is not None:
+            rel = os.path.relpath(v.params_path, base_dir)
+            lines.append(f"params = {value(rel)}")
+    return "\n".join(lines) + "\n"
 
 
 def with_urls(config: FleetConfig, vehicle_urls: list[str], payload_url: str) -> FleetConfig:

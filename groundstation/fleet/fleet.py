@@ -17,10 +17,12 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import mavsdk
+import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from pymavlink.dialects.v20 import common as mavlink
 
 from groundstation.fleet.config import FleetConfig
+from groundstation.fleet.frames import FrameError, frame_offsets_ned_m
 from groundstation.fleet.snapshot import FleetSnapshot
 from groundstation.fleet.vehicle import CommandError, PayloadLink, VehicleLink
 
@@ -158,7 +160,15 @@ class Fleet:
                                  f"{timeout_s:g} s; refusing to fly")  # fmt: skip
             pool = ThreadPoolExecutor(COMMAND_THREADS, "fleet-cmd")
             vehicles = tuple(VehicleLink(v, systems[v.system_id], pool) for v in config.vehicles)
-            payload = PayloadLink(config.payload, systems[config.payload.system_id])
+            payload = PayloadLink(config.payload, systems[config.payload.system_id], pool)
+            origins = await asyncio.gather(*(v.gps_origin() for v in vehicles),
+                                           payload.gps_origin())  # fmt: skip
+            offsets = frame_offsets_ned_m(config, list(origins[:-1]), origins[-1])
+            for vehicle, offset in zip(vehicles, offsets, strict=True):
+                vehicle.set_frame_offset(offset)
+        except FrameError as exc:
+            sdk.destroy()
+            raise FleetError(f"{exc}; refusing to fly") from exc
         except BaseException:
             sdk.destroy()
             raise
@@ -172,6 +182,10 @@ class Fleet:
             elif isinstance(result, BaseException):
                 raise result
         return cls(config, sdk, vehicles, payload, pool)
+
+    def frame_offsets_ned_m(self) -> np.ndarray:
+        """Where each vehicle's local origin lies in the fleet's frame, (n, 3) NED m."""
+        return np.array([v.frame_offset_ned_m for v in self.vehicles])
 
     def snapshot(self, now_s: float | None = None) -> FleetSnapshot:
         now = time.monotonic() if now_s is None else now_s

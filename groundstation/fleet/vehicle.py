@@ -13,6 +13,7 @@ offboard-loss failsafe.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import time
@@ -26,9 +27,12 @@ from mavsdk.plugins.telemetry import LandedState, Telemetry, TelemetryError
 
 from groundstation.fleet.config import PayloadSource, VehicleSlot
 from groundstation.fleet.snapshot import NAN3, PayloadEstimate, Setpoint, VehicleTelemetry
+from groundstation.geo import GeoOrigin
 from groundstation.paramfile import ParamEntry
 
 MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_REQUEST_MESSAGE = 512
+MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN = 49
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 PX4_MAIN_MODE_OFFBOARD = 6
 MAV_FRAME_LOCAL_NED = 1
@@ -39,6 +43,20 @@ _BODY_FRAMES = {8, 12}  # MAV_FRAME_BODY_NED (body-fixed in PX4's use), MAV_FRAM
 
 class CommandError(RuntimeError):
     """A vehicle refused or did not answer a command; the message says which and why."""
+
+
+def command_long(target_system: int, target_component: int, command: int, *params: float):
+    """A COMMAND_LONG for MavlinkDirect's `send_command` (params 1–7, missing ones 0)."""
+    p = [float(v) for v in params] + [0.0] * (7 - len(params))
+    fields = {"target_system": target_system, "target_component": target_component,
+              "command": command, "confirmation": 0}  # fmt: skip
+    fields.update({f"param{k + 1}": v for k, v in enumerate(p)})
+    return MavlinkMessage(
+        message_name="COMMAND_LONG",
+        target_system_id=target_system,
+        target_component_id=target_component,
+        fields_json=json.dumps(fields),
+    )
 
 
 def euler_321_from_quaternion(w: float, x: float, y: float, z: float) -> tuple[float, ...]:
@@ -101,6 +119,7 @@ class VehicleLink:
         self._battery = (math.nan, math.nan, math.nan)
         self._battery_s = -math.inf
         self._text = ""
+        self._offset_ned_m = (0.0, 0.0, 0.0)  # where this vehicle's local origin lies
         self._setpoint_fields = {
             "time_boot_ms": 0,
             "target_system": slot.system_id,
@@ -155,10 +174,21 @@ class VehicleLink:
         self._text = text.text
         self._heard()
 
+    def set_frame_offset(self, offset_ned_m) -> None:
+        """Where this vehicle's local NED origin lies in the fleet's frame (m): positions
+        in are shifted by it, setpoints out back (see :mod:`groundstation.fleet.frames`)."""
+        self._offset_ned_m = tuple(float(v) for v in offset_ned_m)
+
+    @property
+    def frame_offset_ned_m(self) -> tuple[float, float, float]:
+        return self._offset_ned_m
+
     def telemetry(self, now_s: float, link_timeout_s: float) -> VehicleTelemetry:
-        """The latest values as one immutable record."""
+        """The latest values as one immutable record, positions in the fleet's frame."""
         heard_age = now_s - self._heard_s
         volt, amp, frac = self._battery
+        o = self._offset_ned_m
+        pos = self._pos
         return VehicleTelemetry(
             cable=self.slot.cable,
             system_id=self.slot.system_id,
@@ -168,7 +198,7 @@ class VehicleLink:
             flight_mode=self._mode,
             in_air=self._in_air,
             armable=self._armable,
-            pos_ned_m=self._pos,
+            pos_ned_m=(pos[0] + o[0], pos[1] + o[1], pos[2] + o[2]),
             vel_ned_mps=self._vel,
             position_age_s=now_s - self._pos_s,
             battery_voltage_v=volt,
@@ -185,10 +215,11 @@ class VehicleLink:
 
     # The control path: a direct, non-blocking send.
     def send_setpoint(self, sp: Setpoint) -> None:
-        """Send one position + velocity + acceleration NED setpoint now."""
+        """Send one position + velocity + acceleration setpoint (fleet frame, NED) now."""
         f = self._setpoint_fields
         f["time_boot_ms"] = int((time.monotonic() - self._t0_s) * 1000) & 0xFFFFFFFF
-        f["x"], f["y"], f["z"] = sp.pos_ned_m
+        o = self._offset_ned_m
+        f["x"], f["y"], f["z"] = (sp.pos_ned_m[k] - o[k] for k in range(3))
         f["vx"], f["vy"], f["vz"] = sp.vel_ned_mps
         f["afx"], f["afy"], f["afz"] = sp.acc_ned_mps2
         msg = MavlinkMessage(
@@ -208,6 +239,15 @@ class VehicleLink:
             msg = f"{self.slot.name} (system {self.slot.system_id}): {what}: {exc}"
             raise CommandError(msg) from exc
 
+    async def gps_origin(self) -> GeoOrigin | None:
+        """The vehicle's EKF origin (GPS_GLOBAL_ORIGIN), or None if it gives none."""
+        try:
+            o = await self._call("GPS origin", self._telemetry.get_gps_global_origin)
+        except CommandError:
+            return None
+        values = (o.latitude_deg, o.longitude_deg, o.altitude_m)
+        return GeoOrigin(*values) if all(math.isfinite(v) for v in values) else None
+
     async def request_battery_rate(self, rate_hz: float) -> None:
         """Ask for BATTERY_STATUS at `rate_hz` (SET_MESSAGE_INTERVAL): PX4 streams it at
         0.5 Hz by default, too coarse for per-vehicle power in the energy report."""
@@ -224,26 +264,8 @@ class VehicleLink:
 
     async def start_offboard(self) -> None:
         """DO_SET_MODE to PX4 OFFBOARD; the setpoint stream must already be running."""
-        cmd = MavlinkMessage(
-            message_name="COMMAND_LONG",
-            target_system_id=self.slot.system_id,
-            target_component_id=1,
-            fields_json=json.dumps(
-                {
-                    "target_system": self.slot.system_id,
-                    "target_component": 1,
-                    "command": MAV_CMD_DO_SET_MODE,
-                    "confirmation": 0,
-                    "param1": MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                    "param2": PX4_MAIN_MODE_OFFBOARD,
-                    "param3": 0,
-                    "param4": 0,
-                    "param5": 0,
-                    "param6": 0,
-                    "param7": 0,
-                }
-            ),
-        )
+        cmd = command_long(self.slot.system_id, 1, MAV_CMD_DO_SET_MODE,
+                           MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_MODE_OFFBOARD)  # fmt: skip
         ack = await self._call("set mode OFFBOARD", self._direct.send_command, cmd)
         result = json.loads(ack.fields_json or "{}").get("result")
         if result != 0:
@@ -272,12 +294,15 @@ class VehicleLink:
 class PayloadLink:
     """The payload's state source: ODOMETRY from its MAVLink system, parsed on arrival."""
 
-    def __init__(self, source: PayloadSource, system) -> None:
+    def __init__(self, source: PayloadSource, system, pool: Executor) -> None:
         self.source = source
+        self._pool = pool
         self._direct = MavlinkDirect(system._system)
         self._state = np.full(12, math.nan)
         self._rx_s = -math.inf
+        self._origin: GeoOrigin | None = None
         self._direct.subscribe_message("ODOMETRY", self._on_odometry)
+        self._direct.subscribe_message("GPS_GLOBAL_ORIGIN", self._on_origin)
 
     def _on_odometry(self, msg, _ud) -> None:
         try:
@@ -286,8 +311,29 @@ class PayloadLink:
             return
         self._state, self._rx_s = state, time.monotonic()
 
+    def _on_origin(self, msg, _ud) -> None:
+        try:
+            f = json.loads(msg.fields_json)
+            self._origin = GeoOrigin(f["latitude"] / 1e7, f["longitude"] / 1e7,
+                                     f["altitude"] / 1000.0)  # fmt: skip
+        except (KeyError, TypeError, ValueError):
+            return
+
     def estimate(self, now_s: float) -> PayloadEstimate:
         return PayloadEstimate(self._state.copy(), now_s - self._rx_s)
+
+    async def gps_origin(self, timeout_s: float = 2.0) -> GeoOrigin | None:
+        """The geodetic origin of the payload's frame (GPS_GLOBAL_ORIGIN, asked for with
+        REQUEST_MESSAGE to any of its components), or None if none comes in `timeout_s`."""
+        request = command_long(self.source.system_id, 0, MAV_CMD_REQUEST_MESSAGE,
+                               MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)  # fmt: skip
+        loop = asyncio.get_running_loop()
+        with contextlib.suppress(MavlinkDirectError):
+            await loop.run_in_executor(self._pool, self._direct.send_command, request)
+        deadline = loop.time() + timeout_s
+        while self._origin is None and loop.time() < deadline:
+            await asyncio.sleep(0.02)
+        return self._origin
 
     def close(self) -> None:
         self._direct.destroy()

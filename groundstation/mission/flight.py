@@ -14,8 +14,9 @@ import signal
 import sys
 import threading
 from collections.abc import Iterable
+from dataclasses import replace
 
-from groundstation.fleet.config import FleetConfig, with_urls
+from groundstation.fleet.config import FleetConfig, Frames, with_urls
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import apply_fleet
 from groundstation.mission.machine import Event, State
@@ -151,6 +152,14 @@ def mock_trigger_listener(mock) -> Listener:
     return listener
 
 
+def fleet_on_mock(fleet_config: FleetConfig, urls: list[str], local_origins: str) -> FleetConfig:
+    """`fleet_config`'s vehicles as a running mock stands in for them: on its `urls`
+    (vehicles, then the payload), in its frames (`local_origins` "own": each vehicle's own
+    origin, as on PX4 with GPS; "shared": one frame, as with motion capture)."""
+    config = with_urls(fleet_config, list(urls[:-1]), urls[-1])
+    return replace(config, frames=Frames("gps" if local_origins == "own" else "shared"))
+
+
 async def fly_mock(
     mock,
     fleet_config: FleetConfig,
@@ -160,9 +169,12 @@ async def fly_mock(
     listeners: Iterable[Listener] = (),
     apply_params: bool = True,
 ) -> FlightResult:
-    """Fly against a running :class:`~groundstation.mock.process.MockProcess`."""
+    """Fly against a running :class:`~groundstation.mock.process.MockProcess`: the fleet of
+    `fleet_config` on the mock's ports, in the mock's frames (each vehicle's own origin, as
+    on PX4 with GPS, unless the mock was started with shared local origins)."""
     urls = mock.ports.urls()
-    fleet = await Fleet.connect(with_urls(fleet_config, urls[:-1], urls[-1]))
+    local_origins = mock.ready.get("local_origins", "own")
+    fleet = await Fleet.connect(fleet_on_mock(fleet_config, urls, local_origins))
     try:
         if apply_params:
             await apply_fleet(fleet)

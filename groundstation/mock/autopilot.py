@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -97,7 +97,13 @@ def decode_setpoint(msg, yaw_now_rad: float) -> OffboardSetpoint | None:
 
 
 class Autopilot:
-    """One PX4-like autopilot. `home_ned_m` is where it stands at start (shared NED frame)."""
+    """One PX4-like autopilot. `home_ned_m` is where it stands at start in the mock's world
+    frame (geodetic origin `origin`); everything inside works in that frame.
+
+    `own_origin`: its local NED frame starts where it stands, as PX4's EKF puts its origin at
+    the first fix, so LOCAL_POSITION_NED, HOME_POSITION and setpoints are relative to
+    `home_ned_m` and GPS_GLOBAL_ORIGIN says so; otherwise they are in the world frame (one
+    frame for all, as with motion capture)."""
 
     def __init__(
         self,
@@ -105,10 +111,12 @@ class Autopilot:
         home_ned_m,
         params: ParamStore | None = None,
         origin: GeoOrigin | None = None,
+        own_origin: bool = False,
     ) -> None:
         self.sysid = sysid
         self.params = params or ParamStore({"MAV_SYS_ID": sysid})
         self.home_ned_m = tuple(float(v) for v in home_ned_m)
+        self.local_origin_ned_m = self.home_ned_m if own_origin else (0.0, 0.0, 0.0)
         self.origin = origin = origin or GeoOrigin()
         self.armed = False
         self.mode = "HOLD"
@@ -136,13 +144,16 @@ class Autopilot:
             "HEARTBEAT": lambda s, m: tm.heartbeat(m),
             "ATTITUDE": tm.attitude,
             "ATTITUDE_QUATERNION": tm.attitude_quaternion,
-            "LOCAL_POSITION_NED": tm.local_position_ned,
+            "LOCAL_POSITION_NED": tm.make_local_position_ned(self.local_origin_ned_m),
             "GLOBAL_POSITION_INT": tm.make_global_position_int(origin, self.home_ned_m),
             "GPS_RAW_INT": tm.make_gps_raw_int(origin),
             "SYS_STATUS": tm.sys_status,
             "BATTERY_STATUS": tm.battery_status,
             "EXTENDED_SYS_STATE": tm.extended_sys_state,
-            "HOME_POSITION": tm.make_home_position(origin, self.home_ned_m),
+            "HOME_POSITION": tm.make_home_position(
+                origin, self.home_ned_m, self.local_origin_ned_m
+            ),
+            "GPS_GLOBAL_ORIGIN": tm.make_gps_global_origin(origin, self.local_origin_ned_m),
         }
         self.streams = tm.StreamTable(builders)
 
@@ -380,6 +391,13 @@ class Autopilot:
         sp = decode_setpoint(msg, yaw_now)
         if sp is None:
             return
+        if sp.pos_ned_m is not None:  # the vehicle's own frame → the world's
+            sp = replace(
+                sp,
+                pos_ned_m=tuple(
+                    p + o for p, o in zip(sp.pos_ned_m, self.local_origin_ned_m, strict=True)
+                ),
+            )
         if self._sp_times and now_s - self._sp_times[-1] > 1.0 / OFFBOARD_MIN_RATE_HZ:
             self._stream_start = None
         if self._stream_start is None:

@@ -47,6 +47,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="URL",
         help="simulate the payload on these real autopilots' MAVLink URLs",
     )
+    parser.add_argument(
+        "--local-origins",
+        choices=("own", "shared"),
+        default="own",
+        help="each vehicle's local NED frame starts where it stands, as on PX4 (own, the "
+        "default), or all share the world frame, as with motion capture (shared)",
+    )
     parser.add_argument("--physics-rate", type=float, default=500.0, help="Hz (500)")
     parser.add_argument("--odometry-rate", type=float, default=100.0, help="Hz (100)")
     parser.add_argument(
@@ -103,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
                 faults=faults,
                 physics_rate_hz=args.physics_rate,
                 odometry_rate_hz=args.odometry_rate,
+                own_origins=args.local_origins == "own",
             )
         )
     except (OSError, ValueError) as exc:
@@ -120,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
                 "send_ports": ports.send_ports,
                 "listen_ports": ports.listen_ports,
                 "payload_port": ports.payload_send_port,
+                "local_origins": args.local_origins,
             }
         ),
         flush=True,

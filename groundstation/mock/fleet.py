@@ -74,7 +74,12 @@ class MockPorts:
 
 @dataclass(frozen=True)
 class MockConfig:
-    """Everything a mock run needs; `payload=None` flies vehicles without cables."""
+    """Everything a mock run needs; `payload=None` flies vehicles without cables.
+
+    `own_origins`: each vehicle's local NED frame starts where it stands (as PX4's EKF puts
+    its origin at its first fix) and GPS_GLOBAL_ORIGIN says where; False puts every vehicle
+    in the world frame, as motion capture would. The payload's ODOMETRY is in the world
+    frame, whose origin its GPS_GLOBAL_ORIGIN gives."""
 
     ports: MockPorts
     sysids: tuple[int, ...] = ()
@@ -84,6 +89,7 @@ class MockConfig:
     odometry_rate_hz: float = 100.0
     faults: tuple[Fault, ...] = ()
     params: dict[str, float | int] = field(default_factory=dict)
+    own_origins: bool = True
 
     @property
     def n_vehicles(self) -> int:
@@ -115,7 +121,8 @@ class MockFleet:
         )
         homes = self.physics.state.veh_pos_ned_m.copy()
         self.autopilots = [
-            Autopilot(s, homes[i], self.param_stores[i]) for i, s in enumerate(self.sysids)
+            Autopilot(s, homes[i], self.param_stores[i], own_origin=config.own_origins)
+            for i, s in enumerate(self.sysids)
         ]
         ports = config.ports
         self.links = [
@@ -133,6 +140,8 @@ class MockFleet:
             if payload is not None
             else None
         )
+        if self.payload_link is not None:
+            self.payload_link.geo_origin = self.autopilots[0].origin
         self.pack = bat.LipoParams(n_cells=int(self.param_stores[0]["BAT1_N_CELLS"]))
         self.rotor = bat.RotorPowerParams()
         self.batteries = [bat.battery_step(bat.BatteryState(), 0.0, 0.0, self.pack)] * n

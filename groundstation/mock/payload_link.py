@@ -9,8 +9,10 @@ MAV_COMP_ID_ONBOARD_COMPUTER, heartbeat type ONBOARD_CONTROLLER, autopilot INVAL
   NED, velocity in the body FRD frame (m/s, as the message defines), body rates (rad/s).
   :func:`payload_state_from_odometry` turns one back into the model's 12-state.
 
-It ACKs commands (SET_MESSAGE_INTERVAL for ODOMETRY accepted, the rest UNSUPPORTED) and
-answers TIMESYNC, so a MAVSDK client attached to it gets prompt replies.
+It ACKs commands (SET_MESSAGE_INTERVAL for ODOMETRY accepted; REQUEST_MESSAGE for
+GPS_GLOBAL_ORIGIN answered with the geodetic origin of its local frame, `geo_origin`, when
+it has one; the rest UNSUPPORTED) and answers TIMESYNC, so a MAVSDK client attached to it
+gets prompt replies.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation.geo import GeoOrigin
 from groundstation.mock.link import MavlinkLink
 from groundstation.mock.physics import rotation_to_quaternion
 from groundstation.mock.telemetry import euler_from_quaternion
@@ -79,6 +82,7 @@ class PayloadLink:
     ) -> None:
         self.link = MavlinkLink(sysid, PAYLOAD_COMPID, listen_port, send_port, host)
         self.sysid = sysid
+        self.geo_origin: GeoOrigin | None = None
         self.interval_s = 1.0 / rate_hz
         self._next_odom_s = 0.0
         self._next_hb_s = 0.0
@@ -95,6 +99,7 @@ class PayloadLink:
         kind = msg.get_type()
         if kind in ("COMMAND_LONG", "COMMAND_INT") and msg.target_system in (0, self.sysid):
             result = mavlink.MAV_RESULT_UNSUPPORTED
+            reply = None
             if (
                 msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
                 and int(msg.param1) == mavlink.MAVLINK_MSG_ID_ODOMETRY
@@ -102,12 +107,25 @@ class PayloadLink:
             ):
                 self.interval_s = max(msg.param2 / 1e6, 0.005)
                 result = mavlink.MAV_RESULT_ACCEPTED
+            elif (
+                msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE
+                and int(msg.param1) == mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN
+                and self.geo_origin is not None
+            ):
+                o = self.geo_origin
+                reply = mavlink.MAVLink_gps_global_origin_message(
+                    int(o.lat_deg * 1e7), int(o.lon_deg * 1e7), int(o.alt_m * 1000),
+                    int(now_s * 1e6),
+                )  # fmt: skip
+                result = mavlink.MAV_RESULT_ACCEPTED
             self.link.send(
                 mavlink.MAVLink_command_ack_message(
                     msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
                 ),
                 now_s,
             )
+            if reply is not None:
+                self.link.send(reply, now_s)
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             self.link.send(mavlink.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1), now_s)
 

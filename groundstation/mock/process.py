@@ -24,56 +24,21 @@ import time
 from groundstation.mock.control import ControlClient
 from groundstation.mock.fleet import MockPorts
 
+MOCK_COMMAND = (sys.executable, "-m", "groundstation", "mock")
 
-class MockProcess:
-    """`groundstation mock` in a subprocess, with its control channel.
 
-    `faults` are `KIND:key=value,…` strings; `sysids` overrides 1..N; `extra_args` are
-    passed through to the CLI (e.g. `["--physics-rate", "400"]`).
-    """
+class MockChild:
+    """A `groundstation mock …` child process (argv `args`) and its control channel."""
 
-    def __init__(
-        self,
-        n_vehicles: int = 4,
-        ports: MockPorts | None = None,
-        faults: list[str] | tuple[str, ...] = (),
-        sysids: tuple[int, ...] = (),
-        extra_args: list[str] | tuple[str, ...] = (),
-        ready_timeout_s: float = 20.0,
-    ):
-        self.ports = ports or MockPorts.free(n_vehicles)
-        self.n_vehicles = n_vehicles
-        args = [
-            sys.executable,
-            "-m",
-            "groundstation",
-            "mock",
-            "--vehicles",
-            str(n_vehicles),
-            "--send-ports",
-            ",".join(map(str, self.ports.send_ports)),
-            "--listen-ports",
-            ",".join(map(str, self.ports.listen_ports)),
-            "--payload-port",
-            str(self.ports.payload_send_port),
-            "--payload-listen-port",
-            str(self.ports.payload_listen_port),
-            "--status-interval",
-            "1",
-            "--exit-with-parent",
-        ]
-        if sysids:
-            args += ["--sysids", ",".join(map(str, sysids))]
-        for f in faults:
-            args += ["--fault", f]
-        self._args = [*args, *extra_args]
+    def __init__(self, args: list[str], ready_timeout_s: float = 20.0) -> None:
+        self._args = args
         self._ready_timeout_s = ready_timeout_s
         self._proc: subprocess.Popen | None = None
         self._client: ControlClient | None = None
         self.lines: collections.deque[str] = collections.deque(maxlen=200)
         self.ready: dict = {}
 
-    def start(self) -> MockProcess:
+    def start(self) -> MockChild:
         # A session of its own: a Ctrl-C at the owner's terminal is the owner's to handle
         # (SAFETY first); the mock stops when the owner says so, or dies.
         self._proc = subprocess.Popen(
@@ -100,10 +65,6 @@ class MockProcess:
     @property
     def pid(self) -> int | None:
         return self._proc.pid if self._proc is not None else None
-
-    @property
-    def sysids(self) -> list[int]:
-        return list(self.ready.get("sysids", []))
 
     def truth(self) -> dict:
         """Ground truth from the mock (see :meth:`MockFleet.truth`)."""
@@ -141,8 +102,90 @@ class MockProcess:
                 self._proc.wait()
         return self._proc.returncode
 
-    def __enter__(self) -> MockProcess:
-        return self.start()
-
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+class MockProcess(MockChild):
+    """`groundstation mock` in a subprocess, with its control channel.
+
+    `faults` are `KIND:key=value,…` strings; `sysids` overrides 1..N; `extra_args` are
+    passed through to the CLI (e.g. `["--physics-rate", "400"]`).
+    """
+
+    def __init__(
+        self,
+        n_vehicles: int = 4,
+        ports: MockPorts | None = None,
+        faults: list[str] | tuple[str, ...] = (),
+        sysids: tuple[int, ...] = (),
+        extra_args: list[str] | tuple[str, ...] = (),
+        ready_timeout_s: float = 20.0,
+    ):
+        self.ports = ports or MockPorts.free(n_vehicles)
+        self.n_vehicles = n_vehicles
+        args = [
+            *MOCK_COMMAND,
+            "--vehicles",
+            str(n_vehicles),
+            "--send-ports",
+            ",".join(map(str, self.ports.send_ports)),
+            "--listen-ports",
+            ",".join(map(str, self.ports.listen_ports)),
+            "--payload-port",
+            str(self.ports.payload_send_port),
+            "--payload-listen-port",
+            str(self.ports.payload_listen_port),
+            "--status-interval",
+            "1",
+            "--exit-with-parent",
+        ]
+        if sysids:
+            args += ["--sysids", ",".join(map(str, sysids))]
+        for f in faults:
+            args += ["--fault", f]
+        super().__init__([*args, *extra_args], ready_timeout_s)
+
+    @property
+    def sysids(self) -> list[int]:
+        return list(self.ready.get("sysids", []))
+
+    def __enter__(self) -> MockProcess:
+        self.start()
+        return self
+
+
+class VirtualPayloadProcess(MockChild):
+    """`groundstation mock --virtual-payload URL…`: the payload and its cables hung from real
+    autopilots (read at `vehicle_urls`, pymavlink syntax), its ODOMETRY sent to
+    `payload_send_port` (the ground station's payload URL is `udpin://127.0.0.1:PORT`)."""
+
+    def __init__(
+        self,
+        vehicle_urls: list[str],
+        payload_send_port: int,
+        payload_listen_port: int,
+        ready_timeout_s: float = 20.0,
+    ) -> None:
+        self.payload_send_port = payload_send_port
+        args = [
+            *MOCK_COMMAND,
+            "--virtual-payload",
+            *vehicle_urls,
+            "--payload-port",
+            str(payload_send_port),
+            "--payload-listen-port",
+            str(payload_listen_port),
+            "--status-interval",
+            "1",
+            "--exit-with-parent",
+        ]
+        super().__init__(args, ready_timeout_s)
+
+    @property
+    def payload_url(self) -> str:
+        return f"udpin://127.0.0.1:{self.payload_send_port}"
+
+    def __enter__(self) -> VirtualPayloadProcess:
+        self.start()
+        return self

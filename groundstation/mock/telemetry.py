@@ -103,8 +103,30 @@ def attitude_quaternion(s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_m
     )
 
 
-def local_position_ned(s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_message:
-    return mavlink.MAVLink_local_position_ned_message(_boot_ms(s), *s.pos_ned_m, *s.vel_ned_mps)
+def make_local_position_ned(local_origin_ned_m):
+    """LOCAL_POSITION_NED in the vehicle's own frame, whose origin lies at
+    `local_origin_ned_m` in the mock's world frame."""
+    o = tuple(float(v) for v in local_origin_ned_m)
+
+    def build(s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_message:
+        n, e, d = s.pos_ned_m
+        return mavlink.MAVLink_local_position_ned_message(
+            _boot_ms(s), n - o[0], e - o[1], d - o[2], *s.vel_ned_mps
+        )
+
+    return build
+
+
+def make_gps_global_origin(origin: GeoOrigin, local_origin_ned_m):
+    """GPS_GLOBAL_ORIGIN: latitude, longitude and altitude of the vehicle's local (0, 0, 0)."""
+    lat, lon, alt = origin.to_global(local_origin_ned_m)
+
+    def build(s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_message:
+        return mavlink.MAVLink_gps_global_origin_message(
+            int(lat * 1e7), int(lon * 1e7), int(alt * 1000), int(s.time_s * 1e6)
+        )
+
+    return build
 
 
 def make_global_position_int(origin: GeoOrigin, home_ned_m):
@@ -148,14 +170,16 @@ def make_gps_raw_int(origin: GeoOrigin):
     return build
 
 
-def make_home_position(origin: GeoOrigin, home_ned_m):
+def make_home_position(origin: GeoOrigin, home_ned_m, local_origin_ned_m=(0.0, 0.0, 0.0)):
+    home_local = tuple(h - o for h, o in zip(home_ned_m, local_origin_ned_m, strict=True))
+
     def build(_s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_message:
         lat, lon, alt = origin.to_global(home_ned_m)
         return mavlink.MAVLink_home_position_message(
             int(lat * 1e7),
             int(lon * 1e7),
             int(alt * 1000),
-            *home_ned_m,
+            *home_local,
             [1.0, 0.0, 0.0, 0.0],
             0.0,
             0.0,

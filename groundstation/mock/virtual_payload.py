@@ -108,6 +108,7 @@ class VirtualPayload:
             self.origin = GeoOrigin(
                 self.origin.lat_deg, self.origin.lon_deg, self.origin.alt_m - ground_down
             )
+            self.link.geo_origin = self.origin
             self._fix = [(t, p - np.array([0, 0, ground_down]), v) for t, p, v in self._fix]
             centre = first.mean(axis=0)
             self.physics = MultiliftPhysics(

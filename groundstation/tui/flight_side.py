@@ -27,10 +27,10 @@ from datetime import datetime
 from multiprocessing.connection import Connection
 from pathlib import Path
 
-from groundstation.fleet.config import FleetConfig, with_urls
+from groundstation.fleet.config import FleetConfig
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import apply_fleet
-from groundstation.mission.flight import SETTLE_S, mock_trigger_listener
+from groundstation.mission.flight import SETTLE_S, fleet_on_mock, mock_trigger_listener
 from groundstation.mission.machine import AIRBORNE, Event, State
 from groundstation.mission.recording import FlightLogListener, open_flight_log
 from groundstation.mission.records import EventKind, MissionEvent
@@ -50,15 +50,21 @@ LINK_SOURCE = "ui-link"  # the source of the SAFETY sent when the operator's UI 
 @dataclass(frozen=True)
 class MockTarget:
     """A running mock, as the flight side reaches it: its MAVLink URLs (vehicles, then the
-    payload) and its control port (for `at=STATE+s` faults)."""
+    payload), its control port (for `at=STATE+s` faults) and its vehicles' local origins
+    (`own` or `shared`, see `groundstation mock --local-origins`)."""
 
     urls: tuple[str, ...]
     control_port: int
+    local_origins: str = "own"
 
     @classmethod
     def of(cls, mock) -> MockTarget:
         """From a started :class:`~groundstation.mock.process.MockProcess`."""
-        return cls(tuple(mock.ports.urls()), int(mock.ready["control_port"]))
+        return cls(
+            tuple(mock.ports.urls()),
+            int(mock.ready["control_port"]),
+            str(mock.ready.get("local_origins", "own")),
+        )
 
 
 @dataclass(frozen=True)
@@ -317,8 +323,7 @@ class FlightSide:
     async def _connect(self) -> Fleet:
         config = self.spec.fleet_config
         if self._mock is not None:
-            urls = self._mock.urls
-            config = with_urls(config, list(urls[:-1]), urls[-1])
+            config = fleet_on_mock(config, list(self._mock.urls), self._mock.local_origins)
         self.note("ui", f"connecting to {len(config.vehicles)} vehicles and the payload")
         fleet = await Fleet.connect(config)
         if self._mock is not None:

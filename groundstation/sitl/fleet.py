@@ -1,0 +1,165 @@
+"""A multilift in PX4 SITL: N PX4 instances (SIH quadrotors), the virtual payload on their
+display links, and the fleet file that flies them.
+
+:class:`SitlFleet` takes N free PX4 instances, spawns vehicle k either on its take-off
+formation spot around the payload (`formation`, 1.6–2.3 m apart, the way a team lays them
+out) or all at one point (`same`), sets the firmware parameter files at boot, waits until
+every PX4 is ready for take-off, starts the virtual payload (`groundstation mock
+--virtual-payload`) on SIH's display links (which do not forward: the payload simulator never
+shows up on the links the fleet connects to), and writes `RUN/fleet.toml`::
+
+    with SitlFleet(Px4Build.find(), load_fleet("missions/fleet.toml")) as sitl:
+        sitl.fleet_path        # fly --fleet this; params check this
+        sitl.kill_vehicle(2)   # PX4 of cable 2 dies (SIGKILL)
+        sitl.stop_payload()    # the payload estimate goes silent
+
+Each PX4 instance sets MAV_SYS_ID = instance + 1 at every boot, so vehicle k's copy of its
+parameter file (`RUN/params/vehicle{k}.params`) carries that ID, and the fleet file expects
+it; every other value is the file's own. Frames: each vehicle's EKF origin is its own first
+fix, so the fleet file says `frames.origins = "gps"` and the payload is `virtual` (the
+vehicles feel no cables).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import shutil
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+from groundstation.fleet.config import FleetConfig, Frames, PayloadSource, dump_fleet, load_fleet
+from groundstation.geo import GeoOrigin
+from groundstation.mock.link import free_udp_ports
+from groundstation.mock.physics import hover_formation_ned
+from groundstation.mock.process import VirtualPayloadProcess
+from groundstation.paramfile import read_params_file, write_params_file
+from groundstation.sitl.px4 import Px4Build, Px4Error, Px4Instance, take_instances
+
+SPAWNS = ("formation", "same")
+READY_TIMEOUT_S = 60.0
+PAYLOAD_SYSID = 100
+
+
+def spawn_points_ned_m(config: FleetConfig, spawn: str) -> list[tuple[float, float]]:
+    """Each vehicle's spawn point (north, east) in m around the payload's rest point."""
+    if spawn not in SPAWNS:
+        raise ValueError(f"spawn {spawn!r}: allowed {', '.join(SPAWNS)}")
+    if spawn == "same":
+        return [(0.0, 0.0)] * len(config.vehicles)
+    spots = hover_formation_ned(config.model, (0.0, 0.0, 0.0))
+    return [(float(n), float(e)) for n, e, _ in spots]
+
+
+class SitlFleet:
+    """PX4 SITL vehicles for every slot of `template` plus the virtual payload (see above).
+
+    `run_dir` holds each instance's working folder, the parameter copies and the fleet file;
+    by default a fresh temporary folder, removed on :meth:`stop` unless `keep` is set.
+    `apply_params=False` boots PX4 with its own defaults (to try `params apply`)."""
+
+    def __init__(
+        self,
+        build: Px4Build,
+        template: FleetConfig,
+        spawn: str = "formation",
+        run_dir: str | Path | None = None,
+        apply_params: bool = True,
+        keep: bool = False,
+        home: GeoOrigin | None = None,
+    ) -> None:
+        self.build = build
+        self.template = template
+        self.spawn = spawn
+        self.spawn_points = spawn_points_ned_m(template, spawn)
+        self._own_dir = run_dir is None
+        self.run_dir = Path(run_dir or tempfile.mkdtemp(prefix="groundstation-sitl-"))
+        self.apply_params = apply_params
+        self.keep = keep or not self._own_dir
+        self.home = home or GeoOrigin()
+        self.instances: list[Px4Instance] = []
+        self.payload: VirtualPayloadProcess | None = None
+        self.fleet_path = self.run_dir / "fleet.toml"
+        self.config: FleetConfig | None = None
+
+    def start(self) -> SitlFleet:
+        try:
+            self._start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def _start(self) -> None:
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        bin_dir = self.build.make_bin(self.run_dir / "bin")
+        locks = take_instances(len(self.template.vehicles))
+        slots = []
+        for slot, lock, (n, e) in zip(self.template.vehicles, locks, self.spawn_points,
+                                      strict=True):  # fmt: skip
+            sysid = lock.instance + 1
+            entries = read_params_file(slot.params_path) if slot.params_path else []
+            entries = [
+                replace(p, vehicle_id=sysid, value=sysid if p.name == "MAV_SYS_ID" else p.value)
+                for p in entries
+            ]
+            params_copy = self.run_dir / "params" / f"{slot.name}.params"
+            params_copy.parent.mkdir(exist_ok=True)
+            write_params_file(params_copy, entries)
+            boot = {p.name: p.value for p in entries if p.name != "MAV_SYS_ID"}
+            lat, lon, _ = self.home.to_global((n, e, 0.0))
+            self.instances.append(
+                Px4Instance(
+                    self.build, lock, self.run_dir / f"px4-{lock.instance}", bin_dir,
+                    (lat, lon), boot if self.apply_params else {},
+                ).start()
+            )  # fmt: skip
+            slots.append(
+                replace(slot, url=f"udpin://127.0.0.1:{self.instances[-1].ports.api_send}",
+                        system_id=sysid, params_path=params_copy)
+            )  # fmt: skip
+        for px4 in self.instances:
+            px4.wait_ready(READY_TIMEOUT_S)
+        send, listen = free_udp_ports(2)
+        self.payload = VirtualPayloadProcess(
+            [f"udpin:127.0.0.1:{px4.ports.display_send}" for px4 in self.instances], send, listen
+        ).start()
+        self.config = replace(
+            self.template,
+            vehicles=tuple(slots),
+            payload=PayloadSource(self.payload.payload_url, PAYLOAD_SYSID, virtual=True),
+            frames=Frames("gps"),
+            source=str(self.fleet_path),
+        )
+        self.fleet_path.write_text(dump_fleet(self.config, self.run_dir))
+        self.config = load_fleet(self.fleet_path)
+
+    def instance_of(self, cable: int) -> Px4Instance:
+        return self.instances[cable - 1]
+
+    def kill_vehicle(self, cable: int) -> None:
+        """SIGKILL the PX4 of `cable` (1-based): the vehicle goes silent at once."""
+        self.instance_of(cable).kill()
+
+    def stop_payload(self) -> None:
+        """Stop the virtual payload: its ODOMETRY ends."""
+        if self.payload is not None:
+            self.payload.stop()
+
+    def alive(self) -> list[bool]:
+        return [px4.alive() for px4 in self.instances]
+
+    def stop(self) -> None:
+        """Stop the payload and every PX4 this fleet started; free their instances."""
+        self.stop_payload()
+        for px4 in self.instances:
+            with contextlib.suppress(OSError, Px4Error):
+                px4.stop()
+        if not self.keep:
+            shutil.rmtree(self.run_dir, ignore_errors=True)
+
+    def __enter__(self) -> SitlFleet:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
