@@ -29,6 +29,7 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation.geo import GeoOrigin
 from groundstation.mock.process import MockProcess
 
 pytestmark = pytest.mark.timeout(120)
@@ -170,17 +171,19 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
             assert b.remaining_percent > 95
             h = await first(tel[i].subscribe_health(), lambda h: h.is_armable, 5)
             assert h.is_gyrometer_calibration_ok and h.is_accelerometer_calibration_ok
+            # As on PX4, the local frame starts where the vehicle stands; GPS_GLOBAL_ORIGIN
+            # says where that is (the vehicles stand 1.4 m off the payload's origin).
             pv = await first(tel[i].subscribe_position_velocity_ned(), lambda p: True, 5)
-            assert (
-                abs(pv.position.down_m) < 0.05
-                and math.hypot(pv.position.north_m, pv.position.east_m) > 1.0
-            )
+            assert max(abs(pv.position.north_m), abs(pv.position.east_m)) < 0.02
+            assert abs(pv.position.down_m) < 0.05
+            origin = await tel[i].get_gps_global_origin()
+            start = GeoOrigin().to_local(origin.latitude_deg, origin.longitude_deg,
+                                         origin.altitude_m)  # fmt: skip
+            assert math.hypot(start[0], start[1]) > 1.0 and abs(start[2]) < 0.05
             assert await tel[i].flight_mode() == FlightMode.HOLD
             assert not await tel[i].armed()
         odo = await first(TelemetryAsync(by_id[100]).subscribe_odometry(), lambda o: True, 5)
         assert -0.25 < odo.position_body.z_m < -0.1  # the payload rests on the ground
-
-        ground = mock_process.truth()
 
         # --- parameters: int32 bytewise, float, set and read back
         for i in ids:
@@ -218,10 +221,12 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
             3,
             "armed texts",
         )
-        # offboard refused before a stream: one setpoint, then start at once
-        await off[3].set_position_ned(PositionNedYaw(0.0, 0.0, -1.0, 0.0))
+        # offboard refused before any setpoint; accepted at once after one, as PX4 does
         with pytest.raises(OffboardError):
             await off[3].start()
+        await off[3].set_position_ned(PositionNedYaw(0.0, 0.0, -1.0, 0.0))
+        await off[3].start()
+        await off[3].stop()
         for i in ids:
             await act[i].takeoff()
 
@@ -239,9 +244,8 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
         assert await tel[1].in_air()
 
         # --- offboard with streamed setpoints on vehicles 1-3
-        homes = [v["pos_ned_m"] for v in ground["vehicles"]]
         for i in (1, 2, 3):
-            p = (homes[i - 1][0], homes[i - 1][1], -2.8)
+            p = (0.0, 0.0, -2.8)  # above where it took off, in its own frame
             await off[i].set_position_velocity_acceleration_ned(
                 PositionNedYaw(p[0], p[1], p[2], 0.0),
                 VelocityNedYaw(0, 0, 0, 0),
@@ -263,7 +267,7 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
         )
 
         # --- vehicle 4: pymavlink streams, takes OFFBOARD, stops: offboard-loss failsafe
-        p4 = (homes[3][0], homes[3][1], -2.8)
+        p4 = (0.0, 0.0, -2.8)
         conn = offboard_client.conn
         await loop.run_in_executor(None, stream_setpoints, conn, 4, p4, 1.3, 10.0)
         conn.mav.command_long_send(4, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0)

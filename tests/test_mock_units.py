@@ -112,14 +112,14 @@ def _setpoint(ap: Autopilot, t: float) -> None:
     )
 
 
-def test_offboard_needs_a_stream_and_disarm_preflight_follows_the_parameter():
+def test_offboard_needs_a_live_setpoint_and_disarm_preflight_follows_the_parameter():
     ap = Autopilot(1, (0.0, 0.0, 0.0))
     ap.update(0.0, _snap(0.0))
     assert _cmd(ap, 0.1, 400, 1) == mavlink.MAV_RESULT_ACCEPTED
+    assert _cmd(ap, 0.15, 176, 1, 6, 0) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # none yet
     _setpoint(ap, 0.2)
-    assert _cmd(ap, 0.3, 176, 1, 6, 0) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-    for k in range(12):  # 10 Hz for 1.1 s
-        _setpoint(ap, 0.3 + 0.1 * k)
+    assert _cmd(ap, 1.25, 176, 1, 6, 0) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # 1.05 s old
+    _setpoint(ap, 1.35)  # one live setpoint is enough, as on PX4
     assert _cmd(ap, 1.45, 176, 1, 6, 0) == mavlink.MAV_RESULT_ACCEPTED
     assert ap.command.pos_ned_m == (0.0, 0.0, -2.0) and ap.mode == "OFFBOARD"
     ap.update(2.0, _snap(2.0))

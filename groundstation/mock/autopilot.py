@@ -11,8 +11,9 @@ vehicle's position controller follows. What it imitates of PX4 (v1.14):
   denied), disarm, kill (param2 = 21196), takeoff (NaN altitude → MIS_TAKEOFF_ALT), land,
   DO_SET_MODE, flight termination, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
   REQUEST_AUTOPILOT_CAPABILITIES; anything else UNSUPPORTED;
-- OFFBOARD only after SET_POSITION_TARGET_LOCAL_NED has streamed at > 2 Hz for 1 s,
-  TEMPORARILY_REJECTED otherwise; setpoints honoured by type_mask;
+- OFFBOARD accepted while the last SET_POSITION_TARGET_LOCAL_NED is younger than
+  COM_OF_LOSS_T (one setpoint is enough, as PX4 does), TEMPORARILY_REJECTED otherwise;
+  setpoints honoured by type_mask;
 - failsafes: offboard loss after COM_OF_LOSS_T (action COM_OBL_RC_ACT), GCS link loss
   (NAV_DLL_ACT, COM_DL_LOSS_T), battery thresholds (BAT_*_THR, COM_LOW_BAT_ACT); system
   status CRITICAL while a failsafe holds;
@@ -55,8 +56,6 @@ _FLYABLE = {"POSCTL", "TAKEOFF", "HOLD", "RTL", "LAND", "OFFBOARD"}
 
 # type_mask bits of SET_POSITION_TARGET_LOCAL_NED.
 _IGNORE_POS, _IGNORE_VEL, _IGNORE_ACC, _IGNORE_YAW = 0b111, 0b111 << 3, 0b111 << 6, 1 << 10
-OFFBOARD_MIN_RATE_HZ = 2.0
-OFFBOARD_MIN_STREAM_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -133,7 +132,6 @@ class Autopilot:
         self._takeoff_z = self.home_ned_m[2] - 2.5
         self._sp: OffboardSetpoint | None = None
         self._sp_times: deque[float] = deque(maxlen=64)
-        self._stream_start: float | None = None
         self._armed_t = 0.0
         self._ground_since: float | None = None
         self._landed_t: float | None = None
@@ -398,25 +396,16 @@ class Autopilot:
                     p + o for p, o in zip(sp.pos_ned_m, self.local_origin_ned_m, strict=True)
                 ),
             )
-        if self._sp_times and now_s - self._sp_times[-1] > 1.0 / OFFBOARD_MIN_RATE_HZ:
-            self._stream_start = None
-        if self._stream_start is None:
-            self._stream_start = now_s
         self._sp_times.append(now_s)
         self._sp = sp
         if self.mode == "OFFBOARD" and sp.yaw_rad is not None:
             self._yaw_sp = sp.yaw_rad
 
     def _stream_ok(self, now_s: float) -> bool:
-        """PX4's rule: setpoints at > 2 Hz for the last second."""
-        if self._stream_start is None or not self._sp_times:
-            return False
-        if now_s - self._sp_times[-1] > 1.0 / OFFBOARD_MIN_RATE_HZ:
-            return False
-        recent = sum(1 for t in self._sp_times if now_s - t <= OFFBOARD_MIN_STREAM_S)
-        return (
-            now_s - self._stream_start >= OFFBOARD_MIN_STREAM_S
-            and recent > OFFBOARD_MIN_RATE_HZ * OFFBOARD_MIN_STREAM_S
+        """PX4's rule (commander's offboard check): the offboard signal is alive while the
+        last setpoint is younger than COM_OF_LOSS_T."""
+        return bool(self._sp_times) and now_s - self._sp_times[-1] < float(
+            self.params["COM_OF_LOSS_T"]
         )
 
     # ------------------------------------------------------------------ modes over time
