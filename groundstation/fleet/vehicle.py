@@ -262,6 +262,10 @@ class VehicleLink:
     async def kill(self) -> None:
         await self._call("kill", self._action.kill)
 
+    async def land(self) -> None:
+        """PX4's own Land (NAV_LAND): descend where it is, disarm after touchdown."""
+        await self._call("land", self._action.land)
+
     async def start_offboard(self) -> None:
         """DO_SET_MODE to PX4 OFFBOARD; the setpoint stream must already be running."""
         cmd = command_long(self.slot.system_id, 1, MAV_CMD_DO_SET_MODE,

@@ -14,7 +14,7 @@ from groundstation.control.kinematics import CableGeometry, VehicleSetpoints, ve
 from groundstation.model import STATE_SIZE, PayloadParams, model_for, rotation_body_to_ned
 
 MIN_JERK_PEAK_SPEED = 1.875  # peak of ds/dτ for s(τ) = 10τ³ − 15τ⁴ + 6τ⁵
-GROUND_PUSH_M = 0.5  # descent setpoints end this far below the ground so touchdown is detected
+GROUND_PUSH_M = 0.5  # descent position setpoints end this far below each vehicle's ground
 
 
 def min_jerk(t_s: float, duration_s: float) -> tuple[float, float, float]:
@@ -104,20 +104,34 @@ class TakeoffProfile:
 @dataclass(frozen=True, eq=False)
 class DescentProfile:
     """Hold `start_ned_m` until `hold_until_s`, then descend all together at `speed_mps`
-    down to `GROUND_PUSH_M` below each vehicle's own measured ground height."""
+    down to `GROUND_PUSH_M` below each vehicle's own measured ground height, and go on
+    commanding the descent speed there until the vehicle is disarmed.
+
+    PX4's land detector accepts ground contact only while a descent is commanded (a
+    trajectory setpoint with vz above about 1.1 × LNDMC_Z_VEL_MAX); a vehicle told to hold
+    a point below the ground at vz = 0 sits there armed, never reported landed."""
 
     start_ned_m: np.ndarray
     ground_down_m: np.ndarray
     hold_until_s: float
     speed_mps: float
 
+    @property
+    def floor_down_m(self) -> np.ndarray:
+        return self.ground_down_m + GROUND_PUSH_M
+
+    @property
+    def end_s(self) -> float:
+        """When the last vehicle's position setpoint reaches its floor (monotonic s)."""
+        drop = np.max(np.maximum(self.floor_down_m - self.start_ned_m[:, 2], 0.0))
+        return self.hold_until_s + float(drop) / self.speed_mps
+
     def at(self, t_s: float) -> VehicleSetpoints:
         pos = self.start_ned_m.copy()
         vel = np.zeros_like(pos)
         dt = max(0.0, t_s - self.hold_until_s)
-        floor = self.ground_down_m + GROUND_PUSH_M
-        pos[:, 2] = np.minimum(self.start_ned_m[:, 2] + self.speed_mps * dt, floor)
-        vel[:, 2] = np.where((dt > 0) & (pos[:, 2] < floor), self.speed_mps, 0.0)
+        pos[:, 2] = np.minimum(self.start_ned_m[:, 2] + self.speed_mps * dt, self.floor_down_m)
+        vel[:, 2] = self.speed_mps if dt > 0 else 0.0
         return VehicleSetpoints(pos, vel, np.zeros_like(pos))
 
 

@@ -23,19 +23,15 @@ import contextlib
 import logging
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from groundstation.control import (
-    CableGeometry,
-    Command,
     Controller,
     VehicleSetpoints,
     controller_for_plan,
     hover_controller,
-    vehicle_setpoints,
 )
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.snapshot import FleetSnapshot, Setpoint
@@ -51,30 +47,26 @@ from groundstation.mission.machine import (
     Verdict,
     step,
 )
-from groundstation.mission.preflight import PreflightResult, run_preflight
-from groundstation.mission.profiles import (
-    DescentProfile,
-    TakeoffProfile,
-    cable_forces_ned,
-    formation_ned,
-    hold,
-    with_cable_pull,
+from groundstation.mission.phases import (
+    SetpointShaper,
+    Source,
+    descent_source,
+    follow_source,
+    hover_source,
+    takeoff_source,
 )
+from groundstation.mission.preflight import PreflightResult, run_preflight
+from groundstation.mission.profiles import DescentProfile, TakeoffProfile, formation_ned, hold
 from groundstation.mission.records import EventKind, Listener, MissionEvent, TickRecord
 from groundstation.planning.planfile import Plan
 
 LOG = logging.getLogger("groundstation.mission")
 MAX_RATE_HZ = 100.0
-ACC_FEEDFORWARD_MAX_MPS2 = 3.0  # = MPC_ACC_HOR_MAX: no kinematic feed-forward beyond it
-AIRBORNE_MARGIN_M = 0.05  # payload this far above its ground height counts as hanging
 ACTION_GRACE_S = 5.0  # a stopping runner still waits this long for a disarm or kill in flight
 # Operator commands (and the lost gamepad) that, on the ground, call off a TAKE_OFF still
 # in its preflight.
 CALL_OFF_TAKE_OFF = frozenset({Event.SAFETY, Event.LAND, Event.KILL, Event.GAMEPAD_LOST})
 STOPPED_IN_PREFLIGHT = "the runner stopped during the preflight"
-
-# A phase's setpoint source: (now, snapshot) → setpoints, controller command, plan time.
-Source = Callable[[float, FleetSnapshot], tuple[VehicleSetpoints, Command | None, float | None]]
 
 
 @dataclass(frozen=True)
@@ -93,7 +85,8 @@ class RunnerConfig:
     weights: str = "paper"
     prearm_stream_s: float = 1.2
     disarm_retry_s: float = 1.0
-    landed_timeout_s: float = 40.0
+    land_escalation_s: float = 10.0  # after the descent's end: PX4's Land for who is still up
+    landed_timeout_s: float = 40.0  # after that: report who is still armed, every this long
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.rate_hz <= MAX_RATE_HZ:
@@ -145,9 +138,11 @@ class MissionRunner:
         self.config = config or RunnerConfig()
         self.limits = fleet.config.limits
         self.params = fleet.config.model
-        self.geometry = CableGeometry.from_params(self.params)
         self.period_s = 1.0 / self.config.rate_hz
-        self.vehicle_mass_kg = fleet.config.vehicle_mass_kg
+        # A virtual payload pulls nothing back: no cable-pull feed-forward then.
+        self.shaper = SetpointShaper(
+            self.params, fleet.config.vehicle_mass_kg, not fleet.config.payload.virtual
+        )
         self._machine = Machine()
         self._listeners: list[Listener] = []
         self._queue: asyncio.Queue[tuple[Event, str]] = asyncio.Queue()
@@ -181,6 +176,7 @@ class MissionRunner:
         self._hold_point: np.ndarray | None = None
         self._follow: tuple[Controller, float] | None = None
         self._last_ref_pos: np.ndarray | None = None
+        self._handed_over: set[int] = set()  # cables whose vehicle is in PX4's own Land
 
     # ------------------------------------------------------------------ public API
 
@@ -477,6 +473,8 @@ class MissionRunner:
     def _send(self, sp: VehicleSetpoints) -> None:
         self._last_sp = sp
         for i, link in enumerate(self.fleet.vehicles):
+            if link.slot.cable in self._handed_over:  # in PX4's own Land
+                continue
             link.send_setpoint(
                 Setpoint(
                     tuple(sp.pos_ned_m[i]), tuple(sp.vel_ned_mps[i]), tuple(sp.acc_ned_mps2[i])
@@ -540,33 +538,6 @@ class MissionRunner:
 
     # ------------------------------------------------------------------ phases
 
-    def _with_pull(self, sp: VehicleSetpoints, u: np.ndarray, euler: np.ndarray):
-        return with_cable_pull(sp, cable_forces_ned(self.params, u, euler), self.vehicle_mass_kg)
-
-    def _controlled(self, cmd: Command) -> VehicleSetpoints:
-        """Setpoints for a controller command: the cable geometry of the commanded u placed on
-        the *reference* payload pose, moving with the reference's own rates, each vehicle
-        pulling its cable with the commanded tension, accelerations capped at the vehicles'
-        limit.
-
-        The feedback reaches the vehicles only through u (cable directions and tensions).
-        Placing the vehicles on the measured pose (:func:`setpoints_for`) feeds the payload's
-        swing straight back through 2 m lever arms; against PX4's position loops in the mock
-        that diverged within a second. Feeding forward the feedback's own rates (the
-        controller's predicted ẋ, u̇, ü) excited the payload's bounce on its cables: one
-        hover went from 0.004 to 2.9 N² true tension variance and 1 to 35 W power spread.
-        """
-        sp = vehicle_setpoints(
-            self.geometry, cmd.x_ref, cmd.x_rate_ref, cmd.u, cmd.u_rate_ref, np.zeros_like(cmd.u)
-        )
-        acc = np.clip(sp.acc_ned_mps2, -ACC_FEEDFORWARD_MAX_MPS2, ACC_FEEDFORWARD_MAX_MPS2)
-        sp = VehicleSetpoints(sp.pos_ned_m, sp.vel_ned_mps, acc)
-        return self._with_pull(sp, cmd.u, cmd.x_ref[3:6])
-
-    def _hover_pull(self, sp: VehicleSetpoints, yaw_rad: float) -> VehicleSetpoints:
-        """The formation's setpoints with the hover tensions pulled (payload level)."""
-        return self._with_pull(sp, self.params.hover_input(), np.array([0.0, 0.0, yaw_rad]))
-
     def _build_controllers(self) -> tuple[Controller, Controller]:
         plan = self.plan
         ctrl = controller_for_plan(plan, self.config.controller, weights=self.config.weights)  # type: ignore[arg-type]
@@ -599,13 +570,7 @@ class MissionRunner:
             self.limits.climb_speed_mps,
         )
         self._hold_point = payload0 + np.array([0.0, 0.0, -self.limits.lift_height_m])
-        lift_start = profile.t0_s + profile.climb_s
-
-        def source(now: float, s: FleetSnapshot):
-            sp = profile.at(now)
-            return (self._hover_pull(sp, yaw0) if now >= lift_start else sp), None, None
-
-        self._source = source
+        self._source = takeoff_source(profile, self.shaper, yaw0)
         self._info(
             f"climbing to the take-off formation ({profile.climb_s:.1f} s), then "
             f"lifting {self.limits.lift_height_m:g} m ({profile.lift_s:.1f} s)"
@@ -635,15 +600,14 @@ class MissionRunner:
         self._follow = None
         hover = self._hover_zero.with_origin(tuple(self._hold_point))
         self._info(f"holding the payload at {np.round(self._hold_point, 3).tolist()} NED m")
-
-        def source(now: float, s: FleetSnapshot):
-            cmd = hover.command(0.0, s.payload.state.copy())
-            return self._controlled(cmd), cmd, None
-
-        self._source = source
+        self._source = hover_source(hover, self.shaper)
 
     def _start_follow(self, now: float, snap: FleetSnapshot) -> None:
-        origin = tuple(float(c) for c in snap.payload.pos_ned_m)
+        """The plan placed so that it starts at the hold point it takes over from: mission
+        waypoints are flown relative to the plan's first one, wherever the hover is."""
+        start = self._hold_point if self._hold_point is not None else snap.payload.pos_ned_m
+        plan_start = self.plan.trajectory.x[0, 0:3]
+        origin = tuple(float(c) for c in np.asarray(start) - plan_start)
         base = self._controller_zero
         if hasattr(base, "with_origin"):
             ctrl = base.with_origin(origin)
@@ -654,17 +618,14 @@ class MissionRunner:
         ctrl.reset()
         self._follow = (ctrl, now)
         self._info(
-            f"following plan {self.plan.mission_name!r} from A = "
-            f"{np.round(origin, 3).tolist()} NED m ({ctrl.t_end_s:g} s)"
+            f"following plan {self.plan.mission_name!r} from the hold point "
+            f"{np.round(np.asarray(start), 3).tolist()} NED m ({ctrl.t_end_s:g} s)"
         )
 
-        def source(t: float, s: FleetSnapshot):
-            t_plan = t - now
-            cmd = ctrl.command(t_plan, s.payload.state.copy())
-            self._last_ref_pos = cmd.x_ref[0:3].copy()
-            return self._controlled(cmd), cmd, t_plan
+        def on_reference(pos_ned_m: np.ndarray) -> None:
+            self._last_ref_pos = pos_ned_m
 
-        self._source = source
+        self._source = follow_source(ctrl, now, self.shaper, on_reference)
 
     def _safety_hold_until(self, now: float, snap: FleetSnapshot) -> float:
         """Hold until the lost vehicles' own offboard-loss Land starts (their last message
@@ -696,25 +657,21 @@ class MissionRunner:
             ground_down, payload_ground, yaw = np.zeros(len(start)), snap.payload.pos_ned_m, 0.0
         profile = DescentProfile(start, ground_down, hold_until_s, self.limits.descent_speed_mps)
         self._follow = None
-
-        def source(t: float, s: FleetSnapshot):
-            sp = profile.at(t)
-            # Pull the cables while the payload hangs; once it is down, pulling would drag
-            # the descending vehicles outward.
-            airborne = s.payload.pos_ned_m[2] < payload_ground[2] - AIRBORNE_MARGIN_M
-            return (self._hover_pull(sp, yaw) if airborne else sp), None, None
-
-        self._source = source
+        self._source = descent_source(profile, self.shaper, float(payload_ground[2]), yaw)
         self._info(
             f"{'SAFETY: holding here' if hold_until_s > now else 'descending'}"
             f"{f' for {hold_until_s - now:.2f} s' if hold_until_s > now else ''}, "
             f"then down at {self.limits.descent_speed_mps:g} m/s"
         )
-        self._phase_task = self._spawn(self._land_and_disarm())
+        self._phase_task = self._spawn(self._land_and_disarm(profile.end_s))
 
-    async def _land_and_disarm(self) -> None:
+    async def _land_and_disarm(self, descent_end_s: float) -> None:
         """Disarm each reachable vehicle once it reports being on the ground; LANDED when all
         reachable ones are disarmed (unreachable ones are in PX4's own Land).
+
+        A vehicle still armed `land_escalation_s` after the descent's setpoints reached the
+        ground is handed to PX4's own Land (NAV_LAND; no more setpoints go to it), and the
+        runner says so; it is disarmed as soon as PX4 reports it landed.
 
         Once this runner has armed (or is arming), telemetry saying "disarmed" may predate
         the arm ACKs, so LANDED also needs an ACKed disarm from every reachable vehicle;
@@ -723,7 +680,8 @@ class MissionRunner:
         if arming is not None and not arming.done():
             self._info("waiting for the arming under way, then disarming")
             await asyncio.wait([arming])
-        deadline = time.monotonic() + self.config.landed_timeout_s
+        escalate_at = descent_end_s + self.config.land_escalation_s
+        deadline = escalate_at + self.config.landed_timeout_s
         tried: dict[int, float] = {}
         confirmed: set[int] = set()  # disarm ACKed by these system IDs
         while True:
@@ -741,6 +699,10 @@ class MissionRunner:
                 self._apply(Event.LANDED, "runner", EventKind.INFO)
                 return
             now = time.monotonic()
+            if now > escalate_at:
+                for link, v in reachable:
+                    if v.armed and v.in_air and link.slot.cable not in self._handed_over:
+                        self._hand_to_px4_land(link, now - descent_end_s)
             for link, v in reachable:
                 due = now - tried.get(v.system_id, -math.inf) > self.config.disarm_retry_s
                 unconfirmed = arming is not None and v.system_id not in confirmed
@@ -749,7 +711,29 @@ class MissionRunner:
                     with contextlib.suppress(CommandError):
                         await link.disarm()
                         confirmed.add(v.system_id)
+                        if v.armed:
+                            self._info(f"{link.slot.name}: disarmed on the ground")
             if now > deadline:
-                self._info("vehicles still armed after the landing timeout", ok=False)
+                armed = ", ".join(link.slot.name for link, v in reachable if v.armed)
+                late = now - descent_end_s
+                self._info(f"still armed {late:.0f} s after the descent: {armed}", ok=False)
                 deadline = now + self.config.landed_timeout_s
             await asyncio.sleep(0.1)
+
+    def _hand_to_px4_land(self, link, late_s: float) -> None:
+        """Stop commanding `link`'s vehicle and send it PX4's Land (it lands where it is)."""
+        self._handed_over.add(link.slot.cable)
+        self._info(
+            f"{link.slot.name}: still in the air {late_s:.1f} s after the descent reached the "
+            f"ground; handing it to PX4's Land", ok=False,
+        )  # fmt: skip
+
+        async def land() -> None:
+            try:
+                await link.land()
+            except CommandError as exc:
+                self._info(f"{link.slot.name}: PX4 Land refused: {exc}", ok=False)
+            else:
+                self._info(f"{link.slot.name}: in PX4's Land")
+
+        self._spawn(land(), action=True)

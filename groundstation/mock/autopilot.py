@@ -17,8 +17,10 @@ vehicle's position controller follows. What it imitates of PX4 (v1.14):
 - failsafes: offboard loss after COM_OF_LOSS_T (action COM_OBL_RC_ACT), GCS link loss
   (NAV_DLL_ACT, COM_DL_LOSS_T), battery thresholds (BAT_*_THR, COM_LOW_BAT_ACT); system
   status CRITICAL while a failsafe holds;
-- auto-disarm: COM_DISARM_PRFLT after arming without take-off, COM_DISARM_LAND after
-  landing; the parameter protocol with bytewise-encoded INT32 values; TIMESYNC replies.
+- land detection only while a descent is commanded (Land, or offboard vz above
+  1.1 × LNDMC_Z_VEL_MAX) for LNDMC_TRIG_TIME on the ground; auto-disarm COM_DISARM_PRFLT
+  after arming without take-off, COM_DISARM_LAND after landing; the parameter protocol with
+  bytewise-encoded INT32 values; TIMESYNC replies.
 """
 
 from __future__ import annotations
@@ -134,6 +136,7 @@ class Autopilot:
         self._sp_times: deque[float] = deque(maxlen=64)
         self._armed_t = 0.0
         self._ground_since: float | None = None
+        self._contact_s: float | None = None  # on the ground with a descent commanded since
         self._landed_t: float | None = None
         self._taken_off = False
         self._last_gcs_s: float | None = None
@@ -424,10 +427,14 @@ class Autopilot:
             self.in_air = True
             self._taken_off = True
             self._text(SEV_INFO, "Takeoff detected")
-        elif self.in_air and self._ground_since is not None and now_s - self._ground_since > 0.5:
-            self.in_air = False
-            self._landed_t = now_s
-            self._text(SEV_INFO, "Landing detected")
+        elif self.in_air and self._ground_since is not None and self._descent_commanded():
+            self._contact_s = now_s if self._contact_s is None else self._contact_s
+            if now_s - self._contact_s > float(self.params["LNDMC_TRIG_TIME"]):
+                self.in_air = False
+                self._landed_t = now_s
+                self._text(SEV_INFO, "Landing detected")
+        else:
+            self._contact_s = None
         if not self.armed:
             self.in_air = not snap.on_ground
             return
@@ -443,6 +450,15 @@ class Autopilot:
         ):
             self._landed_t = None
             self._disarm("Disarmed by landing")
+
+    def _descent_commanded(self) -> bool:
+        """PX4's land detector takes ground contact only while a descent is commanded: its
+        own Land, or an offboard velocity setpoint down faster than 1.1 × LNDMC_Z_VEL_MAX."""
+        if self.mode == "LAND":
+            return True
+        if self.mode != "OFFBOARD" or self._sp is None or self._sp.vel_ned_mps is None:
+            return False
+        return self._sp.vel_ned_mps[2] >= 1.1 * float(self.params["LNDMC_Z_VEL_MAX"])
 
     def _run_mode(self, now_s: float, snap: tm.VehicleSnapshot) -> None:
         if self.mode == "OFFBOARD" and self._sp is not None and self._sp.yaw_rad is not None:

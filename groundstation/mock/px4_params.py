@@ -63,6 +63,8 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
     _f("MPC_Z_VEL_I_ACC", 2.0, "vertical velocity I gain, 1/s²"),
     _f("MPC_TKO_SPEED", 1.5, "take-off climb speed, m/s"),
     _f("MPC_LAND_SPEED", 0.7, "landing descent speed, m/s"),
+    _f("LNDMC_Z_VEL_MAX", 0.25, "land detector: vertical speed threshold, m/s"),
+    _f("LNDMC_TRIG_TIME", 1.0, "land detector: time through its three stages, s"),
     _f("MPC_XY_CRUISE", 5.0, "cruise speed in auto modes, m/s"),
     _f("BAT_LOW_THR", 0.15, "low battery threshold, fraction"),
     _f("BAT_CRIT_THR", 0.07, "critical battery threshold, fraction"),
