@@ -20,7 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 async def _run(args: argparse.Namespace) -> int:
-    fleet = await Fleet.connect(load_fleet(args.fleet), timeout_s=args.timeout)
+    fleet = await Fleet.connect(load_fleet(args.fleet), timeout_s=args.timeout, payload=False)
     try:
         if args.action == "apply":
             result = await apply_fleet(fleet)

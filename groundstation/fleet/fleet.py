@@ -56,8 +56,15 @@ def _udpin_address(url: str) -> tuple[str, int] | None:
 BATTERY_RATE_HZ = 10.0  # BATTERY_STATUS rate asked of every vehicle, for the energy report
 
 
-def probe_heartbeats(name: str, url: str, timeout_s: float) -> ProbeResult:
-    """Listen on a `udpin` URL's port (blocking) and collect HEARTBEAT senders' system IDs."""
+def probe_heartbeats(
+    name: str, url: str, timeout_s: float, autopilots_only: bool = True
+) -> ProbeResult:
+    """Listen on a `udpin` URL's port (blocking) and collect HEARTBEAT senders' system IDs:
+    autopilots only (a vehicle slot), or any sender but a GCS (the payload's slot).
+
+    A PX4 link forwards what it hears on its other links, so a simulator or companion
+    computer (autopilot MAV_AUTOPILOT_INVALID) talking to a vehicle shows up on the slot too;
+    it is not a second vehicle."""
     addr = _udpin_address(url)
     if addr is None:
         return ProbeResult(name, url, ())
@@ -76,7 +83,9 @@ def probe_heartbeats(name: str, url: str, timeout_s: float) -> ProbeResult:
             except TimeoutError:
                 break
             for msg in parser.parse_buffer(data) or []:
-                if msg.get_type() == "HEARTBEAT" and msg.type != mavlink.MAV_TYPE_GCS:
+                if msg.get_type() != "HEARTBEAT" or msg.type == mavlink.MAV_TYPE_GCS:
+                    continue
+                if not autopilots_only or msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
                     if not ids:
                         deadline = min(deadline, time.monotonic() + 1.2)
                     ids.add(msg.get_srcSystem())
@@ -120,32 +129,36 @@ class Fleet:
     """Connected vehicles in cable order plus the payload link; see :meth:`connect`."""
 
     def __init__(self, config: FleetConfig, sdk: Mavsdk, vehicles: tuple[VehicleLink, ...],
-                 payload: PayloadLink, pool: ThreadPoolExecutor) -> None:  # fmt: skip
+                 payload: PayloadLink | None, pool: ThreadPoolExecutor) -> None:  # fmt: skip
         self.config = config
         self.vehicles = vehicles
-        self.payload = payload
+        self.payload = payload  # None: connected for parameters only
         self._sdk = sdk
         self._pool = pool
 
     @classmethod
     async def connect(cls, config: FleetConfig, timeout_s: float = 10.0,
-                      probe_s: float = 2.5) -> Fleet:  # fmt: skip
-        """Probe each slot, connect all through one Mavsdk, wait for every expected system."""
+                      probe_s: float = 2.5, payload: bool = True) -> Fleet:  # fmt: skip
+        """Probe each slot, connect all through one Mavsdk, wait for every expected system,
+        and reconcile their frames. `payload=False` connects the vehicles only (parameters
+        need no payload estimate); such a fleet has no snapshots."""
         loop = asyncio.get_running_loop()
         # MAVSDK's asyncio wrappers use the loop's default pool (6 threads on 2 cores);
         # their waits must never queue behind each other or behind the control path.
         loop.set_default_executor(ThreadPoolExecutor(DEFAULT_EXECUTOR_THREADS, "mavsdk"))
         mavsdk.log_subscribe(_route_mavsdk_log)
-        slots = [(v.name, v.url) for v in config.vehicles] + [("payload", config.payload.url)]
-        probes = await asyncio.gather(
-            *(asyncio.to_thread(probe_heartbeats, n, u, probe_s) for n, u in slots)
-        )
+        slots = [(v.name, v.url) for v in config.vehicles]
+        slots += [("payload", config.payload.url)] if payload else []
+        probes = await asyncio.gather(*(
+            asyncio.to_thread(probe_heartbeats, n, u, probe_s, n != "payload") for n, u in slots
+        ))  # fmt: skip
         check_probes(config, list(probes))
         sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         try:
             for _, url in slots:
                 await sdk.add_any_connection(url)
-            wanted = {v.system_id for v in config.vehicles} | {config.payload.system_id}
+            wanted = {v.system_id for v in config.vehicles}
+            wanted |= {config.payload.system_id} if payload else set()
             systems = {}
             deadline = time.monotonic() + timeout_s
             while True:
@@ -160,12 +173,15 @@ class Fleet:
                                  f"{timeout_s:g} s; refusing to fly")  # fmt: skip
             pool = ThreadPoolExecutor(COMMAND_THREADS, "fleet-cmd")
             vehicles = tuple(VehicleLink(v, systems[v.system_id], pool) for v in config.vehicles)
-            payload = PayloadLink(config.payload, systems[config.payload.system_id], pool)
-            origins = await asyncio.gather(*(v.gps_origin() for v in vehicles),
-                                           payload.gps_origin())  # fmt: skip
-            offsets = frame_offsets_ned_m(config, list(origins[:-1]), origins[-1])
-            for vehicle, offset in zip(vehicles, offsets, strict=True):
-                vehicle.set_frame_offset(offset)
+            payload_link = None
+            if payload:
+                payload_link = PayloadLink(config.payload, systems[config.payload.system_id],
+                                           pool)  # fmt: skip
+                origins = await asyncio.gather(*(v.gps_origin() for v in vehicles),
+                                               payload_link.gps_origin())  # fmt: skip
+                offsets = frame_offsets_ned_m(config, list(origins[:-1]), origins[-1])
+                for vehicle, offset in zip(vehicles, offsets, strict=True):
+                    vehicle.set_frame_offset(offset)
         except FrameError as exc:
             sdk.destroy()
             raise FleetError(f"{exc}; refusing to fly") from exc
@@ -181,7 +197,7 @@ class Fleet:
                 LOG.warning("%s", result)
             elif isinstance(result, BaseException):
                 raise result
-        return cls(config, sdk, vehicles, payload, pool)
+        return cls(config, sdk, vehicles, payload_link, pool)
 
     def frame_offsets_ned_m(self) -> np.ndarray:
         """Where each vehicle's local origin lies in the fleet's frame, (n, 3) NED m."""
@@ -216,6 +232,7 @@ class Fleet:
     def close(self) -> None:
         for v in self.vehicles:
             v.close()
-        self.payload.close()
+        if self.payload is not None:
+            self.payload.close()
         self._sdk.destroy()
         self._pool.shutdown(wait=False, cancel_futures=True)

@@ -126,7 +126,9 @@ class MockFleet:
         ]
         ports = config.ports
         self.links = [
-            MavlinkLink(s, 1, ports.listen_ports[i], ports.send_ports[i], ports.host)
+            MavlinkLink(
+                s, 1, ports.listen_ports[i], ports.send_ports[i], ports.host, forwarding=True
+            )
             for i, s in enumerate(self.sysids)
         ]
         self.payload_link = (

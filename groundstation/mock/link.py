@@ -5,8 +5,11 @@ fixed peer (the ground station's port, PX4 SITL style) and to every other client
 heard a valid MAVLink message from in the last :data:`PEER_TIMEOUT_S` (so pymavlink can
 listen in as a second client by sending to the listen port). Each datagram is parsed on its
 own with a fresh parser, so garbage in one datagram can never corrupt, stall or crash the
-next one. Faults (:class:`LinkCondition`): link down (both directions), random packet loss
-(%, both directions) and added one-way latency (ms, both directions).
+next one. Like a PX4 link started with forwarding (`mavlink start -f`: its GCS and API links),
+it passes on what one client sends that is not for this vehicle (broadcast, or addressed to
+another system) to its other clients. Faults (:class:`LinkCondition`): link down (both
+directions), random packet loss (%, both directions) and added one-way latency (ms, both
+directions).
 """
 
 from __future__ import annotations
@@ -59,8 +62,10 @@ class MavlinkLink:
         send_port: int,
         host: str = "127.0.0.1",
         seed: int | None = None,
+        forwarding: bool = False,
     ) -> None:
         self.sysid = sysid
+        self.forwarding = forwarding
         self.listen_port = listen_port
         self.target = (host, send_port)
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -143,7 +148,19 @@ class MavlinkLink:
             if addr in self._peers or len(self._peers) < MAX_PEERS:
                 self._peers[addr] = now_s
             self._rx_messages += len(good)
+            if self.forwarding:
+                self._forward(good, addr, now_s)
         return good
+
+    def _forward(self, msgs: list, source: tuple[str, int], now_s: float) -> None:
+        """Pass on to the other clients what is not for this vehicle alone."""
+        others = [a for a in self.peers(now_s) if a != source]
+        for m in msgs:
+            if m.get_srcSystem() == self.sysid or getattr(m, "target_system", 0) == self.sysid:
+                continue
+            for addr in others:
+                with contextlib.suppress(OSError):
+                    self._sock.sendto(m.get_msgbuf(), addr)
 
     def send(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
         """Pack and send to every peer (or queue it when latency is injected)."""

@@ -1,11 +1,14 @@
 """Virtual-payload mode: the mock's payload and cables hung from real autopilots.
 
-:class:`VirtualPayload` reads each real vehicle's GLOBAL_POSITION_INT over MAVLink
-(pymavlink URLs such as `udpin://0.0.0.0:14550` or `udpout:127.0.0.1:14580`, one per
-cable, in cable order), expresses them in one local NED frame (origin: vehicle 0's first
-fix; ground: the vehicles' mean starting altitude), and integrates the same payload and
-cable physics as the full mock with the vehicles' motion imposed (one-way coupling: the
-real vehicles never feel the cables). The payload starts resting on the ground at the
+:class:`VirtualPayload` reads each real vehicle's position over MAVLink (pymavlink URLs
+such as `udpin:127.0.0.1:19410` or `udpout:127.0.0.1:14580`, one per cable, in cable
+order): its true position where the autopilot sends one (HIL_STATE_QUATERNION, which PX4's
+SIH simulator streams on its display link), otherwise its own estimate (GLOBAL_POSITION_INT),
+as a real payload hangs from where the vehicle is, not from where it thinks it is. It
+expresses them in one local NED frame (origin: vehicle 0's first fix; ground: the vehicles'
+mean starting altitude), and integrates the same payload and cable physics as the full mock
+with the vehicles' motion imposed (one-way coupling: the real vehicles never feel the
+cables). The payload starts resting on the ground at the
 centroid of the vehicles' first positions, and its state goes out as ODOMETRY through a
 :class:`~groundstation.mock.payload_link.PayloadLink`, so the flight software can fly real
 PX4 vehicles (SITL or hardware) with a simulated payload before a real one is hung.
@@ -30,6 +33,12 @@ from groundstation.mock.physics import MultiliftPhysics
 from groundstation.model import PayloadParams
 
 SOURCE_SYSID = 252  # what the virtual payload calls itself toward the real autopilots
+# A vehicle's true state (SIH's display link), else its estimate; both lat/lon/alt + v.
+POSITION_MESSAGES = ["HIL_STATE_QUATERNION", "GLOBAL_POSITION_INT"]
+POSITION_MESSAGE_IDS = (
+    mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+)
 
 
 class VirtualPayload:
@@ -62,6 +71,7 @@ class VirtualPayload:
         self.physics: MultiliftPhysics | None = None
         self.origin: GeoOrigin | None = None
         self._fix: list[tuple[float, np.ndarray, np.ndarray] | None] = [None] * len(urls)
+        self._truth = [False] * len(urls)  # this vehicle sends its true state
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -79,21 +89,17 @@ class VirtualPayload:
                 c.mav.heartbeat_send(
                     mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
                 )
-                c.mav.command_long_send(
-                    c.target_system or 0,
-                    1,
-                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                    0,
-                    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-                    20000,
-                    0,
-                    0,
-                    0,
-                    0,
-                    0,
-                )
+                for msg_id in POSITION_MESSAGE_IDS:
+                    c.mav.command_long_send(
+                        c.target_system or 0, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                        msg_id, 20000, 0, 0, 0, 0, 0,
+                    )  # fmt: skip
         for i, c in enumerate(self.conns):
-            while (msg := c.recv_match(type="GLOBAL_POSITION_INT", blocking=False)) is not None:
+            while (msg := c.recv_match(type=POSITION_MESSAGES, blocking=False)) is not None:
+                if msg.get_type() == "HIL_STATE_QUATERNION":
+                    self._truth[i] = True
+                elif self._truth[i]:  # the truth is coming: the estimate is not wanted
+                    continue
                 lat, lon, alt = msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0
                 if self.origin is None and i == 0:
                     self.origin = GeoOrigin(lat, lon, alt)
@@ -187,7 +193,11 @@ class VirtualPayload:
                     "omega_body_radps": x[9:12].tolist(),
                 },
                 "vehicles": [
-                    {"pos_ned_m": s.veh_pos_ned_m[i].tolist(), "tension_n": float(s.tension_n[i])}
+                    {
+                        "pos_ned_m": s.veh_pos_ned_m[i].tolist(),
+                        "tension_n": float(s.tension_n[i]),
+                        "true_position": self._truth[i],
+                    }
                     for i in range(self.physics.n)
                 ],
             }

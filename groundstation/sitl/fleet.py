@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import contextlib
 import shutil
+import subprocess
+import sys
 import tempfile
 from dataclasses import replace
 from pathlib import Path
@@ -38,6 +40,7 @@ from groundstation.sitl.px4 import Px4Build, Px4Error, Px4Instance, take_instanc
 
 SPAWNS = ("formation", "same")
 READY_TIMEOUT_S = 60.0
+PARAMS_TIMEOUT_S = 90.0
 PAYLOAD_SYSID = 100
 
 
@@ -56,7 +59,7 @@ class SitlFleet:
 
     `run_dir` holds each instance's working folder, the parameter copies and the fleet file;
     by default a fresh temporary folder, removed on :meth:`stop` unless `keep` is set.
-    `apply_params=False` boots PX4 with its own defaults (to try `params apply`)."""
+    `apply_params=False` leaves PX4's own defaults (to try `params apply` by hand)."""
 
     def __init__(
         self,
@@ -106,14 +109,9 @@ class SitlFleet:
             params_copy = self.run_dir / "params" / f"{slot.name}.params"
             params_copy.parent.mkdir(exist_ok=True)
             write_params_file(params_copy, entries)
-            boot = {p.name: p.value for p in entries if p.name != "MAV_SYS_ID"}
             lat, lon, _ = self.home.to_global((n, e, 0.0))
-            self.instances.append(
-                Px4Instance(
-                    self.build, lock, self.run_dir / f"px4-{lock.instance}", bin_dir,
-                    (lat, lon), boot if self.apply_params else {},
-                ).start()
-            )  # fmt: skip
+            work = self.run_dir / f"px4-{lock.instance}"
+            self.instances.append(Px4Instance(self.build, lock, work, bin_dir, (lat, lon)).start())
             slots.append(
                 replace(slot, url=f"udpin://127.0.0.1:{self.instances[-1].ports.api_send}",
                         system_id=sysid, params_path=params_copy)
@@ -133,6 +131,18 @@ class SitlFleet:
         )
         self.fleet_path.write_text(dump_fleet(self.config, self.run_dir))
         self.config = load_fleet(self.fleet_path)
+        if self.apply_params:
+            self._apply_params()
+
+    def _apply_params(self) -> None:
+        """`groundstation params apply RUN/fleet.toml`, in a process of its own."""
+        cmd = [sys.executable, "-m", "groundstation", "params", "apply", str(self.fleet_path)]
+        try:
+            done = subprocess.run(cmd, capture_output=True, text=True, timeout=PARAMS_TIMEOUT_S)
+        except subprocess.TimeoutExpired as exc:
+            raise Px4Error(f"params apply: no answer within {PARAMS_TIMEOUT_S:g} s") from exc
+        if done.returncode != 0:
+            raise Px4Error(f"params apply failed ({done.returncode}):\n{done.stdout}{done.stderr}")
 
     def instance_of(self, cable: int) -> Px4Instance:
         return self.instances[cable - 1]

@@ -212,12 +212,10 @@ def _with_parent_death_signal(argv: list[str]) -> list[str]:
 
 
 class Px4Instance:
-    """PX4 instance `lock.instance` in `work_dir`, SIH quadrotor at `home` (lat, lon deg).
-
-    `params` are set at boot through PX4's `PX4_PARAM_NAME` environment hook (so they hold
-    from the first second, as on a vehicle that carries them). PX4 runs in a session of its
-    own, so a Ctrl-C at the terminal reaches only the ground station, whose SAFETY landing the
-    vehicle must still fly; it gets SIGTERM if the thread that started it dies.
+    """PX4 instance `lock.instance` in `work_dir`, SIH quadrotor at `home` (lat, lon deg),
+    with PX4's own parameter defaults. PX4 runs in a session of its own, so a Ctrl-C at the
+    terminal reaches only the ground station, whose SAFETY landing the vehicle must still
+    fly; it gets SIGTERM if the thread that started it dies.
     """
 
     def __init__(
@@ -227,7 +225,6 @@ class Px4Instance:
         work_dir: Path,
         bin_dir: Path,
         home_lat_lon_deg: tuple[float, float] | None = None,
-        params: dict[str, float | int] | None = None,
     ) -> None:
         self.build = build
         self.lock = lock
@@ -238,7 +235,6 @@ class Px4Instance:
         self.output_path = work_dir / "px4.out"
         self._bin = bin_dir
         self._home = home_lat_lon_deg
-        self._params = dict(params or {})
         self._proc: subprocess.Popen | None = None
 
     def start(self) -> Px4Instance:
@@ -251,8 +247,6 @@ class Px4Instance:
         )
         if self._home is not None:
             env["PX4_HOME_LAT"], env["PX4_HOME_LON"] = (f"{v:.9f}" for v in self._home)
-        for name, value in self._params.items():
-            env[f"PX4_PARAM_{name}"] = str(value)
         with self.output_path.open("w") as out:
             argv = [str(self._bin / "px4"), "-d", "-i", str(self.instance), "-w",
                     str(self.work_dir), str(self.build.etc)]  # fmt: skip
