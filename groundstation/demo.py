@@ -41,8 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 async def _fly(controller: str, plan_path: str, log_dir: str) -> tuple[FlightResult, Path]:
     fleet_config = load_fleet(DEFAULT_FLEET)
     plan = load_plan(plan_path, fleet_config.model)
-    sysids = tuple(slot.system_id for slot in fleet_config.vehicles)
-    recorder, log_listener = open_flight_log(log_dir, plan, plan_path, controller, sysids, 50.0)
+    recorder, log_listener = open_flight_log(
+        log_dir, plan, plan_path, controller, fleet_config, 50.0
+    )
     print(f"\n=== {controller}: flying {plan.mission_name!r}, log {recorder.path}", flush=True)
     try:
         with MockProcess() as mock:

@@ -51,8 +51,7 @@ def _fly(controller="ldp", faults=(), apply_params=True, log_dir=None, script=No
     listeners = [records.append]
     recorder = None
     if log_dir is not None:
-        sysids = tuple(v.system_id for v in config.vehicles)
-        recorder, log_listener = open_flight_log(log_dir, plan, PLAN, controller, sysids, 50.0)
+        recorder, log_listener = open_flight_log(log_dir, plan, PLAN, controller, config, 50.0)
         listeners.append(log_listener)
     try:
         with MockProcess(faults=list(faults)) as mock:

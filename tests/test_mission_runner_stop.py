@@ -10,6 +10,7 @@ said so, and nothing arms.
 from __future__ import annotations
 
 import asyncio
+import re
 from pathlib import Path
 
 import pytest
@@ -22,7 +23,7 @@ from groundstation.mission.machine import Event, State
 from groundstation.mission.preflight import PreflightResult
 from groundstation.mission.records import EventKind, MissionEvent
 from groundstation.mission.runner import MissionRunner
-from groundstation.mission.script import ScriptError, parse_script
+from groundstation.mission.script import parse_script
 from groundstation.mock.process import MockProcess
 from groundstation.planning.planfile import load_plan
 
@@ -86,8 +87,9 @@ def test_a_take_off_in_preflight_is_called_off_by_a_stop_or_safety(monkeypatch):
         runs.append(events)
         record = [lambda r: events.append(r) if isinstance(r, MissionEvent) else 0]
         steps = parse_script("TAKE_OFF\nwait HOVER 0.5\n", "failing script")
-        with pytest.raises(ScriptError, match=r"still GROUND after 0\.5 s waiting for HOVER"):
-            await fly(fleet, plan, steps, listeners=record)
+        result = await fly(fleet, plan, steps, listeners=record)
+        assert not result.ok
+        assert re.search(r"still GROUND after 0\.5 s waiting for HOVER", result.script_failure)
         preflight.release.set()  # too late: called off, and the runner is gone
         await asyncio.sleep(0.3)
 

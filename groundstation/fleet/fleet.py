@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import socket
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -30,6 +31,8 @@ LOG = logging.getLogger("groundstation.fleet")
 MAVSDK_LOG = logging.getLogger("mavsdk")
 _MAVSDK_LEVELS = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
 DEFAULT_EXECUTOR_THREADS = 32
+LOG_REPEAT_S = 5.0
+LOG_REPEAT_MEMORY = 256
 COMMAND_THREADS = 16
 
 
@@ -120,9 +123,27 @@ def check_probes(config: FleetConfig, probes: list[ProbeResult]) -> None:
             )
 
 
-def _route_mavsdk_log(level, message: str, _file, _line) -> bool:
-    MAVSDK_LOG.log(_MAVSDK_LEVELS.get(int(level), logging.INFO), "%s", message)
-    return True
+class MavsdkLogRouter:
+    """MAVSDK's C++ log into the `mavsdk` logger; a line that repeats (a dead vehicle gives
+    "Sending message failed" at the setpoint rate) is passed once per `repeat_s`, with the
+    count of the ones held back."""
+
+    def __init__(self, repeat_s: float = LOG_REPEAT_S) -> None:
+        self.repeat_s = repeat_s
+        self._last: dict[str, tuple[float, int]] = {}  # message → (time passed, held back)
+
+    def __call__(self, level, message: str, _file, _line) -> bool:
+        now = time.monotonic()
+        passed_s, held = self._last.get(message, (-math.inf, 0))
+        if now - passed_s < self.repeat_s:
+            self._last[message] = (passed_s, held + 1)
+            return True
+        if len(self._last) > LOG_REPEAT_MEMORY:
+            self._last.clear()
+        self._last[message] = (now, 0)
+        more = f" (and {held} more in {now - passed_s:.0f} s)" if held else ""
+        MAVSDK_LOG.log(_MAVSDK_LEVELS.get(int(level), logging.INFO), "%s%s", message, more)
+        return True
 
 
 class Fleet:
@@ -146,7 +167,7 @@ class Fleet:
         # MAVSDK's asyncio wrappers use the loop's default pool (6 threads on 2 cores);
         # their waits must never queue behind each other or behind the control path.
         loop.set_default_executor(ThreadPoolExecutor(DEFAULT_EXECUTOR_THREADS, "mavsdk"))
-        mavsdk.log_subscribe(_route_mavsdk_log)
+        mavsdk.log_subscribe(MavsdkLogRouter())
         slots = [(v.name, v.url) for v in config.vehicles]
         slots += [("payload", config.payload.url)] if payload else []
         probes = await asyncio.gather(*(

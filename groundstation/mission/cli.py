@@ -9,19 +9,21 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import functools
 import logging
 import sys
 import time
 from pathlib import Path
 
-from groundstation.fleet.config import FleetConfigError, load_fleet
+from groundstation.fleet.config import FleetConfig, FleetConfigError, load_fleet
 from groundstation.fleet.fleet import Fleet, FleetError
-from groundstation.mission.flight import fly, fly_mock
+from groundstation.mission.flight import fleet_on_mock, fly, fly_mock
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import MissionEvent
 from groundstation.mission.runner import FlightResult, RunnerConfig
 from groundstation.mission.script import ScriptError, load_script
 from groundstation.planning.planfile import PlanError, load_plan
+from groundstation.sitl.px4 import Px4Error
 
 DEFAULT_FLEET = Path(__file__).resolve().parents[2] / "missions" / "fleet.toml"
 
@@ -37,6 +39,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src.add_argument("--fleet", help="fleet file (missions/fleet.toml)")
     src.add_argument(
         "--mock", action="store_true", help="start the SITL-mock on free ports and fly against it"
+    )
+    src.add_argument(
+        "--sitl",
+        nargs="?",
+        const="",
+        metavar="PX4_DIR",
+        help="start PX4 SITL vehicles (SIH) with the virtual payload and fly against them; "
+        "PX4_DIR is a PX4 SITL build (default: $GROUNDSTATION_PX4)",
+    )
+    parser.add_argument(
+        "--sitl-spawn",
+        choices=("formation", "same"),
+        default="formation",
+        help="where the SITL vehicles stand: on their take-off formation spots (default), "
+        "or all at one point",
     )
     parser.add_argument(
         "--script", help="operator script (default: take off, hover, follow the plan, land)"
@@ -56,7 +73,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--mock-fleet",
         default=str(DEFAULT_FLEET),
-        help="fleet file whose vehicles the mock stands in for",
+        help="fleet file whose vehicles the mock or the SITL vehicles stand in for",
     )
     from groundstation.tui.options import add_ui_arguments  # argparse only, no Textual
 
@@ -78,6 +95,8 @@ def event_printer(t0: float):
 
 def flight_summary(result: FlightResult) -> str:
     lines = [f"flight: {'OK' if result.ok else 'FAILED'} — {result.reason}"]
+    if result.script_failure:
+        lines.append(f"script stopped early: {result.script_failure}")
     if result.safety_reasons:
         lines.append("SAFETY: " + "; ".join(result.safety_reasons))
     if result.max_tracking_error_m == result.max_tracking_error_m:
@@ -94,26 +113,30 @@ def flight_summary(result: FlightResult) -> str:
 
 
 async def _run(args: argparse.Namespace) -> int:
-    config_path = args.mock_fleet if args.mock else args.fleet
+    config_path = args.fleet if args.fleet is not None else args.mock_fleet
     fleet_config = load_fleet(config_path)
     plan = load_plan(args.plan, fleet_config.model)
     steps = load_script(args.script)
     runner_config = RunnerConfig(rate_hz=args.rate, controller=args.controller)
-    recorder, log_listener = open_flight_log(
-        args.log_dir, plan, args.plan, args.controller,
-        tuple(slot.system_id for slot in fleet_config.vehicles), args.rate,
-    )  # fmt: skip
-    print(f"flight log: {recorder.path}", flush=True)
-    try:
-        result = await _fly(args, fleet_config, plan, steps, runner_config,
-                            [event_printer(time.monotonic()), log_listener])  # fmt: skip
-    finally:
-        recorder.close()
+    async with _vehicles(args, fleet_config) as (config, fly_them):
+        recorder, log_listener = open_flight_log(
+            args.log_dir, plan, args.plan, args.controller, config, args.rate
+        )
+        print(f"flight log: {recorder.path}", flush=True)
+        try:
+            result = await fly_them(plan, steps, runner_config,
+                                    [event_printer(time.monotonic()), log_listener])  # fmt: skip
+        finally:
+            recorder.close()
     print(flight_summary(result), flush=True)
     return 0 if result.ok else 1
 
 
-async def _fly(args, fleet_config, plan, steps, runner_config, listeners) -> FlightResult:
+@contextlib.asynccontextmanager
+async def _vehicles(args: argparse.Namespace, fleet_config: FleetConfig):
+    """The fleet to fly, as (its config, fly(plan, steps, runner config, listeners)): the
+    fleet file's vehicles, or a mock or PX4 SITL vehicles started for this flight (and
+    stopped after it) standing in for them."""
     if args.mock:
         from groundstation.mock.faults import parse_fault
         from groundstation.mock.process import MockProcess
@@ -121,7 +144,30 @@ async def _fly(args, fleet_config, plan, steps, runner_config, listeners) -> Fli
         for spec in args.mock_fault:
             parse_fault(spec)
         with MockProcess(faults=args.mock_fault) as mock:
-            return await fly_mock(mock, fleet_config, plan, steps, runner_config, listeners)
+            urls, origins = mock.ports.urls(), mock.ready.get("local_origins", "own")
+
+            async def fly_the_mock(*flight) -> FlightResult:
+                return await fly_mock(mock, fleet_config, *flight)
+
+            yield fleet_on_mock(fleet_config, urls, origins), fly_the_mock
+        return
+    if args.sitl is not None:
+        from groundstation.sitl.fleet import SitlFleet
+        from groundstation.sitl.px4 import Px4Build
+
+        sitl = SitlFleet(Px4Build.find(args.sitl or None), fleet_config, args.sitl_spawn)
+        print(f"starting {len(fleet_config.vehicles)} PX4 SITL vehicles in {sitl.run_dir}",
+              flush=True)  # fmt: skip
+        await asyncio.to_thread(sitl.start)
+        try:
+            yield sitl.config, functools.partial(_fly_fleet, sitl.config)
+        finally:
+            await asyncio.to_thread(sitl.stop)
+        return
+    yield fleet_config, functools.partial(_fly_fleet, fleet_config)
+
+
+async def _fly_fleet(fleet_config: FleetConfig, plan, steps, runner_config, listeners):
     fleet = await Fleet.connect(fleet_config)
     try:
         await fleet.wait_for_telemetry()
@@ -143,6 +189,6 @@ def run(args: argparse.Namespace) -> int:
     except (FleetConfigError, PlanError, ScriptError, ValueError, OSError) as exc:
         print(f"groundstation fly: {exc}; nothing armed", file=sys.stderr)
         return 2
-    except FleetError as exc:
+    except (FleetError, Px4Error) as exc:
         print(f"groundstation fly: {exc}; nothing armed", file=sys.stderr)
         return 1

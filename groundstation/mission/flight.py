@@ -22,7 +22,7 @@ from groundstation.fleet.params import apply_fleet
 from groundstation.mission.machine import Event, State
 from groundstation.mission.records import EventKind, Listener, MissionEvent
 from groundstation.mission.runner import FlightResult, MissionRunner, RunnerConfig
-from groundstation.mission.script import ScriptStep, play
+from groundstation.mission.script import ScriptStep, ScriptTimeout, play
 from groundstation.planning.planfile import Plan
 
 SETTLE_S = 5.0
@@ -37,7 +37,8 @@ async def fly(
 ) -> FlightResult:
     """Fly `steps` with a new runner; returns when the flight is over, or when the script
     ends. A script that fails or ends in the air is SAFETY first (hold, land, disarm); one
-    that ends on the ground stops the runner, calling off a take-off still in preflight.
+    that ends on the ground stops the runner, calling off a take-off still in preflight. A
+    wait that timed out is in the result (`script_failure`, not ok).
     Ctrl-C, SIGTERM and SIGHUP (a closed terminal) are SAFETY too (on the ground: stop); a
     second one stops the runner at once, leaving any vehicle in the air to PX4's
     offboard-loss failsafe."""
@@ -63,7 +64,10 @@ async def fly(
             runner.stop()
             result = await run_task
     if script.done() and not script.cancelled() and script.exception() is not None:
-        raise script.exception()
+        exc = script.exception()
+        if not isinstance(exc, ScriptTimeout):
+            raise exc
+        return replace(result, ok=False, script_failure=str(exc))
     return result
 
 

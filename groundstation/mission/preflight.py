@@ -1,10 +1,15 @@
 """Preflight: everything that must hold before anything arms, checked in a fixed order.
 
 The first failing check is the reason the take-off is refused; all results are reported.
+The live checks are taken from snapshots for up to `LIVE_SETTLE_S`, passing at the first one
+in which all hold: PX4 with a data-link-loss failsafe (NAV_DLL_ACT ≠ 0) says "not armable"
+until it has heard the ground station, a second or two after the link comes up.
 """
 
 from __future__ import annotations
 
+import asyncio
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +19,8 @@ from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import compare_fleet
 from groundstation.fleet.snapshot import FleetSnapshot
 from groundstation.planning.planfile import Plan, PlanError
+
+LIVE_SETTLE_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -97,5 +104,9 @@ async def run_preflight(fleet: Fleet, plan: Plan) -> PreflightResult:
             "; ".join(bad) if bad else f"{len(comparisons)} parameters as in the files",
         )
     )
-    checks += check_snapshot(fleet.snapshot(), fleet.config)
-    return PreflightResult(tuple(checks))
+    deadline = time.monotonic() + LIVE_SETTLE_S
+    while True:
+        live = check_snapshot(fleet.snapshot(), fleet.config)
+        if all(c.ok for c in live) or time.monotonic() > deadline:
+            return PreflightResult(tuple(checks + live))
+        await asyncio.sleep(0.1)

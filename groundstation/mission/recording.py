@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from groundstation.fleet.config import FleetConfig
 from groundstation.flightlog import FlightMetadata, FlightRecorder, log_path
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
 from groundstation.planning.planfile import Plan
@@ -76,21 +77,26 @@ def open_flight_log(
     plan: Plan,
     plan_path: str | Path,
     controller: str,
-    vehicle_sysids: tuple[int, ...],
+    fleet: FleetConfig,
     rate_hz: float,
 ) -> tuple[FlightRecorder, FlightLogListener]:
-    """A new `logs/<UTC time>_<mission>_<controller>.mcap` and the listener that fills it."""
+    """A new `logs/<UTC time>_<mission>_<controller>.mcap` and the listener that fills it;
+    the metadata says which fleet flew (system IDs, frames, whether the payload was virtual,
+    so the report knows the vehicles carried no load)."""
     Path(log_dir).mkdir(parents=True, exist_ok=True)
     meta = FlightMetadata(
         mission=plan.mission_name,
         controller=controller,
         plan_hash=hashlib.sha256(Path(plan_path).read_bytes()).hexdigest(),
-        vehicle_sysids=tuple(vehicle_sysids),
+        vehicle_sysids=tuple(v.system_id for v in fleet.vehicles),
         control_rate_hz=rate_hz,
         parameters={
             "plan_file": str(plan_path),
             "payload": plan.params.to_dict(),
             "model_hash": plan.model_hash,
+            "fleet_file": fleet.source,
+            "payload_virtual": fleet.payload.virtual,
+            "frame_origins": fleet.frames.origins,
         },
     )
     recorder = FlightRecorder(

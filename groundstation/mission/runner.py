@@ -96,7 +96,8 @@ class RunnerConfig:
 @dataclass(frozen=True)
 class FlightResult:
     """How the flight ended. `ok` means it landed through LANDING: no SAFETY, no kill, no
-    refusal. Tracking errors (m) are over FOLLOW_TRAJ."""
+    refusal, and the script (if any) ran to its end. Tracking errors (m) are over
+    FOLLOW_TRAJ."""
 
     ok: bool
     final_state: State
@@ -108,6 +109,7 @@ class FlightResult:
     unreachable: tuple[str, ...] = ()
     ticks: int = 0
     late_ticks: int = 0
+    script_failure: str = ""  # why the operator script stopped early ("" = it did not)
 
 
 @dataclass

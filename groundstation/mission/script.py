@@ -35,7 +35,11 @@ wait GROUND
 
 
 class ScriptError(ValueError):
-    """A script line that cannot be parsed, or a wait that timed out."""
+    """A script line that cannot be parsed: bad input, nothing flown."""
+
+
+class ScriptTimeout(RuntimeError):
+    """A `wait` whose state did not come in time: the flight's outcome, not bad input."""
 
 
 @dataclass(frozen=True)
@@ -100,7 +104,7 @@ async def play(runner: MissionRunner, steps: tuple[ScriptStep, ...]) -> None:
                 if runner.flight_over.is_set():
                     return
                 if time.monotonic() > deadline:
-                    raise ScriptError(
+                    raise ScriptTimeout(
                         f"script line {s.line}: still {runner.state.value} after "
                         f"{s.seconds:g} s waiting for {s.state.value}"
                     )

@@ -13,6 +13,9 @@
 - Energy per vehicle (Wh): trapezoidal integral of P_i over the grid; spread = max − min.
 - Segment: the FOLLOW_TRAJ intervals of the mission state transitions (entry into FOLLOW_TRAJ
   to the next transition out, or the log's end), or the whole flight.
+- Power is "not measured" (NaN, with a note) when a vehicle reports no usable current: a
+  negative value is PX4's "no current sensor" (SIH reports −1 A), not power flowing back.
+  A flight with a virtual payload is flagged too: its vehicles carried no load.
 """
 
 from __future__ import annotations
@@ -63,6 +66,11 @@ class EnergyReport:
     power_w: np.ndarray  # (K, n)
     tension_t_s: np.ndarray  # (M,)
     tensions_n: np.ndarray  # (M, n)
+    notes: tuple[str, ...] = ()  # what the figures do not mean (power not measured, ...)
+
+    @property
+    def power_measured(self) -> bool:
+        return self.power_w.size > 0
 
     @property
     def total_power_w(self) -> np.ndarray:
@@ -120,8 +128,15 @@ def table5_figures(
     segment: str,
     grids: Sequence[tuple[np.ndarray, np.ndarray]],
     tensions_n: np.ndarray,
+    duration_s: float | None = None,
 ) -> EnergyFigures:
-    """Table 5 figures from resampled power grids and the (M, n) commanded tensions."""
+    """Table 5 figures from resampled power grids and the (M, n) commanded tensions; with no
+    grids (power not measured) the power and energy figures are NaN over `duration_s`."""
+    variance = float(np.mean(np.var(tensions_n, axis=1)))
+    if not grids:
+        n, nan = tensions_n.shape[1], float("nan")
+        return EnergyFigures(segment, float(duration_s or 0.0), n, variance, nan, nan, nan,
+                             (nan,) * n, (nan,) * n, nan, nan, nan)  # fmt: skip
     power = np.concatenate([p for _, p in grids])
     total = power.sum(axis=1)
     energy_wh = sum(np.trapezoid(p, t / 1e9, axis=0) for t, p in grids) / 3600.0
@@ -131,7 +146,7 @@ def table5_figures(
         segment=segment,
         duration_s=float(duration_s),
         n_vehicles=n,
-        avg_tension_variance_n2=float(np.mean(np.var(tensions_n, axis=1))),
+        avg_tension_variance_n2=variance,
         avg_individual_power_w=float(np.mean(total) / n),
         avg_total_power_w=float(np.mean(total)),
         avg_power_std_w=float(np.mean(np.std(power, axis=1))),
@@ -158,17 +173,32 @@ def analyse(log: FlightLog, whole_flight: bool = False, grid_dt_s: float = 0.02)
     if not log.batteries:
         raise ReportError(f"{where}: no battery data (no samples on /vehicle/<slot>/battery)")
     expected = _expected_slots(log)
-    series = {}
+    series, unmeasured = {}, []
     for slot, label in expected.items():
         b = log.batteries.get(slot)
-        ok = b is not None and np.isfinite(b.power_w)
-        if b is None or not ok.any():
+        if b is None or not np.isfinite(b.voltage_v).any():
             raise ReportError(
                 f"{where}: no battery samples from vehicle {label}; "
                 f"the flight has {len(expected)} vehicles, battery data only from slots "
                 f"{sorted(log.batteries)}"
             )
+        ok = np.isfinite(b.power_w) & (b.current_a >= 0)
+        if not ok.any():
+            unmeasured.append(f"{label} ({_current_seen(b.current_a)})")
         series[slot] = (b.utc_ns[ok], b.power_w[ok])
+    notes = []
+    if unmeasured:
+        notes.append(
+            "power not measured: no battery current from "
+            + ", ".join(unmeasured)
+            + "; a negative current is PX4's 'no current sensor' (SITL reports -1 A)"
+        )
+    meta = log.metadata
+    if meta is not None and meta.parameters.get("payload_virtual"):
+        notes.append(
+            "virtual payload: the vehicles felt no cables, so their power is not a "
+            "multilift's; the tension figures are the commanded ones"
+        )
     if whole_flight:
         segment, intervals = WHOLE_FLIGHT, [(log.start_utc_ns, log.end_utc_ns)]
     else:
@@ -183,10 +213,13 @@ def analyse(log: FlightLog, whole_flight: bool = False, grid_dt_s: float = 0.02)
                 f"(/mission/transition; states entered: {seen}); "
                 "use --whole-flight to report the whole flight"
             )
-    grids = resample_power(
-        [t for t, _ in series.values()], [p for _, p in series.values()], intervals, grid_dt_s
-    )
-    if not grids:
+    grids = []
+    if not unmeasured:
+        grids = resample_power(
+            [t for t, _ in series.values()], [p for _, p in series.values()], intervals,
+            grid_dt_s,
+        )  # fmt: skip
+    if not grids and not unmeasured:
         a0 = intervals[0][0]
         spans = ", ".join(
             f"{expected[k]} {(t[0] - a0) / 1e9:+.1f}..{(t[-1] - a0) / 1e9:+.1f} s"
@@ -211,16 +244,24 @@ def analyse(log: FlightLog, whole_flight: bool = False, grid_dt_s: float = 0.02)
             f"{where}: commanded cable tensions have {tensions.shape[1]} columns or non-finite "
             f"values; expected {len(expected)} finite tensions per tick"
         )
-    t0 = grids[0][0][0]
-    meta = log.metadata
+    t0 = grids[0][0][0] if grids else intervals[0][0]
+    n = len(expected)
     return EnergyReport(
         path=where,
         mission=meta.mission if meta else "?",
         controller=meta.controller if meta else "?",
         complete=log.complete,
-        figures=table5_figures(segment, grids, tensions),
-        grid_t_s=np.concatenate([(t - t0) / 1e9 for t, _ in grids]),
-        power_w=np.concatenate([p for _, p in grids]),
+        figures=table5_figures(segment, grids, tensions, sum((b - a) / 1e9 for a, b in intervals)),
+        grid_t_s=np.concatenate([(t - t0) / 1e9 for t, _ in grids]) if grids else np.zeros(0),
+        power_w=np.concatenate([p for _, p in grids]) if grids else np.zeros((0, n)),
         tension_t_s=(cable.utc_ns[in_segment] - t0) / 1e9,
         tensions_n=tensions,
+        notes=tuple(notes),
     )
+
+
+def _current_seen(current_a: np.ndarray) -> str:
+    finite = current_a[np.isfinite(current_a)]
+    if not finite.size:
+        return "current never reported"
+    return f"current {finite.min():g} to {finite.max():g} A"

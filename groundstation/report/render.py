@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import html
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
@@ -40,21 +41,27 @@ def table_rows(reports: Sequence[EnergyReport]) -> list[list[str]]:
     rows = [header]
     for label, key, fmt in SCALAR_ROWS:
         vals = [getattr(f, key) for f in figs]
-        row = [label, *(format(v, fmt) for v in vals)]
+        row = [label, *(_cell(v, fmt) for v in vals)]
         if two:
             d = vals[0] - vals[1]
-            row += [format(d, "+" + fmt), f"{100 * d / vals[1]:+.1f} %" if vals[1] else "—"]
+            pct = f"{100 * d / vals[1]:+.1f} %" if vals[1] and math.isfinite(d) else "—"
+            row += [_cell(d, "+" + fmt), pct]
         rows.append(row)
     n = max(f.n_vehicles for f in figs)
     for slot in range(n):
         vals = [f.energy_per_vehicle_wh[slot] if slot < f.n_vehicles else None for f in figs]
         row = [f"Energy, vehicle slot {slot} (Wh)"]
-        row += ["—" if v is None else f"{v:.4f}" for v in vals]
+        row += ["—" if v is None else _cell(v, ".4f") for v in vals]
         if two:
             a, b = vals
-            row += ["—", "—"] if a is None or b is None else [f"{a - b:+.4f}", ""]
+            row += ["—", "—"] if a is None or b is None else [_cell(a - b, "+.4f"), ""]
         rows.append(row)
     return rows
+
+
+def _cell(value: float, fmt: str) -> str:
+    """A figure, or "not measured" where it is NaN (no power without battery current)."""
+    return format(value, fmt) if math.isfinite(value) else "not measured"
 
 
 def text_table(reports: Sequence[EnergyReport]) -> str:
@@ -75,9 +82,10 @@ def text_table(reports: Sequence[EnergyReport]) -> str:
 def _title(r: EnergyReport, i: int) -> str:
     f = r.figures
     note = "" if r.complete else ", log not closed (writer killed?)"
+    notes = "".join(f"; NOTE: {n}" for n in r.notes)
     return (
         f"[{i}] {r.path}: mission {r.mission}, controller {r.controller}, "
-        f"{f.segment} {f.duration_s:.2f} s, {f.n_vehicles} vehicles{note}"
+        f"{f.segment} {f.duration_s:.2f} s, {f.n_vehicles} vehicles{note}{notes}"
     )
 
 
@@ -124,13 +132,23 @@ td:not(:first-child){{text-align:right}}</style></head>
 """
 
 
+def _json_number(value):
+    """NaN (not measured) as null: JSON has no NaN."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, tuple):
+        return [_json_number(v) for v in value]
+    return value
+
+
 def _figures_dict(r: EnergyReport) -> dict[str, Any]:
     return {
         "path": r.path,
         "mission": r.mission,
         "controller": r.controller,
         "complete": r.complete,
-        **asdict(r.figures),
+        "notes": list(r.notes),
+        **{k: _json_number(v) for k, v in asdict(r.figures).items()},
     }
 
 
@@ -140,7 +158,7 @@ def json_object(reports: Sequence[EnergyReport]) -> dict[str, Any]:
         return _figures_dict(reports[0])
     a, b = reports
     diff = {
-        key: getattr(a.figures, key) - getattr(b.figures, key)
+        key: _json_number(getattr(a.figures, key) - getattr(b.figures, key))
         for key, value in asdict(a.figures).items()
         if isinstance(value, float)
     }
@@ -161,6 +179,10 @@ def plot(reports: Sequence[EnergyReport], out_dir: Path) -> None:
         ax.grid(alpha=0.3)
 
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    if not all(r.power_measured for r in reports):
+        ax1.set_title("power not measured in " + ", ".join(
+            _label(r, i + 1) for i, r in enumerate(reports) if not r.power_measured
+        ), fontsize=8)  # fmt: skip
     lines(ax1, lambda r: (r.grid_t_s, r.total_power_w))
     ax1.set_ylabel("total power (W)")
     ax1.legend(fontsize=8)

@@ -248,7 +248,7 @@ class FlightSide:
         try:
             recorder, self._log = open_flight_log(
                 spec.log_dir, runner.plan, choice.path, spec.runner_config.controller,
-                tuple(v.system_id for v in spec.fleet_config.vehicles), spec.runner_config.rate_hz,
+                runner.fleet.config, spec.runner_config.rate_hz,
             )  # fmt: skip
         except OSError as exc:
             self.note("error", f"flight log: {exc}: this flight is NOT recorded", ok=False)
