@@ -1,0 +1,88 @@
+"""`groundstation sitl`: PX4 SITL vehicles with the virtual payload, until Ctrl-C.
+
+Starts one PX4 SITL instance (SIH quadrotor) per vehicle of the fleet file, the virtual
+payload on their display links and the firmware parameter files, and writes a fleet file
+for them; another terminal then flies it like any fleet (`groundstation fly --fleet
+RUN/fleet.toml …`, `groundstation params check RUN/fleet.toml`). Stops exactly what it
+started on Ctrl-C or SIGTERM, and says so when a PX4 instance dies on its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from groundstation.fleet.config import FleetConfigError, load_fleet
+from groundstation.sitl.fleet import SPAWNS, SitlFleet
+from groundstation.sitl.px4 import ENV_PX4, Px4Build, Px4Error
+
+DEFAULT_FLEET = Path(__file__).resolve().parents[2] / "missions" / "fleet.toml"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--px4", metavar="DIR", help=f"PX4 SITL build (default: ${ENV_PX4})")
+    parser.add_argument(
+        "--fleet",
+        default=str(DEFAULT_FLEET),
+        help="fleet file whose vehicles the SITL vehicles stand in for (missions/fleet.toml)",
+    )
+    parser.add_argument(
+        "--spawn",
+        choices=SPAWNS,
+        default="formation",
+        help="vehicles on their take-off formation spots, or all at one point",
+    )
+    parser.add_argument(
+        "--run-dir",
+        metavar="DIR",
+        help="PX4 working folders, parameter copies and fleet.toml (kept; default: a "
+        "temporary folder, removed at the end)",
+    )
+    parser.add_argument(
+        "--no-params",
+        action="store_true",
+        help="leave PX4's parameter defaults (apply the files later with `params apply`)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        build = Px4Build.find(args.px4)
+        template = load_fleet(args.fleet)
+    except (Px4Error, FleetConfigError) as exc:
+        print(f"groundstation sitl: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, lambda *_: stop.set())
+    sitl = SitlFleet(build, template, args.spawn, args.run_dir, apply_params=not args.no_params)
+    try:
+        print(f"starting {len(template.vehicles)} PX4 SITL vehicles ({args.spawn}) in "
+              f"{sitl.run_dir}", flush=True)  # fmt: skip
+        sitl.start()
+        for px4 in sitl.instances:
+            print(f"  PX4 instance {px4.instance}: system {px4.system_id}, API link "
+                  f"udpin://127.0.0.1:{px4.ports.api_send}, output {px4.output_path}")  # fmt: skip
+        print(f"  virtual payload: {sitl.config.payload.url}, system "
+              f"{sitl.config.payload.system_id}")  # fmt: skip
+        print(f"fleet file: {sitl.fleet_path}\nfly it: groundstation fly --fleet "
+              f"{sitl.fleet_path} --plan missions/plans/hardware.plan.json\n"
+              "Ctrl-C stops the vehicles", flush=True)  # fmt: skip
+        dead: set[int] = set()
+        while not stop.wait(1.0):
+            for px4 in sitl.instances:
+                if not px4.alive() and px4.instance not in dead:
+                    dead.add(px4.instance)
+                    print(f"PX4 instance {px4.instance} (system {px4.system_id}) exited; "
+                          f"its output: {px4.output_path}", flush=True)  # fmt: skip
+    except Px4Error as exc:
+        print(f"groundstation sitl: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        sitl.stop()
+        print("stopped: every PX4 instance and the virtual payload this command started",
+              flush=True)  # fmt: skip
+    return 0
