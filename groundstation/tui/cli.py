@@ -3,11 +3,12 @@
 The fly command (groundstation.mission.cli) parses the shared options (plan, fleet or mock,
 controller, rate, mock faults) and calls :func:`run_ui`; this module is imported only then,
 so the headless path never loads Textual or pygame. The UI runs here, the fleet and the
-runner in a child process (:mod:`groundstation.tui.link`). With `--mock` that child also
-starts and owns the mock, so a UI that dies still leaves the mock's vehicles landed by
-SAFETY. Every flight writes its MCAP log to `--log-dir` (the child's own output goes to
-`flight_side.out` there). Exit status: 0 if every flight flown in the session landed
-through LANDING (or none was flown), 1 otherwise (or the flight side failed), 2 bad input.
+runner in a child process (:mod:`groundstation.tui.link`). With `--mock` (or `--sitl`) that
+child also starts and owns the mock (or the PX4 SITL vehicles), so a UI that dies still
+leaves those vehicles landed by SAFETY. Every flight writes its MCAP log to `--log-dir` (the
+child's own output goes to `flight_side.out` there). Exit status: 0 if every flight flown in
+the session landed through LANDING (or none was flown), 1 otherwise (or the flight side
+failed), 2 bad input.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from groundstation.fleet.config import FleetConfigError, load_fleet
 from groundstation.mission.runner import RunnerConfig
 from groundstation.operator.mapping import load_mapping
 from groundstation.tui.app import GroundStationApp
-from groundstation.tui.flight_side import MockRequest
+from groundstation.tui.flight_side import MockRequest, SitlRequest
 from groundstation.tui.gamepad_link import start_gamepad
 from groundstation.tui.link import FlightLink
 from groundstation.tui.logcapture import captured_logs
@@ -33,7 +34,7 @@ def run_ui(args: argparse.Namespace) -> int:
         print("groundstation fly: --script needs --headless; nothing armed", file=sys.stderr)
         return 2
     try:
-        fleet_config = load_fleet(args.mock_fleet if args.mock else args.fleet)
+        fleet_config = load_fleet(args.fleet if args.fleet is not None else args.mock_fleet)
         mapping = None if args.no_gamepad else load_mapping(args.gamepad_mapping)
         plan_path = Path(args.plan).resolve()
         plans = list_plans(plan_path.parent)
@@ -51,6 +52,8 @@ def run_ui(args: argparse.Namespace) -> int:
     runner_config = RunnerConfig(rate_hz=args.rate, controller=args.controller)
     with contextlib.ExitStack() as stack:
         mock = MockRequest(tuple(args.mock_fault or ())) if args.mock else None
+        if args.sitl is not None:
+            mock = SitlRequest(args.sitl, args.sitl_spawn)
         link = FlightLink(fleet_config, plans, paths.index(plan_path), runner_config, mock,
                           args.log_dir, Path(args.log_dir) / "flight_side.out")  # fmt: skip
         stack.enter_context(captured_logs(link.feed))

@@ -75,6 +75,16 @@ class MockRequest:
     faults: tuple[str, ...] = ()
 
 
+@dataclass(frozen=True)
+class SitlRequest:
+    """PX4 SITL vehicles for the flight side to start, own and stop (`groundstation fly
+    --sitl`), standing in for the fleet file's vehicles: `px4_dir` ("" = $GROUNDSTATION_PX4)
+    and where they spawn (`formation` or `same`)."""
+
+    px4_dir: str = ""
+    spawn: str = "formation"
+
+
 class _MockControl:
     """The mock's control channel from this process (`trigger_state` only)."""
 
@@ -97,7 +107,7 @@ class SideSpec:
     selected: int
     runner_config: RunnerConfig
     log_dir: str
-    mock: MockTarget | MockRequest | None = None
+    mock: MockTarget | MockRequest | SitlRequest | None = None
     output_path: str | None = None  # the child's stdout/stderr (the UI owns the terminal)
 
 
@@ -144,6 +154,7 @@ class FlightSide:
         self._log_close = None
         self._log_path: str | None = None
         self._mock: MockTarget | None = spec.mock if isinstance(spec.mock, MockTarget) else None
+        self._fleet_config = spec.fleet_config  # the SITL's own, once it runs
 
     # ------------------------------------------------------------------ any thread
 
@@ -285,6 +296,15 @@ class FlightSide:
                     self.error = f"mock: {exc}"
                     self.note("error", self.error, ok=False)
                     return
+            elif isinstance(self.spec.mock, SitlRequest):
+                try:
+                    self._fleet_config = await asyncio.to_thread(
+                        self._start_sitl, owned, self.spec.mock
+                    )
+                except (RuntimeError, OSError) as exc:
+                    self.error = f"PX4 SITL: {exc}"
+                    self.note("error", self.error, ok=False)
+                    return
             connecting = asyncio.create_task(self._connect())
             await _first(connecting, self._stop.wait())
             if not connecting.done():  # the session ended before the fleet answered
@@ -320,8 +340,23 @@ class FlightSide:
         self.note("ui", f"starting the SITL mock{faults}")
         return MockTarget.of(owned.enter_context(MockProcess(faults=list(request.faults))))
 
+    def _start_sitl(self, owned: contextlib.ExitStack, request: SitlRequest) -> FleetConfig:
+        """Start PX4 SITL vehicles and the virtual payload (their parameter files applied);
+        they stop when `owned` closes. Returns their fleet."""
+        from groundstation.sitl.fleet import SitlFleet
+        from groundstation.sitl.px4 import Px4Build
+
+        sitl = SitlFleet(Px4Build.find(request.px4_dir or None), self.spec.fleet_config,
+                         request.spawn)  # fmt: skip
+        self.note("ui", f"starting {len(self.spec.fleet_config.vehicles)} PX4 SITL vehicles "
+                        f"({request.spawn}) in {sitl.run_dir}")  # fmt: skip
+        owned.callback(sitl.stop)
+        sitl.start()
+        self.note("ui", f"PX4 SITL up: fleet file {sitl.fleet_path}")
+        return sitl.config
+
     async def _connect(self) -> Fleet:
-        config = self.spec.fleet_config
+        config = self._fleet_config
         if self._mock is not None:
             config = fleet_on_mock(config, list(self._mock.urls), self._mock.local_origins)
         self.note("ui", f"connecting to {len(config.vehicles)} vehicles and the payload")

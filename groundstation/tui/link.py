@@ -21,7 +21,13 @@ from groundstation.mission.runner import FlightResult, RunnerConfig
 from groundstation.operator.commands import Command
 from groundstation.operator.gamepad import GamepadStatus, GamepadThread
 from groundstation.planning.planfile import Plan, PlanError, load_plan
-from groundstation.tui.flight_side import MockRequest, MockTarget, SideSpec, side_main
+from groundstation.tui.flight_side import (
+    MockRequest,
+    MockTarget,
+    SideSpec,
+    SitlRequest,
+    side_main,
+)
 from groundstation.tui.plans import PlanChoice
 from groundstation.tui.view import LogLine, SideDown
 from groundstation.tui.wire import FlightOver, SideStatus, ToSide, receive_batches
@@ -30,10 +36,10 @@ from groundstation.tui.wire import FlightOver, SideStatus, ToSide, receive_batch
 class FlightLink:
     """Starts and mirrors the flight side; see the module docstring.
 
-    `mock` is a running mock to fly against, or a :class:`MockRequest` for the flight side
-    to start its own (None: the fleet file's vehicles); every
-    flight's MCAP log goes to `log_dir`; `output_path` takes the child's stdout and stderr
-    (where the UI owns the terminal).
+    `mock` is a running mock to fly against, or a :class:`MockRequest` (:class:`SitlRequest`)
+    for the flight side to start its own mock (PX4 SITL vehicles); None: the fleet file's
+    vehicles. Every flight's MCAP log goes to `log_dir`; `output_path` takes the child's
+    stdout and stderr (where the UI owns the terminal).
     """
 
     def __init__(
@@ -42,7 +48,7 @@ class FlightLink:
         plans: tuple[PlanChoice, ...],
         selected: int = 0,
         runner_config: RunnerConfig | None = None,
-        mock: MockTarget | MockRequest | None = None,
+        mock: MockTarget | MockRequest | SitlRequest | None = None,
         log_dir: str | Path = "logs",
         output_path: str | Path | None = None,
     ) -> None:
