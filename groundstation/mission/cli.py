@@ -49,6 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "PX4_DIR is a PX4 SITL build (default: $GROUNDSTATION_PX4)",
     )
     parser.add_argument(
+        "--sitl-run-dir",
+        metavar="DIR",
+        help="keep the SITL vehicles' working folders (PX4 output and logs, fleet file) here",
+    )
+    parser.add_argument(
         "--sitl-spawn",
         choices=("formation", "same"),
         default="formation",
@@ -155,7 +160,8 @@ async def _vehicles(args: argparse.Namespace, fleet_config: FleetConfig):
         from groundstation.sitl.fleet import SitlFleet
         from groundstation.sitl.px4 import Px4Build
 
-        sitl = SitlFleet(Px4Build.find(args.sitl or None), fleet_config, args.sitl_spawn)
+        build = Px4Build.find(args.sitl or None)
+        sitl = SitlFleet(build, fleet_config, args.sitl_spawn, args.sitl_run_dir)
         print(f"starting {len(fleet_config.vehicles)} PX4 SITL vehicles in {sitl.run_dir}",
               flush=True)  # fmt: skip
         await asyncio.to_thread(sitl.start)

@@ -27,6 +27,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
@@ -84,6 +85,9 @@ class SitlFleet:
         self.payload: VirtualPayloadProcess | None = None
         self.fleet_path = self.run_dir / "fleet.toml"
         self.config: FleetConfig | None = None
+        # PX4 gets SIGTERM when the thread that started it ends: one thread of this fleet's
+        # own starts them all and ends only with :meth:`stop` (or with the process).
+        self._spawner = ThreadPoolExecutor(1, "px4-spawner")
 
     def start(self) -> SitlFleet:
         try:
@@ -110,8 +114,10 @@ class SitlFleet:
             params_copy.parent.mkdir(exist_ok=True)
             write_params_file(params_copy, entries)
             lat, lon, _ = self.home.to_global((n, e, 0.0))
-            work = self.run_dir / f"px4-{lock.instance}"
-            self.instances.append(Px4Instance(self.build, lock, work, bin_dir, (lat, lon)).start())
+            px4 = Px4Instance(self.build, lock, self.run_dir / f"px4-{lock.instance}", bin_dir,
+                              (lat, lon))  # fmt: skip
+            self.instances.append(px4)
+            self._spawner.submit(px4.start).result()
             slots.append(
                 replace(slot, url=f"udpin://127.0.0.1:{self.instances[-1].ports.api_send}",
                         system_id=sysid, params_path=params_copy)
@@ -165,6 +171,7 @@ class SitlFleet:
         for px4 in self.instances:
             with contextlib.suppress(OSError, Px4Error):
                 px4.stop()
+        self._spawner.shutdown()
         if not self.keep:
             shutil.rmtree(self.run_dir, ignore_errors=True)
 

@@ -206,7 +206,8 @@ def take_instances(count: int) -> list[InstanceLock]:
 
 def _with_parent_death_signal(argv: list[str]) -> list[str]:
     """`argv` run through util-linux's `setpriv --pdeathsig TERM` where it exists, so PX4 is
-    stopped when the thread that started it dies (an orphaned SITL would fly on unseen)."""
+    stopped when the thread that started it ends (an orphaned SITL would fly on unseen):
+    start it from a thread that lives as long as the vehicle should."""
     setpriv = shutil.which("setpriv")
     return [setpriv, "--pdeathsig", "TERM", *argv] if setpriv else argv
 
