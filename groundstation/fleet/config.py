@@ -108,6 +108,7 @@ class FleetConfig:
     source: str = "fleet"
     vehicle_mass_kg: float = 1.5
     frames: Frames = field(default_factory=Frames)
+    vehicle_drag_n_per_mps: float = 0.0  # linear drag of one vehicle, N per m/s of airspeed
 
     def slot_for(self, system_id: int) -> VehicleSlot:
         return next(v for v in self.vehicles if v.system_id == system_id)
@@ -190,9 +191,18 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
     except (TypeError, ValueError) as exc:
         raise FleetConfigError(f"{source}: {exc}") from exc
     airframe = doc.get("airframe", {})
+    if unknown := sorted(set(airframe) - {"mass_kg", "drag_n_per_mps"}):
+        raise FleetConfigError(
+            f"{source}: unknown airframe fields {unknown}; allowed ['drag_n_per_mps', 'mass_kg']"
+        )
     mass = airframe.get("mass_kg", 1.5)
-    if not isinstance(mass, int | float) or not 0 < mass < 100:
+    if not isinstance(mass, int | float) or isinstance(mass, bool) or not 0 < mass < 100:
         raise FleetConfigError(f"{source}: airframe.mass_kg = {mass!r}: allowed (0, 100) kg")
+    drag = airframe.get("drag_n_per_mps", 0.0)
+    if not isinstance(drag, int | float) or isinstance(drag, bool) or not 0 <= drag < 20:
+        raise FleetConfigError(
+            f"{source}: airframe.drag_n_per_mps = {drag!r}: allowed [0, 20) N per m/s"
+        )
     frames_doc = doc.get("frames", {})
     if not isinstance(frames_doc, dict) or sorted(set(frames_doc) - {"origins"}):
         raise FleetConfigError(f"{source}: [frames] allows only the field origins")
@@ -202,8 +212,9 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
             f"{source}: frames.origins = {origins!r}: allowed {', '.join(FRAME_ORIGINS)}"
         )
     return FleetConfig(
-        tuple(vehicles), payload, model, limits, source, float(mass), Frames(origins)
-    )
+        tuple(vehicles), payload, model, limits, source, float(mass), Frames(origins),
+        float(drag),
+    )  # fmt: skip
 
 
 def load_fleet(path: str | Path) -> FleetConfig:
@@ -236,7 +247,8 @@ def dump_fleet(config: FleetConfig, base_dir: Path) -> str:
     if model:
         lines += ["", "[payload.model]", *(f"{k} = {value(v)}" for k, v in model.items())]
     lines += ["", "[frames]", f"origins = {value(config.frames.origins)}"]
-    lines += ["", "[airframe]", f"mass_kg = {config.vehicle_mass_kg!r}", "", "[limits]"]
+    lines += ["", "[airframe]", f"mass_kg = {config.vehicle_mass_kg!r}",
+              f"drag_n_per_mps = {config.vehicle_drag_n_per_mps!r}", "", "[limits]"]  # fmt: skip
     lines += [f"{f.name} = {getattr(config.limits, f.name)!r}" for f in fields(Limits)]
     for v in config.vehicles:
         lines += ["", "[[vehicles]]", f"cable = {v.cable}", f"url = {value(v.url)}",

@@ -40,13 +40,31 @@ class SetpointShaper:
 
     `cable_pull`: add the acceleration that makes each vehicle pull its cable with the
     commanded tension (T·d / m_vehicle). Off when the payload is virtual: nothing pulls
-    back on the vehicles, so the feed-forward would lift the payload by metres."""
+    back on the vehicles, so the feed-forward would lift the payload by metres.
+    `drag_n_per_mps`: each vehicle's own linear drag, fed forward on every setpoint
+    (:meth:`with_own_drag`): PX4 feeds forward only the acceleration it is given and leaves
+    drag to its velocity integrator, which lags a 5 s move by about half a metre on PX4's SIH
+    airframe (1 N per m/s on 1 kg)."""
 
-    def __init__(self, params: PayloadParams, vehicle_mass_kg: float, cable_pull: bool) -> None:
+    def __init__(
+        self,
+        params: PayloadParams,
+        vehicle_mass_kg: float,
+        cable_pull: bool,
+        drag_n_per_mps: float = 0.0,
+    ) -> None:
         self.params = params
         self.geometry = CableGeometry.from_params(params)
         self.vehicle_mass_kg = vehicle_mass_kg
         self.cable_pull = cable_pull
+        self.drag_per_kg = drag_n_per_mps / vehicle_mass_kg
+
+    def with_own_drag(self, sp: VehicleSetpoints) -> VehicleSetpoints:
+        """The acceleration that holds each vehicle's commanded velocity against its drag."""
+        if self.drag_per_kg == 0.0:
+            return sp
+        acc = sp.acc_ned_mps2 + self.drag_per_kg * sp.vel_ned_mps
+        return VehicleSetpoints(sp.pos_ned_m, sp.vel_ned_mps, acc)
 
     def pulled(self, sp: VehicleSetpoints, u: np.ndarray, euler_rad: np.ndarray):
         if not self.cable_pull:

@@ -143,8 +143,9 @@ class MissionRunner:
         self.period_s = 1.0 / self.config.rate_hz
         # A virtual payload pulls nothing back: no cable-pull feed-forward then.
         self.shaper = SetpointShaper(
-            self.params, fleet.config.vehicle_mass_kg, not fleet.config.payload.virtual
-        )
+            self.params, fleet.config.vehicle_mass_kg, not fleet.config.payload.virtual,
+            fleet.config.vehicle_drag_n_per_mps,
+        )  # fmt: skip
         self._machine = Machine()
         self._listeners: list[Listener] = []
         self._queue: asyncio.Queue[tuple[Event, str]] = asyncio.Queue()
@@ -470,7 +471,8 @@ class MissionRunner:
     def _compute(self, now: float, snap: FleetSnapshot):
         if self._source is None:
             return None, None, None
-        return self._source(now, snap)
+        setpoints, command, t_plan = self._source(now, snap)
+        return self.shaper.with_own_drag(setpoints), command, t_plan
 
     def _send(self, sp: VehicleSetpoints) -> None:
         self._last_sp = sp

@@ -8,7 +8,10 @@ as a real payload hangs from where the vehicle is, not from where it thinks it i
 expresses them in one local NED frame (origin: vehicle 0's first fix; ground: the vehicles'
 mean starting altitude), and integrates the same payload and cable physics as the full mock
 with the vehicles' motion imposed (one-way coupling: the real vehicles never feel the
-cables). The payload starts resting on the ground at the
+cables). Its cables are soft (:data:`VIRTUAL_CABLE`): a vehicle that feels its cable gives way
+to it through its position loop, which the one-way coupling leaves out; on the full mock's
+500 N/m cables (5 mm stretch at hover) a centimetre of PX4 position jitter slackens one cable
+and overloads another, and the payload tumbles. The payload starts resting on the ground at the
 centroid of the vehicles' first positions, and its state goes out as ODOMETRY through a
 :class:`~groundstation.mock.payload_link.PayloadLink`, so the flight software can fly real
 PX4 vehicles (SITL or hardware) with a simulated payload before a real one is hung.
@@ -21,6 +24,7 @@ import json
 import select
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 from pymavlink import mavutil
@@ -29,10 +33,14 @@ from pymavlink.dialects.v20 import common as mavlink
 from groundstation.geo import GeoOrigin
 from groundstation.mock.faults import Fault
 from groundstation.mock.payload_link import PAYLOAD_SYSID, PayloadLink
-from groundstation.mock.physics import MultiliftPhysics
+from groundstation.mock.physics import CableParams, MultiliftPhysics
 from groundstation.model import PayloadParams
 
 SOURCE_SYSID = 252  # what the virtual payload calls itself toward the real autopilots
+# 4 cm stretch at the hover tension: compliant enough for PX4 SIH's 3–8 cm hover jitter
+# (offline: 3 cm vehicle jitter kept every tension within 1.0–3.8 N, attitude std < 1°).
+VIRTUAL_CABLE = CableParams(length_m=PayloadParams().cable_length_m, stiffness_npm=60.0,
+                            damping_nspm=10.0)  # fmt: skip
 # A vehicle's true state (SIH's display link), else its estimate; both lat/lon/alt + v.
 POSITION_MESSAGES = ["HIL_STATE_QUATERNION", "GLOBAL_POSITION_INT"]
 POSITION_MESSAGE_IDS = (
@@ -53,6 +61,7 @@ class VirtualPayload:
         physics_rate_hz: float = 500.0,
         odometry_rate_hz: float = 100.0,
         sysid: int = PAYLOAD_SYSID,
+        smoothing_hz: float = 2.0,
     ) -> None:
         self.params = params or PayloadParams()
         if len(urls) != self.params.n_cables:
@@ -72,6 +81,8 @@ class VirtualPayload:
         self.origin: GeoOrigin | None = None
         self._fix: list[tuple[float, np.ndarray, np.ndarray] | None] = [None] * len(urls)
         self._truth = [False] * len(urls)  # this vehicle sends its true state
+        self.smoothing_hz = smoothing_hz
+        self._smooth: tuple[np.ndarray, np.ndarray] | None = None  # filtered vehicles
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -120,14 +131,28 @@ class VirtualPayload:
             self.physics = MultiliftPhysics(
                 self.params.n_cables,
                 self.params,
+                cable=replace(VIRTUAL_CABLE, length_m=self.params.cable_length_m),
                 dt_s=self.dt_s,
                 payload_start_ned_m=(centre[0], centre[1], 0.0),
             )
             self._sim_s = now
 
     def _vehicles_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Where the cables hang from at `t`: each vehicle's last fix carried forward by its
+        velocity, through a critically damped filter (`smoothing_hz`, the velocity fed
+        forward so a steady motion has no lag). Fixes come quantised (1e-7° ≈ 1.1 cm,
+        1 cm/s) at 25–50 Hz; on 500 N/m cables each step would kick the payload with ~5 N,
+        enough to swing it by degrees with the vehicles standing still."""
         pos = np.array([p + v * min(t - t0, 0.2) for t0, p, v in self._fix])
-        return pos, np.array([v for _, _, v in self._fix])
+        vel = np.array([v for _, _, v in self._fix])
+        if self._smooth is None:
+            self._smooth = (pos.copy(), vel.copy())
+        p_f, v_f = self._smooth
+        w, dt = 2 * np.pi * self.smoothing_hz, self.dt_s
+        v_f = v_f + dt * (w * w * (pos - p_f) + 2 * w * (vel - v_f))
+        p_f = p_f + dt * v_f
+        self._smooth = (p_f, v_f)
+        return p_f, v_f
 
     def iterate(self, now: float) -> None:
         """Poll the sources, step the payload to `now`, send what is due."""

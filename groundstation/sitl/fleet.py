@@ -16,8 +16,8 @@ shows up on the links the fleet connects to), and writes `RUN/fleet.toml`::
 Each PX4 instance sets MAV_SYS_ID = instance + 1 at every boot, so vehicle k's copy of its
 parameter file (`RUN/params/vehicle{k}.params`) carries that ID, and the fleet file expects
 it; every other value is the file's own. Frames: each vehicle's EKF origin is its own first
-fix, so the fleet file says `frames.origins = "gps"` and the payload is `virtual` (the
-vehicles feel no cables).
+fix, so the fleet file says `frames.origins = "gps"`; the payload is `virtual` (the vehicles
+feel no cables); the airframe is SIH's (`SIH_MASS`, linear drag `SIH_KDV`).
 """
 
 from __future__ import annotations
@@ -128,8 +128,11 @@ class SitlFleet:
         self.payload = VirtualPayloadProcess(
             [f"udpin:127.0.0.1:{px4.ports.display_send}" for px4 in self.instances], send, listen
         ).start()
+        sih = self.instances[0]
         self.config = replace(
             self.template,
+            vehicle_mass_kg=sih.param("SIH_MASS"),
+            vehicle_drag_n_per_mps=sih.param("SIH_KDV"),
             vehicles=tuple(slots),
             payload=PayloadSource(self.payload.payload_url, PAYLOAD_SYSID, virtual=True),
             frames=Frames("gps"),

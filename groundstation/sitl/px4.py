@@ -291,6 +291,18 @@ class Px4Instance:
                 )
             time.sleep(0.1)
 
+    def param(self, name: str) -> float:
+        """A parameter's value from PX4's own shell (`px4-param show NAME`)."""
+        out = subprocess.run(
+            [str(self._bin / "px4-param"), "--instance", str(self.instance), "show", name],
+            cwd=self.work_dir, capture_output=True, text=True, timeout=10,
+        ).stdout  # fmt: skip
+        for line in out.splitlines():
+            fields = line.split()
+            if name in fields and ":" in fields:
+                return float(fields[fields.index(":") + 1])
+        raise Px4Error(f"PX4 instance {self.instance}: no parameter {name} ({out.strip()!r})")
+
     def kill(self) -> None:
         """SIGKILL now, as a crash or a power loss would: the vehicle simply goes silent."""
         if self.alive():
