@@ -1,11 +1,14 @@
-"""Shared fixtures: solved paper plans (solved once per session and worker)."""
+"""Shared fixtures: solved paper plans (solved once per session and worker), and the PX4
+SITL build the `px4` tests fly (named by GROUNDSTATION_PX4)."""
 
+import os
 from pathlib import Path
 
 import pytest
 
 from groundstation.planning.mission import load_mission
 from groundstation.planning.planner import Planner
+from groundstation.sitl.px4 import ENV_PX4, Px4Build
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 
@@ -22,3 +25,15 @@ def solved_paper_plans():
     for tf, name in [(5.0, "paper-tf5"), (2.8, "paper-tf2.8"), (2.3, "paper-tf2.3")]:
         out[tf] = Planner(load_mission(MISSIONS / f"{name}.toml")).solve()
     return out
+
+
+@pytest.fixture(scope="session")
+def px4_build() -> Px4Build:
+    """The PX4 SITL build in $GROUNDSTATION_PX4; without the variable the test is skipped,
+    with it a wrong path is an error (CI sets it and must fly PX4)."""
+    if not os.environ.get(ENV_PX4):
+        pytest.skip(
+            f"PX4 SITL tests need a PX4 SITL build: set {ENV_PX4}=DIR (a folder with bin/px4 "
+            "and etc/, e.g. ../shared/px4-sitl); .ci/run sets it"
+        )
+    return Px4Build.find()

@@ -16,8 +16,8 @@ import time
 from pathlib import Path
 
 from groundstation.fleet.config import FleetConfig, FleetConfigError, load_fleet
-from groundstation.fleet.fleet import Fleet, FleetError
-from groundstation.mission.flight import fleet_on_mock, fly, fly_mock
+from groundstation.fleet.fleet import FleetError
+from groundstation.mission.flight import fleet_on_mock, fly_fleet, fly_mock
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import MissionEvent
 from groundstation.mission.runner import FlightResult, RunnerConfig
@@ -166,21 +166,11 @@ async def _vehicles(args: argparse.Namespace, fleet_config: FleetConfig):
               flush=True)  # fmt: skip
         await asyncio.to_thread(sitl.start)
         try:
-            yield sitl.config, functools.partial(_fly_fleet, sitl.config)
+            yield sitl.config, functools.partial(fly_fleet, sitl.config)
         finally:
             await asyncio.to_thread(sitl.stop)
         return
-    yield fleet_config, functools.partial(_fly_fleet, fleet_config)
-
-
-async def _fly_fleet(fleet_config: FleetConfig, plan, steps, runner_config, listeners):
-    fleet = await Fleet.connect(fleet_config)
-    try:
-        await fleet.wait_for_telemetry()
-        return await fly(fleet, plan, steps, runner_config, listeners)
-    finally:
-        with contextlib.suppress(Exception):
-            fleet.close()
+    yield fleet_config, functools.partial(fly_fleet, fleet_config)
 
 
 def run(args: argparse.Namespace) -> int:

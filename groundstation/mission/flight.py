@@ -156,6 +156,23 @@ def mock_trigger_listener(mock) -> Listener:
     return listener
 
 
+async def fly_fleet(
+    fleet_config: FleetConfig,
+    plan: Plan,
+    steps: tuple[ScriptStep, ...],
+    config: RunnerConfig | None = None,
+    listeners: Iterable[Listener] = (),
+) -> FlightResult:
+    """Connect to the fleet of `fleet_config`, fly `steps` (see :func:`fly`), disconnect."""
+    fleet = await Fleet.connect(fleet_config)
+    try:
+        await fleet.wait_for_telemetry()
+        return await fly(fleet, plan, steps, config, listeners)
+    finally:
+        with contextlib.suppress(Exception):
+            fleet.close()
+
+
 def fleet_on_mock(fleet_config: FleetConfig, urls: list[str], local_origins: str) -> FleetConfig:
     """`fleet_config`'s vehicles as a running mock stands in for them: on its `urls`
     (vehicles, then the payload), in its frames (`local_origins` "own": each vehicle's own

@@ -96,6 +96,36 @@ class SetpointShaper:
         return self.pulled(sp, self.params.hover_input(), np.array([0.0, 0.0, yaw_rad]))
 
 
+class PayloadTrim:
+    """A slow integral of the payload's position error that shifts the whole formation:
+    what the feedback through u (soft, by design: Q = I, R = 3I) leaves standing.
+
+    PX4 vehicles hold their *estimated* positions; on PX4's SIH the estimates sit 0.1–0.4 m
+    off the truth (GPS noise), so the true formation, and the payload under it, stands that
+    far off the plan for as long as the error lasts. The trim moves every vehicle setpoint by
+    −∫ gain·(p_measured − p_reference) dt, at most `limit_m` in each axis, and holds still
+    while the payload's position is not known."""
+
+    def __init__(self, gain_per_s: float = 0.4, limit_m: float = 0.5) -> None:
+        self.gain_per_s = gain_per_s
+        self.limit_m = limit_m
+        self.offset_ned_m = np.zeros(3)
+        self._last_s: float | None = None
+
+    def update(self, now_s: float, position_error_ned_m: np.ndarray) -> np.ndarray:
+        dt = 0.0 if self._last_s is None else min(now_s - self._last_s, 0.1)
+        self._last_s = now_s
+        if np.all(np.isfinite(position_error_ned_m)):
+            self.offset_ned_m = np.clip(
+                self.offset_ned_m - self.gain_per_s * dt * position_error_ned_m,
+                -self.limit_m, self.limit_m,
+            )  # fmt: skip
+        return self.offset_ned_m
+
+    def shifted(self, sp: VehicleSetpoints) -> VehicleSetpoints:
+        return VehicleSetpoints(sp.pos_ned_m + self.offset_ned_m, sp.vel_ned_mps, sp.acc_ned_mps2)
+
+
 def takeoff_source(profile: TakeoffProfile, shaper: SetpointShaper, yaw_rad: float) -> Source:
     """Climb to the take-off formation, then lift, pulling the cables from the lift on."""
     lift_start_s = profile.t0_s + profile.climb_s
@@ -107,12 +137,13 @@ def takeoff_source(profile: TakeoffProfile, shaper: SetpointShaper, yaw_rad: flo
     return source
 
 
-def hover_source(controller: Controller, shaper: SetpointShaper) -> Source:
-    """The steady hover controller at its hold point."""
+def hover_source(controller: Controller, shaper: SetpointShaper, trim: PayloadTrim) -> Source:
+    """The steady hover controller at its hold point, the formation trimmed."""
 
-    def source(_now: float, snap: FleetSnapshot):
+    def source(now: float, snap: FleetSnapshot):
         cmd = controller.command(0.0, snap.payload.state.copy())
-        return shaper.controlled(cmd), cmd, None
+        trim.update(now, cmd.dx[0:3])
+        return trim.shifted(shaper.controlled(cmd)), cmd, None
 
     return source
 
@@ -121,15 +152,18 @@ def follow_source(
     controller: Controller,
     t0_s: float,
     shaper: SetpointShaper,
+    trim: PayloadTrim,
     on_reference: Callable[[np.ndarray], None],
 ) -> Source:
-    """The plan's controller from `t0_s`; `on_reference(pos_ned_m)` sees each reference."""
+    """The plan's controller from `t0_s`, the formation trimmed; `on_reference(pos_ned_m)`
+    sees each reference."""
 
     def source(now: float, snap: FleetSnapshot):
         t_plan = now - t0_s
         cmd = controller.command(t_plan, snap.payload.state.copy())
         on_reference(cmd.x_ref[0:3].copy())
-        return shaper.controlled(cmd), cmd, t_plan
+        trim.update(now, cmd.dx[0:3])
+        return trim.shifted(shaper.controlled(cmd)), cmd, t_plan
 
     return source
 

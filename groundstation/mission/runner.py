@@ -48,6 +48,7 @@ from groundstation.mission.machine import (
     step,
 )
 from groundstation.mission.phases import (
+    PayloadTrim,
     SetpointShaper,
     Source,
     descent_source,
@@ -180,6 +181,7 @@ class MissionRunner:
         self._follow: tuple[Controller, float] | None = None
         self._last_ref_pos: np.ndarray | None = None
         self._handed_over: set[int] = set()  # cables whose vehicle is in PX4's own Land
+        self._trim = PayloadTrim()  # carried from HOVER to FOLLOW_TRAJ and back
 
     # ------------------------------------------------------------------ public API
 
@@ -604,7 +606,7 @@ class MissionRunner:
         self._follow = None
         hover = self._hover_zero.with_origin(tuple(self._hold_point))
         self._info(f"holding the payload at {np.round(self._hold_point, 3).tolist()} NED m")
-        self._source = hover_source(hover, self.shaper)
+        self._source = hover_source(hover, self.shaper, self._trim)
 
     def _start_follow(self, now: float, snap: FleetSnapshot) -> None:
         """The plan placed so that it starts at the hold point it takes over from: mission
@@ -629,7 +631,7 @@ class MissionRunner:
         def on_reference(pos_ned_m: np.ndarray) -> None:
             self._last_ref_pos = pos_ned_m
 
-        self._source = follow_source(ctrl, now, self.shaper, on_reference)
+        self._source = follow_source(ctrl, now, self.shaper, self._trim, on_reference)
 
     def _safety_hold_until(self, now: float, snap: FleetSnapshot) -> float:
         """Hold until the lost vehicles' own offboard-loss Land starts (their last message

@@ -17,7 +17,8 @@ Each PX4 instance sets MAV_SYS_ID = instance + 1 at every boot, so vehicle k's c
 parameter file (`RUN/params/vehicle{k}.params`) carries that ID, and the fleet file expects
 it; every other value is the file's own. Frames: each vehicle's EKF origin is its own first
 fix, so the fleet file says `frames.origins = "gps"`; the payload is `virtual` (the vehicles
-feel no cables); the airframe is SIH's (`SIH_MASS`, linear drag `SIH_KDV`).
+feel no cables); the airframe is SIH's (`SIH_MASS`, linear drag `SIH_KDV`); the tracking
+bound is that of GPS navigation (:data:`GPS_TRACKING_ERROR_MAX_M`).
 """
 
 from __future__ import annotations
@@ -41,6 +42,12 @@ from groundstation.sitl.px4 import Px4Build, Px4Error, Px4Instance, take_instanc
 
 SPAWNS = ("formation", "same")
 READY_TIMEOUT_S = 60.0
+# The payload's tracking bound for GPS-navigated SIH vehicles. Measured here (2-core VM): one
+# PX4 SIH vehicle holding a setpoint keeps its own estimate within 0.1–0.3 m (std), and that
+# estimate is 0.2–0.7 m off the truth; the payload under four of them reached 0.48–0.82 m
+# from its reference while hovering. The hardware fleet's 0.8 m (motion capture) would trip on
+# navigation noise alone; a fault (a lost vehicle, a runaway) still trips this.
+GPS_TRACKING_ERROR_MAX_M = 1.2
 PARAMS_TIMEOUT_S = 90.0
 PAYLOAD_SYSID = 100
 
@@ -129,8 +136,14 @@ class SitlFleet:
             [f"udpin:127.0.0.1:{px4.ports.display_send}" for px4 in self.instances], send, listen
         ).start()
         sih = self.instances[0]
+        limits = replace(
+            self.template.limits,
+            tracking_error_max_m=max(self.template.limits.tracking_error_max_m,
+                                     GPS_TRACKING_ERROR_MAX_M),
+        )  # fmt: skip
         self.config = replace(
             self.template,
+            limits=limits,
             vehicle_mass_kg=sih.param("SIH_MASS"),
             vehicle_drag_n_per_mps=sih.param("SIH_KDV"),
             vehicles=tuple(slots),

@@ -33,6 +33,10 @@ MAX_INSTANCE = 9
 # position (home set). "Ready for takeoff!" comes only once a GCS is heard when the
 # data-link-loss failsafe is on (NAV_DLL_ACT ≠ 0, as in firmware_params/).
 READY_TEXTS = ("Startup script returned successfully", "home set")
+# Settings of the simulator itself (not of a vehicle: no firmware file holds them), set at
+# boot: SIH's battery drains to SIM_BAT_MIN_PCT within a minute, and PX4's default 50 %
+# would sit exactly on the preflight's battery reserve.
+SIMULATOR_PARAMS = {"SIM_BAT_MIN_PCT": 80}
 
 
 class Px4Error(RuntimeError):
@@ -214,9 +218,9 @@ def _with_parent_death_signal(argv: list[str]) -> list[str]:
 
 class Px4Instance:
     """PX4 instance `lock.instance` in `work_dir`, SIH quadrotor at `home` (lat, lon deg),
-    with PX4's own parameter defaults. PX4 runs in a session of its own, so a Ctrl-C at the
-    terminal reaches only the ground station, whose SAFETY landing the vehicle must still
-    fly; it gets SIGTERM if the thread that started it dies.
+    with PX4's own parameter defaults (but :data:`SIMULATOR_PARAMS`). PX4 runs in a session of
+    its own, so a Ctrl-C at the terminal reaches only the ground station, whose SAFETY landing
+    the vehicle must still fly; it gets SIGTERM if the thread that started it dies.
     """
 
     def __init__(
@@ -248,6 +252,7 @@ class Px4Instance:
         )
         if self._home is not None:
             env["PX4_HOME_LAT"], env["PX4_HOME_LON"] = (f"{v:.9f}" for v in self._home)
+        env.update({f"PX4_PARAM_{name}": str(value) for name, value in SIMULATOR_PARAMS.items()})
         with self.output_path.open("w") as out:
             argv = [str(self._bin / "px4"), "-d", "-i", str(self.instance), "-w",
                     str(self.work_dir), str(self.build.etc)]  # fmt: skip

@@ -1,0 +1,208 @@
+"""Real PX4: four PX4 SITL vehicles (SIH) with the virtual payload, flown end to end.
+
+Needs a PX4 SITL build named by GROUNDSTATION_PX4 (`.ci/run` points it at ../shared/px4-sitl);
+without it these tests are skipped, saying so. They run one at a time (xdist group `px4`):
+four PX4 instances are about half a core.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pty
+import re
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from groundstation.mission.machine import State
+from groundstation.mission.records import EventKind
+
+from .px4_flights import PLAN, ROOT, figures, fly_sitl, last_disarm
+from .test_tui_cli import ANSI, _read_until
+
+pytestmark = [pytest.mark.px4, pytest.mark.xdist_group("px4"), pytest.mark.timeout(420)]
+
+TRACKING_MAX_M = 1.2  # the SITL fleet's tracking bound (GPS navigation): SAFETY beyond it
+
+
+def _by_ground_station(flight_or_disarms) -> bool:
+    return all(d == "external command" for d in flight_or_disarms)
+
+
+def test_cli_flies_px4_lands_every_vehicle_and_reports(px4_build, tmp_path):
+    """`groundstation fly --headless --sitl` with the proposed controller on a formation
+    spawn: exit 0, the payload lifted and tracked within bounds, each vehicle disarmed by the
+    ground station, the log written and reported (power not measured: SIH has no current)."""
+    run_dir = tmp_path / "sitl"
+    done = subprocess.run(
+        [sys.executable, "-m", "groundstation", "fly", "--headless", "--sitl",
+         str(px4_build.binary.parents[1]), "--sitl-run-dir", str(run_dir), "--plan",
+         str(PLAN), "--log-dir", str(tmp_path)],
+        capture_output=True, text=True, timeout=400, cwd=ROOT,
+    )  # fmt: skip
+    out = done.stdout + done.stderr
+    assert done.returncode == 0, out[-4000:]
+    assert "flight: OK — landed" in out
+    lifted = float(out.split("payload lifted ")[1].split(" m")[0])
+    assert 0.25 < lifted < 0.8, out
+    tracking = out.split("over FOLLOW_TRAJ: max ")[1]
+    assert float(tracking.split(" m")[0]) < TRACKING_MAX_M
+    outputs = [p.read_text() for p in sorted(run_dir.glob("px4-*/px4.out"))]
+    assert len(outputs) == 4 and _by_ground_station(last_disarm(o) for o in outputs), [
+        last_disarm(o) for o in outputs
+    ]
+    for k in range(1, 5):
+        assert f"vehicle{k}: disarmed on the ground" in out
+    assert "(landed in SAFETY)" not in out and "PX4's Land" not in out
+    log = next(tmp_path.glob("*.mcap"))
+    report = subprocess.run(
+        [sys.executable, "-m", "groundstation", "report", str(log), "--json", "--out",
+         str(tmp_path / "report")],
+        capture_output=True, text=True, timeout=120, cwd=ROOT,
+    )  # fmt: skip
+    assert report.returncode == 0, report.stderr
+    table = json.loads(report.stdout)
+    assert table["avg_total_power_w"] is None  # SIH reports current -1: not a figure
+    assert any("power not measured" in n for n in table["notes"])
+    assert any("virtual payload" in n for n in table["notes"])
+    assert 0 <= table["avg_tension_variance_n2"] < 0.5
+
+
+def test_baseline_flies_px4_from_one_spawn_point(px4_build, tmp_path):
+    """The baseline controller, all four vehicles starting at one point: the same mission
+    completes and every vehicle is disarmed by the ground station."""
+    flight = fly_sitl(px4_build, tmp_path, controller="baseline", spawn="same")
+    f = figures(flight)
+    assert f["ok"] and f["final"] == "GROUND", f
+    assert 0.25 < f["lift_m"] < 0.8, f
+    assert f["max_err_m"] < TRACKING_MAX_M, f
+    assert _by_ground_station(f["disarmed_by"]), f
+    assert flight.log_path.is_file()
+
+
+def test_a_px4_killed_in_follow_traj_is_safety_and_the_others_land(px4_build, tmp_path):
+    """Vehicle 2's PX4 dies 2 s into FOLLOW_TRAJ: its link is lost, SAFETY, and the other
+    three land and are disarmed by the ground station."""
+    killed: list[float] = []
+
+    def kill_in_follow(event, sitl) -> None:
+        out = event.outcome
+        if event.kind is EventKind.TRANSITION and out.after is State.FOLLOW_TRAJ and not killed:
+            killed.append(time.monotonic())
+            threading.Timer(2.0, sitl.kill_vehicle, args=(2,)).start()
+
+    flight = fly_sitl(px4_build, tmp_path, during=kill_in_follow)
+    f = figures(flight)
+    assert killed and not f["ok"] and f["final"] == "GROUND", f
+    assert any("vehicle2" in s for s in f["safety"]), f
+    assert f["unreachable"] == ("vehicle2",), f
+    others = [d for k, d in enumerate(f["disarmed_by"]) if k != 1]
+    assert _by_ground_station(others), f
+
+
+def test_the_virtual_payload_going_silent_is_safety_and_all_land(px4_build, tmp_path):
+    """The payload estimate stops 2 s into HOVER: SAFETY (payload stale), and all four land
+    and are disarmed by the ground station."""
+    stopped: list[float] = []
+
+    def stop_in_hover(event, sitl) -> None:
+        out = event.outcome
+        if event.kind is EventKind.TRANSITION and out.after is State.HOVER and not stopped:
+            stopped.append(time.monotonic())
+            threading.Timer(2.0, sitl.stop_payload).start()
+
+    flight = fly_sitl(
+        px4_build, tmp_path, script="TAKE_OFF\nwait HOVER\nsleep 10\nFOLLOW\nwait GROUND 120\n",
+        during=stop_in_hover,
+    )  # fmt: skip
+    f = figures(flight)
+    assert stopped and not f["ok"] and f["final"] == "GROUND", f
+    assert any("payload" in s for s in f["safety"]), f
+    assert _by_ground_station(f["disarmed_by"]), f
+
+
+def test_the_operator_ui_flies_px4_sitl_in_a_pty(px4_build, tmp_path):
+    """`groundstation fly --sitl` with the UI in a terminal: the flight side starts the PX4
+    vehicles, the screen shows GROUND with the four vehicles' voltages, `q` ends the session
+    and every PX4 it started with it."""
+    leader, follower = pty.openpty()
+    env = {**os.environ, "TERM": "xterm-256color", "COLUMNS": "150", "LINES": "50"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "groundstation", "fly", "--sitl", str(px4_build.binary.parents[1]),
+         "--plan", str(PLAN), "--no-gamepad", "--log-dir", str(tmp_path)],
+        stdin=follower, stdout=follower, stderr=follower, cwd=ROOT, env=env, close_fds=True,
+    )  # fmt: skip
+    os.close(follower)
+    seen = bytearray()
+    try:
+        assert _read_until(leader, b"controller ldp ready", 120, seen), bytes(seen)[-3000:]
+        _read_until(leader, b"no such text: read the screen for a few seconds", 3, seen)
+        text = ANSI.sub(b"", bytes(seen)).decode("utf-8", "replace")
+        assert "GROUND" in text and "PX4 SITL up" in text
+        volts = re.findall(r"\b1[0-7]\.\d", text.split("PX4 SITL up")[-1])  # SIH: 11.x V
+        assert len(volts) >= 4, text[-3000:]
+        px4s = _px4_processes()
+        assert len(px4s) >= 4
+        os.write(leader, b"q")
+        assert proc.wait(60) == 0
+        deadline = time.monotonic() + 10
+        while set(_px4_processes()) & set(px4s) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not set(_px4_processes()) & set(px4s), "PX4 outlived the session"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        os.close(leader)
+
+
+def _px4_processes() -> list[int]:
+    out = subprocess.run(["pgrep", "-f", "bin/px4 -d"], capture_output=True, text=True).stdout
+    return [int(p) for p in out.split()]
+
+
+def test_fleet_file_of_the_sitl_command_is_checked_by_params(px4_build, tmp_path):
+    """`groundstation sitl --no-params` boots PX4 with its own defaults; `params check` on
+    its fleet file names the differences (no payload needed), `params apply` writes them
+    and prints no library chatter on stdout, and the check then passes."""
+    run_dir = tmp_path / "run"
+    sitl = subprocess.Popen(
+        [sys.executable, "-m", "groundstation", "sitl", "--px4", str(px4_build.binary.parents[1]),
+         "--run-dir", str(run_dir), "--no-params"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
+    )  # fmt: skip
+    try:
+        lines = []
+        for line in sitl.stdout:
+            lines.append(line)
+            if "Ctrl-C stops" in line:
+                break
+        fleet = run_dir / "fleet.toml"
+        assert fleet.is_file(), "".join(lines)
+
+        def params(action: str) -> subprocess.CompletedProcess:
+            return subprocess.run(
+                [sys.executable, "-m", "groundstation", "params", action, str(fleet)],
+                capture_output=True, text=True, timeout=120, cwd=ROOT,
+            )  # fmt: skip
+
+        before = params("check")
+        assert before.returncode == 1 and "COM_OBL_RC_ACT" in before.stdout, before.stdout
+        applied = params("apply")
+        assert applied.returncode == 0, applied.stdout + applied.stderr
+        assert applied.stdout.strip().splitlines() == ["88/88 parameters as in the files"]
+        assert params("check").returncode == 0
+    finally:
+        sitl.send_signal(2)
+        rest = sitl.communicate(timeout=30)[0]
+    assert "stopped: every PX4 instance" in rest
+    assert not any(str(run_dir) in cmd for cmd in _px4_cmdlines())
+
+
+def _px4_cmdlines() -> list[str]:
+    out = subprocess.run(["pgrep", "-af", "bin/px4 -d"], capture_output=True, text=True).stdout
+    return out.splitlines()
