@@ -55,7 +55,8 @@ def forwarded(listen_url: str, other_link: tuple[str, int]) -> bool:
 
 
 async def px4_rules(fleet: Fleet) -> dict:
-    """Run the scenario on vehicle 1 of a connected fleet; its outcomes."""
+    """Run the scenario on vehicle 1 of a connected fleet; its outcomes (and the seconds PX4's
+    land detector took, under "landing_s", compared apart)."""
     v = fleet.vehicles[0]
     out: dict = {}
     snap = await fleet.wait_for_telemetry()
@@ -66,19 +67,9 @@ async def px4_rules(fleet: Fleet) -> dict:
     start = np.array(snap.vehicles[0].pos_ned_m)
     raw = start - np.array(v.frame_offset_ned_m)  # in the vehicle's own local frame
     out["local frame starts where it stands"] = bool(np.linalg.norm(raw[:2]) < 0.5)
-    try:
-        await v.start_offboard()
-        out["OFFBOARD without a setpoint"] = "accepted"
-    except CommandError:
-        out["OFFBOARD without a setpoint"] = "refused"
+    await v.arm()  # on the ground, in Hold: PX4 disarms by itself 10 s later
+    out["OFFBOARD armed, no setpoint ever"] = await _offboard(v)
     target = {"pos": tuple(start), "vel": (0.0, 0.0, 0.0)}
-    v.send_setpoint(Setpoint(target["pos"]))
-    await asyncio.sleep(1.6)  # older than COM_OF_LOSS_T = 1 s
-    try:
-        await v.start_offboard()
-        out["OFFBOARD after a 1.6 s old setpoint"] = "accepted"
-    except CommandError:
-        out["OFFBOARD after a 1.6 s old setpoint"] = "refused"
 
     async def stream() -> None:
         while True:
@@ -88,9 +79,7 @@ async def px4_rules(fleet: Fleet) -> dict:
     streamer = asyncio.create_task(stream())
     try:
         await asyncio.sleep(0.1)  # one live setpoint
-        await v.start_offboard()
-        out["OFFBOARD after one live setpoint"] = "accepted"
-        await v.arm()
+        out["OFFBOARD armed, a live setpoint"] = await _offboard(v)
         target["pos"] = tuple(start + np.array([0.0, 0.0, -1.5]))
         await _until(lambda: fleet.snapshot().vehicles[0].in_air, 15)
         await asyncio.sleep(6.0)
@@ -102,9 +91,10 @@ async def px4_rules(fleet: Fleet) -> dict:
         out["landed holding below the ground at vz = 0"] = not s.in_air
         target["vel"] = (0.0, 0.0, DESCENT_MPS)
         t0 = time.monotonic()
-        landed = await _until(lambda: not fleet.snapshot().vehicles[0].in_air, 15)
-        out["landed with the descent commanded"] = landed
-        out["landed within 6 s of the descent command"] = time.monotonic() - t0 < 6.0
+        out["landed with the descent commanded"] = await _until(
+            lambda: not fleet.snapshot().vehicles[0].in_air, 20
+        )
+        out["landing_s"] = time.monotonic() - t0
         try:
             await v.disarm()
             out["disarm on the ground"] = "accepted"
@@ -112,7 +102,17 @@ async def px4_rules(fleet: Fleet) -> dict:
             out["disarm on the ground"] = "refused"
     finally:
         streamer.cancel()
+    await asyncio.sleep(1.6)  # the last setpoint is older than COM_OF_LOSS_T
+    out["OFFBOARD disarmed, no live setpoint"] = await _offboard(v)
     return out
+
+
+async def _offboard(v) -> str:
+    try:
+        await v.start_offboard()
+    except CommandError:
+        return "refused"
+    return "accepted"
 
 
 async def _until(condition, timeout_s: float) -> bool:
@@ -147,7 +147,10 @@ def test_the_mock_keeps_the_px4_rules_the_flight_software_relies_on(px4_build):
         px4_out = _run(sitl.config)
     mock_out["another system's heartbeat forwarded"] = mock_forwarded
     px4_out["another system's heartbeat forwarded"] = px4_forwarded
+    seconds = {"mock": mock_out.pop("landing_s"), "px4": px4_out.pop("landing_s")}
+    print(f"outcomes: {px4_out}; land detection after the descent command: {seconds}")
     assert px4_out == mock_out, {"mock": mock_out, "px4": px4_out}
-    assert px4_out["OFFBOARD after one live setpoint"] == "accepted"
+    assert px4_out["OFFBOARD armed, a live setpoint"] == "accepted"
     assert not px4_out["landed holding below the ground at vz = 0"]
     assert px4_out["landed with the descent commanded"]
+    assert abs(seconds["mock"] - seconds["px4"]) < 2.5, seconds

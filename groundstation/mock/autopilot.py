@@ -11,16 +11,17 @@ vehicle's position controller follows. What it imitates of PX4 (v1.14):
   denied), disarm, kill (param2 = 21196), takeoff (NaN altitude → MIS_TAKEOFF_ALT), land,
   DO_SET_MODE, flight termination, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
   REQUEST_AUTOPILOT_CAPABILITIES; anything else UNSUPPORTED;
-- OFFBOARD accepted while the last SET_POSITION_TARGET_LOCAL_NED is younger than
-  COM_OF_LOSS_T (one setpoint is enough, as PX4 does), TEMPORARILY_REJECTED otherwise;
-  setpoints honoured by type_mask;
+- OFFBOARD accepted while disarmed, or while the last SET_POSITION_TARGET_LOCAL_NED is
+  younger than COM_OF_LOSS_T (one setpoint is enough, as PX4 does), TEMPORARILY_REJECTED
+  otherwise; setpoints honoured by type_mask;
 - failsafes: offboard loss after COM_OF_LOSS_T (action COM_OBL_RC_ACT), GCS link loss
   (NAV_DLL_ACT, COM_DL_LOSS_T), battery thresholds (BAT_*_THR, COM_LOW_BAT_ACT); system
   status CRITICAL while a failsafe holds;
 - land detection only while a descent is commanded (Land, or offboard vz above
-  1.1 × LNDMC_Z_VEL_MAX) for LNDMC_TRIG_TIME on the ground; auto-disarm COM_DISARM_PRFLT
-  after arming without take-off, COM_DISARM_LAND after landing; the parameter protocol with
-  bytewise-encoded INT32 values; TIMESYNC replies.
+  1.1 × LNDMC_Z_VEL_MAX) for 3 × LNDMC_TRIG_TIME on the ground (PX4 triples its land
+  detector's hysteresis when a distance sensor sees the ground, as SIH's does);
+  auto-disarm COM_DISARM_PRFLT after arming without take-off, COM_DISARM_LAND after
+  landing; the parameter protocol with bytewise-encoded INT32 values; TIMESYNC replies.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from groundstation.mock.px4_params import (
 )
 
 KILL_MAGIC = 21196
+LAND_HYSTERESIS_FACTOR = 3.0
 SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 DENIED = mavlink.MAV_RESULT_DENIED
@@ -352,7 +354,7 @@ class Autopilot:
             self._text(SEV_CRITICAL, "Switching to mode denied: no manual control")
             return TEMP_REJECTED if mode is not None else UNSUPPORTED
         if mode == "OFFBOARD":
-            if not self._stream_ok(now_s):
+            if self.armed and not self._stream_ok(now_s):  # disarmed: PX4 takes the mode
                 return TEMP_REJECTED
         elif mode == "TAKEOFF":
             return self._cmd_takeoff(float("nan"), now_s)
@@ -429,7 +431,9 @@ class Autopilot:
             self._text(SEV_INFO, "Takeoff detected")
         elif self.in_air and self._ground_since is not None and self._descent_commanded():
             self._contact_s = now_s if self._contact_s is None else self._contact_s
-            if now_s - self._contact_s > float(self.params["LNDMC_TRIG_TIME"]):
+            if now_s - self._contact_s > LAND_HYSTERESIS_FACTOR * float(
+                self.params["LNDMC_TRIG_TIME"]
+            ):
                 self.in_air = False
                 self._landed_t = now_s
                 self._text(SEV_INFO, "Landing detected")
