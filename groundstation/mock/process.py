@@ -155,10 +155,15 @@ class MockProcess(MockChild):
         return self
 
 
+VIRTUAL_PAYLOAD_RATE_HZ = 250.0  # one RK4 step ≈ 1.1 ms on a loaded 2-core VM: 28 % of a core
+
+
 class VirtualPayloadProcess(MockChild):
     """`groundstation mock --virtual-payload URL…`: the payload and its cables hung from real
     autopilots (read at `vehicle_urls`, pymavlink syntax), its ODOMETRY sent to
-    `payload_send_port` (the ground station's payload URL is `udpin://127.0.0.1:PORT`)."""
+    `payload_send_port` (the ground station's payload URL is `udpin://127.0.0.1:PORT`).
+    Its physics steps at :data:`VIRTUAL_PAYLOAD_RATE_HZ` (its soft cables allow it), so it
+    keeps up beside four PX4 instances on two cores."""
 
     def __init__(
         self,
@@ -176,6 +181,8 @@ class VirtualPayloadProcess(MockChild):
             str(payload_send_port),
             "--payload-listen-port",
             str(payload_listen_port),
+            "--physics-rate",
+            str(VIRTUAL_PAYLOAD_RATE_HZ),
             "--status-interval",
             "1",
             "--exit-with-parent",
