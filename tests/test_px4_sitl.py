@@ -29,6 +29,11 @@ pytestmark = [pytest.mark.px4, pytest.mark.xdist_group("px4"), pytest.mark.timeo
 TRACKING_MAX_M = 1.2  # the SITL fleet's tracking bound (GPS navigation): SAFETY beyond it
 
 
+def _show(figures: dict) -> str:
+    """A flight's figures, whole, for an assertion message."""
+    return json.dumps(figures, default=str)
+
+
 def _by_ground_station(flight_or_disarms) -> bool:
     return all(d == "external command" for d in flight_or_disarms)
 
@@ -77,10 +82,10 @@ def test_baseline_flies_px4_from_one_spawn_point(px4_build, tmp_path):
     completes and every vehicle is disarmed by the ground station."""
     flight = fly_sitl(px4_build, tmp_path, controller="baseline", spawn="same")
     f = figures(flight)
-    assert f["ok"] and f["final"] == "GROUND", f
-    assert 0.25 < f["lift_m"] < 0.8, f
-    assert f["max_err_m"] < TRACKING_MAX_M, f
-    assert _by_ground_station(f["disarmed_by"]), f
+    assert f["ok"] and f["final"] == "GROUND", _show(f)
+    assert 0.25 < f["lift_m"] < 0.8, _show(f)
+    assert f["max_err_m"] < TRACKING_MAX_M, _show(f)
+    assert _by_ground_station(f["disarmed_by"]), _show(f)
     assert flight.log_path.is_file()
 
 
@@ -97,11 +102,11 @@ def test_a_px4_killed_in_follow_traj_is_safety_and_the_others_land(px4_build, tm
 
     flight = fly_sitl(px4_build, tmp_path, during=kill_in_follow)
     f = figures(flight)
-    assert killed and not f["ok"] and f["final"] == "GROUND", f
-    assert any("vehicle2" in s for s in f["safety"]), f
-    assert f["unreachable"] == ("vehicle2",), f
+    assert killed and not f["ok"] and f["final"] == "GROUND", _show(f)
+    assert any("vehicle2" in s for s in f["safety"]), _show(f)
+    assert f["unreachable"] == ("vehicle2",), _show(f)
     others = [d for k, d in enumerate(f["disarmed_by"]) if k != 1]
-    assert _by_ground_station(others), f
+    assert _by_ground_station(others), _show(f)
 
 
 def test_the_virtual_payload_going_silent_is_safety_and_all_land(px4_build, tmp_path):
@@ -120,9 +125,9 @@ def test_the_virtual_payload_going_silent_is_safety_and_all_land(px4_build, tmp_
         during=stop_in_hover,
     )  # fmt: skip
     f = figures(flight)
-    assert stopped and not f["ok"] and f["final"] == "GROUND", f
-    assert any("payload" in s for s in f["safety"]), f
-    assert _by_ground_station(f["disarmed_by"]), f
+    assert stopped and not f["ok"] and f["final"] == "GROUND", _show(f)
+    assert any("payload" in s for s in f["safety"]), _show(f)
+    assert _by_ground_station(f["disarmed_by"]), _show(f)
 
 
 def test_the_operator_ui_flies_px4_sitl_in_a_pty(px4_build, tmp_path):
@@ -148,7 +153,7 @@ def test_the_operator_ui_flies_px4_sitl_in_a_pty(px4_build, tmp_path):
         px4s = _px4_processes()
         assert len(px4s) >= 4
         os.write(leader, b"q")
-        assert proc.wait(60) == 0
+        assert _exit_code_reading(leader, proc, 60) == 0
         deadline = time.monotonic() + 10
         while set(_px4_processes()) & set(px4s) and time.monotonic() < deadline:
             time.sleep(0.2)
@@ -158,6 +163,14 @@ def test_the_operator_ui_flies_px4_sitl_in_a_pty(px4_build, tmp_path):
             proc.kill()
             proc.wait()
         os.close(leader)
+
+
+def _exit_code_reading(fd: int, proc: subprocess.Popen, timeout_s: float) -> int | None:
+    """Wait for `proc` to exit, reading its terminal meanwhile (a full pty blocks the UI)."""
+    deadline = time.monotonic() + timeout_s
+    while proc.poll() is None and time.monotonic() < deadline:
+        _read_until(fd, b"\x00never", 0.5, bytearray())
+    return proc.poll()
 
 
 def _px4_processes() -> list[int]:
