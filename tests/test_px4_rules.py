@@ -1,0 +1,188 @@
+"""What flying PX4 needs of the flight software, unit by unit: frames from GPS origins, fleet
+files the SITL launcher writes, the descent's commanded speed, drag and trim, the mock's land
+detector and link forwarding, MAVSDK's repeated log lines, power without battery current."""
+
+from __future__ import annotations
+
+import logging
+import socket
+import time
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink
+
+from groundstation.control import VehicleSetpoints
+from groundstation.fleet.config import Frames, dump_fleet, load_fleet, parse_fleet
+from groundstation.fleet.fleet import MavsdkLogRouter
+from groundstation.fleet.frames import FrameError, frame_offsets_ned_m
+from groundstation.geo import GeoOrigin
+from groundstation.mission.phases import PayloadTrim, SetpointShaper
+from groundstation.mission.profiles import GROUND_PUSH_M, DescentProfile
+from groundstation.mock.autopilot import Autopilot
+from groundstation.mock.link import MavlinkLink, free_udp_ports
+from groundstation.sitl.px4 import InstancePorts, Px4Build, Px4Error
+
+from .test_mock_units import _cmd, _snap
+
+ROOT = Path(__file__).resolve().parents[1]
+FLEET = ROOT / "missions" / "fleet.toml"
+
+
+def test_gps_frames_carry_each_vehicle_by_its_origin_and_shared_ones_must_agree():
+    config = replace(load_fleet(FLEET), frames=Frames("gps"))
+    home = GeoOrigin()
+    spots = [(1.15, -0.82, 0.0), (1.15, 0.82, -0.3), (-1.15, 0.82, 0.0), (-1.15, -0.82, 0.1)]
+    origins = [GeoOrigin(*home.to_global(p)) for p in spots]
+    offsets = frame_offsets_ned_m(config, origins, home)
+    assert np.allclose(offsets, spots, atol=1e-6)
+    with pytest.raises(FrameError, match=r"none from vehicle3, payload"):
+        frame_offsets_ned_m(config, [*origins[:2], None, origins[3]], None)
+    shared = replace(config, frames=Frames("shared"))
+    assert not frame_offsets_ned_m(shared, [None] * 4, None).any()  # motion capture
+    assert not frame_offsets_ned_m(shared, [home] * 4, home).any()
+    with pytest.raises(FrameError, match=r"vehicle1 and vehicle2 lie 1\.67 m apart"):
+        frame_offsets_ned_m(shared, origins, home)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    origins=st.sampled_from(["shared", "gps"]),
+    virtual=st.booleans(),
+    mass=st.floats(0.1, 50),
+    drag=st.floats(0, 19.9),
+    bound=st.floats(0.1, 5),
+    ids=st.permutations([3, 7, 9, 200]),
+)
+def test_a_written_fleet_file_reads_back_as_the_same_fleet(
+    origins, virtual, mass, drag, bound, ids
+):
+    base = load_fleet(FLEET)
+    vehicles = tuple(replace(v, system_id=i) for v, i in zip(base.vehicles, ids, strict=True))
+    config = replace(
+        base, vehicles=vehicles, frames=Frames(origins), vehicle_mass_kg=mass,
+        vehicle_drag_n_per_mps=drag, payload=replace(base.payload, virtual=virtual),
+        limits=replace(base.limits, tracking_error_max_m=bound),
+    )  # fmt: skip
+    text = dump_fleet(config, FLEET.parent)
+    again = parse_fleet(tomllib.loads(text), config.source, FLEET.parent)
+    assert again == config
+
+
+def test_the_descent_keeps_commanding_its_speed_on_the_ground():
+    start = np.array([[0.0, 0.0, -2.0], [1.0, 0.0, -2.5]])
+    ground = np.array([0.0, 0.1])
+    profile = DescentProfile(start, ground, hold_until_s=10.0, speed_mps=0.5)
+    held = profile.at(9.0)
+    assert np.allclose(held.pos_ned_m, start) and not held.vel_ned_mps.any()
+    assert profile.end_s == pytest.approx(10.0 + (2.5 + 0.1 + GROUND_PUSH_M) / 0.5)
+    late = profile.at(profile.end_s + 60.0)  # long on the ground, not yet disarmed
+    assert np.allclose(late.pos_ned_m[:, 2], ground + GROUND_PUSH_M)
+    assert np.allclose(late.vel_ned_mps[:, 2], 0.5)  # PX4 lands only while this is commanded
+
+
+def test_drag_is_fed_forward_and_the_trim_integrates_the_payload_error_within_its_limit():
+    config = load_fleet(FLEET)
+    shaper = SetpointShaper(config.model, 1.0, cable_pull=False, drag_n_per_mps=1.0)
+    sp = VehicleSetpoints(np.zeros((4, 3)), np.tile([0.5, -0.2, 0.0], (4, 1)), np.zeros((4, 3)))
+    assert np.allclose(shaper.with_own_drag(sp).acc_ned_mps2, sp.vel_ned_mps)
+    trim = PayloadTrim(gain_per_s=0.4, limit_m=0.5)
+    for k in range(200):  # the payload stands 0.3 m east and 1 m low of its reference
+        trim.update(k * 0.02, np.array([0.0, 0.3, 1.0]))
+    assert trim.offset_ned_m == pytest.approx([0.0, -0.3 * 0.4 * 3.98, -0.5], abs=1e-9)
+    trim.update(4.1, np.array([np.nan, 0.0, 0.0]))  # no estimate: it holds
+    assert trim.shifted(sp).pos_ned_m[0] == pytest.approx(trim.offset_ned_m)
+
+
+def test_the_mock_lands_only_while_a_descent_is_commanded():
+    ap = Autopilot(1, (0.0, 0.0, 0.0))
+    ap.update(0.0, _snap(0.0))
+    assert _cmd(ap, 0.1, 400, 1) == mavlink.MAV_RESULT_ACCEPTED
+
+    def setpoint(t, vz):
+        ap.handle(mavlink.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, 1, 3072, 0, 0, 0.5, 0, 0, vz, 0, 0, 0, 0, 0), t)  # fmt: skip
+
+    setpoint(0.2, 0.0)
+    assert _cmd(ap, 0.3, 176, 1, 6, 0) == mavlink.MAV_RESULT_ACCEPTED
+    for k in range(10):  # it flies, then it is back on the ground
+        setpoint(0.4 + 0.1 * k, 0.0)
+        ap.update(0.4 + 0.1 * k, _snap(0.4 + 0.1 * k, z=-1.0))
+    assert ap.in_air
+    for k in range(100):  # 10 s on the ground, told to hold below it at vz = 0
+        t = 1.4 + 0.1 * k
+        setpoint(t, 0.0)
+        ap.update(t, _snap(t))
+    assert ap.in_air and ap.armed
+    for k in range(50):  # the descent commanded: three stages of LNDMC_TRIG_TIME
+        t = 11.5 + 0.1 * k
+        setpoint(t, 0.5)
+        out = ap.update(t, _snap(t))
+        if not ap.in_air:
+            break
+    assert not ap.in_air and 3.0 <= t - 11.5 <= 3.3
+    assert any(m.get_type() == "STATUSTEXT" and m.text == "Landing detected" for m in out)
+
+
+def test_a_mock_link_forwards_what_is_not_for_its_vehicle():
+    listen, gcs, other = free_udp_ports(3)
+    link = MavlinkLink(5, 1, listen, gcs, forwarding=True)
+    enc = mavlink.MAVLink(None, srcSystem=252, srcComponent=191)
+    with (
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as ground,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as simulator,
+    ):
+        ground.bind(("127.0.0.1", gcs))
+        ground.settimeout(1.0)
+        simulator.bind(("127.0.0.1", other))
+        beat = mavlink.MAVLink_heartbeat_message(18, 8, 0, 0, 0, 3).pack(enc)
+        for_vehicle = mavlink.MAVLink_command_long_message(5, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        simulator.sendto(for_vehicle.pack(enc), ("127.0.0.1", listen))
+        simulator.sendto(beat, ("127.0.0.1", listen))
+        deadline = time.monotonic() + 1.0
+        got = []
+        while time.monotonic() < deadline and len(got) < 2:
+            got += link.receive(time.monotonic())
+        heard = mavlink.MAVLink(None).parse_char(ground.recv(2048))
+    link.close()
+    assert [m.get_type() for m in got] == ["COMMAND_LONG", "HEARTBEAT"]
+    assert heard.get_type() == "HEARTBEAT" and heard.get_srcSystem() == 252  # only that
+
+
+def test_repeated_mavsdk_lines_pass_once_per_interval_with_their_count(caplog):
+    router = MavsdkLogRouter(repeat_s=60.0)
+    with caplog.at_level(logging.INFO, logger="mavsdk"):
+        for _ in range(50):
+            router(2, "Sending message failed", None, None)
+        router(2, "something else", None, None)
+    lines = [r.getMessage() for r in caplog.records]
+    assert lines == ["Sending message failed", "something else"]
+    router.repeat_s = 0.0
+    with caplog.at_level(logging.INFO, logger="mavsdk"):
+        router(2, "Sending message failed", None, None)
+    assert caplog.records[-1].getMessage().startswith("Sending message failed (and 49 more in")
+
+
+def test_a_px4_build_is_found_or_named_and_instance_ports_do_not_overlap(tmp_path, monkeypatch):
+    monkeypatch.delenv("GROUNDSTATION_PX4", raising=False)
+    with pytest.raises(Px4Error, match=r"set GROUNDSTATION_PX4"):
+        Px4Build.find()
+    with pytest.raises(Px4Error, match=r"not a PX4 SITL build \(expected bin/px4"):
+        Px4Build.find(tmp_path)
+    (tmp_path / "bin").mkdir()
+    (tmp_path / "etc" / "init.d-posix").mkdir(parents=True)
+    px4 = tmp_path / "bin" / "px4"
+    px4.write_text("#!/bin/sh\n")
+    px4.chmod(0o755)
+    (tmp_path / "bin" / "px4-commander").write_text("px4")  # a link copied as a plain file
+    build = Px4Build.find(tmp_path)
+    made = build.make_bin(tmp_path / "run" / "bin")
+    assert (made / "px4-commander").resolve() == px4.resolve()
+    ports = [set(InstancePorts(i).all()) for i in range(10)]
+    assert all(not (a & b) for i, a in enumerate(ports) for b in ports[i + 1 :])
+    assert all(14550 not in p for p in ports)  # where every GCS link sends
