@@ -26,9 +26,10 @@ from groundstation.fleet.config import load_fleet
 from groundstation.flightlog import read_flight
 from groundstation.mission.flight import fly_mock
 from groundstation.mission.machine import State
+from groundstation.mission.phases import SetpointShaper
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
-from groundstation.mission.runner import MissionRunner, RunnerConfig
+from groundstation.mission.runner import RunnerConfig
 from groundstation.mission.script import load_script, parse_script
 from groundstation.mock.process import MockProcess
 from groundstation.planning.planfile import load_plan
@@ -308,7 +309,7 @@ def test_a_failing_control_tick_is_safety_and_lands(monkeypatch):
     def broken(self, cmd):  # the hover's setpoint computation fails, every tick
         raise FloatingPointError("controller blew up")
 
-    monkeypatch.setattr(MissionRunner, "_controlled", broken)
+    monkeypatch.setattr(SetpointShaper, "controlled", broken)
     result, records, truth = _fly(script="TAKE_OFF\nwait HOVER\nsleep 30\n")
     assert not result.ok and result.reason == "landed in SAFETY"
     assert "control tick failed" in result.safety_reasons[0]

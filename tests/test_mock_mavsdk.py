@@ -139,12 +139,13 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
             await mav.add_any_connection(url)
 
         async def all_five():
-            systems = await mav.get_systems()
-            return systems if len(systems) == 5 else None
+            systems = {await s.get_system_id(): s for s in await mav.get_systems()}
+            return systems if {1, 2, 3, 4, 100} <= set(systems) else None
 
-        systems = await wait_until(all_five, 10, "four vehicles and the payload")
-        by_id = {await s.get_system_id(): s for s in systems}
-        assert sorted(by_id) == [1, 2, 3, 4, 100]
+        by_id = await wait_until(all_five, 10, "four vehicles and the payload")
+        # The two listeners' GCS heartbeats come through too: a vehicle's link forwards
+        # what one client sends to the others, as PX4's links do.
+        assert set(by_id) <= {1, 2, 3, 4, 100, 245, 246}
         assert not await by_id[100].has_autopilot()
         ids = [1, 2, 3, 4]
         tel = {i: TelemetryAsync(by_id[i]) for i in ids}

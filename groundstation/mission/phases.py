@@ -102,9 +102,9 @@ class PayloadTrim:
 
     PX4 vehicles hold their *estimated* positions; on PX4's SIH the estimates sit 0.1–0.4 m
     off the truth (GPS noise), so the true formation, and the payload under it, stands that
-    far off the plan for as long as the error lasts. The trim moves every vehicle setpoint by
-    −∫ gain·(p_measured − p_reference) dt, at most `limit_m` in each axis, and holds still
-    while the payload's position is not known."""
+    far off the plan for as long as the error lasts. While hovering, the trim moves every
+    vehicle setpoint by −∫ gain·(p_measured − p_reference) dt, at most `limit_m` in each axis,
+    and holds still while the payload's position is not known; the plan is flown with it."""
 
     def __init__(self, gain_per_s: float = 0.4, limit_m: float = 0.5) -> None:
         self.gain_per_s = gain_per_s
@@ -155,14 +155,14 @@ def follow_source(
     trim: PayloadTrim,
     on_reference: Callable[[np.ndarray], None],
 ) -> Source:
-    """The plan's controller from `t0_s`, the formation trimmed; `on_reference(pos_ned_m)`
-    sees each reference."""
+    """The plan's controller from `t0_s`, the formation shifted by the hover's trim (held, not
+    integrated: on a moving reference the error is mostly lag, and integrating lag
+    overshoots the plan's end); `on_reference(pos_ned_m)` sees each reference."""
 
     def source(now: float, snap: FleetSnapshot):
         t_plan = now - t0_s
         cmd = controller.command(t_plan, snap.payload.state.copy())
         on_reference(cmd.x_ref[0:3].copy())
-        trim.update(now, cmd.dx[0:3])
         return trim.shifted(shaper.controlled(cmd)), cmd, t_plan
 
     return source
