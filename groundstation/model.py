@@ -18,10 +18,12 @@ import hashlib
 import json
 import math
 from dataclasses import asdict, dataclass, fields
-from functools import cached_property
+from functools import cache, cached_property
 
 import casadi as ca
 import numpy as np
+
+from groundstation.compiled import Pointwise
 
 GRAVITY_MPS2 = 9.81
 STATE_SIZE = 12
@@ -294,6 +296,11 @@ class PayloadModel:
         )
 
     @cached_property
+    def jacobians_pointwise(self) -> Pointwise:
+        """:attr:`jacobians` over many points, compiled: x (N, 12), u (N, 2n) → f_x, f_u."""
+        return Pointwise(self.jacobians)
+
+    @cached_property
     def f_forces(self) -> ca.Function:
         x, _, f_ext, forces, _ = self._symbols
         xdot = _rigid_body_rhs(self.params, x, forces, f_ext)
@@ -362,8 +369,9 @@ class PayloadModel:
         return x
 
 
+@cache
 def model_for(params: PayloadParams) -> PayloadModel:
-    """The model for `params` (cheap to call; functions are built on first use)."""
+    """The model for `params`: one per parameter set, its functions built on first use."""
     return PayloadModel(params)
 
 

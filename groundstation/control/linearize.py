@@ -1,14 +1,15 @@
 """Linearisation of the one payload model along a trajectory: A(t) = f_x, B(t) = f_u.
 
-The Jacobians come from `PayloadModel.jacobians` (CasADi, exact); nothing here re-derives the
-dynamics. The state error uses a wrapped yaw difference so a plan crossing ±π stays small.
+The Jacobians come from `PayloadModel.jacobians` (CasADi, exact, compiled); nothing here
+re-derives the dynamics. The state error uses a wrapped yaw difference so a plan crossing ±π
+stays small.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from groundstation.model import STATE_SIZE, PayloadModel
+from groundstation.model import PayloadModel
 from groundstation.planning.trajectory import Trajectory
 
 
@@ -17,13 +18,7 @@ def linearize(
 ) -> tuple[np.ndarray, np.ndarray]:
     """A(t) (N, 12, 12) and B(t) (N, 12, m) of ẋ = f(x, u) at the trajectory's x(t), u(t)."""
     t = np.atleast_1d(np.asarray(t_s, dtype=float))
-    jac = model.jacobians.map(len(t))
-    f_x, f_u = jac(traj.state(t).T, traj.input(t).T)
-    m = model.params.input_size
-    # CasADi concatenates mapped outputs horizontally: (12, 12·N) and (12, m·N).
-    a = np.asarray(f_x).reshape(STATE_SIZE, len(t), STATE_SIZE).transpose(1, 0, 2)
-    b = np.asarray(f_u).reshape(STATE_SIZE, len(t), m).transpose(1, 0, 2)
-    return a, b
+    return model.jacobians_pointwise(traj.state(t), traj.input(t))
 
 
 def state_error(x: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
