@@ -1,4 +1,5 @@
-"""`groundstation plan MISSION [-o PLAN] [--json] [--min-time] [--warm PLAN]`."""
+"""`groundstation plan MISSION [-o PLAN] [--json] [--min-time] [--warm PLAN]
+[--from-state STATE.json [--to WAYPOINT] [--duration S]]`."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ from pathlib import Path
 
 from groundstation.planning.mission import MissionError, load_mission
 from groundstation.planning.planfile import PlanError, load_plan, save_plan
-from groundstation.planning.planner import Planner, PlanningError, PlanOutcome
+from groundstation.planning.planner import Planner, PlanningError, PlanOutcome, segment_mission
+from groundstation.planning.state import StateError, load_state
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,6 +28,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="find the shortest feasible mission time and plan at it",
     )
     parser.add_argument("--warm", metavar="PLAN", help="warm-start from a previous plan file")
+    parser.add_argument(
+        "--from-state",
+        metavar="STATE",
+        help="plan one segment from this measured payload state (JSON, missions/README.md)",
+    )
+    parser.add_argument(
+        "--to",
+        metavar="WAYPOINT",
+        help="with --from-state: the waypoint to end at rest on (default: the mission's last)",
+    )
+    parser.add_argument(
+        "--duration",
+        metavar="S",
+        type=float,
+        help="with --from-state: the segment's duration, (0, 600] s (default: the distance at "
+        "the mission's mean speed, at least 2 s)",
+    )
 
 
 def report_of(outcome: PlanOutcome) -> dict:
@@ -83,9 +102,15 @@ def _print_table(report: dict) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         mission = load_mission(args.mission)
+        _check_from_state_flags(args)
         warm = load_plan(args.warm, expected=mission.params) if args.warm else None
-        planner = Planner(mission)
-        if args.min_time:
+        if args.from_state:
+            state = load_state(args.from_state, mission)
+            mission = segment_mission(mission, state, args.to, args.duration)
+            outcome = Planner(mission).solve_from(mission, state)
+            extra = {}
+        elif args.min_time:
+            planner = Planner(mission)
             found = planner.min_time()
             outcome = found.plan
             extra = {
@@ -95,9 +120,9 @@ def run(args: argparse.Namespace) -> int:
                 "binding_at_min_time": found.binding_at_min_time,
             }
         else:
-            outcome = planner.solve(warm=warm)
+            outcome = Planner(mission).solve(warm=warm)
             extra = {}
-    except (MissionError, PlanError) as exc:
+    except (MissionError, PlanError, StateError, UsageError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except PlanningError as exc:
@@ -118,3 +143,20 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print_table(report)
     return 0
+
+
+class UsageError(ValueError):
+    """Flags that do not go together or a flag value out of range."""
+
+
+def _check_from_state_flags(args: argparse.Namespace) -> None:
+    if not args.from_state:
+        for flag, value in (("--to", args.to), ("--duration", args.duration)):
+            if value is not None:
+                raise UsageError(f"{flag} needs --from-state")
+        return
+    for flag, value in (("--min-time", args.min_time), ("--warm", args.warm)):
+        if value:
+            raise UsageError(f"{flag} does not go with --from-state")
+    if args.duration is not None and not 0.0 < args.duration <= 600.0:
+        raise UsageError(f"--duration {args.duration:g}: allowed (0, 600] s")

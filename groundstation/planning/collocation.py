@@ -6,8 +6,11 @@ is the trapezoidal integral of the tension variance. Waypoint states (rest, leve
 and sector bounds and the attitude limit are variable bounds. A multi-segment mission is one
 problem whose segment end nodes are pinned to their waypoints.
 
-The NLP is built once per node layout and model (`Collocation`), with the interval lengths as
-parameters, so warm starts and the minimum-time search reuse the same IPOPT instance.
+The NLP is built once per node count and model (`Collocation`), with the interval lengths as
+parameters and the pinned states as bounds, so warm starts, the minimum-time search and
+re-plans from a measured state to any waypoint reuse the same IPOPT instance
+(:meth:`Collocation.for_mission`). A plan from a measured state (:class:`PayloadState`) pins
+its first node's state and inputs to it instead of to the start waypoint at rest.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import numpy as np
 from groundstation.model import STATE_SIZE, PayloadModel
 from groundstation.planning.guess import node_times
 from groundstation.planning.mission import Mission
+from groundstation.planning.state import PayloadState
 from groundstation.planning.trajectory import Trajectory
 
 ACTIVE_TOL = 1e-5  # a bound counts as active within this distance (N or rad)
@@ -46,7 +50,13 @@ class Collocation:
     """The transcribed NLP for one node layout of a mission and one payload model."""
 
     def __init__(
-        self, mission: Mission, model: PayloadModel, *, max_iter: int = 500, tol: float = 1e-10
+        self,
+        mission: Mission,
+        model: PayloadModel,
+        *,
+        max_iter: int = 500,
+        tol: float = 1e-10,
+        max_wall_time_s: float = 60.0,
     ) -> None:
         self.mission = mission
         self.model = model
@@ -62,13 +72,28 @@ class Collocation:
             "ipopt.tol": tol,
             "ipopt.acceptable_tol": 1e-8,
             "ipopt.max_cpu_time": 60.0,
+            "ipopt.max_wall_time": max_wall_time_s,
         }
         self._solver = ca.nlpsol("ldp_collocation", "ipopt", self.nlp, self._options)
-        self._warm_solver: ca.Function | None = None
+        # shared with the copies of for_mission, so the warm solver is built once
+        self._warm_solver: dict[str, ca.Function] = {}
 
     @property
     def layout(self) -> tuple[int, ...]:
         return tuple(s.points for s in self.mission.segments)
+
+    def for_mission(self, mission: Mission) -> Collocation:
+        """The same NLP and IPOPT instances for another mission with as many nodes."""
+        other = object.__new__(Collocation)
+        other.__dict__.update(self.__dict__)
+        other.mission = mission
+        other._t_nominal, other._segment_ends = node_times(mission)
+        if len(other._t_nominal) != self.n_nodes:
+            raise ValueError(
+                f"mission {mission.name} has {len(other._t_nominal)} nodes; this NLP has "
+                f"{self.n_nodes}"
+            )
+        return other
 
     def _transcribe(self) -> dict:
         k1, nx, nu = self.n_nodes, STATE_SIZE, self.n_inputs
@@ -91,35 +116,38 @@ class Collocation:
 
     def _warm(self) -> ca.Function:
         """IPOPT started at the given primal and dual point (built on first warm solve)."""
-        if self._warm_solver is None:
+        if "ipopt" not in self._warm_solver:
             warm = {
                 "ipopt.warm_start_init_point": "yes",
-                "ipopt.mu_init": 1e-6,
+                "ipopt.mu_init": 1e-8,
                 "ipopt.warm_start_bound_push": 1e-9,
                 "ipopt.warm_start_slack_bound_push": 1e-9,
                 "ipopt.warm_start_mult_bound_push": 1e-9,
             }
-            self._warm_solver = ca.nlpsol(
+            self._warm_solver["ipopt"] = ca.nlpsol(
                 "ldp_collocation_warm", "ipopt", self.nlp, self._options | warm
             )
-        return self._warm_solver
+        return self._warm_solver["ipopt"]
 
     def node_times(self, durations_s: list[float] | None = None) -> np.ndarray:
         if durations_s is None:
             return self._t_nominal
         return node_times(self.mission.with_durations(durations_s))[0]
 
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper bounds of the decision vector (states node by node, then inputs)."""
+    def bounds(self, start: PayloadState | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of the decision vector (states node by node, then inputs).
+
+        With `start`, the first node's state and inputs are pinned to it (the first segment
+        then starts there instead of at rest on the mission's start waypoint)."""
         m, p = self.mission, self.model.params
         k1, nx, nu = self.n_nodes, STATE_SIZE, self.n_inputs
         x_lo = np.full((k1, nx), -np.inf)
         x_hi = np.full((k1, nx), np.inf)
         att = math.radians(m.attitude_limit_deg)
         x_lo[:, 3:5], x_hi[:, 3:5] = -att, att
-        pinned = [(0, m.start)] + [
-            (end, seg.to) for end, seg in zip(self._segment_ends, m.segments, strict=True)
-        ]
+        pinned = [(end, seg.to) for end, seg in zip(self._segment_ends, m.segments, strict=True)]
+        if start is None:
+            pinned.append((0, m.start))
         for idx, wp in pinned:
             rest = np.zeros(nx)
             rest[0:3] = m.waypoint(wp)
@@ -128,6 +156,9 @@ class Collocation:
         u_lo, u_hi = np.empty((k1, nu)), np.empty((k1, nu))
         u_lo[:, 0::2], u_hi[:, 0::2] = m.tension_min_n, p.tension_max_n
         u_lo[:, 1::2], u_hi[:, 1::2] = beta_lo, beta_hi
+        if start is not None:
+            x_lo[0], x_hi[0] = start.x_array, start.x_array
+            u_lo[0], u_hi[0] = start.u_array, start.u_array
         # casadi's veccat of (nx, k1) matrices is column-major: node by node
         return (
             np.concatenate([x_lo.ravel(), u_lo.ravel()]),
@@ -140,12 +171,14 @@ class Collocation:
         durations_s: list[float] | None = None,
         lam_x: np.ndarray | None = None,
         lam_g: np.ndarray | None = None,
+        start: PayloadState | None = None,
     ) -> SolveResult:
-        """Solve from `guess` (evaluated on this layout's nodes, time-scaled to its span)."""
+        """Solve from `guess` (evaluated on this layout's nodes, time-scaled to its span);
+        with `lam_x` and `lam_g`, IPOPT starts warm from that primal and dual point."""
         t = self.node_times(durations_s)
         t_guess = guess.t0_s + (t - t[0]) * (guess.tf_s - guess.t0_s) / (t[-1] - t[0])
         w0 = np.concatenate([guess.state(t_guess).ravel(), guess.input(t_guess).ravel()])
-        lbx, ubx = self.bounds()
+        lbx, ubx = self.bounds(start)
         args = {
             "x0": np.clip(w0, lbx, ubx),
             "p": np.diff(t),

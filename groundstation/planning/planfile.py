@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.model import STATE_SIZE, PayloadParams
+from groundstation.planning.state import PayloadState
 from groundstation.planning.trajectory import Trajectory
 
 SCHEMA = "groundstation.plan"
@@ -50,6 +51,7 @@ class Plan:
     initial_guess: Trajectory
     solver: dict
     summary: dict = field(default_factory=dict)
+    start_state: PayloadState | None = None  # set when the plan starts at a measured state
 
     @property
     def model_hash(self) -> str:
@@ -89,6 +91,7 @@ class Plan:
             "initial_guess": self.initial_guess.to_dict(),
             "solver": self.solver,
             "summary": self.summary,
+            "start_state": None if self.start_state is None else self.start_state.to_dict(),
         }
 
 
@@ -188,6 +191,7 @@ def plan_from_dict(doc: dict, src: str) -> Plan:
         attitude_limit = float(need(limits, "attitude_limit_deg", "limits."))
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise PlanError(f"{src}: malformed segments, waypoints or limits: {exc}") from exc
+    start_state = _start_state(doc.get("start_state"), trajectories["trajectory"], src)
     return Plan(
         mission_name=str(need(doc, "mission", "")),
         params=params,
@@ -199,4 +203,34 @@ def plan_from_dict(doc: dict, src: str) -> Plan:
         initial_guess=trajectories["initial_guess"],
         solver=dict(need(doc, "solver", "")),
         summary=dict(doc.get("summary", {})),
+        start_state=start_state,
     )
+
+
+def _start_state(raw: object, traj: Trajectory, src: str) -> PayloadState | None:
+    """The measured state a plan starts at: absent or null for a plan from a waypoint; else
+    the first node's state and inputs exactly."""
+    if raw is None:
+        return None
+    x, u = traj.x[0], traj.u[0]
+    try:
+        found = np.concatenate(
+            [
+                np.asarray(raw[k], dtype=float).ravel()
+                for k in ("pos_ned_m", "euler_rad", "vel_ned_mps", "rate_body_radps")
+            ]
+        )
+        tensions = np.asarray(raw["tension_n"], dtype=float).ravel()
+        betas = np.asarray(raw["beta_rad"], dtype=float).ravel()
+    except (KeyError, TypeError, ValueError) as exc:
+        raise PlanError(f"{src}: field start_state: malformed ({exc})") from exc
+    if found.shape != x.shape or tensions.shape != betas.shape or 2 * tensions.size != u.size:
+        raise PlanError(f"{src}: field start_state: not a state of this plan's payload")
+    inputs = np.empty(u.size)
+    inputs[0::2], inputs[1::2] = tensions, betas
+    if not (np.array_equal(found, x) and np.array_equal(inputs, u)):
+        raise PlanError(
+            f"{src}: field start_state: differs from the trajectory's first node (the plan "
+            "must start exactly at its measured state)"
+        )
+    return PayloadState.from_arrays(found, inputs)

@@ -3,19 +3,23 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from groundstation.model import PayloadModel, model_for
 from groundstation.planning.allocation import AllocationLimits, CableAllocator
 from groundstation.planning.collocation import Collocation, SolveResult, active_bounds
-from groundstation.planning.guess import initial_guess, trapezoid_cost_n2
-from groundstation.planning.mission import Mission
+from groundstation.planning.guess import guess_from_state, initial_guess, trapezoid_cost_n2
+from groundstation.planning.mission import DEFAULT_MOVE_POINTS, Mission, MissionError, Segment
 from groundstation.planning.planfile import Plan, SegmentInfo
+from groundstation.planning.state import PayloadState
 from groundstation.planning.trajectory import Trajectory
+from groundstation.planning.warmstart import WarmStart
 
 DEFECT_TOL = 1e-6  # largest midpoint defect of an accepted plan (units of ẋ)
+FROM_STATE = "measured"  # the start of a segment planned from a measured state
+MIN_SEGMENT_S = 2.0  # shortest default duration of a segment from a measured state
 
 
 class PlanningError(RuntimeError):
@@ -35,12 +39,48 @@ def allocator_for(mission: Mission, model: PayloadModel) -> CableAllocator:
 
 def min_sigma_ratio(model: PayloadModel, traj: Trajectory) -> float:
     """min over nodes of σ6/σ1 of E, the lower six rows of f_u (paper Fig. 8)."""
-    ratios = []
-    for x, u in zip(traj.x, traj.u, strict=True):
-        e = np.asarray(model.jacobians(x, u)[1])[6:, :]
-        s = np.linalg.svd(e, compute_uv=False)
-        ratios.append(s[5] / s[0])
-    return float(min(ratios))
+    _, f_u = model.jacobians_pointwise(traj.x, traj.u)
+    s = np.linalg.svd(f_u[:, 6:, :], compute_uv=False)
+    return float(np.min(s[:, 5] / s[:, 0]))
+
+
+def segment_mission(
+    mission: Mission,
+    start: PayloadState,
+    to: str | None = None,
+    duration_s: float | None = None,
+    points: int | None = None,
+) -> Mission:
+    """The one-segment mission from a measured state to waypoint `to` (default: the
+    mission's last), at rest there, with the mission's payload and limits.
+
+    Default duration: the distance at the mission's mean speed over its moving segments, at
+    least MIN_SEGMENT_S; default nodes: those of the mission's first moving segment."""
+    to = mission.segments[-1].to if to is None else to
+    if to not in mission.waypoints_ned_m:
+        raise MissionError(
+            f"{mission.source}: waypoint {to!r} is not in the mission; allowed "
+            f"{sorted(mission.waypoints_ned_m)}"
+        )
+    moving = [sg for sg in mission.segments if not sg.is_hold]
+    if duration_s is None:
+        distance = float(np.linalg.norm(mission.waypoint(to) - start.x_array[0:3]))
+        length = sum(
+            float(np.linalg.norm(mission.waypoint(sg.to) - mission.waypoint(sg.start)))
+            for sg in moving
+        )
+        time_s = sum(sg.duration_s for sg in moving)
+        speed = length / time_s if length > 0 else 0.0
+        duration_s = max(MIN_SEGMENT_S, distance / speed if speed > 0 else 0.0)
+    if points is None:
+        points = moving[0].points if moving else DEFAULT_MOVE_POINTS
+    return replace(
+        mission,
+        name=f"{mission.name}-to-{to}",
+        start=FROM_STATE,
+        segments=(Segment(FROM_STATE, to, float(duration_s), int(points)),),
+        waypoints_ned_m=dict(mission.waypoints_ned_m),
+    )
 
 
 def analyse(mission: Mission, model: PayloadModel, traj: Trajectory) -> dict:
@@ -73,11 +113,13 @@ class PlanOutcome:
 class Planner:
     """Solves one mission; keeps the built NLP so repeated solves (warm, min-time) are cheap."""
 
-    def __init__(self, mission: Mission) -> None:
+    def __init__(self, mission: Mission, max_wall_time_s: float = 60.0) -> None:
         self.mission = mission
         self.model = model_for(mission.params)
         self.allocator = allocator_for(mission, self.model)
-        self.collocation = Collocation(mission, self.model)
+        self.max_wall_time_s = max_wall_time_s  # IPOPT gives up after this long
+        self.collocation = Collocation(mission, self.model, max_wall_time_s=max_wall_time_s)
+        self._collocations = [self.collocation]
 
     def solve(
         self,
@@ -103,6 +145,45 @@ class Planner:
             ):
                 lam = {"lam_x": np.asarray(lam_x, float), "lam_g": np.asarray(lam_g, float)}
         result = self.collocation.solve(start, durations_s, **lam)
+        return self._accepted(mission, guess, result)
+
+    def solve_from(
+        self,
+        segment: Mission,
+        state: PayloadState,
+        warm: WarmStart | None = None,
+    ) -> PlanOutcome:
+        """Plan `segment` (from :func:`segment_mission`) starting at the measured `state`.
+
+        Cold from :func:`guess_from_state`, or warm from a previous solution shifted onto
+        this segment (:func:`~groundstation.planning.warmstart.shifted`). The NLP is this
+        planner's whenever the node count is the same."""
+        colloc = self.collocation
+        if colloc.mission is not segment:
+            colloc = self._collocation_for(segment)
+        guess = guess_from_state(segment, self.model, self.allocator, state)
+        if warm is None:
+            result = colloc.solve(guess, start=state)
+        else:
+            result = colloc.solve(warm.trajectory, lam_x=warm.lam_x, lam_g=warm.lam_g, start=state)
+        return self._accepted(segment, guess, result, state)
+
+    def _collocation_for(self, mission: Mission) -> Collocation:
+        n_nodes = 1 + sum(sg.points - 1 for sg in mission.segments)
+        for colloc in self._collocations:
+            if colloc.n_nodes == n_nodes:
+                return colloc.for_mission(mission)
+        colloc = Collocation(mission, self.model, max_wall_time_s=self.max_wall_time_s)
+        self._collocations.append(colloc)
+        return colloc
+
+    def _accepted(
+        self,
+        mission: Mission,
+        guess: Trajectory,
+        result: SolveResult,
+        start_state: PayloadState | None = None,
+    ) -> PlanOutcome:
         initial_cost = trapezoid_cost_n2(guess.t_s, guess.u)
         if not result.success or result.max_defect > DEFECT_TOL:
             report = {
@@ -143,6 +224,7 @@ class Planner:
                 "lam_g": result.lam_g.tolist(),
             },
             summary=summary,
+            start_state=start_state,
         )
         return PlanOutcome(plan, result, initial_cost)
 
