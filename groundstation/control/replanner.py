@@ -115,6 +115,7 @@ class Replanner:
         self._next_id = 1
         self._pending: tuple[int, float, float] | None = None  # id, sent, deadline (monotonic)
         self._ready = False
+        self._unsent = False
 
     def __enter__(self) -> Replanner:
         return self
@@ -156,8 +157,11 @@ class Replanner:
             raise ValueError(f"deadline_s {deadline_s}: allowed > 0")
         request_id, self._next_id = self._next_id, self._next_id + 1
         now = time.monotonic()
-        self._conn.send(_Request(request_id, state, to, duration_s, warm_from_s))
         self._pending = (request_id, now, now + deadline_s)
+        try:
+            self._conn.send(_Request(request_id, state, to, duration_s, warm_from_s))
+        except (BrokenPipeError, OSError):
+            self._unsent = True  # poll() answers with the worker's exit
         return request_id
 
     def poll(self, timeout_s: float = 0.0) -> ReplanAnswer | None:
@@ -166,6 +170,9 @@ class Replanner:
         if self._pending is None:
             return None
         request_id, sent, deadline = self._pending
+        if self._unsent:
+            self._unsent = False
+            return self._failed(request_id, sent, self._exit_reason())
         until = min(time.monotonic() + timeout_s, deadline)
         while True:
             try:
