@@ -279,7 +279,7 @@ class _Worker:
         probe = PayloadState.from_arrays(x, params.hover_input())
         first = segment_mission(mission, probe)
         self.planner = Planner(first, max_wall_time_s=solve_limit_s)
-        self.planner.collocation._warm()
+        self.planner.collocation.warm_solver()
         try:
             self.answer(_Request(0, probe, None, None, None))
         finally:

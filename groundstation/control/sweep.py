@@ -42,8 +42,9 @@ exponent Ω = h/2 (H₁ + H₂) + √3/12 h² [H₂, H₁] (H at the two Gauss p
     Λ_k = (Φ₂₁ + Φ₂₂Λ_{k+1}) (Φ₁₁ + Φ₁₂Λ_{k+1})⁻¹,   Φ = exp(−Ω_k).
 
 The exponential carries the fast, stiff closed-loop modes exactly, so the step is set by how
-fast A(t), B(t) change, not by stability: the earlier fixed 2 ms RK4 of (S, V, P) needed
-2521 steps for a 5 s plan, this needs ~270 and agrees with it to ~1e-4 of the gain. The grid
+fast A(t), B(t) change, not by stability: the earlier fixed 2 ms RK4 of (S, V, P) took
+2521 steps for a 5 s plan, this takes 159 (≤ 40 ms) and agrees with it to ~1e-4 of the gain
+(`benchmarks/controller.py`). The grid
 holds every plan node (B(t) has a kink there: u* is linear between nodes), splits each
 interval evenly into steps ≤ `max_step_s`, and is graded toward tf, where Λ moves from S_f to
 the interior solution within a few milliseconds. The matrix exponentials of all steps are

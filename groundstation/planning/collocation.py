@@ -114,7 +114,7 @@ class Collocation:
         cost = ca.sum2(h * 0.5 * (variance[:, :-1] + variance[:, 1:]))
         return {"x": ca.veccat(xs, us), "p": h.T, "f": cost, "g": ca.vec(defects)}
 
-    def _warm(self) -> ca.Function:
+    def warm_solver(self) -> ca.Function:
         """IPOPT started at the given primal and dual point (built on first warm solve)."""
         if "ipopt" not in self._warm_solver:
             warm = {
@@ -190,7 +190,7 @@ class Collocation:
         solver = self._solver
         if lam_x is not None and lam_g is not None:
             args |= {"lam_x0": lam_x, "lam_g0": lam_g}
-            solver = self._warm()
+            solver = self.warm_solver()
         started = time.perf_counter()
         sol = solver(**args)
         elapsed = time.perf_counter() - started
