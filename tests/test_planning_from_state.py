@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from groundstation.cli import main
 from groundstation.planning.mission import load_mission
-from groundstation.planning.planfile import load_plan
+from groundstation.planning.planfile import PlanError, load_plan
 from groundstation.planning.planner import MIN_SEGMENT_S, Planner, segment_mission
 from groundstation.planning.state import PayloadState, StateError, load_state, parse_state
 from groundstation.planning.warmstart import shifted
@@ -125,6 +125,13 @@ def test_cli_plans_from_state_to_a_waypoint(tmp_path, capsys, mission_abc, hardw
     assert plan.start_state == state and plan.mission_name == "abc-to-C"
     assert np.array_equal(plan.trajectory.x[0], state.x_array)
     assert load_state(state_file, mission_abc) == state
+    # a plan whose start_state is not its first node is refused, naming the field
+    doc = json.loads(out.read_text())
+    doc["start_state"]["vel_ned_mps"][0] += 0.1
+    edited = tmp_path / "edited.plan.json"
+    edited.write_text(json.dumps(doc))
+    with pytest.raises(PlanError, match=r"edited\.plan\.json: field start_state: differs"):
+        load_plan(edited)
 
 
 @pytest.mark.parametrize(
