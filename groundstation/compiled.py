@@ -23,6 +23,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 from functools import cache
 from pathlib import Path
 
@@ -92,7 +93,8 @@ class Pointwise:
 
     Each input of `fn` is one vector per point; every output is made dense. Points are
     evaluated in chunks of `chunk` by one compiled mapped function writing straight into numpy
-    arrays (no conversion), the last chunk padded with copies of the last point.
+    arrays (no conversion), the last chunk padded with copies of the last point. The buffers
+    are shared, so a call holds a lock: models are shared between threads (`model_for`).
     """
 
     def __init__(self, fn: ca.Function, chunk: int = 128) -> None:
@@ -113,10 +115,20 @@ class Pointwise:
         for i, r in enumerate(self._res):
             buf.set_res(i, memoryview(r))
         self._buffer = buf  # keeps the bindings alive
+        self._lock = threading.Lock()
 
     def __call__(self, *args: np.ndarray) -> tuple[np.ndarray, ...]:
         n = len(args[0])
         out = [np.empty((n, r * c)) for r, c in self._shapes]
+        with self._lock:
+            self._fill(args, out, n)
+        # a dense CasADi matrix is stored column by column
+        return tuple(
+            o.reshape(n, c, r).transpose(0, 2, 1)
+            for o, (r, c) in zip(out, self._shapes, strict=True)
+        )
+
+    def _fill(self, args: tuple[np.ndarray, ...], out: list[np.ndarray], n: int) -> None:
         for start in range(0, n, self.chunk):
             stop = min(start + self.chunk, n)
             for dst, src in zip(self._args, args, strict=True):
@@ -125,8 +137,3 @@ class Pointwise:
             self._eval()
             for dst, res in zip(out, self._res, strict=True):
                 dst[start:stop] = res[: stop - start]
-        # a dense CasADi matrix is stored column by column
-        return tuple(
-            o.reshape(n, c, r).transpose(0, 2, 1)
-            for o, (r, c) in zip(out, self._shapes, strict=True)
-        )
