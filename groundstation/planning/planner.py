@@ -79,7 +79,6 @@ def segment_mission(
         name=f"{mission.name}-to-{to}",
         start=FROM_STATE,
         segments=(Segment(FROM_STATE, to, float(duration_s), int(points)),),
-        waypoints_ned_m=dict(mission.waypoints_ned_m),
     )
 
 
