@@ -184,7 +184,10 @@ def _times(msgs: list[tuple[int, dict]]) -> np.ndarray:
     return np.array([t for t, _ in msgs], dtype=np.int64)
 
 
-def _state12(obj: dict) -> list[float]:
+def _state12(obj: dict | None) -> list[float | None]:
+    """The 12-vector of a payload state object; all None for a null reference."""
+    if obj is None:
+        return [None] * 12
     return [v for f in s.PAYLOAD_STATE_FIELDS for v in obj[f]]
 
 

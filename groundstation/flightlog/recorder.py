@@ -278,14 +278,20 @@ class FlightRecorder:
                 {"frame_id": s.NED_FRAME, "pose": _pose(pos, _IDENTITY)},
             )
 
-    def payload(self, utc_ns: int, state: Sequence[float], reference: Sequence[float]) -> None:
+    def payload(
+        self, utc_ns: int, state: Sequence[float], reference: Sequence[float] | None
+    ) -> None:
         """Payload state estimate and plan reference, each the model's 12-vector
-        [p_ned (m), Ω (rad, 3-2-1), v_ned (m/s), ω_body (rad/s)]. Also written as two
-        foxglove.PoseInFrame (`/payload/pose`, `/payload/reference_pose`)."""
-        x, r = _payload_state(state), _payload_state(reference)
+        [p_ned (m), Ω (rad, 3-2-1), v_ned (m/s), ω_body (rad/s)]; `reference` None (or all
+        NaN) while no controller runs. Also written as two foxglove.PoseInFrame
+        (`/payload/pose`, `/payload/reference_pose`, each only when its pose is known)."""
+        x = _payload_state(state)
+        r = None if reference is None else _payload_state(reference)
+        if r is not None and all(v is None for f in r.values() for v in f):
+            r = None
         self._put(s.PAYLOAD_STATE_TOPIC, utc_ns, {"state": x, "reference": r})
         for topic, v in ((s.PAYLOAD_POSE_TOPIC, x), (s.PAYLOAD_REFERENCE_POSE_TOPIC, r)):
-            if None not in v["pos_ned_m"] and None not in v["euler_rad"]:
+            if v is not None and None not in v["pos_ned_m"] and None not in v["euler_rad"]:
                 pose = _pose(v["pos_ned_m"], _quaternion_321(v["euler_rad"]))
                 self._put(topic, utc_ns, {"frame_id": s.NED_FRAME, "pose": pose})
 

@@ -62,8 +62,9 @@ _TIME = {
     },
     "description": "UTC time of the sample",
 }
-_VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
 _NUM_OR_NULL = {"type": ["number", "null"]}
+# A measured or commanded 3-vector; an entry is null where the value was NaN/inf (not known).
+_VEC3 = {"type": "array", "items": _NUM_OR_NULL, "minItems": 3, "maxItems": 3}
 _FOX_VECTOR3 = {
     "title": "foxglove.Vector3",
     "type": "object",
@@ -84,9 +85,16 @@ _FOX_POSE = {
 }
 _PAYLOAD_STATE_OBJ = {
     "type": "object",
-    "description": "payload state: NED position, 3-2-1 Euler angles, NED velocity, body rates",
+    "description": "payload state: NED position, 3-2-1 Euler angles, NED velocity, body rates; "
+    "an entry is null where the estimate has no value (before the first ODOMETRY)",
     "properties": {f: _VEC3 for f in PAYLOAD_STATE_FIELDS},
     "required": list(PAYLOAD_STATE_FIELDS),
+}
+_PAYLOAD_REFERENCE = {
+    **_PAYLOAD_STATE_OBJ,
+    "type": ["object", "null"],
+    "description": "the controller's reference state, as `state`; null while no controller "
+    "runs (GROUND, TAKE_OFF, LANDING, SAFETY)",
 }
 
 
@@ -107,9 +115,12 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         {
             "slot": {"type": "integer", "description": "vehicle slot 0..n-1 (cable index)"},
             "sysid": {"type": "integer", "description": "MAVLink system id"},
-            "voltage_v": {"type": "number"},
-            "current_a": {"type": "number", "description": "discharge current, positive"},
-            "power_w": {"type": "number"},
+            "voltage_v": {**_NUM_OR_NULL, "description": "pack voltage, null if not reported"},
+            "current_a": {
+                **_NUM_OR_NULL,
+                "description": "discharge current, positive; null if not reported",
+            },
+            "power_w": {**_NUM_OR_NULL, "description": "null if voltage or current is"},
             "remaining": {**_NUM_OR_NULL, "description": "state of charge 0..1, null if unknown"},
         },
     ),
@@ -119,8 +130,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         {
             "slot": {"type": "integer"},
             "sysid": {"type": "integer"},
-            "pos_ned_m": _VEC3,
-            "vel_ned_mps": _VEC3,
+            "pos_ned_m": {**_VEC3, "description": "entries null before the first position"},
+            "vel_ned_mps": {**_VEC3, "description": "entries null before the first velocity"},
             "armed": {"type": "boolean"},
             "flight_mode": {"type": "string", "description": "PX4 flight mode name"},
             "link_alive": {"type": "boolean"},
@@ -129,19 +140,28 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     PAYLOAD_STATE: _obj(
         PAYLOAD_STATE,
         "payload state estimate and the plan's reference at the same instant",
-        {"state": _PAYLOAD_STATE_OBJ, "reference": _PAYLOAD_STATE_OBJ},
+        {"state": _PAYLOAD_STATE_OBJ, "reference": _PAYLOAD_REFERENCE},
     ),
     CABLE_COMMAND: _obj(
         CABLE_COMMAND,
         "commanded cable forces u = [T_i, beta_i], index = vehicle slot",
         {
-            "tensions_n": {"type": "array", "items": {"type": "number"}},
-            "betas_rad": {"type": "array", "items": {"type": "number"}},
+            "tensions_n": {
+                "type": "array",
+                "items": _NUM_OR_NULL,
+                "description": "null where the controller's value was not finite (an alarm)",
+            },
+            "betas_rad": {
+                "type": "array",
+                "items": _NUM_OR_NULL,
+                "description": "null where the controller's value was not finite (an alarm)",
+            },
         },
     ),
     SETPOINTS: _obj(
         SETPOINTS,
-        "offboard setpoints sent to the vehicles this tick, NED",
+        "offboard setpoints sent to the vehicles this tick, NED; an entry is null where a "
+        "non-finite value was sent",
         {
             "vehicles": {
                 "type": "array",

@@ -12,13 +12,9 @@ import math
 import time
 from pathlib import Path
 
-import numpy as np
-
 from groundstation.flightlog import FlightMetadata, FlightRecorder, log_path
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
 from groundstation.planning.planfile import Plan
-
-_NAN12 = np.full(12, math.nan)
 
 
 class FlightLogListener:
@@ -46,7 +42,7 @@ class FlightLogListener:
                     self._battery_sample_s[slot] = sample_s
                     rec.battery(utc - int(v.battery_age_s * 1e9), slot, v.battery_voltage_v,
                                 v.battery_current_a, v.battery_remaining_frac)  # fmt: skip
-        reference = r.command.x_ref if r.command is not None else _NAN12
+        reference = r.command.x_ref if r.command is not None else None
         rec.payload(utc, snap.payload.state, reference)
         if r.command is not None:
             rec.cable_command(utc, r.command.tensions_n, r.command.betas_rad)
