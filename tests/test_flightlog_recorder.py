@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoder
 
 from groundstation.flightlog import FlightMetadata, FlightRecorder, log_path, read_flight
 from groundstation.flightlog import schemas as s
@@ -47,23 +48,34 @@ def test_reader_returns_what_was_written(flight):
     assert all(len(v.utc_ns) == n_ticks for v in log.vehicles.values())
 
 
-def test_mcap_package_reads_the_file_with_json_decoding(flight):
+def test_mcap_package_reads_the_file_with_json_and_protobuf_decoding(flight):
+    """The mcap package's own reader decodes every channel: JSON ones with the JSON decoder,
+    the 3D scene (the foxglove-sdk's protobuf schemas) with mcap-protobuf-support's."""
     with open(flight.path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[JsonDecoderFactory()])
+        reader = make_reader(f, decoder_factories=[JsonDecoderFactory(), ProtobufDecoder()])
         summary = reader.get_summary()
         assert summary is not None
         schemas = {sc.id: sc for sc in summary.schemas.values()}
+        scene_topics = {"/tf": "foxglove.FrameTransforms", "/scene": "foxglove.SceneUpdate",
+                        "/scene/plan": "foxglove.SceneUpdate"}  # fmt: skip
         for ch in summary.channels.values():
-            assert ch.message_encoding == "json"
-            assert schemas[ch.schema_id].encoding == "jsonschema"
+            encodings = (ch.message_encoding, schemas[ch.schema_id].encoding)
+            expected = (
+                ("protobuf", "protobuf") if ch.topic in scene_topics else ("json", "jsonschema")
+            )
+            assert encodings == expected, ch.topic
         topics_schema = {ch.topic: schemas[ch.schema_id].name for ch in summary.channels.values()}
         assert topics_schema["/vehicle/0/pose"] == "foxglove.PoseInFrame"
         assert topics_schema["/payload/pose"] == "foxglove.PoseInFrame"
         assert topics_schema["/control/setpoint_poses"] == "foxglove.PosesInFrame"
         assert topics_schema["/log"] == "foxglove.Log"
+        assert scene_topics.items() <= topics_schema.items()
         count = 0
-        for schema, _, message, decoded in reader.iter_decoded_messages():
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
             count += 1
+            if channel.topic in scene_topics:
+                assert decoded.DESCRIPTOR.full_name == schema.name
+                continue
             required = json.loads(schema.data)["required"]
             assert set(required) <= set(decoded), schema.name
             ts = decoded["timestamp"]

@@ -27,7 +27,10 @@ from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
+from groundstation.flightlog import scene as _scene
 from groundstation.flightlog import schemas as s
+from groundstation.flightlog.live import LiveServer
+from groundstation.flightlog.scene import SceneModel, SceneTracker, quaternion_321
 
 _STOP = object()
 _CHUNK_SIZE_BYTES = 64 * 1024 * 1024  # chunks are closed by the flush timer, not by size
@@ -113,26 +116,12 @@ def _stamp(utc_ns: int) -> dict[str, int]:
     return {"sec": sec, "nsec": nsec}
 
 
-def _quaternion_321(euler_rad: Sequence[float]) -> dict[str, float]:
-    """Quaternion (body FRD → NED) of 3-2-1 Euler angles [φ, θ, ψ]."""
-    hr, hp, hy = (float(a) / 2.0 for a in euler_rad)
-    cr, sr, cp, sp, cy, sy = (
-        math.cos(hr),
-        math.sin(hr),
-        math.cos(hp),
-        math.sin(hp),
-        math.cos(hy),
-        math.sin(hy),
-    )
-    return {
-        "x": sr * cp * cy - cr * sp * sy,
-        "y": cr * sp * cy + sr * cp * sy,
-        "z": cr * cp * sy - sr * sp * cy,
-        "w": cr * cp * cy + sr * sp * sy,
-    }
-
-
 _IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+
+
+def _quaternion_321(euler_rad: Sequence[float]) -> dict[str, float]:
+    x, y, z, w = quaternion_321(euler_rad)
+    return {"x": x, "y": y, "z": z, "w": w}
 
 
 def _pose(pos_ned_m: Sequence[float], orientation: dict[str, float]) -> dict[str, Any]:
@@ -160,6 +149,8 @@ class FlightRecorder:
         path: str | Path,
         metadata: FlightMetadata,
         *,
+        scene: SceneModel | None = None,
+        live: LiveServer | None = None,
         flush_interval_s: float = 0.5,
         compression: CompressionType = CompressionType.ZSTD,
     ) -> None:
@@ -170,15 +161,30 @@ class FlightRecorder:
         self._file = open(self.path, "xb")  # noqa: SIM115 (closed by the writer thread)
         self._writer = Writer(self._file, chunk_size=_CHUNK_SIZE_BYTES, compression=compression)
         self._writer.start(library=f"groundstation {metadata.software_version}")
-        schema_ids = {
-            name: self._writer.register_schema(name, "jsonschema", s.schema_bytes(name))
-            for name in s.SCHEMAS
-        }
+        n_vehicles = len(metadata.vehicle_sysids)
+        channels = [
+            (topic, name, "jsonschema", s.schema_bytes(name), "json")
+            for topic, name in self._topics(n_vehicles)
+        ]
+        if scene is not None:
+            channels += [
+                (topic, name, "protobuf", sdk_schema.data, "protobuf")
+                for topic, name in _scene.TOPICS
+                for sdk_schema in [_scene.SCHEMAS[name]]
+            ]
+        schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
-        for topic, schema in self._topics(len(metadata.vehicle_sysids)):
-            self._channel_ids[topic] = self._writer.register_channel(
-                topic, "json", schema_ids[schema]
-            )
+        self._live = {}  # channel id → the live server's channel
+        for topic, name, schema_encoding, schema_data, message_encoding in channels:
+            if name not in schema_ids:
+                schema_ids[name] = self._writer.register_schema(name, schema_encoding, schema_data)
+            cid = self._writer.register_channel(topic, message_encoding, schema_ids[name])
+            self._channel_ids[topic] = cid
+            if live is not None:
+                self._live[cid] = live.channel(
+                    topic, name, schema_encoding, schema_data, message_encoding
+                )
+        self._scene = None if scene is None else SceneTracker(scene, n_vehicles)
         self._writer.add_metadata(s.FLIGHT_METADATA_NAME, metadata.to_record())
         self._writer.flush()
         os.fsync(self._file.fileno())
@@ -388,8 +394,29 @@ class FlightRecorder:
         msg["timestamp"] = _stamp(t)
         self._queue.put((self._channel_ids[topic], t, msg))
 
+    def _scene_hooks(self) -> dict[int, Any]:
+        """Channel id → what the scene tracker does with that channel's messages."""
+        tracker, ids = self._scene, self._channel_ids
+        if tracker is None:
+            return {}
+        hooks: dict[int, Any] = {
+            ids[s.VEHICLE_STATE_TOPIC.format(slot=slot)]: lambda t, m: tracker.vehicle(m)
+            for slot in range(len(self.metadata.vehicle_sysids))
+        }
+        hooks[ids[s.CABLE_COMMAND_TOPIC]] = tracker.cable_command
+        hooks[ids[s.TRANSITION_TOPIC]] = lambda t, m: tracker.transition(m)
+        hooks[ids[s.PAYLOAD_STATE_TOPIC]] = tracker.payload
+        return hooks
+
     def _run(self) -> None:
         writer, dumps = self._writer, json.JSONEncoder(separators=(",", ":")).encode
+        hooks, live, ids = self._scene_hooks(), self._live, self._channel_ids
+
+        def write(channel_id: int, t: int, data: bytes) -> None:
+            writer.add_message(channel_id, t, data, t)
+            if channel_id in live:
+                live[channel_id].log(data, log_time=t)
+
         next_flush = time.monotonic() + self._flush_interval_s
         try:
             while True:
@@ -401,7 +428,10 @@ class FlightRecorder:
                     break
                 if item is not None:
                     channel_id, t, msg = item
-                    writer.add_message(channel_id, t, dumps(msg).encode(), t)
+                    write(channel_id, t, dumps(msg).encode())
+                    hook = hooks.get(channel_id)
+                    for topic, t_scene, data in (hook(t, msg) if hook else None) or ():
+                        write(ids[topic], t_scene, data)
                 if time.monotonic() >= next_flush:
                     writer.flush()
                     os.fsync(self._file.fileno())

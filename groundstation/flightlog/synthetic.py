@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.flightlog.recorder import FlightMetadata, FlightRecorder
+from groundstation.flightlog.scene import SceneModel
+from groundstation.model import PayloadParams
 
 PowerModel = Callable[[int, float], float]  # (slot, t_s from flight start) → power (W)
 
@@ -62,13 +64,15 @@ def write_synthetic_flight(
     start_utc_ns: int = 1_750_000_000_000_000_000,
     paced: bool = False,
     on_tick: Callable[[int], None] | None = None,
+    scene: bool = True,
 ) -> SyntheticFlight:
     """Write a four-vehicle flight of `duration_s` at `rate_hz` ticks.
 
     `battery_slots` limits which vehicles report a battery (default all); `follow_traj=False`
     leaves FOLLOW_TRAJ out of the transitions. With `paced`, ticks follow the wall clock and
     timestamps are the real UTC time (`start_utc_ns` ignored); `on_tick(utc_ns)` runs after
-    each tick's messages are handed to the recorder."""
+    each tick's messages are handed to the recorder. With `scene` the log has the 3D scene
+    channels of the paper's payload and a straight A → B path."""
     n = len(battery_rates_hz)
     slots = range(n) if battery_slots is None else battery_slots
     meta = FlightMetadata(
@@ -89,7 +93,8 @@ def write_synthetic_flight(
     samples: dict[int, list[tuple[int, float, float]]] = {slot: [] for slot in slots}
     tension_t, tension_rows = [], []
     t_mono0 = time.monotonic()
-    with FlightRecorder(path, meta) as rec:
+    model = SceneModel.of(PayloadParams(), [(0.0, 0.0, 0.0), (1.5, 1.8, -0.9)]) if scene else None
+    with FlightRecorder(path, meta, scene=model) as rec:
         for k in range(n_ticks):
             t_s = k / rate_hz
             if paced:
@@ -113,12 +118,12 @@ def write_synthetic_flight(
                     rec.battery(utc_b, slot, v, i, 1.0 - t_b / 3600.0)
                     samples[slot].append((utc_b, v, i))
                     next_battery_s[slot] += 1.0 / battery_rates_hz[slot]
-            x = [0.0, 0.0, alt - 2.0, 0.01, -0.02, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-            rec.payload(utc, x, x)
             tensions = [2.0 + 0.05 * slot + 0.1 * math.sin(t_s + slot) for slot in range(n)]
             rec.cable_command(utc, tensions, [0.6, 2.5, -2.5, -0.6][:n])
             sp = [[0.5 * slot, 0.3 * slot, alt] for slot in range(n)]
             rec.setpoints(utc, sp, [[0.0, 0.0, 0.1]] * n, [[0.0, 0.0, 0.0]] * n)
+            x = [0.0, 0.0, alt - 2.0, 0.01, -0.02, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            rec.payload(utc, x, x)
             tension_t.append(utc)
             tension_rows.append(tensions)
             if on_tick is not None:

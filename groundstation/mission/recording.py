@@ -13,6 +13,8 @@ import time
 from pathlib import Path
 
 from groundstation.flightlog import FlightMetadata, FlightRecorder, log_path
+from groundstation.flightlog.live import LiveServer
+from groundstation.flightlog.scene import SceneModel
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
 from groundstation.planning.planfile import Plan
 
@@ -42,13 +44,13 @@ class FlightLogListener:
                     self._battery_sample_s[slot] = sample_s
                     rec.battery(utc - int(v.battery_age_s * 1e9), slot, v.battery_voltage_v,
                                 v.battery_current_a, v.battery_remaining_frac)  # fmt: skip
-        reference = r.command.x_ref if r.command is not None else None
-        rec.payload(utc, snap.payload.state, reference)
         if r.command is not None:
             rec.cable_command(utc, r.command.tensions_n, r.command.betas_rad)
         if r.setpoints is not None:
             sp = r.setpoints
             rec.setpoints(utc, sp.pos_ned_m, sp.vel_ned_mps, sp.acc_ned_mps2)
+        reference = r.command.x_ref if r.command is not None else None
+        rec.payload(utc, snap.payload.state, reference)  # last: it completes the tick's scene
 
     def _event(self, e: MissionEvent) -> None:
         rec, utc = self._rec, e.t_utc_ns
@@ -74,8 +76,10 @@ def open_flight_log(
     controller: str,
     vehicle_sysids: tuple[int, ...],
     rate_hz: float,
+    live: LiveServer | None = None,
 ) -> tuple[FlightRecorder, FlightLogListener]:
-    """A new `logs/<UTC time>_<mission>_<controller>.mcap` and the listener that fills it."""
+    """A new `logs/<UTC time>_<mission>_<controller>.mcap` with the plan's 3D scene, and the
+    listener that fills it; with `live`, every message also goes to that server."""
     Path(log_dir).mkdir(parents=True, exist_ok=True)
     meta = FlightMetadata(
         mission=plan.mission_name,
@@ -89,7 +93,9 @@ def open_flight_log(
             "model_hash": plan.model_hash,
         },
     )
+    scene = SceneModel.of(plan.params, plan.trajectory.x[:, 0:3])
     recorder = FlightRecorder(
-        log_path(log_dir, plan.mission_name, controller, time.time_ns()), meta
-    )
+        log_path(log_dir, plan.mission_name, controller, time.time_ns()), meta, scene=scene,
+        live=live,
+    )  # fmt: skip
     return recorder, FlightLogListener(recorder)

@@ -13,6 +13,7 @@ import math
 import tempfile
 from pathlib import Path
 
+import foxglove.messages as fm
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -21,6 +22,7 @@ from mcap.writer import Writer
 
 from groundstation.cli import main as groundstation_main
 from groundstation.flightlog import FlightMetadata, FlightRecorder, read_flight
+from groundstation.flightlog import scene as sc
 from groundstation.flightlog import schemas as s
 from tests.log_validation import check_log
 
@@ -48,8 +50,19 @@ def every_state_flight(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("every_state")
     script = tmp / "every_state.txt"
     script.write_text(EVERY_STATE_SCRIPT)
-    args = ["fly", "--headless", "--mock", "--plan", str(PLAN), "--log-dir", str(tmp / "logs"),
-            "--script", str(script), "--mock-fault", PAYLOAD_CUT_WHILE_LANDING]  # fmt: skip
+    args = [
+        "fly",
+        "--headless",
+        "--mock",
+        "--plan",
+        str(PLAN),
+        "--log-dir",
+        str(tmp / "logs"),
+        "--script",
+        str(script),
+        "--mock-fault",
+        PAYLOAD_CUT_WHILE_LANDING,
+    ]
     rc = groundstation_main(args)
     (log,) = (tmp / "logs").glob("*.mcap")
     return rc, log
@@ -62,8 +75,14 @@ def test_the_flight_visits_every_state(every_state_flight):
     assert rc == 1  # ended in SAFETY
     assert log.complete
     assert [e.fields["to_state"] for e in log.transitions] == [
-        "TAKE_OFF", "HOVER", "FOLLOW_TRAJ", "HOVER", "LANDING", "SAFETY", "GROUND"
-    ]  # fmt: skip
+        "TAKE_OFF",
+        "HOVER",
+        "FOLLOW_TRAJ",
+        "HOVER",
+        "LANDING",
+        "SAFETY",
+        "GROUND",
+    ]
     assert any(a.fields["monitor"] == "PAYLOAD_STALE" for a in log.alarms)
 
 
@@ -94,9 +113,13 @@ def test_reference_is_null_exactly_while_no_controller_runs(every_state_flight):
         state = next((st for tc, st in reversed(changes) if tc <= t), "GROUND")
         null_in.setdefault(state, set()).add(bool(np.isnan(ref).all()))
     assert null_in == {
-        "GROUND": {True}, "TAKE_OFF": {True}, "LANDING": {True}, "SAFETY": {True},
-        "HOVER": {False}, "FOLLOW_TRAJ": {False},
-    }  # fmt: skip
+        "GROUND": {True},
+        "TAKE_OFF": {True},
+        "LANDING": {True},
+        "SAFETY": {True},
+        "HOVER": {False},
+        "FOLLOW_TRAJ": {False},
+    }
     assert not np.isnan(log.payload.state).any()  # the mock's estimate is there from the start
 
 
@@ -116,17 +139,74 @@ def test_the_check_names_channel_field_and_count(tmp_path):
         w.start()
         sid = w.register_schema(s.BATTERY, "jsonschema", s.schema_bytes(s.BATTERY))
         cid = w.register_channel("/vehicle/0/battery", "json", sid)
-        good = {"timestamp": {"sec": 1, "nsec": 0}, "slot": 0, "sysid": 1, "voltage_v": 16.0,
-                "current_a": None, "power_w": None, "remaining": 0.5}  # fmt: skip
-        for k, msg in enumerate([good, {**good, "slot": None}, {**good, "slot": "0"},
-                                 {**good, "voltage_v": "16"}]):  # fmt: skip
+        good = {
+            "timestamp": {"sec": 1, "nsec": 0},
+            "slot": 0,
+            "sysid": 1,
+            "voltage_v": 16.0,
+            "current_a": None,
+            "power_w": None,
+            "remaining": 0.5,
+        }
+        for k, msg in enumerate(
+            [good, {**good, "slot": None}, {**good, "slot": "0"}, {**good, "voltage_v": "16"}]
+        ):
             w.add_message(cid, 10**9, json.dumps(msg).encode(), 10**9 + k)
         w.finish()
     check = check_log(path)
     assert check.total == 4 and check.invalid == 3
-    assert check.invalid_fields == {("/vehicle/0/battery", "slot"): 2,
-                                    ("/vehicle/0/battery", "voltage_v"): 1}  # fmt: skip
+    assert check.invalid_fields == {
+        ("/vehicle/0/battery", "slot"): 2,
+        ("/vehicle/0/battery", "voltage_v"): 1,
+    }
     assert "/vehicle/0/battery: slot: 2 of 4 messages" in check.summary()
+
+
+def test_the_check_of_scene_messages_goes_as_far_as_protobuf_allows(tmp_path):
+    """A scene message that does not decode, and one whose entity breaks each of the
+    Foxglove checks (log time, unit quaternion, colour range, known frame, finite sizes)."""
+    path = tmp_path / "bad_scene.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        ids = {
+            name: w.register_schema(name, "protobuf", sc.SCHEMAS[name].data)
+            for name in (sc.FRAME_TRANSFORMS, sc.SCENE_UPDATE)
+        }
+        tf = w.register_channel(sc.TF_TOPIC, "protobuf", ids[sc.FRAME_TRANSFORMS])
+        scene = w.register_channel(sc.SCENE_TOPIC, "protobuf", ids[sc.SCENE_UPDATE])
+        stamp = fm.Timestamp(sec=1, nsec=0)
+        transform = fm.FrameTransform(
+            timestamp=stamp,
+            parent_frame_id="ned",
+            child_frame_id="a",
+            rotation=fm.Quaternion(w=1.0),
+        )
+        w.add_message(tf, 10**9, fm.FrameTransforms(transforms=[transform]).encode(), 10**9)
+        cube = fm.CubePrimitive(
+            pose=fm.Pose(orientation=fm.Quaternion(w=2.0)),
+            size=fm.Vector3(x=math.nan),
+            color=fm.Color(r=1.5, a=1.0),
+        )
+        entity = fm.SceneEntity(
+            timestamp=fm.Timestamp(sec=1, nsec=5), frame_id="b", id="x", cubes=[cube]
+        )
+        w.add_message(scene, 10**9, fm.SceneUpdate(entities=[entity]).encode(), 10**9)
+        w.add_message(scene, 10**9, b"\xff\xff", 10**9)
+        w.finish()
+    check = check_log(path)
+    assert check.total == 3 and check.invalid == 2
+    assert set(check.invalid_fields) == {
+        (sc.SCENE_TOPIC, field)
+        for field in (
+            "(message)",
+            "entities[].timestamp",
+            "entities[].frame_id",
+            "entities[].cubes[].pose.orientation",
+            "entities[].cubes[].size.x",
+            "entities[].cubes[].color",
+        )
+    }
 
 
 finite_or_not = st.floats(allow_nan=True, allow_infinity=True, width=64)
@@ -160,8 +240,10 @@ def test_any_values_make_valid_messages_and_read_back(
     log = read_flight(path)
 
     def same(got, sent) -> bool:
-        return all((math.isnan(g) and not math.isfinite(v)) or g == v
-                   for g, v in zip(got, sent, strict=True))  # fmt: skip
+        return all(
+            (math.isnan(g) and not math.isfinite(v)) or g == v
+            for g, v in zip(got, sent, strict=True)
+        )
 
     assert same(log.payload.state[0], state)
     if reference is None or not any(math.isfinite(v) for v in reference):
@@ -170,5 +252,11 @@ def test_any_values_make_valid_messages_and_read_back(
         assert same(log.payload.reference[0], reference)
     assert same(log.vehicles[0].pos_ned_m[0], vehicle[:3])
     assert same(log.cable.tensions_n[0], tensions)
-    assert same([log.batteries[0].voltage_v[0], log.batteries[0].current_a[0],
-                 log.batteries[0].remaining[0]], battery)  # fmt: skip
+    assert same(
+        [
+            log.batteries[0].voltage_v[0],
+            log.batteries[0].current_a[0],
+            log.batteries[0].remaining[0],
+        ],
+        battery,
+    )
