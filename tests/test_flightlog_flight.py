@@ -1,16 +1,20 @@
-"""Flight logs are valid against the schemas their channels declare.
+"""One mock flight's log: valid against its schemas, its 3D scene right, served live.
 
-One mock flight through every state (GROUND, TAKE_OFF, HOVER, FOLLOW_TRAJ, HOVER, LANDING,
-then SAFETY when the payload's link is cut while landing, and GROUND) is flown once through
-`groundstation fly --headless --mock`; every message of every channel of its log is checked
-(tests/log_validation.py). The recorder's own conversions are checked on generated input.
+The flight goes through every state (GROUND, TAKE_OFF, HOVER, FOLLOW_TRAJ, HOVER by HOLD,
+LANDING, then SAFETY when the payload's link is cut while landing, and GROUND), flown once
+through `groundstation fly --headless --mock --foxglove` with a WebSocket client on the live
+view. Every message of every channel of its log is checked (tests/log_validation.py); the
+recorder's own conversions are checked on generated input.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import foxglove.messages as fm
@@ -18,22 +22,30 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from mcap.reader import make_reader
 from mcap.writer import Writer
+from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoder
 
-from groundstation.cli import main as groundstation_main
 from groundstation.flightlog import FlightMetadata, FlightRecorder, read_flight
 from groundstation.flightlog import scene as sc
 from groundstation.flightlog import schemas as s
+from groundstation.model import PayloadParams, rotation_body_to_ned
+from tests.foxglove_client import LiveClient
 from tests.log_validation import check_log
 
 ROOT = Path(__file__).resolve().parents[1]
 PLAN = ROOT / "missions" / "plans" / "hardware.plan.json"
-EVERY_STATE_SCRIPT = """\
+# FOLLOW_TRAJ for 3 s only, then HOLD: the plan's fast middle part is where a heavily loaded
+# machine can push the tracking error over its bound (TRACKING_ERROR, SAFETY too early).
+FOLLOW_S = 3.0
+EVERY_STATE_SCRIPT = f"""\
 TAKE_OFF
 wait HOVER
 sleep 1
 FOLLOW
 wait FOLLOW_TRAJ
+sleep {FOLLOW_S}
+HOLD
 wait HOVER
 sleep 0.5
 LAND
@@ -44,35 +56,49 @@ PAYLOAD_CUT_WHILE_LANDING = "link-loss:vehicle=100,at=LANDING+1"
 META = FlightMetadata("m", "c", "0" * 16, (1, 2, 3, 4))
 
 
+@dataclass(frozen=True)
+class Flight:
+    rc: int
+    log: Path
+    output: str
+    live: LiveClient
+
+
 @pytest.fixture(scope="module")
-def every_state_flight(tmp_path_factory):
-    """(exit code, log path) of the one flight."""
+def every_state_flight(tmp_path_factory) -> Flight:
+    """The one flight, `groundstation fly --headless --mock --foxglove 127.0.0.1:0`, with a
+    WebSocket client subscribed to the live view from the moment the server is up."""
     tmp = tmp_path_factory.mktemp("every_state")
     script = tmp / "every_state.txt"
     script.write_text(EVERY_STATE_SCRIPT)
-    args = [
-        "fly",
-        "--headless",
-        "--mock",
-        "--plan",
-        str(PLAN),
-        "--log-dir",
-        str(tmp / "logs"),
-        "--script",
-        str(script),
-        "--mock-fault",
-        PAYLOAD_CUT_WHILE_LANDING,
-    ]
-    rc = groundstation_main(args)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "groundstation", "fly", "--headless", "--mock", "--plan",
+         str(PLAN), "--log-dir", str(tmp / "logs"), "--script", str(script),
+         "--mock-fault", PAYLOAD_CUT_WHILE_LANDING, "--foxglove", "127.0.0.1:0"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    out, client = [], None
+    try:
+        for line in proc.stdout:
+            out.append(line)
+            if line.startswith("Foxglove live view: "):
+                client = LiveClient(line.split(": ", 1)[1].strip())
+        rc = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if client is not None:
+            client.stop()
+    assert client is not None, "".join(out)
     (log,) = (tmp / "logs").glob("*.mcap")
-    return rc, log
+    return Flight(rc, log, "".join(out), client)
 
 
 @pytest.mark.timeout(180)
 def test_the_flight_visits_every_state(every_state_flight):
-    rc, path = every_state_flight
-    log = read_flight(path)
-    assert rc == 1  # ended in SAFETY
+    log = read_flight(every_state_flight.log)
+    assert every_state_flight.rc == 1, every_state_flight.output  # ended in SAFETY
     assert log.complete
     assert [e.fields["to_state"] for e in log.transitions] == [
         "TAKE_OFF",
@@ -87,7 +113,7 @@ def test_the_flight_visits_every_state(every_state_flight):
 
 
 def test_every_message_of_every_channel_is_valid(every_state_flight):
-    _, path = every_state_flight
+    path = every_state_flight.log
     check = check_log(path)
     print(check.summary())
     assert check.invalid == 0, check.summary()
@@ -97,13 +123,97 @@ def test_every_message_of_every_channel_is_valid(every_state_flight):
     )
 
 
+def test_the_live_view_serves_the_logs_channels_and_bytes(every_state_flight):
+    """A WebSocket client on `--foxglove` during the flight: it is offered every channel of
+    the log (same schema and encoding), and receives the scene and battery channels, each
+    message byte for byte as the log has it at the same log time."""
+    live = every_state_flight.live
+    assert live.error is None, repr(live.error)
+    logged = _log_messages(every_state_flight.log)
+    channels = _log_channels(every_state_flight.log)
+    advertised = {c["topic"]: (c["schemaName"], c["encoding"]) for c in live.channels.values()}
+    assert advertised == channels
+    got = live.topics()
+    for topic in (sc.SCENE_TOPIC, sc.TF_TOPIC, sc.STATIC_TOPIC, "/vehicle/0/battery",
+                  "/vehicle/3/battery", s.PAYLOAD_STATE_TOPIC):  # fmt: skip
+        assert got.get(topic, 0) > 0, (topic, got)
+    stray = [m for m in live.messages if m.data not in logged.get((m.topic, m.log_time_ns), ())]
+    assert not stray, stray[:3]
+    first = min(m.log_time_ns for m in live.messages)
+    for topic in (sc.SCENE_TOPIC, "/vehicle/0/battery"):
+        in_log = sum(1 for (t, lt), v in logged.items() if t == topic and lt >= first for _ in v)
+        assert got[topic] >= 0.95 * in_log, (topic, got[topic], in_log)
+
+
+def test_scene_draws_what_the_telemetry_says(every_state_flight):
+    """At every FOLLOW_TRAJ tick: each cable runs from its vehicle's logged position to its
+    attachment point on the logged payload pose, coloured by the tick's commanded tension;
+    the plan's path starts at the first FOLLOW_TRAJ tick's reference."""
+    path = every_state_flight.log
+    log = read_flight(path)
+    params = PayloadParams()  # the hardware plan's payload is the paper's
+    follow = [e.utc_ns for e in log.transitions if e.fields["to_state"] in ("FOLLOW_TRAJ", "HOVER")]
+    t0, t1 = follow[1], follow[2]  # FOLLOW_TRAJ → HOVER
+    scenes = {t: m for t, m in _decoded(path, sc.SCENE_TOPIC) if t0 < t < t1}
+    assert len(scenes) > 0.85 * FOLLOW_S * log.metadata.control_rate_hz
+    payload = dict(zip(log.payload.utc_ns.tolist(), log.payload.state, strict=True))
+    cable = dict(zip(log.cable.utc_ns.tolist(), log.cable.tensions_n, strict=True))
+    vehicles = {slot: dict(zip(v.utc_ns.tolist(), v.pos_ned_m, strict=True))
+                for slot, v in log.vehicles.items()}  # fmt: skip
+    for t, update in scenes.items():
+        lines = {e.id: e.lines[0] for e in update.entities if e.id.startswith("cable")}
+        assert sorted(lines) == ["cable0", "cable1", "cable2", "cable3"]
+        x = payload[t]
+        rot = rotation_body_to_ned(x[3:6])
+        for slot in range(4):
+            line = lines[f"cable{slot}"]
+            top, bottom = ([p.x, p.y, p.z] for p in line.points)
+            np.testing.assert_allclose(top, vehicles[slot][t], atol=1e-9)
+            attach = x[0:3] + rot @ np.array(params.attachments_body_m[slot])
+            np.testing.assert_allclose(bottom, attach, atol=1e-9)
+            rgba = sc.tension_rgba(cable[t][slot], params.hover_tension_n(), params.tension_max_n)
+            c = line.color
+            np.testing.assert_allclose([c.r, c.g, c.b, c.a], rgba, atol=1e-12)
+    plans = [e for _, m in _decoded(path, sc.STATIC_TOPIC) for e in m.entities
+             if e.id == sc.PLAN_ID]  # fmt: skip
+    assert plans, "no plan path"
+    start = plans[0].lines[0].points[0]
+    # the first FOLLOW_TRAJ tick stamps its snapshot before the transition: within a period
+    near = np.abs(log.payload.utc_ns - t0) < 1e9 / log.metadata.control_rate_hz
+    miss = np.linalg.norm(log.payload.reference[near, 0:3] - [start.x, start.y, start.z], axis=1)
+    assert miss.min() < 1e-9, miss
+
+
+def _log_messages(path) -> dict[tuple[str, int], list[bytes]]:
+    out: dict[tuple[str, int], list[bytes]] = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            out.setdefault((channel.topic, message.log_time), []).append(message.data)
+    return out
+
+
+def _log_channels(path) -> dict[str, tuple[str, str]]:
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    return {
+        c.topic: (summary.schemas[c.schema_id].name, c.message_encoding)
+        for c in summary.channels.values()
+    }
+
+
+def _decoded(path, topic):
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[ProtobufDecoder()])
+        for _, _, message, msg in reader.iter_decoded_messages(topics=[topic]):
+            yield message.log_time, msg
+
+
 def test_reference_is_null_exactly_while_no_controller_runs(every_state_flight):
     """The README's table: `reference` null in GROUND, TAKE_OFF, LANDING and SAFETY, an
     object in HOVER and FOLLOW_TRAJ. A tick stamps its snapshot before it handles the
     commands that change the state, so the ticks within one period of a transition are
     left out."""
-    _, path = every_state_flight
-    log = read_flight(path)
+    log = read_flight(every_state_flight.log)
     changes = [(e.utc_ns, e.fields["to_state"]) for e in log.transitions]
     period_ns = 1e9 / log.metadata.control_rate_hz
     null_in: dict[str, set[bool]] = {}
@@ -124,11 +234,7 @@ def test_reference_is_null_exactly_while_no_controller_runs(every_state_flight):
 
 
 def _declared_topics(path) -> set[str]:
-    from mcap.reader import make_reader
-
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    return {c.topic for c in summary.channels.values()}
+    return set(_log_channels(path))
 
 
 def test_the_check_names_channel_field_and_count(tmp_path):

@@ -57,7 +57,7 @@ def test_mcap_package_reads_the_file_with_json_and_protobuf_decoding(flight):
         assert summary is not None
         schemas = {sc.id: sc for sc in summary.schemas.values()}
         scene_topics = {"/tf": "foxglove.FrameTransforms", "/scene": "foxglove.SceneUpdate",
-                        "/scene/plan": "foxglove.SceneUpdate"}  # fmt: skip
+                        "/scene/static": "foxglove.SceneUpdate"}  # fmt: skip
         for ch in summary.channels.values():
             encodings = (ch.message_encoding, schemas[ch.schema_id].encoding)
             expected = (

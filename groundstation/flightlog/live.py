@@ -54,11 +54,15 @@ class LiveServer:
     it). `port` is the bound port (useful with port 0)."""
 
     def __init__(self, address: LiveAddress, name: str = "multilift ground station") -> None:
+        """Raises OSError naming the address if the server cannot listen there."""
         self._context = foxglove.Context()
         self._channels: dict[str, foxglove.Channel] = {}
-        self._server = foxglove.start_server(
-            name=name, host=address.host, port=address.port, context=self._context
-        )
+        try:
+            self._server = foxglove.start_server(
+                name=name, host=address.host, port=address.port, context=self._context
+            )
+        except RuntimeError as exc:
+            raise OSError(f"--foxglove {address.host}:{address.port}: {exc}") from exc
         self.host = address.host
         self.port = self._server.port
 
@@ -77,6 +81,10 @@ class LiveServer:
                 topic, schema=schema, message_encoding=message_encoding, context=self._context
             )
         return self._channels[topic]
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}"
 
     def close(self) -> None:
         """Stop the server (clients are disconnected)."""

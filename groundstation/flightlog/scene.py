@@ -5,13 +5,15 @@ Frames (`foxglove.FrameTransforms` on `/tf`, every tick): `enu` (the display fra
 `ned` → `vehicle<slot>` (telemetry position, orientation unknown: identity), `ned` →
 `reference` (the controller's reference pose, while there is one).
 
-Entities (`foxglove.SceneUpdate` on `/scene`, every tick): the payload as a box of its size
-with its attachment points; each vehicle as a flat box marker with its slot as a label; each
-cable as a line from vehicle to attachment point coloured by its commanded tension (green at
-the hover tension, red at T_max, grey with no command); the reference pose as a wire box.
-An entity whose inputs are unknown this tick is deleted. The plan's reference path is a line
-strip on `/scene/plan`, placed where FOLLOW_TRAJ started (the plan is relative to its start
-point A) and repeated every second, so a viewer that joins late or seeks still gets it.
+Entities (`foxglove.SceneUpdate`): on `/scene`, every tick, each cable as a line from its
+vehicle to its attachment point coloured by its commanded tension (green at the hover
+tension, red at T_max, grey with no command); on `/scene/static`, the bodies, each locked to
+its frame so it moves with `/tf`: the payload as a box of its size with its attachment
+points, each vehicle as a flat box labelled with its slot, the reference pose as a wire box,
+and the plan's reference path as a line strip placed where FOLLOW_TRAJ started (the plan is
+relative to its start point A). `/scene/static` goes out when a body appears or goes and
+every second, so a viewer that joins late or seeks gets the whole scene within a second; an
+entity whose inputs are unknown is deleted.
 
 Everything here runs on the recorder's writer thread, never in the control loop: it reads
 the dicts the typed recorder methods queued, and encodes with the foxglove-sdk's schemas
@@ -49,17 +51,18 @@ from groundstation.model import PayloadParams
 
 TF_TOPIC = "/tf"
 SCENE_TOPIC = "/scene"
-PLAN_TOPIC = "/scene/plan"
+STATIC_TOPIC = "/scene/static"
 FRAME_TRANSFORMS = "foxglove.FrameTransforms"
 SCENE_UPDATE = "foxglove.SceneUpdate"
 SCHEMAS = {FRAME_TRANSFORMS: FrameTransforms.get_schema(), SCENE_UPDATE: SceneUpdate.get_schema()}
-TOPICS = ((TF_TOPIC, FRAME_TRANSFORMS), (SCENE_TOPIC, SCENE_UPDATE), (PLAN_TOPIC, SCENE_UPDATE))
+TOPICS = ((TF_TOPIC, FRAME_TRANSFORMS), (SCENE_TOPIC, SCENE_UPDATE), (STATIC_TOPIC, SCENE_UPDATE))
 
 ENU_FRAME = "enu"
 NED_FRAME = "ned"
 PAYLOAD_FRAME = "payload"
 REFERENCE_FRAME = "reference"
-PLAN_REPEAT_NS = 1_000_000_000
+PLAN_ID = "plan_path"
+STATIC_REPEAT_NS = 1_000_000_000
 
 # ENU ← NED: x_enu = y_ned, y_enu = x_ned, z_enu = −z_ned (180° about (1, 1, 0)/√2).
 _NED_IN_ENU = (math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0)  # x, y, z, w
@@ -170,6 +173,15 @@ def _transform(stamp: Timestamp, parent: str, child: str, p, q) -> FrameTransfor
     )
 
 
+def _cable_id(slot: int) -> str:
+    return f"cable{slot}"
+
+
+def _deletions(stamp: Timestamp, ids: Sequence[str]) -> list[SceneEntityDeletion]:
+    kind = SceneEntityDeletionType.MatchingId
+    return [SceneEntityDeletion(timestamp=stamp, type=kind, id=i) for i in ids]
+
+
 def _known(v: Sequence[float | None] | None) -> bool:
     return v is not None and None not in v
 
@@ -192,7 +204,9 @@ class SceneTracker:
 
     Feed it each tick's `vehicle` and `cable_command` messages, and transitions, as they are
     written; the tick's `payload` message (written last) returns the scene messages of that
-    tick as (topic, log time, protobuf bytes)."""
+    tick as (topic, log time, protobuf bytes). Only the frames and the cables change every
+    tick; the bodies (locked to their frames) go out when one appears or goes, and every
+    second."""
 
     def __init__(self, model: SceneModel, n_vehicles: int) -> None:
         self.model = model
@@ -200,7 +214,8 @@ class SceneTracker:
         self._tensions: tuple[int, list[float | None]] | None = None  # (utc_ns, T_i)
         self._following = False
         self._plan_ned: list[Point3] | None = None
-        self._plan_next_ns = 0
+        self._bodies: list[str] = []  # the frames whose bodies `/scene/static` last drew
+        self._static_next_ns = 0
         self._payload_box = CubePrimitive(
             pose=_pose(),
             size=Vector3(x=model.size_m[0], y=model.size_m[1], z=model.size_m[2]),
@@ -229,95 +244,103 @@ class SceneTracker:
         self._following = msg["to_state"] == "FOLLOW_TRAJ"
 
     def payload(self, t: int, msg: dict[str, Any]) -> list[tuple[str, int, bytes]]:
-        """The tick's `/tf` and `/scene` messages (and `/scene/plan` when due)."""
+        """The tick's `/tf` and `/scene` messages, and `/scene/static` when due."""
         stamp = _stamp(t)
         state, ref = msg["state"], msg["reference"]
         pos, euler = state["pos_ned_m"], state["euler_rad"]
         q = quaternion_321(euler) if _known(pos) and _known(euler) else None
         transforms = [_transform(stamp, ENU_FRAME, NED_FRAME, (0.0, 0.0, 0.0), _NED_IN_ENU)]
-        entities: list[SceneEntity] = []
-        gone: list[str] = []
+        bodies: list[str] = []
         if q is not None:
             transforms.append(_transform(stamp, NED_FRAME, PAYLOAD_FRAME, pos, q))
-            entities.append(
-                self._entity(
-                    stamp,
-                    PAYLOAD_FRAME,
-                    "payload",
-                    cubes=[self._payload_box],
-                    spheres=self._attachments,
-                )
-            )
-        else:
-            gone.append("payload")
+            bodies.append(PAYLOAD_FRAME)
         tensions = self._tensions[1] if self._tensions and self._tensions[0] == t else None
+        cables: list[SceneEntity] = []
+        drawn: set[int] = set()
         for slot, vpos in enumerate(self._vehicles):
             if not _known(vpos):
-                gone += [vehicle_frame(slot), f"cable{slot}"]
                 continue
-            frame = vehicle_frame(slot)
-            transforms.append(_transform(stamp, NED_FRAME, frame, vpos, _IDENTITY))
-            entities.append(self._vehicle_entity(stamp, slot))
-            if q is None or slot >= len(self.model.attachments_body_m):
-                gone.append(f"cable{slot}")
-                continue
-            g = rotate(q, self.model.attachments_body_m[slot])
-            attach = (pos[0] + g[0], pos[1] + g[1], pos[2] + g[2])
-            tension = tensions[slot] if tensions is not None and slot < len(tensions) else None
-            rgba = (
-                _GREY
-                if tension is None
-                else tension_rgba(tension, self.model.hover_tension_n, self.model.tension_max_n)
-            )
-            line = LinePrimitive(
-                type=LinePrimitiveLineType.LineStrip,
-                pose=_pose(),
-                thickness=_CABLE_WIDTH_M,
-                points=[_point(vpos), _point(attach)],
-                color=_color(rgba),
-            )
-            entities.append(self._entity(stamp, NED_FRAME, f"cable{slot}", lines=[line]))
+            transforms.append(_transform(stamp, NED_FRAME, vehicle_frame(slot), vpos, _IDENTITY))
+            bodies.append(vehicle_frame(slot))
+            if q is not None and slot < len(self.model.attachments_body_m):
+                tension = tensions[slot] if tensions is not None and slot < len(tensions) else None
+                cables.append(self._cable(stamp, slot, vpos, pos, q, tension))
+                drawn.add(slot)
         if ref is not None and _known(ref["pos_ned_m"]) and _known(ref["euler_rad"]):
             rq = quaternion_321(ref["euler_rad"])
             transforms.append(_transform(stamp, NED_FRAME, REFERENCE_FRAME, ref["pos_ned_m"], rq))
-            entities.append(
-                self._entity(stamp, REFERENCE_FRAME, "reference", lines=[self._reference_box])
-            )
+            bodies.append(REFERENCE_FRAME)
             if self._following and self._plan_ned is None and self.model.plan_path_m:
                 self._anchor_plan(ref["pos_ned_m"])
-        else:
-            gone.append("reference")
-        deletions = [
-            SceneEntityDeletion(timestamp=stamp, type=SceneEntityDeletionType.MatchingId, id=i)
-            for i in gone
-        ]
+        gone = [_cable_id(k) for k in range(len(self._vehicles)) if k not in drawn]
         out = [
             (TF_TOPIC, t, FrameTransforms(transforms=transforms).encode()),
-            (SCENE_TOPIC, t, SceneUpdate(deletions=deletions, entities=entities).encode()),
+            (
+                SCENE_TOPIC,
+                t,
+                SceneUpdate(deletions=_deletions(stamp, gone), entities=cables).encode(),
+            ),
         ]
-        if self._plan_ned is not None and t >= self._plan_next_ns:
-            self._plan_next_ns = t + PLAN_REPEAT_NS
-            out.append((PLAN_TOPIC, t, self._plan_update(stamp)))
+        if bodies != self._bodies or t >= self._static_next_ns:
+            self._bodies, self._static_next_ns = bodies, t + STATIC_REPEAT_NS
+            out.append((STATIC_TOPIC, t, self._static_update(stamp, bodies)))
         return out
+
+    def _cable(self, stamp, slot, vehicle_ned_m, payload_ned_m, q, tension_n) -> SceneEntity:
+        """The line from vehicle `slot` to its attachment point on the payload at (p, q)."""
+        g = rotate(q, self.model.attachments_body_m[slot])
+        attach = (payload_ned_m[0] + g[0], payload_ned_m[1] + g[1], payload_ned_m[2] + g[2])
+        m = self.model
+        rgba = (
+            _GREY
+            if tension_n is None
+            else tension_rgba(tension_n, m.hover_tension_n, m.tension_max_n)
+        )
+        line = LinePrimitive(
+            type=LinePrimitiveLineType.LineStrip,
+            pose=_pose(),
+            thickness=_CABLE_WIDTH_M,
+            points=[_point(vehicle_ned_m), _point(attach)],
+            color=_color(rgba),
+        )
+        return self._entity(stamp, NED_FRAME, _cable_id(slot), lines=[line])
+
+    def _static_update(self, stamp: Timestamp, bodies: list[str]) -> bytes:
+        """The bodies present (each locked to its frame), deletions of the others, and the
+        plan's path once placed."""
+        everything = [PAYLOAD_FRAME, REFERENCE_FRAME] + [
+            vehicle_frame(k) for k in range(len(self._vehicles))
+        ]
+        entities = [self._body(stamp, b) for b in bodies]
+        if self._plan_ned is not None:
+            line = LinePrimitive(
+                type=LinePrimitiveLineType.LineStrip,
+                pose=_pose(),
+                thickness=0.01,
+                points=self._plan_ned,
+                color=_color(_PLAN_RGBA),
+            )
+            entities.append(self._entity(stamp, NED_FRAME, PLAN_ID, lines=[line]))
+        gone = [b for b in everything if b not in bodies]
+        return SceneUpdate(deletions=_deletions(stamp, gone), entities=entities).encode()
+
+    def _body(self, stamp: Timestamp, frame: str) -> SceneEntity:
+        if frame == PAYLOAD_FRAME:
+            return self._entity(
+                stamp, frame, frame, cubes=[self._payload_box], spheres=self._attachments
+            )
+        if frame == REFERENCE_FRAME:
+            return self._entity(stamp, frame, frame, lines=[self._reference_box])
+        return self._vehicle_entity(stamp, int(frame.removeprefix("vehicle")))
 
     def _anchor_plan(self, start_ned_m: Sequence[float]) -> None:
         """Place the plan's path at the reference of the first FOLLOW_TRAJ tick (plan time 0,
-        where the plan's start point A was put)."""
+        where the plan's start point A was put), and show it now."""
         a = start_ned_m
         self._plan_ned = [
             _point((a[0] + p[0], a[1] + p[1], a[2] + p[2])) for p in self.model.plan_path_m
         ]
-
-    def _plan_update(self, stamp: Timestamp) -> bytes:
-        line = LinePrimitive(
-            type=LinePrimitiveLineType.LineStrip,
-            pose=_pose(),
-            thickness=0.01,
-            points=self._plan_ned,
-            color=_color(_PLAN_RGBA),
-        )
-        entity = self._entity(stamp, NED_FRAME, "plan_path", lines=[line])
-        return SceneUpdate(entities=[entity]).encode()
+        self._static_next_ns = 0
 
     def _vehicle_entity(self, stamp: Timestamp, slot: int) -> SceneEntity:
         sx, sy, sz = _VEHICLE_SIZE_M

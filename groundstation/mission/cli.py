@@ -16,6 +16,7 @@ from pathlib import Path
 
 from groundstation.fleet.config import FleetConfigError, load_fleet
 from groundstation.fleet.fleet import Fleet, FleetError
+from groundstation.flightlog.live import DEFAULT_ADDRESS, LiveAddress, LiveServer
 from groundstation.mission.flight import fly, fly_mock
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import MissionEvent
@@ -58,9 +59,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=str(DEFAULT_FLEET),
         help="fleet file whose vehicles the mock stands in for",
     )
+    parser.add_argument(
+        "--foxglove",
+        nargs="?",
+        const=LiveAddress.parse(DEFAULT_ADDRESS),
+        type=_live_address,
+        metavar="HOST:PORT",
+        help=f"serve the flight live to Foxglove over WebSocket (default {DEFAULT_ADDRESS})",
+    )
     from groundstation.tui.options import add_ui_arguments  # argparse only, no Textual
 
     add_ui_arguments(parser)
+
+
+def _live_address(text: str) -> LiveAddress:
+    try:
+        return LiveAddress.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def event_printer(t0: float):
@@ -99,16 +115,18 @@ async def _run(args: argparse.Namespace) -> int:
     plan = load_plan(args.plan, fleet_config.model)
     steps = load_script(args.script)
     runner_config = RunnerConfig(rate_hz=args.rate, controller=args.controller)
-    recorder, log_listener = open_flight_log(
-        args.log_dir, plan, args.plan, args.controller,
-        tuple(slot.system_id for slot in fleet_config.vehicles), args.rate,
-    )  # fmt: skip
-    print(f"flight log: {recorder.path}", flush=True)
-    try:
+    with contextlib.ExitStack() as stack:
+        live = stack.enter_context(LiveServer(args.foxglove)) if args.foxglove else None
+        recorder, log_listener = open_flight_log(
+            args.log_dir, plan, args.plan, args.controller,
+            tuple(slot.system_id for slot in fleet_config.vehicles), args.rate, live,
+        )  # fmt: skip
+        stack.callback(recorder.close)
+        print(f"flight log: {recorder.path}", flush=True)
+        if live is not None:
+            print(f"Foxglove live view: {live.url}", flush=True)
         result = await _fly(args, fleet_config, plan, steps, runner_config,
                             [event_printer(time.monotonic()), log_listener])  # fmt: skip
-    finally:
-        recorder.close()
     print(flight_summary(result), flush=True)
     return 0 if result.ok else 1
 

@@ -52,7 +52,8 @@ def run_ui(args: argparse.Namespace) -> int:
     with contextlib.ExitStack() as stack:
         mock = MockRequest(tuple(args.mock_fault or ())) if args.mock else None
         link = FlightLink(fleet_config, plans, paths.index(plan_path), runner_config, mock,
-                          args.log_dir, Path(args.log_dir) / "flight_side.out")  # fmt: skip
+                          args.log_dir, Path(args.log_dir) / "flight_side.out",
+                          foxglove=args.foxglove)  # fmt: skip
         stack.enter_context(captured_logs(link.feed))
         link.start()
         stack.callback(link.stop)

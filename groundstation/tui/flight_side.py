@@ -30,6 +30,7 @@ from pathlib import Path
 from groundstation.fleet.config import FleetConfig, with_urls
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import apply_fleet
+from groundstation.flightlog.live import LiveAddress, LiveServer
 from groundstation.mission.flight import SETTLE_S, mock_trigger_listener
 from groundstation.mission.machine import AIRBORNE, Event, State
 from groundstation.mission.recording import FlightLogListener, open_flight_log
@@ -93,6 +94,7 @@ class SideSpec:
     log_dir: str
     mock: MockTarget | MockRequest | None = None
     output_path: str | None = None  # the child's stdout/stderr (the UI owns the terminal)
+    foxglove: LiveAddress | None = None  # serve the live view there (`fly --foxglove`)
 
 
 def side_main(spec: SideSpec, commands: Connection, records: Connection) -> None:
@@ -138,6 +140,7 @@ class FlightSide:
         self._log_close = None
         self._log_path: str | None = None
         self._mock: MockTarget | None = spec.mock if isinstance(spec.mock, MockTarget) else None
+        self._live: LiveServer | None = None
 
     # ------------------------------------------------------------------ any thread
 
@@ -243,6 +246,7 @@ class FlightSide:
             recorder, self._log = open_flight_log(
                 spec.log_dir, runner.plan, choice.path, spec.runner_config.controller,
                 tuple(v.system_id for v in spec.fleet_config.vehicles), spec.runner_config.rate_hz,
+                self._live,
             )  # fmt: skip
         except OSError as exc:
             self.note("error", f"flight log: {exc}: this flight is NOT recorded", ok=False)
@@ -279,6 +283,14 @@ class FlightSide:
                     self.error = f"mock: {exc}"
                     self.note("error", self.error, ok=False)
                     return
+            if self.spec.foxglove is not None:
+                try:
+                    self._live = owned.enter_context(LiveServer(self.spec.foxglove))
+                except OSError as exc:
+                    self.error = str(exc)
+                    self.note("error", self.error, ok=False)
+                    return
+                self.note("ui", f"Foxglove live view: {self._live.url} (while a flight records)")
             connecting = asyncio.create_task(self._connect())
             await _first(connecting, self._stop.wait())
             if not connecting.done():  # the session ended before the fleet answered

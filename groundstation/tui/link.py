@@ -16,6 +16,7 @@ from collections import deque
 from pathlib import Path
 
 from groundstation.fleet.config import FleetConfig
+from groundstation.flightlog.live import LiveAddress
 from groundstation.mission.machine import State
 from groundstation.mission.runner import FlightResult, RunnerConfig
 from groundstation.operator.commands import Command
@@ -33,7 +34,8 @@ class FlightLink:
     `mock` is a running mock to fly against, or a :class:`MockRequest` for the flight side
     to start its own (None: the fleet file's vehicles); every
     flight's MCAP log goes to `log_dir`; `output_path` takes the child's stdout and stderr
-    (where the UI owns the terminal).
+    (where the UI owns the terminal); `foxglove` is where the flight side serves the
+    live view.
     """
 
     def __init__(
@@ -45,6 +47,7 @@ class FlightLink:
         mock: MockTarget | MockRequest | None = None,
         log_dir: str | Path = "logs",
         output_path: str | Path | None = None,
+        foxglove: LiveAddress | None = None,
     ) -> None:
         if not plans:
             raise ValueError("no plans to fly")
@@ -63,6 +66,7 @@ class FlightLink:
         self._spec = SideSpec(
             fleet_config, tuple(plans), selected, runner_config or RunnerConfig(),
             str(log_dir), mock, str(output_path) if output_path is not None else None,
+            foxglove,
         )  # fmt: skip
         self._plan_cache: tuple[PlanChoice, Plan | None] | None = None
         self._send_lock = threading.Lock()
