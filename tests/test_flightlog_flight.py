@@ -9,6 +9,7 @@ recorder's own conversions are checked on generated input.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import subprocess
@@ -52,6 +53,8 @@ LAND
 wait LANDING
 wait GROUND
 """
+LAYOUT = ROOT / "foxglove" / "multilift.json"
+LAYOUT_SCRIPT = ROOT / "scripts" / "foxglove_layout.py"
 PAYLOAD_CUT_WHILE_LANDING = "link-loss:vehicle=100,at=LANDING+1"
 META = FlightMetadata("m", "c", "0" * 16, (1, 2, 3, 4))
 
@@ -182,6 +185,61 @@ def test_scene_draws_what_the_telemetry_says(every_state_flight):
     near = np.abs(log.payload.utc_ns - t0) < 1e9 / log.metadata.control_rate_hz
     miss = np.linalg.norm(log.payload.reference[near, 0:3] - [start.x, start.y, start.z], axis=1)
     assert miss.min() < 1e-9, miss
+
+
+def test_the_layout_is_the_scripts_and_names_only_what_the_log_has(every_state_flight):
+    """foxglove/multilift.json is what scripts/foxglove_layout.py writes, and every topic and
+    message field its panels name is in the flight's log: scene topics with the SDK's
+    SceneUpdate schema, each plotted field a number in every message of its topic."""
+    spec = importlib.util.spec_from_file_location("foxglove_layout", LAYOUT_SCRIPT)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    text = LAYOUT.read_text()
+    assert text == script.layout_json(), "run scripts/foxglove_layout.py"
+    panels = list(_panels(json.loads(text)))
+    kinds = sorted(p["panelType"] for p in panels)
+    assert kinds == ["Log", "Plot", "Plot", "StateTransitions", "ThreeDee"]
+    channels = _log_channels(every_state_flight.log)
+    decoded = _json_messages(every_state_flight.log)
+    for panel in panels:
+        config = panel["config"]
+        for topic in config.get("topics", {}):
+            assert channels[topic] == (sc.SCENE_UPDATE, "protobuf"), topic
+        if "topicToRender" in config:
+            assert channels[config["topicToRender"]] == (s.LOG, "json")
+        for series in config.get("paths", []):
+            topic, _, field = series["value"].partition(".")
+            values = [_field_value(m, field) for m in decoded[topic]]
+            assert values, series["value"]
+            wanted = str if panel["panelType"] == "StateTransitions" else float
+            assert all(isinstance(v, wanted | int) for v in values), series["value"]
+
+
+def _panels(node):
+    if isinstance(node, dict):
+        if node.get("type") == "panel":
+            yield node
+        for value in node.values():
+            yield from _panels(value)
+    elif isinstance(node, list):
+        for value in node:
+            yield from _panels(value)
+
+
+def _field_value(msg: dict, field: str):
+    """`tensions_n[2]` or `power_w` of a decoded JSON message."""
+    name, _, index = field.partition("[")
+    value = msg[name]
+    return value[int(index.rstrip("]"))] if index else value
+
+
+def _json_messages(path) -> dict[str, list[dict]]:
+    out: dict[str, list[dict]] = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            if channel.message_encoding == "json":
+                out.setdefault(channel.topic, []).append(json.loads(message.data))
+    return out
 
 
 def _log_messages(path) -> dict[tuple[str, int], list[bytes]]:
