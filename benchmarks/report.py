@@ -4,8 +4,8 @@
    as fast as it goes): write time, file size, messages.
 2. The time to report it (read + figures, and the plots/Markdown/HTML).
 3. The recorder's CPU share of one core at a real 50 Hz (wall-clock paced ticks, the calls a
-   runner makes per tick), against the same paced loop without the recorder; and the time
-   the control thread spends in recorder calls per tick.
+   runner makes per tick), against the same paced loop without the recorder, with and
+   without the 3D scene; and the time the control thread spends in recorder calls per tick.
 4. The loss of a SIGKILLed writer: seconds between the kill and the last message in its file.
 
 Run: .venv/bin/python benchmarks/report.py [--minutes 10] [--paced-s 20] [--kills 3]
@@ -25,13 +25,16 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.flightlog import FlightMetadata, FlightRecorder, read_flight
+from groundstation.flightlog.scene import SceneModel
 from groundstation.flightlog.synthetic import write_synthetic_flight
+from groundstation.model import PayloadParams
 from groundstation.report.cli import REPORT_SCHEMAS
 from groundstation.report.energy import analyse
 from groundstation.report.render import write_report
 
 RATE_HZ = 50.0
 META = FlightMetadata("bench", "bench", "0" * 16, (1, 2, 3, 4), RATE_HZ)
+SCENE = SceneModel.of(PayloadParams(), [(0.0, 0.0, 0.0), (1.5, 1.8, -0.9)])
 
 
 def write_long_log(path: Path, minutes: float) -> None:
@@ -98,37 +101,45 @@ def paced_loop(
             recorder.vehicle(utc, slot, pos, vel, True, "OFFBOARD", True)
             if k % 5 == slot:  # batteries at 10 Hz, each at its own tick
                 recorder.battery(utc, slot, 16.2, 11.5, 0.8)
-        recorder.payload(utc, x, x)
         recorder.cable_command(utc, [2.0, 2.1, 2.0, 1.9], [0.6, 2.5, -2.5, -0.6])
         recorder.setpoints(utc, sp, sp, sp)
+        recorder.payload(utc, x, x)  # last, as the runner's listener: it completes the scene
         in_calls[k] = time.perf_counter() - c0
     return time.process_time() - cpu0, in_calls, late
 
 
 def recorder_cpu_share(tmp: Path, seconds: float) -> None:
+    """The paced loop without a recorder, with one writing no 3D scene, and with one writing
+    it (every flight's log): the scene is built on the writer thread, so the control
+    thread's time in recorder calls must not change, only the process's CPU."""
     idle_cpu, _, idle_late = paced_loop(seconds, None)
-    with FlightRecorder(tmp / "paced.mcap", META) as rec:
-        cpu, in_calls, late = paced_loop(seconds, rec)
-    share = (cpu - idle_cpu) / seconds
+    rows = []
+    for name, model in (("without the scene", None), ("with the scene", SCENE)):
+        with FlightRecorder(tmp / f"paced-{len(rows)}.mcap", META, scene=model) as rec:
+            rows.append((name, *paced_loop(seconds, rec)))
+    print(f"recorder at a real 50 Hz for {seconds:.0f} s (without a recorder: CPU {idle_cpu:.3f} s,"
+          f" wake-up lateness p99 {1e3 * np.percentile(idle_late, 99):.2f} ms)")  # fmt: skip
+    for name, cpu, in_calls, late in rows:
+        share = (cpu - idle_cpu) / seconds
+        print(
+            f"  {name:<18}: {100 * share:5.2f} % of one core; control thread in recorder calls "
+            f"per tick median {1e6 * np.median(in_calls):.0f} µs, p99 "
+            f"{1e6 * np.percentile(in_calls, 99):.0f} µs, max {1e6 * in_calls.max():.0f} µs; "
+            f"lateness p99 / max {1e3 * np.percentile(late, 99):.2f} / {1e3 * late.max():.2f} ms"
+        )
+    (_, cpu0, calls0, _), (_, cpu1, calls1, _) = rows
     print(
-        f"recorder at a real 50 Hz for {seconds:.0f} s: CPU {cpu:.3f} s vs {idle_cpu:.3f} s "
-        f"without it -> {100 * share:.2f} % of one core"
-    )
-    print(
-        f"  control thread in recorder calls per tick: median {1e6 * np.median(in_calls):.0f} µs,"
-        f" p99 {1e6 * np.percentile(in_calls, 99):.0f} µs, max {1e6 * in_calls.max():.0f} µs"
-        f" (tick budget {1e6 / RATE_HZ:.0f} µs)"
-    )
-    print(
-        f"  tick wake-up lateness p99 / max: {1e3 * np.percentile(late, 99):.2f} / "
-        f"{1e3 * late.max():.2f} ms with the recorder, {1e3 * np.percentile(idle_late, 99):.2f}"
-        f" / {1e3 * idle_late.max():.2f} ms without (machine noise shows in both)"
+        f"  scene / no scene: control thread per tick (median) "
+        f"{np.median(calls1) / np.median(calls0):.2f}, recorder CPU "
+        f"{(cpu1 - idle_cpu) / (cpu0 - idle_cpu):.2f} (tick budget {1e6 / RATE_HZ:.0f} µs)"
     )
 
 
 KILL_CHILD = """
 import sys
+from groundstation.flightlog.scene import SceneModel
 from groundstation.flightlog.synthetic import write_synthetic_flight
+from groundstation.model import PayloadParams
 write_synthetic_flight(sys.argv[1], duration_s=600.0, paced=True)
 """
 

@@ -7,6 +7,7 @@ vehicle sees it, without the mock's 2 ms physics-loop polling. The ground statio
 real `Fleet` and `MissionRunner` tick loop, streaming its pre-arm ground-hold phase.
 
     .venv/bin/python benchmarks/stream.py [--seconds 20]
+    .venv/bin/python benchmarks/stream.py --foxglove [--seconds 20] [--repeats 3]
 
 Prints per rate: achieved rate (Hz, and vs the request), inter-arrival p50/p99/max (ms) over
 all four vehicles, and the runner process's CPU share (all threads, % of one core); then the
@@ -15,6 +16,12 @@ measured right after: what the machine alone does to a periodic task, and the ra
 two. Each row also gives what benchmarks/machine_pauses.py separates out: the share of the
 window a CPU of the VM was paused (on these shared machines 3-20 %, in 5-200 ms pieces), and
 p99/max of the net gaps, each gap less the paused time inside it.
+
+With `--foxglove`, per rate and repeat, two rows instead, side by side: the runner with its
+flight recorder (the log and its 3D scene, as every flight records), and the same with the
+Foxglove live view on (`fly --foxglove`: the SDK's WebSocket server fed by the recorder)
+and a WebSocket client in another process subscribed to every channel; then the spread of
+p99 and the live − recorder difference of each pair, as measured and net of the pauses.
 """
 
 from __future__ import annotations
@@ -27,17 +34,21 @@ import multiprocessing as mp
 import os
 import select
 import socket
+import tempfile
 import time
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+from foxglove_client import LiveClient
 from machine_pauses import PauseProbe, net_gaps, outside_pauses, paused_share
 from pymavlink.dialects.v20 import common as mavlink
 
 from groundstation.fleet.config import load_fleet, with_urls
 from groundstation.fleet.fleet import Fleet
+from groundstation.flightlog.live import LiveAddress, LiveServer
 from groundstation.mission.profiles import hold
+from groundstation.mission.recording import open_flight_log
 from groundstation.mission.runner import MissionRunner, RunnerConfig
 from groundstation.mock.link import free_udp_ports
 from groundstation.planning.planfile import load_plan
@@ -46,8 +57,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PAYLOAD_SYSID = 100
 
 
-def _receiver(ports: list[int], seconds: float, out: mp.Queue) -> None:
-    """Four vehicles (sysid 1..4) and the payload on `ports`; returns arrival times (s)."""
+def _receiver(ports: list[int], seconds: float, out: mp.Queue, ready) -> None:
+    """Four vehicles (sysid 1..4) and the payload on `ports`; sets `ready` once sending,
+    returns arrival times (s)."""
     socks, encs = [], []
     for i, port in enumerate(ports):
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -57,6 +69,7 @@ def _receiver(ports: list[int], seconds: float, out: mp.Queue) -> None:
         sysid = PAYLOAD_SYSID if i == 4 else i + 1
         encs.append(mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1))
     arrivals: list[list[float]] = [[] for _ in range(4)]
+    ready.set()
     t0 = time.monotonic()
     next_tx = t0
     k = 0
@@ -145,9 +158,13 @@ async def _stream(
 ) -> tuple[list[list[float]], float, float]:
     ports = free_udp_ports(5)
     ctx = mp.get_context("spawn")
-    out = ctx.Queue()
-    proc = ctx.Process(target=_receiver, args=(ports, seconds + 8, out))
+    out, ready = ctx.Queue(), ctx.Event()
+    proc = ctx.Process(target=_receiver, args=(ports, seconds + 8, out, ready))
     proc.start()
+    # A loaded machine can take longer to start the receiver than the fleet waits for a
+    # first heartbeat.
+    if not await asyncio.to_thread(ready.wait, 60):
+        raise RuntimeError("the stand-in vehicles did not start")
     urls = [f"udpin://127.0.0.1:{p}" for p in ports]
     config = with_urls(load_fleet(ROOT / "missions" / "fleet.toml"), urls[:4], urls[4])
     fleet = await Fleet.connect(config)
@@ -248,11 +265,86 @@ def warn_unless_realtime(realtime: bool) -> None:
         )
 
 
+def _live_client(url: str, out: mp.Queue, stop) -> None:
+    """A WebSocket client subscribed to everything on `url` until `stop`; puts
+    (messages received, error text or None)."""
+    client = LiveClient(url)
+    stop.wait()
+    client.stop()
+    out.put((len(client.messages), None if client.error is None else repr(client.error)))
+
+
+async def _recorded_stream(rate_hz: float, seconds: float, log_dir: Path, live: bool):
+    """:func:`_stream` with the flight recorder attached as `fly` attaches it (scene on);
+    with `live`, the Foxglove server too and a client subscribed from another process."""
+    config = load_fleet(ROOT / "missions" / "fleet.toml")
+    plan_path = ROOT / "missions" / "plans" / "hardware.plan.json"
+    plan = load_plan(plan_path, config.model)
+    sysids = tuple(v.system_id for v in config.vehicles)
+    with contextlib.ExitStack() as stack:
+        server = stack.enter_context(LiveServer(LiveAddress("127.0.0.1", 0))) if live else None
+        recorder, listener = open_flight_log(
+            log_dir, plan, plan_path, "baseline", sysids, rate_hz, server
+        )
+        stack.callback(recorder.close)
+        client = None
+        if server is not None:
+            ctx = mp.get_context("spawn")
+            out, stop = ctx.Queue(), ctx.Event()
+            client = ctx.Process(target=_live_client, args=(server.url, out, stop))
+            client.start()
+        result = await _stream(rate_hz, seconds, [listener])
+        received = ""
+        if client is not None:
+            stop.set()
+            n, error = out.get(timeout=30)
+            client.join()
+            received = f"  live client: {n} messages" + (f", error {error}" if error else "")
+    return result, received
+
+
+def _foxglove_rows(rates, seconds: float, repeats: int) -> bool:
+    """The --foxglove comparison; returns whether every probe ran real-time."""
+    realtime = True
+    with tempfile.TemporaryDirectory() as tmp:
+        for rate in rates:
+            pairs = []
+            for k in range(repeats):
+                pair = []
+                for live in (False, True):
+                    with PauseProbe() as probe:
+                        (arrivals, cpu, wall), received = asyncio.run(
+                            _recorded_stream(rate, seconds, Path(tmp) / f"{rate:g}-{k}", live)
+                        )
+                    label = "+foxglove" if live else "recorder"
+                    pair.append(row(label, rate, probe, arrivals, cpu, wall, received))
+                    realtime &= probe.realtime
+                pairs.append(pair)
+            for name, field in (("p99", "p99_ms"), ("p99 net", "p99_net_ms")):
+                rec = [getattr(p[0], field) for p in pairs]
+                fox = [getattr(p[1], field) for p in pairs]
+                diff = [f - r for r, f in zip(rec, fox, strict=True)]
+                print(
+                    f"{'':<10} {rate:g} Hz {name}: recorder {min(rec):.2f}-{max(rec):.2f} ms, "
+                    f"+foxglove {min(fox):.2f}-{max(fox):.2f} ms; +foxglove − recorder per pair "
+                    f"{', '.join(f'{d:+.2f}' for d in diff)} ms (median {np.median(diff):+.2f})",
+                    flush=True,
+                )
+    return realtime
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument(
+        "--foxglove", action="store_true", help="recorder vs recorder + Foxglove live view"
+    )
+    ap.add_argument("--repeats", type=int, default=3, help="pairs per rate with --foxglove")
     args = ap.parse_args()
     print(HEADER)
+    if args.foxglove:
+        warn_unless_realtime(_foxglove_rows((50.0, 100.0), args.seconds, args.repeats))
+        return
     realtime = True
     for rate in (50.0, 100.0):
         with PauseProbe() as probe:

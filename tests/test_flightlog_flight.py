@@ -31,8 +31,10 @@ from groundstation.flightlog import FlightMetadata, FlightRecorder, read_flight
 from groundstation.flightlog import scene as sc
 from groundstation.flightlog import schemas as s
 from groundstation.model import PayloadParams, rotation_body_to_ned
-from tests.foxglove_client import LiveClient
 from tests.log_validation import check_log
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from foxglove_client import LiveClient
 
 ROOT = Path(__file__).resolve().parents[1]
 PLAN = ROOT / "missions" / "plans" / "hardware.plan.json"
