@@ -162,6 +162,8 @@ def _independent_figures(path) -> dict[str, float]:
     tensions, transitions = [], []
     with open(path, "rb") as fh:
         for _schema, channel, message in make_reader(fh).iter_messages():
+            if channel.message_encoding != "json":  # the 3D scene's protobuf channels
+                continue
             msg = json.loads(message.data)
             if channel.topic.endswith("/battery"):
                 battery.setdefault(msg["slot"], []).append(

@@ -4,7 +4,9 @@ The control loop calls the typed methods (`battery`, `vehicle`, `payload`, …);
 its arguments into a plain dict and puts it on a queue, a few microseconds, never blocking on
 the disk. A writer thread serialises to JSON, appends to the MCAP chunk and, every
 `flush_interval_s`, closes the chunk, flushes and fsyncs, so a killed ground station loses at
-most the last flush interval (plus what is still queued). `close()` writes the MCAP summary;
+most the last flush interval (plus what is still queued). The same thread builds the 3D
+scene from those dicts (:mod:`groundstation.flightlog.scene`) and mirrors every message to a
+live Foxglove server when one is given (:mod:`groundstation.flightlog.live`). `close()` writes the MCAP summary;
 a file without one (killed writer) is still readable with :func:`groundstation.flightlog.reader
 .read_flight`.
 """
@@ -27,9 +29,10 @@ from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
-from groundstation.flightlog import scene as _scene
 from groundstation.flightlog import schemas as s
 from groundstation.flightlog.live import LiveServer
+from groundstation.flightlog.scene import SCHEMAS as SCENE_SCHEMAS
+from groundstation.flightlog.scene import TOPICS as SCENE_TOPICS
 from groundstation.flightlog.scene import SceneModel, SceneTracker, quaternion_321
 
 _STOP = object()
@@ -168,13 +171,12 @@ class FlightRecorder:
         ]
         if scene is not None:
             channels += [
-                (topic, name, "protobuf", sdk_schema.data, "protobuf")
-                for topic, name in _scene.TOPICS
-                for sdk_schema in [_scene.SCHEMAS[name]]
+                (topic, name, "protobuf", SCENE_SCHEMAS[name].data, "protobuf")
+                for topic, name in SCENE_TOPICS
             ]
         schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
-        self._live = {}  # channel id → the live server's channel
+        self._live: dict[int, Any] = {}  # channel id → the live server's channel
         for topic, name, schema_encoding, schema_data, message_encoding in channels:
             if name not in schema_ids:
                 schema_ids[name] = self._writer.register_schema(name, schema_encoding, schema_data)
@@ -430,8 +432,8 @@ class FlightRecorder:
                     channel_id, t, msg = item
                     write(channel_id, t, dumps(msg).encode())
                     hook = hooks.get(channel_id)
-                    for topic, t_scene, data in (hook(t, msg) if hook else None) or ():
-                        write(ids[topic], t_scene, data)
+                    for topic, t_scene, data in (hook(t, msg) if hook is not None else ()) or ():
+                        write(ids[topic], t_scene, data)  # the tick's scene, after its payload
                 if time.monotonic() >= next_flush:
                     writer.flush()
                     os.fsync(self._file.fileno())
