@@ -38,9 +38,10 @@ from foxglove_client import LiveClient
 
 ROOT = Path(__file__).resolve().parents[1]
 PLAN = ROOT / "missions" / "plans" / "hardware.plan.json"
-# FOLLOW_TRAJ for 3 s only, then HOLD: the plan's fast middle part is where a heavily loaded
-# machine can push the tracking error over its bound (TRACKING_ERROR, SAFETY too early).
-FOLLOW_S = 3.0
+# FOLLOW_TRAJ for 1 s only, then HOLD: the plan starts at rest, and its fast middle part is
+# where a heavily loaded machine pushed the tracking error over its bound (TRACKING_ERROR:
+# SAFETY before LANDING, twice in runs at load average 10-22 on the 2 cores).
+FOLLOW_S = 1.0
 EVERY_STATE_SCRIPT = f"""\
 TAKE_OFF
 wait HOVER
@@ -105,6 +106,7 @@ def test_the_flight_visits_every_state(every_state_flight):
     log = read_flight(every_state_flight.log)
     assert every_state_flight.rc == 1, every_state_flight.output  # ended in SAFETY
     assert log.complete
+    alarms = [a.fields["message"] for a in log.alarms]
     assert [e.fields["to_state"] for e in log.transitions] == [
         "TAKE_OFF",
         "HOVER",
@@ -113,7 +115,7 @@ def test_the_flight_visits_every_state(every_state_flight):
         "LANDING",
         "SAFETY",
         "GROUND",
-    ]
+    ], alarms
     assert any(a.fields["monitor"] == "PAYLOAD_STALE" for a in log.alarms)
 
 

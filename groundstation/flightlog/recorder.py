@@ -6,9 +6,9 @@ the disk. A writer thread serialises to JSON, appends to the MCAP chunk and, eve
 `flush_interval_s`, closes the chunk, flushes and fsyncs, so a killed ground station loses at
 most the last flush interval (plus what is still queued). The same thread builds the 3D
 scene from those dicts (:mod:`groundstation.flightlog.scene`) and mirrors every message to a
-live Foxglove server when one is given (:mod:`groundstation.flightlog.live`). `close()` writes the MCAP summary;
-a file without one (killed writer) is still readable with :func:`groundstation.flightlog.reader
-.read_flight`.
+live Foxglove server when one is given (:mod:`groundstation.flightlog.live`). `close()`
+writes the MCAP summary; a file without one (killed writer) is still readable with
+:func:`groundstation.flightlog.reader.read_flight`.
 """
 
 from __future__ import annotations
