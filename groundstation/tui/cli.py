@@ -55,7 +55,8 @@ def run_ui(args: argparse.Namespace) -> int:
         if args.sitl is not None:
             mock = SitlRequest(args.sitl, args.sitl_spawn)
         link = FlightLink(fleet_config, plans, paths.index(plan_path), runner_config, mock,
-                          args.log_dir, Path(args.log_dir) / "flight_side.out")  # fmt: skip
+                          args.log_dir, Path(args.log_dir) / "flight_side.out",
+                          foxglove=args.foxglove)  # fmt: skip
         stack.enter_context(captured_logs(link.feed))
         link.start()
         stack.callback(link.stop)
