@@ -130,6 +130,16 @@ def recorded(phase: State) -> list:
     return feed
 
 
+def flight() -> list[tuple[State, list]]:
+    """One recorded flight as it arrives, phase by phase: (the state it is in after, the
+    records that bring it there) for GROUND, FOLLOW_TRAJ and SAFETY."""
+    ground, follow, safety = (recorded(p) for p in (State.GROUND, State.FOLLOW_TRAJ,
+                                                    State.SAFETY))  # fmt: skip
+    common = 2  # the MAVSDK and controller lines every phase starts with
+    return [(State.GROUND, ground), (State.FOLLOW_TRAJ, follow[common:]),
+            (State.SAFETY, safety[len(follow):])]  # fmt: skip
+
+
 class RecordedLink:
     """The app's link over recorded records: commands and notes are kept, not flown."""
 

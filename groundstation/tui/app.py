@@ -11,10 +11,14 @@ import time
 from collections import deque
 from typing import ClassVar, Protocol
 
+from rich.text import Text
+from textual import events
 from textual.app import App, ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal
+from textual.geometry import Size
 from textual.screen import ModalScreen
+from textual.widget import Widget
 from textual.widgets import Footer, Static
 
 from groundstation.fleet.config import FleetConfig
@@ -24,11 +28,12 @@ from groundstation.operator.gamepad import GamepadStatus
 from groundstation.planning.planfile import Plan
 from groundstation.tui import render
 from groundstation.tui.keys import KEYS
+from groundstation.tui.layout import COMPACT_CHROME, DETAILS, Layout, plan_layout
 from groundstation.tui.plans import PlanChoice
 from groundstation.tui.view import FlightView
 
 REFRESH_HZ = 20.0
-PLOT_MIN_WIDTH = 10
+PLAN_KEYS = ("up", "down")
 
 
 class OperatorLink(Protocol):
@@ -76,109 +81,190 @@ class ConfirmKill(ModalScreen[bool]):
 
 
 class GroundStationApp(App):
-    """Fleet, payload, mission, plan, plots, preflight and event log; see the module doc."""
+    """Mission, payload, fleet, plots, preflight, plans and event log, laid out for the
+    terminal's size (:mod:`groundstation.tui.layout`); see the module doc."""
 
     TITLE = "multilift ground station"
+    ENABLE_COMMAND_PALETTE = False  # no overlay that could hide the screen; frees the footer
     CSS = """
     Screen { layout: vertical; }
-    #banner { width: 100%; height: 3; display: none; content-align: center middle;
+    #banner { width: 100%; display: none; content-align: center middle; text-align: center;
               text-style: bold; }
-    #banner.alarm { display: block; background: red; color: white; }
-    #banner.warn { display: block; background: yellow; color: black; }
-    .panel { border: round $secondary; padding: 0 1; }
-    #fleet { height: 7; }
-    #row1 { height: 14; }
-    #row2 { height: 13; }
-    #row1 > Static, #row2 > Static { height: 100%; }
-    #payload { width: 1fr; }
-    #mission { width: 2fr; }
-    #plots { width: 1fr; }
-    #checks { width: 1fr; }
-    #row3 { height: 1fr; }
-    #plans { width: 54; height: 1fr; }
-    #log { width: 1fr; height: 1fr; }
-    #plans, #log, #fleet { text-wrap: nowrap; text-overflow: ellipsis; }
+    #banner.alarm { background: red; color: white; }
+    #banner.warn { background: yellow; color: black; }
+    .panel { border: round $secondary; padding: 0 1; height: 100%;
+             text-wrap: nowrap; text-overflow: ellipsis; }
+    Screen.-compact .panel { border: none; border-top: round $secondary; }
+    Screen.-compact #payload { margin-left: 1; }
+    #mission { width: 1fr; }
     """
+    # The footer lists them in this order and a narrow one cuts the last: the plan keys,
+    # which work on the ground only, go there.
     BINDINGS: ClassVar[list[Binding]] = [
-        *(Binding(key, f"command('{cmd.value}')", label) for key, (cmd, label) in KEYS.items()),
+        *(Binding(key, f"command('{cmd.value}')", label)
+          for key, (cmd, label) in KEYS.items() if key not in PLAN_KEYS),
+        Binding("v", "next_detail", "details"),
         Binding("q", "quit", "quit"),
-    ]
+        *(Binding(key, f"command('{KEYS[key][0].value}')", KEYS[key][1]) for key in PLAN_KEYS),
+    ]  # fmt: skip
+    PANEL_TITLES: ClassVar[dict[str, str]] = {
+        "mission": "mission",
+        "payload": "payload: tracking",
+        "fleet": "fleet",
+        "plots": "commanded tension & power",
+        "checks": "preflight",
+        "plans": "plan",
+        "log": "event log",
+    }
 
     def __init__(self, link: OperatorLink, refresh_hz: float = REFRESH_HZ) -> None:
         super().__init__()
         self.link = link
         self.view = FlightView(len(link.fleet_config.vehicles) if link.fleet_config else 4)
         self._shown: dict[str, object] = {}
-        self._panels: dict[str, Static] = {}  # by id, found once: a frame queries nothing
+        self._panels: dict[str, Widget] = {}  # by id, found once: a frame queries nothing
         self.refresh_hz = refresh_hz
         self.frame_times_s: deque[float] = deque(maxlen=200)
+        self.detail = DETAILS[0]  # the detail a compact layout shows (`v` cycles)
+        self.layout: Layout | None = None
+        self._banner_lines = 0
+        self._checks_title = "preflight"
 
     def compose(self) -> ComposeResult:
         yield Static(id="banner")
-        yield Static(id="fleet", classes="panel")
-        with Horizontal(id="row1"):
-            yield Static(id="payload", classes="panel")
+        with Horizontal(id="top"):
             yield Static(id="mission", classes="panel")
-        with Horizontal(id="row2"):
-            yield Static(id="plots", classes="panel")
-            yield Static(id="checks", classes="panel")
-        with Horizontal(id="row3"):
-            yield Static(id="plans", classes="panel")
-            yield Static(id="log", classes="panel")
+            yield Static(id="payload", classes="panel")
+        yield Static(id="fleet", classes="panel")
+        with Horizontal(id="details"):
+            for name in DETAILS:
+                yield Static(id=name, classes="panel")
+        yield Static(id="log", classes="panel")
         yield Footer()
 
     def on_mount(self) -> None:
-        titles = {
-            "fleet": "fleet",
-            "payload": "payload: state vs reference",
-            "mission": "mission",
-            "plots": "commanded tension & power",
-            "checks": "preflight",
-            "plans": "plan",
-            "log": "event log",
-        }
-        self._panels = {w.id: w for w in self.query(Static) if w.id is not None}
-        for wid, title in titles.items():
-            self._panels[wid].border_title = title
-        self._panels["fleet"].styles.height = self.view.n_vehicles + 3
+        self._main = self.screen
+        self._panels = {w.id: w for w in self.query("Static, Horizontal, Footer") if w.id}
+        self._panels["footer"] = self.query_one(Footer)
+        self.relayout()
         self.call_after_refresh(self.redraw)  # once the panels have their sizes
         self.set_interval(1.0 / self.refresh_hz, self.redraw)
+
+    def on_resize(self, event: events.Resize) -> None:
+        """A new terminal size: a new layout, the same view, prompt and keys."""
+        if self._panels:
+            self.relayout(event.size)
+            self.redraw()
+
+    # ------------------------------------------------------------------ layout
+
+    def relayout(self, size: Size | None = None) -> Layout:
+        """Fit the panels to the terminal (`size`, else the app's) and the banner's lines;
+        styles are set only when the layout changed."""
+        width, height = size if size is not None else self.size
+        layout = plan_layout(width, height, self._banner_lines, self.view.n_vehicles,
+                             self.detail, self._detail_lines_wanted(width))  # fmt: skip
+        if layout != self.layout:
+            self.layout = layout
+            self._apply(layout)
+        return layout
+
+    def _detail_lines_wanted(self, width: int) -> int:
+        """The lines the compact layout's detail would fill."""
+        if self.detail == "plans":
+            return len(self.link.plans) + 1
+        if self.detail == "checks":
+            _, text = render.checklist(self.view, self.link.fleet_config, self.link.loaded_plan)
+            return len(text.plain.splitlines())
+        return render.plot_lines_wanted(width - COMPACT_CHROME.cols)
+
+    def _apply(self, layout: Layout) -> None:
+        p = self._panels
+        self._main.set_class(not layout.full, "-compact")
+        p["footer"].compact = not layout.full
+        for wid, rows in (("banner", layout.banner_rows), ("top", layout.top_rows),
+                          ("fleet", layout.fleet_rows), ("details", layout.details_rows),
+                          ("log", layout.log_rows), ("footer", layout.footer_rows)):  # fmt: skip
+            p[wid].display = rows > 0
+            p[wid].styles.height = rows
+        p["payload"].display = layout.payload_outer_cols > 0
+        p["payload"].styles.width = layout.payload_outer_cols
+        shown = layout.shown_details
+        for name in DETAILS:
+            p[name].display = name in shown
+        for name, cols in zip(shown, layout.detail_outer_cols, strict=False):
+            p[name].styles.width = cols
+        self._set_titles()
+
+    def _set_titles(self) -> None:
+        titles = dict(self.PANEL_TITLES, checks=self._checks_title)
+        layout = self.layout
+        if layout is not None and not layout.full:  # one detail: say what `v` shows next
+            after = DETAILS[(DETAILS.index(self.detail) + 1) % len(DETAILS)]
+            titles[self.detail] += f" · v: {self.PANEL_TITLES[after]}"
+        for wid, title in titles.items():
+            self._panels[wid].border_title = title
 
     # ------------------------------------------------------------------ drawing
 
     def redraw(self) -> None:
         """Fold what arrived since the last frame, then redraw the panels that changed.
 
-        Panel sizes are fixed by the CSS, so no redraw needs a layout pass (which would
-        measure every Rich table again). The panels are the ones found at mount, so a frame
-        that fires while the app shuts down draws into them harmlessly."""
+        Panel sizes are set by the layout, so no redraw needs a layout pass (which would
+        measure every Rich table again); only a banner of another height relays out. The
+        panels are the ones found at mount, so a frame that fires while the app shuts down
+        draws into them harmlessly."""
         feed, view, link, panels = self.link.feed, self.view, self.link, self._panels
         while feed:
             view.ingest(feed.popleft())
+        layout = self.layout or self.relayout()
         level, text = render.banner(view)
-        if self._changed("banner", level, text):
+        if self._changed("banner", level, text, layout.width):
+            lines = render.banner_lines(text, layout.width)
             widget = panels["banner"]
             widget.set_class(level == "alarm", "alarm")
             widget.set_class(level == "warn", "warn")
-            widget.update(text)
+            widget.update(Text("\n".join(lines)))
+            if len(lines) != self._banner_lines:
+                self._banner_lines = len(lines)
+                layout = self.relayout()
+        shown = layout.shown_details
         tick = view.last_tick
-        plots = panels["plots"]
-        if self._changed("tick", tick, view.state, plots.size):
-            self._show("fleet", render.fleet_table(view))
-            self._show("payload", render.payload_panel(view))
-            width = max(PLOT_MIN_WIDTH, plots.size.width - 20)
-            plots.update(render.plots(view, width), layout=False)
-            self._show("checks", render.checklist(view, link.fleet_config, link.loaded_plan))
+        if self._changed("tick", tick, view.state, layout):
+            self._show("fleet", render.fleet_table(view, layout.fleet_cols))
+            if layout.payload_cols:
+                lines = layout.top_rows - layout.chrome.rows
+                self._show("payload", render.payload_panel(view, layout.payload_cols, lines))
+            for name, cols in zip(shown, layout.detail_cols, strict=False):
+                if name == "plots":
+                    self._show("plots", render.plots(view, cols, layout.details_lines))
+                elif name == "checks":
+                    self._draw_checks()
         status = link.gamepad_status()
-        if self._changed("mission", tick, view.state, status, view.last_command):
-            self._show("mission", render.mission_panel(view, status))
-        if self._changed("plans", link.selected, link.loaded, view.state):
-            plans = render.plan_panel(link.plans, link.selected, link.loaded, view.state)
+        if self._changed("mission", tick, view.state, status, view.last_command, link.loaded,
+                         layout):  # fmt: skip
+            mission = render.mission_panel(view, status, link.loaded, layout.mission_cols)
+            self._show("mission", mission)
+        if "plans" in shown and self._changed(
+            "plans", link.selected, link.loaded, view.state, layout
+        ):
+            plans = render.plan_panel(
+                link.plans, link.selected, link.loaded, view.state, layout.details_lines
+            )
             self._show("plans", plans)
-        log = panels["log"]
-        if self._changed("log", len(view.log), view.log[-1] if view.log else None, log.size):
-            log.update(render.event_log(view, max(1, log.size.height)), layout=False)
+        if self._changed("log", len(view.log), view.log[-1] if view.log else None, layout):
+            self._show("log", render.event_log(view, layout.log_lines))
         self.frame_times_s.append(time.monotonic())
+
+    def _draw_checks(self) -> None:
+        title, text = render.checklist(self.view, self.link.fleet_config, self.link.loaded_plan)
+        self._show("checks", text)
+        if title != self._checks_title:
+            self._checks_title = title
+            self._set_titles()
+        layout = self.layout
+        if layout is not None and not layout.full:  # a longer list may want more rows
+            self.relayout()
 
     def _changed(self, panel: str, *key: object) -> bool:
         """True (and remember `key`) if the inputs of `panel` differ from the last frame's."""
@@ -226,6 +312,16 @@ class GroundStationApp(App):
                 self._ask_kill(first=False)
 
         self.push_screen(ConfirmKill(msg), answered)
+
+    def action_next_detail(self) -> None:
+        """Cycle the detail a compact layout shows: plan picker, preflight, plots."""
+        self.detail = DETAILS[(DETAILS.index(self.detail) + 1) % len(DETAILS)]
+        layout = self.relayout()
+        self._set_titles()
+        if not layout.full and layout.details_rows == 0:
+            self.link.note("keyboard", f"{self.detail}: no room at {layout.width}×"
+                           f"{layout.height}; a taller terminal shows it")  # fmt: skip
+        self.redraw()
 
     async def action_quit(self) -> None:
         if self.link.state in AIRBORNE or self.link.state is State.SAFETY:

@@ -8,7 +8,7 @@ from groundstation.operator.commands import Command
 KEYS: dict[str, tuple[Command, str]] = {
     "n": (Command.NEXT, "next"),
     "t": (Command.TAKE_OFF, "take off"),
-    "f": (Command.FOLLOW, "follow plan"),
+    "f": (Command.FOLLOW, "follow"),
     "h": (Command.HOLD, "hold"),
     "l": (Command.LAND, "land"),
     "s": (Command.SAFETY, "SAFETY"),

@@ -1,14 +1,19 @@
-"""Pure functions from the folded view to Rich renderables, one per panel of the screen."""
+"""Pure functions from the folded view to Rich renderables, one per panel of the screen, each
+fitted to the panel's content width (and rows, where it has more to show than may fit)."""
 
 from __future__ import annotations
 
 import math
+import textwrap
+from collections.abc import Callable
 from datetime import UTC, datetime
 
 import numpy as np
+from rich.cells import cell_len
 from rich.text import Text
 
 from groundstation.fleet.config import FleetConfig
+from groundstation.fleet.snapshot import VehicleTelemetry
 from groundstation.mission.machine import (
     COMMANDS,
     KILL_CONFIRM_WINDOW_S,
@@ -18,13 +23,22 @@ from groundstation.mission.machine import (
     Verdict,
     step,
 )
-from groundstation.mission.preflight import check_plan, check_snapshot
+from groundstation.mission.preflight import Check, check_plan, check_snapshot
 from groundstation.operator.commands import Command, mission_event
 from groundstation.operator.gamepad import GamepadStatus
 from groundstation.planning.planfile import Plan
 from groundstation.tui.keys import key_for
 from groundstation.tui.plans import PlanChoice
 from groundstation.tui.sparkline import sparkline
+from groundstation.tui.table import (
+    Column,
+    append_row,
+    fit,
+    fit_columns,
+    header,
+    number,
+    table_width,
+)
 from groundstation.tui.view import FlightView
 
 STATE_STYLE = {
@@ -65,76 +79,151 @@ def banner(view: FlightView) -> tuple[str, str]:
     return "", ""
 
 
-def _cell(value: float, width: int, fmt: str = ".2f") -> str:
-    return _f(value, fmt).rjust(width)
+def banner_lines(text: str, width: int) -> list[str]:
+    """The banner's text word-wrapped to `width`, so its rows are known before it is drawn."""
+    if not text:
+        return []
+    width = max(1, width)
+    return [row for para in text.split("\n") for row in textwrap.wrap(para, width) or [""]]
 
 
-def fleet_table(view: FlightView) -> Text:
-    """Per vehicle: link age, armed, mode, battery V, A, W and %, position NED.
+# ---------------------------------------------------------------------------------- fleet
 
-    Fixed-width text rather than a Rich table: it is redrawn every frame."""
-    out = Text()
-    out.append(
-        "veh sys  link s  armed     mode          V      A      W    %"
-        "      N m     E m     D m  status",
-        "bold",
+
+def _vehicle_columns() -> tuple[tuple[Column, ...], tuple[Column, ...]]:
+    """(required, optional) columns of the fleet table; the optional ones in the order they
+    are kept as the width grows."""
+
+    def link(v: VehicleTelemetry) -> tuple[str, str]:
+        return number(v.heard_age_s, 7), "green" if v.link_alive else "bold white on red"
+
+    def armed(v: VehicleTelemetry) -> tuple[str, str]:
+        return f"{'ARMED' if v.armed else 'disarmed':<8}", "bold yellow" if v.armed else "dim"
+
+    def pct(v: VehicleTelemetry) -> tuple[str, str]:
+        frac = v.battery_remaining_frac * 100
+        return number(frac, 4, ".0f"), "bold red" if frac < 30 else ""
+
+    def power(v: VehicleTelemetry) -> tuple[str, str]:
+        return number(v.battery_voltage_v * v.battery_current_a, 6, ".0f"), ""
+
+    def pos(v: VehicleTelemetry) -> tuple[str, str]:
+        return " ".join(number(x, 6) for x in v.pos_ned_m), ""
+
+    required = (
+        Column("veh", 3, lambda v: (f"{v.cable:>3}", "")),
+        Column("link s", 7, link),
+        Column("armed", 8, armed, align_left=True),
+        Column("mode", 12, lambda v: (f"{v.flight_mode[:12]:<12}", ""), align_left=True),
+        Column("V", 6, lambda v: (number(v.battery_voltage_v, 6), "")),
+        Column("%", 4, pct),
     )
+    optional = (
+        Column("A", 6, lambda v: (number(v.battery_current_a, 6, ".1f"), "")),
+        Column("W", 6, power),
+        Column("   N m    E m    D m", 20, pos),
+        Column("sys", 3, lambda v: (f"{v.system_id:>3}", "")),
+    )
+    return required, optional
+
+
+VEHICLE_COLUMNS = _vehicle_columns()
+STATUS_MIN_COLS = 16  # "Takeoff detected": the status text is the last column, cut with …
+
+
+def fleet_table(view: FlightView, width: int) -> Text:
+    """One row per vehicle: link age, armed, mode, battery V and %, then as many of A, W,
+    position NED and system id as fit in `width`, and the status text in what is left."""
+    columns = fit_columns(*VEHICLE_COLUMNS, width, STATUS_MIN_COLS)
+    rest = width - table_width(columns) - 1
+    out = Text(f"{header(columns)} {fit('status', rest)}", "bold")
     tick = view.last_tick
     if tick is None:
         out.append("\nno telemetry yet", "dim")
         return out
     for v in tick.snapshot.vehicles:
-        out.append(f"\n{v.cable:>3} {v.system_id:>3} ")
-        out.append(_cell(v.heard_age_s, 7), "green" if v.link_alive else "bold white on red")
-        out.append("  ")
-        out.append(f"{'ARMED' if v.armed else 'disarmed':<9}", "bold yellow" if v.armed else "dim")
-        pct = v.battery_remaining_frac * 100
-        out.append(
-            f" {v.flight_mode[:12]:<12}{_cell(v.battery_voltage_v, 6)}"
-            f"{_cell(v.battery_current_a, 7, '.1f')}"
-            f"{_cell(v.battery_voltage_v * v.battery_current_a, 7, '.0f')}"
-        )
-        out.append(_cell(pct, 5, ".0f"), "bold red" if pct < 30 else "")
-        n, e, d = v.pos_ned_m
-        out.append(f"{_cell(n, 9)}{_cell(e, 8)}{_cell(d, 8)}  {v.status_text}")
+        out.append("\n")
+        append_row(out, columns, v)
+        out.append(f" {fit(v.status_text, rest)}")
     return out
 
 
-def payload_panel(view: FlightView) -> Text:
-    """The payload's measured state against the plan's reference, and the tracking error."""
-    out = Text()
-    out.append("          measured  reference     error", "bold")
+# -------------------------------------------------------------------------------- payload
+
+_DEG = 180 / math.pi
+ERROR_ROW = "|Δp| m"
+AGE_ROW = "age"
+# (label, index into the state, scale) in display order, after the |Δp| row.
+_PAYLOAD_ROWS = (("N m", 0, 1.0), ("E m", 1, 1.0), ("D m", 2, 1.0), ("φ °", 3, _DEG),
+                 ("θ °", 4, _DEG), ("ψ °", 5, _DEG), ("vN m/s", 6, 1.0), ("vE m/s", 7, 1.0),
+                 ("vD m/s", 8, 1.0))  # fmt: skip
+# The rows a short panel keeps, most wanted first: the tracking error, the position, the
+# estimate's age, the velocity, the attitude.
+PAYLOAD_KEEP = (ERROR_ROW, "N m", "E m", "D m", AGE_ROW, "vN m/s", "vE m/s", "vD m/s",
+                "φ °", "θ °", "ψ °")  # fmt: skip
+PAYLOAD_LINES = 1 + len(PAYLOAD_KEEP)  # the header, then every row
+
+
+def _payload_columns() -> tuple[tuple[Column, ...], tuple[Column, ...]]:
+    """(required, optional) columns of the payload table: the error first."""
+
+    def value(key: str, width: int) -> Callable[[dict], tuple[str, str]]:
+        def cell(row: dict) -> tuple[str, str]:
+            if key not in row:
+                return " " * width, ""
+            return number(row[key], width, row.get("fmt", ".2f")), row.get("style", "")
+
+        return cell
+
+    required = (
+        Column("", 7, lambda row: (f"{row['label']:<7}", row.get("style", "")), True),
+        Column("error", 8, value("error", 8)),
+    )
+    optional = (Column("measured", 8, value("measured", 8)),
+                Column("reference", 9, value("reference", 9)))  # fmt: skip
+    return required, optional
+
+
+PAYLOAD_COLUMNS = _payload_columns()
+PAYLOAD_MIN_COLS = table_width(PAYLOAD_COLUMNS[0])
+PAYLOAD_ALL_COLS = table_width(PAYLOAD_COLUMNS[0] + PAYLOAD_COLUMNS[1])
+
+
+def payload_panel(view: FlightView, width: int, lines: int) -> Text:
+    """The payload's tracking error, and as many of the measured and reference columns as fit
+    in `width`; as many rows as fit in `lines`, kept in PAYLOAD_KEEP's order."""
+    columns = fit_columns(*PAYLOAD_COLUMNS, width)
+    out = Text(header(columns), "bold")
     tick = view.last_tick
     if tick is None:
         return out
+    keep = set(PAYLOAD_KEEP[: max(0, lines - 1)])
     x = tick.snapshot.payload.state
     cmd = tick.command
     ref = cmd.x_ref if cmd is not None else np.full(12, math.nan)
-    deg = 180 / math.pi
-    rows = (
-        ("N m", 0, 1.0),
-        ("E m", 1, 1.0),
-        ("D m", 2, 1.0),
-        ("φ °", 3, deg),
-        ("θ °", 4, deg),
-        ("ψ °", 5, deg),
-        ("vN m/s", 6, 1.0),
-        ("vE m/s", 7, 1.0),
-        ("vD m/s", 8, 1.0),
-    )
-    for label, i, scale in rows:
-        out.append(
-            f"\n{label:<8}{_cell(x[i] * scale, 10)}{_cell(ref[i] * scale, 11)}"
-            f"{_cell((x[i] - ref[i]) * scale, 10)}"
-        )
-    err = cmd.position_error_m if cmd is not None else math.nan
-    out.append(f"\n{'|Δp| m':<8}{'':>21}{_cell(err, 10, '.3f')}", "bold")
-    plan_t = tick.plan_time_s if tick.plan_time_s is not None else math.nan
-    out.append(
-        f"\n{'age s':<8}{_cell(tick.snapshot.payload.age_s, 10)}"
-        f"   plan t {_cell(plan_t, 5, '.1f')} s"
-    )
+    rows = []
+    if ERROR_ROW in keep:
+        err = cmd.position_error_m if cmd is not None else math.nan
+        rows.append({"label": ERROR_ROW, "error": err, "fmt": ".3f", "style": "bold"})
+    rows += [
+        {"label": label, "error": (x[i] - ref[i]) * scale, "measured": x[i] * scale,
+         "reference": ref[i] * scale}
+        for label, i, scale in _PAYLOAD_ROWS
+        if label in keep
+    ]  # fmt: skip
+    for row in rows:
+        out.append("\n")
+        append_row(out, columns, row)
+    if AGE_ROW in keep:
+        out.append("\n" + fit(f"estimate {_f(tick.snapshot.payload.age_s)} s old", width), "dim")
     return out
+
+
+# -------------------------------------------------------------------------------- mission
+
+MISSION_LINES = 6  # state, allowed, last command (up to two lines), plan, gamepad
+MISSION_MIN_COLS = 55  # "allowed now: " and HOVER's four commands on one line
+LAST_COMMAND_LINES = 2
 
 
 def allowed_now(state: State) -> list[Event]:
@@ -145,40 +234,81 @@ def allowed_now(state: State) -> list[Event]:
     ]
 
 
-def mission_panel(view: FlightView, gamepad: GamepadStatus) -> Text:
-    """The state, the commands allowed now with their keys, the gamepad and its last input."""
-    out = Text()
-    out.append(f" {view.state.value} ", STATE_STYLE[view.state])
+def mission_panel(
+    view: FlightView, gamepad: GamepadStatus, plan: PlanChoice | None, width: int
+) -> Text:
+    """The state, the commands allowed now with their keys, the last command's outcome, the
+    loaded plan, the gamepad and its last input; each line fitted to `width` (the last
+    command wraps onto a second line, then is cut)."""
+    width = max(1, width)
+    lines: list[Text] = []
+    line = Text()
+    line.append(f" {view.state.value} ", STATE_STYLE[view.state])
     nxt = mission_event(Command.NEXT, view.state)
-    out.append(f"   next (n / pad A): {nxt.label if nxt else '—'}\n")
-    out.append("allowed now: ", "bold")
-    for e in allowed_now(view.state):
-        out.append(
-            f"[{key_for(Command[e.label])}] {e.label}  ",
-            "bold red" if e is Event.SAFETY or e is Event.KILL else "",
-        )
-    out.append("\n")
+    line.append(f"   next (n / pad A): {nxt.label if nxt else '—'}")
+    lines.append(line)
+    line = Text("allowed now: ", "bold")
+    for i, e in enumerate(allowed_now(view.state)):
+        line.append("  " if i else "")
+        line.append(f"[{key_for(Command[e.label])}] {e.label}",
+                    "bold red" if e is Event.SAFETY or e is Event.KILL else "")  # fmt: skip
+    lines.append(line)
     if view.last_command is not None:
-        out.append("last command: ", "bold")
-        out.append(f"{view.last_command.text}\n", "" if view.last_command.ok else "bold red")
+        text = f"last command: {view.last_command.text}"
+        style = "" if view.last_command.ok else "bold red"
+        wrapped = textwrap.wrap(text, max(width, 8), max_lines=LAST_COMMAND_LINES,
+                                placeholder=" …")  # fmt: skip
+        for k, row in enumerate(wrapped):
+            line = Text(row, style)
+            if k == 0:
+                line.stylize("bold", 0, len("last command:"))
+            lines.append(line)
+    if plan is not None:
+        line = Text(f"plan: {plan.mission} ({_f(plan.duration_s, '.1f', '?')} s)")
+        tick = view.last_tick
+        if tick is not None and tick.plan_time_s is not None:
+            line.append(f" · plan t {tick.plan_time_s:.1f} s")
+        lines.append(line)
+    lines.append(_gamepad_line(view, gamepad, width))
+    for line in lines:
+        line.truncate(width, overflow="ellipsis")
+    return Text("\n").join(lines)
+
+
+def _gamepad_line(view: FlightView, gamepad: GamepadStatus, width: int) -> Text:
+    """The pad's state and, kept whole, its last input; the name is what gets cut."""
     if gamepad.fault:
-        out.append(f"gamepad: {gamepad.fault}", "bold white on red")
+        head, style = f"gamepad: {gamepad.fault}", "bold white on red"
     elif gamepad.connected:
-        out.append(f"gamepad: {gamepad.name} connected", "green")
+        head, style = f"gamepad: {gamepad.name} connected", "green"
     else:
-        out.append("gamepad: none connected", "bold yellow")
+        head, style = "gamepad: none connected", "bold yellow"
+    tail = ""
     if gamepad.last_command is not None:
         ago = view.now_s - (gamepad.last_command_s or math.nan)
-        out.append(f" · last {gamepad.last_command.value} ({_f(ago, '.1f', '?')} s ago)")
-    return out
+        tail = f" · last {gamepad.last_command.value} ({_f(ago, '.1f', '?')} s ago)"
+    line = Text(fit(head, max(width - cell_len(tail), len("gamepad: ") + 2)), style)
+    line.append(tail)
+    return line
+
+
+# ------------------------------------------------------------------------------- details
 
 
 def plan_panel(
-    plans: tuple[PlanChoice, ...], selected: int, loaded: PlanChoice | None, state: State
+    plans: tuple[PlanChoice, ...],
+    selected: int,
+    loaded: PlanChoice | None,
+    state: State,
+    lines: int,
 ) -> Text:
-    """The plans in missions/plans with their summaries; the loaded one is marked."""
+    """The plans with their summaries, the loaded one marked; if not all fit in `lines`, the
+    ones around the selected one."""
+    shown = max(1, lines - 1)  # the last line is the hint
+    first = min(max(0, selected - shown // 2), max(0, len(plans) - shown))
     out = Text()
-    for i, choice in enumerate(plans):
+    for i in range(first, min(len(plans), first + shown)):
+        choice = plans[i]
         mark = "▶" if i == selected else " "
         style = "bold reverse" if i == selected else ""
         out.append(f"{mark} {choice.mission:<12} {choice.describe()}", style)
@@ -190,45 +320,93 @@ def plan_panel(
     return out
 
 
-def plots(view: FlightView, width: int) -> Text:
-    """Sparklines of each cable's commanded tension and each vehicle's power, with spreads."""
+PLOT_LINES = 11  # T1…T4, ΔT, P1…P4, ΔP, the scale: one column
+PLOT_PAIRED_LINES = 6  # the same with tension and power side by side
+_PLOT_LABEL_COLS, _PLOT_VALUE_COLS = 3, 9  # "T1 " and " 123.45 N"
+PLOT_PAIRED_MIN_COLS = 2 * (_PLOT_LABEL_COLS + 8 + _PLOT_VALUE_COLS) + 2
+
+
+def plot_lines_wanted(width: int) -> int:
+    """The lines `plots` draws in `width` when given the fewest it needs."""
+    return PLOT_PAIRED_LINES if width >= PLOT_PAIRED_MIN_COLS else PLOT_LINES
+
+
+def plots(view: FlightView, width: int, lines: int = PLOT_LINES) -> Text:
+    """Sparklines of each cable's commanded tension and each vehicle's power, with their
+    spreads (max − min across the vehicles): one above the other in `lines` ≥ PLOT_LINES,
+    else side by side (where `width` allows), the spreads on top."""
+    paired = lines < PLOT_LINES and width >= PLOT_PAIRED_MIN_COLS
+    col = (width - 2) // 2 if paired else width
+    groups = [
+        _plot_group(view, "T", view.tension_n, "N", col),
+        _plot_group(view, "P", view.power_w, "W", col),
+    ]
     out = Text()
-    for title, series, unit in (("T", view.tension_n, "N"), ("P", view.power_w, "W")):
-        finite = [v for s in series for v in s if math.isfinite(v)]
-        lo, hi = (min(finite), max(finite)) if finite else (0.0, 1.0)
-        for i, s in enumerate(series):
-            last = s[-1] if s else math.nan
-            out.append(f"{title}{i + 1} ", "bold")
-            out.append(sparkline(list(s), width, lo, hi), "cyan")
-            out.append(f" {_f(last, '6.2f' if unit == 'N' else '6.0f')} {unit}\n")
-        spread = view.spread(series)
-        finite_spread = [v for v in spread if math.isfinite(v)]
-        top = max(finite_spread) if finite_spread else 1.0
-        out.append(f"Δ{title} ", "bold")
-        out.append(sparkline(list(spread), width, 0.0, top or 1.0), "yellow")
-        last = spread[-1] if spread else math.nan
-        out.append(f" {_f(last, '6.2f' if unit == 'N' else '6.0f')} {unit} spread\n")
-    out.append(f"scale: T/P per group over the last {len(view.power_w[0])} ticks", "dim")
+    if paired:  # the spreads first: a short panel keeps them
+        rows = list(zip(*groups, strict=True))
+        for left, right in rows[-1:] + rows[:-1]:
+            left.pad_right(col - left.cell_len)
+            out.append_text(left)
+            out.append("  ")
+            out.append_text(right)
+            out.append("\n")
+    else:
+        for line in groups[0] + groups[1]:
+            out.append_text(line)
+            out.append("\n")
+    scale = f"Δ: spread · scale per group, last {len(view.power_w[0])} ticks"
+    out.append(fit(scale, width), "dim")
     return out
 
 
-def checklist(view: FlightView, config: FleetConfig | None, plan: Plan | None) -> Text:
-    """The last preflight's checks; before one ran, the live checks it would start with."""
-    out = Text()
+def _plot_group(view: FlightView, title: str, series, unit: str, width: int) -> list[Text]:
+    spark_cols = max(1, width - _PLOT_LABEL_COLS - _PLOT_VALUE_COLS)
+    fmt = "6.2f" if unit == "N" else "6.0f"
+    finite = [v for s in series for v in s if math.isfinite(v)]
+    lo, hi = (min(finite), max(finite)) if finite else (0.0, 1.0)
+    spread = view.spread(series)
+    finite_spread = [v for v in spread if math.isfinite(v)]
+    top = max(finite_spread) if finite_spread else 1.0
+    rows = [(f"{title}{i + 1} ", s, lo, hi, "cyan") for i, s in enumerate(series)]
+    rows.append((f"Δ{title} ", spread, 0.0, top or 1.0, "yellow"))
+    out = []
+    for label, values, low, high, colour in rows:
+        line = Text(label, "bold")
+        line.append(sparkline(list(values), spark_cols, low, high), colour)
+        last = values[-1] if values else math.nan
+        line.append(f" {_f(last, fmt)} {unit}")
+        out.append(line)
+    return out
+
+
+def checklist(view: FlightView, config: FleetConfig | None, plan: Plan | None) -> tuple[str, Text]:
+    """(title, lines) of the preflight: the last TAKE_OFF's checks, or before one ran the live
+    checks it would start with; failures first, the counts in the title."""
     if view.preflight:
-        out.append("preflight (at the last TAKE_OFF)\n", "bold")
+        what = "preflight (at the last TAKE_OFF)"
         checks = list(view.preflight.values())
     elif config is not None and view.last_tick is not None:
-        out.append("live (parameters are read at TAKE_OFF)\n", "bold")
+        what = "live (parameters are read at TAKE_OFF)"
         checks = [check_plan(plan, config)] if plan is not None else []
         checks += check_snapshot(view.last_tick.snapshot, config)
     else:
-        return Text("no telemetry yet", "dim")
-    for c in checks:
-        out.append("✔ " if c.ok else "✘ ", "bold green" if c.ok else "bold red")
-        out.append(f"{c.name}: ", "bold")
-        out.append(f"{c.reason}\n", "" if c.ok else "red")
-    return out
+        return "preflight", Text("no telemetry yet", "dim")
+    failed = [c for c in checks if not c.ok]
+    title = f"preflight: {len(checks) - len(failed)} ✔" + (f" {len(failed)} ✘" if failed else "")
+    out = Text(f"{what}\n", "bold")
+    for c in failed + [c for c in checks if c.ok]:
+        _check_line(out, c)
+    out.rstrip()
+    return title, out
+
+
+def _check_line(out: Text, check: Check) -> None:
+    out.append("✔ " if check.ok else "✘ ", "bold green" if check.ok else "bold red")
+    out.append(f"{check.name}: ", "bold")
+    out.append(f"{check.reason}\n", "" if check.ok else "red")
+
+
+LOG_MIN_LINES = 4
 
 
 def event_log(view: FlightView, lines: int) -> Text:
