@@ -1,41 +1,87 @@
-"""`groundstation fly --mock` (no --headless) in a pseudo-terminal: the UI comes up over the
-mock (started by the flight side), shows the ground state, keeps MAVSDK's log lines off the
-terminal, and quits on `q`, the mock with it."""
+"""`groundstation fly --mock` (no --headless) in an 80×24 pseudo-terminal, read through a
+terminal emulator (pyte) as the operator would see it: the UI comes up over the mock (started
+by the flight side), shows GROUND with the commands allowed, four fleet rows with their
+voltages and the event log's last lines, keeps MAVSDK's log lines off the terminal, and
+quits on `q`, the mock with it."""
 
 from __future__ import annotations
 
+import fcntl
 import os
 import pty
 import re
 import select
+import struct
 import subprocess
 import sys
+import termios
 import time
 from pathlib import Path
 
+import pyte
+
 from .procfs import alive, descendants, parent
+from .tui_support import fleet_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 ANSI = re.compile(rb"\x1b\[[0-9;?<>=]*[ -/]*[@-~]|\x1b[()][0-9A-B]|\x1b[=>]")
+COLS, ROWS = 80, 24
+LOG_LINE = re.compile(r"^ (\d\d:\d\d:\d\d\.\d\d) (\S+) +(.*\S)")
 
 
-def _read_until(fd: int, pattern: bytes, timeout_s: float, seen: bytearray) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        ready, _, _ = select.select([fd], [], [], 0.2)
-        if ready:
-            try:
-                seen += os.read(fd, 65536)
-            except OSError:
-                return False
-            if pattern in ANSI.sub(b"", bytes(seen)):
+class Terminal:
+    """The pseudo-terminal's leader side: everything read goes through a COLS×ROWS VT
+    emulator (the screen) and is kept raw (to search what was ever written)."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self.screen = pyte.Screen(COLS, ROWS)
+        self.stream = pyte.ByteStream(self.screen)
+        self.raw = bytearray()
+
+    def lines(self) -> list[str]:
+        return list(self.screen.display)
+
+    def read_until(self, predicate, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            ready, _, _ = select.select([self.fd], [], [], 0.2)
+            if ready:
+                try:
+                    data = os.read(self.fd, 65536)
+                except OSError:
+                    return False
+                self.raw += data
+                self.stream.feed(data)
+            if predicate(self.lines()):
                 return True
-    return False
+        return False
+
+    def text(self) -> str:
+        """Everything ever written, escape sequences removed."""
+        return ANSI.sub(b"", bytes(self.raw)).decode("utf-8", "replace")
 
 
-def test_fly_mock_ui_starts_shows_ground_and_quits(tmp_path):
+def _log_lines(lines: list[str]) -> list[re.Match]:
+    """The event log panel's lines: below its title, above the footer."""
+    title = next(i for i, line in enumerate(lines) if line.startswith("─event log"))
+    return [m for line in lines[title + 1 : -1] if (m := LOG_LINE.match(line))]
+
+
+def _ready(lines: list[str]) -> bool:
+    """GROUND with four fleet rows and the runner's ready line in the log."""
+    if not any(line.startswith("─event log") for line in lines):
+        return False
+    return len(fleet_rows(lines)) == 4 and any(
+        "controller ldp ready" in m[3] for m in _log_lines(lines)
+    )
+
+
+def test_fly_mock_ui_at_80x24_shows_ground_commands_fleet_and_log_then_quits(tmp_path):
     leader, follower = pty.openpty()
-    env = {**os.environ, "TERM": "xterm-256color", "COLUMNS": "150", "LINES": "50"}
+    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", ROWS, COLS, 0, 0))
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+    env["TERM"] = "xterm-256color"  # the size comes from the terminal itself
     plan = ROOT / "missions" / "plans" / "hardware.plan.json"
     proc = subprocess.Popen(
         [sys.executable, "-m", "groundstation", "fly", "--mock", "--plan", str(plan),
@@ -43,13 +89,28 @@ def test_fly_mock_ui_starts_shows_ground_and_quits(tmp_path):
         stdin=follower, stdout=follower, stderr=follower, cwd=ROOT, env=env, close_fds=True,
     )  # fmt: skip
     os.close(follower)
-    seen = bytearray()
+    term = Terminal(leader)
     try:
-        assert _read_until(leader, b"controller ldp ready", 60, seen), bytes(seen)[-3000:]
-        text = ANSI.sub(b"", bytes(seen)).decode("utf-8", "replace")
-        assert "GROUND" in text and "allowed now:" in text and "hardware" in text
-        assert "New system on" not in text.split("event log")[0]  # only inside the log panel
-        assert "starting the SITL mock" in text  # by the flight side, which owns it
+        shown = term.read_until(_ready, 60)
+        lines = term.lines()
+        screen = "\n".join(lines)
+        assert shown, f"{screen}\n--- written so far:\n{term.text()[-3000:]}"
+        assert lines[0].startswith("─mission") and lines[-1].startswith("n next"), screen
+        assert any(line.startswith("  GROUND ") for line in lines), screen
+        assert any(line.startswith(" allowed now: [t] TAKE_OFF  [k] KILL  ") for line in lines)
+        assert any(line.startswith(" plan: hardware (10.5 s)  ") for line in lines), screen
+        rows = fleet_rows(lines)
+        assert [int(m["veh"]) for m in rows] == [1, 2, 3, 4], screen
+        assert all(m["armed"] == "disarmed" and 10.0 < float(m["volts"]) < 17.0 for m in rows)
+        log = _log_lines(lines)
+        assert len(log) >= 4, screen  # the newest last, in time order
+        assert [m[1] for m in log] == sorted(m[1] for m in log), screen
+        assert any("controller ldp ready" in m[3] for m in log), screen
+        # MAVSDK's own lines only ever went into the log panel, never onto the terminal.
+        assert not any("New system on" in line for line in lines[: lines.index(next(
+            line for line in lines if line.startswith("─event log")))])  # fmt: skip
+        assert "New system on" not in term.text().split("event log")[0]
+        assert "starting the SITL mock" in term.text()  # by the flight side, which owns it
         mocks = [p for p, cmd in descendants(proc.pid).items() if "groundstation mock" in cmd]
         assert len(mocks) == 1, descendants(proc.pid)
         assert parent(mocks[0]) != proc.pid  # the flight side's child, not the UI's

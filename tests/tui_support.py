@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import io
+import re
 import time
 from collections import deque
 
@@ -77,3 +78,16 @@ def panel(app: GroundStationApp, widget_id: str) -> str:
     """The plain text one panel shows (its whole content, even lines scrolled out of view)."""
     content = app.query_one(f"#{widget_id}").content
     return getattr(content, "plain", str(content))
+
+
+# One row of the fleet table as the screen shows it (inside a full layout's box or not):
+# vehicle, link age, armed, mode, battery V and %.
+FLEET_ROW = re.compile(
+    r"(?:^|│) +(?P<veh>[1-9]) +\d+\.\d\d (?P<armed>ARMED|disarmed) +(?P<mode>\S+) +"
+    r"(?P<volts>\d+\.\d\d) +(?P<pct>\d+) "
+)
+
+
+def fleet_rows(lines: list[str]) -> list[re.Match]:
+    """The screen lines that are whole fleet rows, top to bottom."""
+    return [m for line in lines if (m := FLEET_ROW.search(line))]

@@ -92,8 +92,8 @@ class GroundStationApp(App):
               text-style: bold; }
     #banner.alarm { background: red; color: white; }
     #banner.warn { background: yellow; color: black; }
-    .panel { border: round $secondary; padding: 0 1; height: 100%;
-             text-wrap: nowrap; text-overflow: ellipsis; }
+    .panel { border: round $secondary; border-title-color: $text; border-title-style: bold;
+             padding: 0 1; height: 100%; text-wrap: nowrap; text-overflow: ellipsis; }
     Screen.-compact .panel { border: none; border-top: round $secondary; }
     Screen.-compact #payload { margin-left: 1; }
     #mission { width: 1fr; }
@@ -159,9 +159,12 @@ class GroundStationApp(App):
     # ------------------------------------------------------------------ layout
 
     def relayout(self, size: Size | None = None) -> Layout:
-        """Fit the panels to the terminal (`size`, else the app's) and the banner's lines;
-        styles are set only when the layout changed."""
-        width, height = size if size is not None else self.size
+        """Fit the panels to the terminal (`size`, else the size last laid out for) and the
+        banner's lines; styles are set only when the layout changed. (On a resize the app's
+        own `size` is still the old one: this handler runs before App's.)"""
+        if size is None:
+            size = Size(self.layout.width, self.layout.height) if self.layout else self.size
+        width, height = size
         layout = plan_layout(width, height, self._banner_lines, self.view.n_vehicles,
                              self.detail, self._detail_lines_wanted(width))  # fmt: skip
         if layout != self.layout:
