@@ -27,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ANSI = re.compile(rb"\x1b\[[0-9;?<>=]*[ -/]*[@-~]|\x1b[()][0-9A-B]|\x1b[=>]")
 COLS, ROWS = 80, 24
 LOG_LINE = re.compile(r"^ (\d\d:\d\d:\d\d\.\d\d) (\S+) +(.*\S)")
+READY = re.compile(r"(\d\d:\d\d:\d\d\.\d\d) info +controller ldp ready")
 
 
 class Terminal:
@@ -38,6 +39,7 @@ class Terminal:
         self.screen = pyte.Screen(COLS, ROWS)
         self.stream = pyte.ByteStream(self.screen)
         self.raw = bytearray()
+        self.ready_at: str | None = None  # when the runner said it was ready (log time)
 
     def lines(self) -> list[str]:
         return list(self.screen.display)
@@ -53,7 +55,7 @@ class Terminal:
                     return False
                 self.raw += data
                 self.stream.feed(data)
-            if predicate(self.lines()):
+            if predicate(self):
                 return True
         return False
 
@@ -62,19 +64,30 @@ class Terminal:
         return ANSI.sub(b"", bytes(self.raw)).decode("utf-8", "replace")
 
 
+def _log_title(lines: list[str]) -> int | None:
+    """The row of the event log panel's title rule."""
+    return next((i for i, line in enumerate(lines) if line.startswith("─event log")), None)
+
+
 def _log_lines(lines: list[str]) -> list[re.Match]:
     """The event log panel's lines: below its title, above the footer."""
-    title = next(i for i, line in enumerate(lines) if line.startswith("─event log"))
+    title = _log_title(lines)
     return [m for line in lines[title + 1 : -1] if (m := LOG_LINE.match(line))]
 
 
-def _ready(lines: list[str]) -> bool:
-    """GROUND with four fleet rows and the runner's ready line in the log."""
-    if not any(line.startswith("─event log") for line in lines):
-        return False
-    return len(fleet_rows(lines)) == 4 and any(
-        "controller ldp ready" in m[3] for m in _log_lines(lines)
+def _ready(term: Terminal) -> str | None:
+    """Once the screen shows four fleet rows and at least four log lines, and the runner's
+    ready line was written (it may have scrolled out of the log since): that line's time."""
+    lines = term.lines()
+    if _log_title(lines) is None:
+        return None
+    log = _log_lines(lines)
+    term.ready_at = term.ready_at or next(
+        (m[1] for m in log if m[2] == "info" and m[3].startswith("controller ldp ready")), None
     )
+    if term.ready_at is None and (found := READY.search(term.text())):
+        term.ready_at = found[1]  # drawn and scrolled out between two reads
+    return term.ready_at if len(fleet_rows(lines)) >= 4 and len(log) >= 4 else None
 
 
 def test_fly_mock_ui_at_80x24_shows_ground_commands_fleet_and_log_then_quits(tmp_path):
@@ -103,12 +116,11 @@ def test_fly_mock_ui_at_80x24_shows_ground_commands_fleet_and_log_then_quits(tmp
         assert [int(m["veh"]) for m in rows] == [1, 2, 3, 4], screen
         assert all(m["armed"] == "disarmed" and 10.0 < float(m["volts"]) < 17.0 for m in rows)
         log = _log_lines(lines)
-        assert len(log) >= 4, screen  # the newest last, in time order
+        assert len(log) >= 4, screen  # the newest last, in time order: the latest lines
         assert [m[1] for m in log] == sorted(m[1] for m in log), screen
-        assert any("controller ldp ready" in m[3] for m in log), screen
+        assert log[-1][1] >= _ready(term), screen
         # MAVSDK's own lines only ever went into the log panel, never onto the terminal.
-        assert not any("New system on" in line for line in lines[: lines.index(next(
-            line for line in lines if line.startswith("─event log")))])  # fmt: skip
+        assert not any("New system on" in line for line in lines[: _log_title(lines)])
         assert "New system on" not in term.text().split("event log")[0]
         assert "starting the SITL mock" in term.text()  # by the flight side, which owns it
         mocks = [p for p, cmd in descendants(proc.pid).items() if "groundstation mock" in cmd]
