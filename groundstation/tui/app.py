@@ -129,6 +129,7 @@ class GroundStationApp(App):
         self.layout: Layout | None = None
         self._banner_lines = 0
         self._checks_title = "preflight"
+        self._checks_lines: int | None = None  # of the preflight list last drawn
 
     def compose(self) -> ComposeResult:
         yield Static(id="banner")
@@ -177,8 +178,10 @@ class GroundStationApp(App):
         if self.detail == "plans":
             return len(self.link.plans) + 1
         if self.detail == "checks":
-            _, text = render.checklist(self.view, self.link.fleet_config, self.link.loaded_plan)
-            return len(text.plain.splitlines())
+            if self._checks_lines is None:  # not drawn yet
+                _, text = render.checklist(self.view, self.link.fleet_config, self.link.loaded_plan)
+                self._checks_lines = len(text.plain.splitlines())
+            return self._checks_lines
         return render.plot_lines_wanted(width - COMPACT_CHROME.cols)
 
     def _apply(self, layout: Layout) -> None:
@@ -265,8 +268,9 @@ class GroundStationApp(App):
         if title != self._checks_title:
             self._checks_title = title
             self._set_titles()
-        layout = self.layout
-        if layout is not None and not layout.full:  # a longer list may want more rows
+        lines = len(text.plain.splitlines())
+        if lines != self._checks_lines:  # a longer list may want more rows (compact)
+            self._checks_lines = lines
             self.relayout()
 
     def _changed(self, panel: str, *key: object) -> bool:
