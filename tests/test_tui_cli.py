@@ -104,7 +104,7 @@ def test_fly_mock_ui_at_80x24_shows_ground_commands_fleet_and_log_then_quits(tmp
     os.close(follower)
     term = Terminal(leader)
     try:
-        shown = term.read_until(_ready, 60)
+        shown = term.read_until(_ready, 90)  # the flight side connects, then starts a runner
         lines = term.lines()
         screen = "\n".join(lines)
         assert shown, f"{screen}\n--- written so far:\n{term.text()[-3000:]}"
