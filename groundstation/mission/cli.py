@@ -55,6 +55,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="keep the SITL vehicles' working folders (PX4 output and logs, fleet file) here",
     )
     parser.add_argument(
+        "--sitl-navigation",
+        choices=("mocap", "gps"),
+        default="mocap",
+        help="how the SITL vehicles navigate: by the virtual payload's motion capture, in one "
+        "frame (default), or by PX4's own GPS, each EKF in a frame of its own",
+    )
+    parser.add_argument(
         "--sitl-spawn",
         choices=("formation", "same"),
         default="formation",
@@ -179,7 +186,8 @@ async def _vehicles(args: argparse.Namespace, fleet_config: FleetConfig):
         from groundstation.sitl.px4 import Px4Build
 
         build = Px4Build.find(args.sitl or None)
-        sitl = SitlFleet(build, fleet_config, args.sitl_spawn, args.sitl_run_dir)
+        sitl = SitlFleet(build, fleet_config, args.sitl_spawn, args.sitl_run_dir,
+                         navigation=args.sitl_navigation)  # fmt: skip
         print(f"starting {len(fleet_config.vehicles)} PX4 SITL vehicles in {sitl.run_dir}",
               flush=True)  # fmt: skip
         await asyncio.to_thread(sitl.start)

@@ -54,6 +54,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="each vehicle's local NED frame starts where it stands, as on PX4 (own, the "
         "default), or all share the world frame, as with motion capture (shared)",
     )
+    parser.add_argument(
+        "--vehicle-vision",
+        action="store_true",
+        help="with --virtual-payload: also send each vehicle its true pose in the payload's "
+        "frame (VISION_POSITION_ESTIMATE), as motion capture would",
+    )
     parser.add_argument("--physics-rate", type=float, default=500.0, help="Hz (500)")
     parser.add_argument("--odometry-rate", type=float, default=100.0, help="Hz (100)")
     parser.add_argument(

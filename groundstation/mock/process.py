@@ -161,15 +161,17 @@ VIRTUAL_PAYLOAD_RATE_HZ = 250.0  # one RK4 step ≈ 1.1 ms on a loaded 2-core VM
 class VirtualPayloadProcess(MockChild):
     """`groundstation mock --virtual-payload URL…`: the payload and its cables hung from real
     autopilots (read at `vehicle_urls`, pymavlink syntax), its ODOMETRY sent to
-    `payload_send_port` (the ground station's payload URL is `udpin://127.0.0.1:PORT`).
-    Its physics steps at :data:`VIRTUAL_PAYLOAD_RATE_HZ` (its soft cables allow it), so it
-    keeps up beside four PX4 instances on two cores."""
+    `payload_send_port` (the ground station's payload URL is `udpin://127.0.0.1:PORT`);
+    with `vehicle_vision` it is the vehicles' motion capture too. Its physics steps at
+    :data:`VIRTUAL_PAYLOAD_RATE_HZ` (its soft cables allow it), so it keeps up beside four
+    PX4 instances on two cores."""
 
     def __init__(
         self,
         vehicle_urls: list[str],
         payload_send_port: int,
         payload_listen_port: int,
+        vehicle_vision: bool = False,
         ready_timeout_s: float = 20.0,
     ) -> None:
         self.payload_send_port = payload_send_port
@@ -186,6 +188,7 @@ class VirtualPayloadProcess(MockChild):
             "--status-interval",
             "1",
             "--exit-with-parent",
+            *(["--vehicle-vision"] if vehicle_vision else []),
         ]
         super().__init__(args, ready_timeout_s)
 

@@ -8,8 +8,12 @@ as a real payload hangs from where the vehicle is, not from where it thinks it i
 expresses them in one local NED frame (origin: vehicle 0's first fix; ground: the vehicles'
 mean starting altitude), and integrates the same payload and cable physics as the full mock
 with the vehicles' motion imposed (one-way coupling: the real vehicles never feel the
-cables). Its cables are soft (:data:`VIRTUAL_CABLE`): a vehicle that feels its cable gives way
-to it through its position loop, which the one-way coupling leaves out; on the full mock's
+cables). With `vision`, it is the vehicles' motion capture too: it sends each vehicle its
+true pose in the payload's frame (VISION_POSITION_ESTIMATE) and that frame's geodetic origin
+(SET_GPS_GLOBAL_ORIGIN, once), so a PX4 set to fuse it navigates in that one frame
+with a global position, as the hardware fleet does under motion capture. Its cables
+are soft (:data:`VIRTUAL_CABLE`): a vehicle that feels its cable gives way to it through its
+position loop, which the one-way coupling leaves out; on the full mock's
 500 N/m cables (5 mm stretch at hover) a centimetre of PX4 position jitter slackens one cable
 and overloads another, and the payload tumbles. The payload starts resting on the ground at the
 centroid of the vehicles' first positions, and its state goes out as ODOMETRY through a
@@ -21,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import select
 import threading
 import time
@@ -34,9 +39,12 @@ from groundstation.geo import GeoOrigin
 from groundstation.mock.faults import Fault
 from groundstation.mock.payload_link import PAYLOAD_SYSID, PayloadLink
 from groundstation.mock.physics import CableParams, MultiliftPhysics
+from groundstation.mock.telemetry import euler_from_quaternion
 from groundstation.model import PayloadParams
 
 SOURCE_SYSID = 252  # what the virtual payload calls itself toward the real autopilots
+_UNKNOWN_COVARIANCE = [math.nan] + [0.0] * 20
+ORIGIN_SETTLE_S = 0.5  # between a vehicle's EKF origin and its first vision pose
 # 4 cm stretch at the hover tension: compliant enough for PX4 SIH's 3–8 cm hover jitter
 # (offline: 3 cm vehicle jitter kept every tension within 1.0–3.8 N, attitude std < 1°).
 VIRTUAL_CABLE = CableParams(length_m=PayloadParams().cable_length_m, stiffness_npm=60.0,
@@ -62,6 +70,7 @@ class VirtualPayload:
         odometry_rate_hz: float = 100.0,
         sysid: int = PAYLOAD_SYSID,
         smoothing_hz: float = 2.0,
+        vision: bool = False,
     ) -> None:
         self.params = params or PayloadParams()
         if len(urls) != self.params.n_cables:
@@ -81,6 +90,8 @@ class VirtualPayload:
         self.origin: GeoOrigin | None = None
         self._fix: list[tuple[float, np.ndarray, np.ndarray] | None] = [None] * len(urls)
         self._truth = [False] * len(urls)  # this vehicle sends its true state
+        self.vision = vision
+        self._origin_sent_s: list[float | None] = [None] * len(urls)
         self.smoothing_hz = smoothing_hz
         self._smooth: tuple[np.ndarray, np.ndarray] | None = None  # filtered vehicles
         self._lock = threading.RLock()
@@ -105,6 +116,7 @@ class VirtualPayload:
                         c.target_system or 0, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                         msg_id, 20000, 0, 0, 0, 0, 0,
                     )  # fmt: skip
+
         for i, c in enumerate(self.conns):
             while (msg := c.recv_match(type=POSITION_MESSAGES, blocking=False)) is not None:
                 if msg.get_type() == "HIL_STATE_QUATERNION":
@@ -119,13 +131,18 @@ class VirtualPayload:
                 pos = np.array(self.origin.to_local(lat, lon, alt))
                 vel = np.array([msg.vx, msg.vy, msg.vz]) / 100.0
                 self._fix[i] = (now, pos, vel)
+                if self.vision and self.physics is not None and self._truth[i]:
+                    self._navigate(i, c, msg, now, pos)
         if self.physics is None and all(f is not None for f in self._fix):
             first = np.array([f[1] for f in self._fix])
             ground_down = float(first[:, 2].mean())
             self.origin = GeoOrigin(
                 self.origin.lat_deg, self.origin.lon_deg, self.origin.alt_m - ground_down
             )
-            self.link.geo_origin = self.origin
+            # A motion-capture frame has no altitude datum: it is anchored at altitude 0. PX4's
+            # EKF, told an origin altitude, keeps its global altitude (0 without GPS) and
+            # shifts its local frame by the difference: 489 m on SIH's default home.
+            self.link.geo_origin = replace(self.origin, alt_m=0.0) if self.vision else self.origin
             self._fix = [(t, p - np.array([0, 0, ground_down]), v) for t, p, v in self._fix]
             centre = first.mean(axis=0)
             self.physics = MultiliftPhysics(
@@ -136,6 +153,25 @@ class VirtualPayload:
                 payload_start_ned_m=(centre[0], centre[1], 0.0),
             )
             self._sim_s = now
+
+    def _navigate(self, i: int, conn, msg, now: float, pos_ned_m: np.ndarray) -> None:
+        """Motion capture for vehicle i: the frame's geodetic anchor first (SET_GPS_GLOBAL_
+        ORIGIN, once, so PX4 has a global position and can arm in Hold), then, from
+        ORIGIN_SETTLE_S on, its true pose in the payload's frame (VISION_POSITION_ESTIMATE;
+        covariance unknown, so PX4 uses EKF2_EVP_NOISE)."""
+        if self._origin_sent_s[i] is None:
+            self._origin_sent_s[i] = now
+            o = self.link.geo_origin
+            conn.mav.set_gps_global_origin_send(
+                msg.get_srcSystem(), int(o.lat_deg * 1e7), int(o.lon_deg * 1e7),
+                int(o.alt_m * 1000), int(now * 1e6),
+            )  # fmt: skip
+        if now - self._origin_sent_s[i] < ORIGIN_SETTLE_S:
+            return
+        roll, pitch, yaw = euler_from_quaternion(tuple(msg.attitude_quaternion))
+        conn.mav.vision_position_estimate_send(
+            int(now * 1e6), *(float(v) for v in pos_ned_m), roll, pitch, yaw, _UNKNOWN_COVARIANCE
+        )
 
     def _vehicles_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Where the cables hang from at `t`: each vehicle's last fix carried forward by its
@@ -248,6 +284,7 @@ def run_virtual_payload(args: argparse.Namespace) -> int:
         listen,
         physics_rate_hz=args.physics_rate,
         odometry_rate_hz=args.odometry_rate,
+        vision=args.vehicle_vision,
     )
     stop = threading.Event()
     server = ControlServer(vp, stop.set, port=args.control_port).start()

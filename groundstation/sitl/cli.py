@@ -17,7 +17,7 @@ from pathlib import Path
 
 from groundstation.fleet.config import FleetConfigError, load_fleet
 from groundstation.sitl.fleet import SPAWNS, SitlFleet
-from groundstation.sitl.px4 import ENV_PX4, Px4Build, Px4Error
+from groundstation.sitl.px4 import ENV_PX4, NAVIGATION_PARAMS, Px4Build, Px4Error
 
 DEFAULT_FLEET = Path(__file__).resolve().parents[2] / "missions" / "fleet.toml"
 
@@ -34,6 +34,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=SPAWNS,
         default="formation",
         help="vehicles on their take-off formation spots, or all at one point",
+    )
+    parser.add_argument(
+        "--navigation",
+        choices=tuple(NAVIGATION_PARAMS),
+        default="mocap",
+        help="by the virtual payload's motion capture, one frame for all (default), or by PX4's "
+        "own GPS, each EKF in a frame of its own",
     )
     parser.add_argument(
         "--run-dir",
@@ -58,10 +65,11 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
-    sitl = SitlFleet(build, template, args.spawn, args.run_dir, apply_params=not args.no_params)
+    sitl = SitlFleet(build, template, args.spawn, args.run_dir, apply_params=not args.no_params,
+                     navigation=args.navigation)  # fmt: skip
     try:
-        print(f"starting {len(template.vehicles)} PX4 SITL vehicles ({args.spawn}) in "
-              f"{sitl.run_dir}", flush=True)  # fmt: skip
+        print(f"starting {len(template.vehicles)} PX4 SITL vehicles ({args.spawn}, "
+              f"{args.navigation}) in {sitl.run_dir}", flush=True)  # fmt: skip
         sitl.start()
         for px4 in sitl.instances:
             print(f"  PX4 instance {px4.instance}: system {px4.system_id}, API link "

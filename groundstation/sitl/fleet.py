@@ -38,7 +38,13 @@ from groundstation.mock.link import free_udp_ports
 from groundstation.mock.physics import hover_formation_ned
 from groundstation.mock.process import VirtualPayloadProcess
 from groundstation.paramfile import read_params_file, write_params_file
-from groundstation.sitl.px4 import Px4Build, Px4Error, Px4Instance, take_instances
+from groundstation.sitl.px4 import (
+    NAVIGATION_PARAMS,
+    Px4Build,
+    Px4Error,
+    Px4Instance,
+    take_instances,
+)
 
 SPAWNS = ("formation", "same")
 READY_TIMEOUT_S = 60.0
@@ -65,9 +71,12 @@ def spawn_points_ned_m(config: FleetConfig, spawn: str) -> list[tuple[float, flo
 class SitlFleet:
     """PX4 SITL vehicles for every slot of `template` plus the virtual payload (see above).
 
-    `run_dir` holds each instance's working folder, the parameter copies and the fleet file;
-    by default a fresh temporary folder, removed on :meth:`stop` unless `keep` is set.
-    `apply_params=False` leaves PX4's own defaults (to try `params apply` by hand)."""
+    `navigation`: `mocap` (the virtual payload is the vehicles' motion capture too, every
+    vehicle navigates in the payload's frame: `frames.origins = "shared"`, the template's
+    limits) or `gps` (PX4's own GPS: `frames.origins = "gps"`, the tracking bound of GPS
+    navigation). `run_dir` holds each instance's working folder, the parameter copies and the
+    fleet file; by default a fresh temporary folder, removed on :meth:`stop` unless `keep` is
+    set. `apply_params=False` leaves PX4's own defaults (to try `params apply` by hand)."""
 
     def __init__(
         self,
@@ -78,9 +87,13 @@ class SitlFleet:
         apply_params: bool = True,
         keep: bool = False,
         home: GeoOrigin | None = None,
+        navigation: str = "mocap",
     ) -> None:
+        if navigation not in NAVIGATION_PARAMS:
+            raise ValueError(f"navigation {navigation!r}: allowed {', '.join(NAVIGATION_PARAMS)}")
         self.build = build
         self.template = template
+        self.navigation = navigation
         self.spawn = spawn
         self.spawn_points = spawn_points_ned_m(template, spawn)
         self._own_dir = run_dir is None
@@ -122,25 +135,27 @@ class SitlFleet:
             write_params_file(params_copy, entries)
             lat, lon, _ = self.home.to_global((n, e, 0.0))
             px4 = Px4Instance(self.build, lock, self.run_dir / f"px4-{lock.instance}", bin_dir,
-                              (lat, lon))  # fmt: skip
+                              (lat, lon), self.navigation)  # fmt: skip
             self.instances.append(px4)
             self._spawner.submit(px4.start).result()
             slots.append(
                 replace(slot, url=f"udpin://127.0.0.1:{self.instances[-1].ports.api_send}",
                         system_id=sysid, params_path=params_copy)
             )  # fmt: skip
+        # The virtual payload first: under motion capture PX4 has no position until it sends.
+        send, listen = free_udp_ports(2)
+        mocap = self.navigation == "mocap"
+        self.payload = VirtualPayloadProcess(
+            [f"udpin:127.0.0.1:{px4.ports.display_send}" for px4 in self.instances], send, listen,
+            vehicle_vision=mocap,
+        ).start()  # fmt: skip
         for px4 in self.instances:
             px4.wait_ready(READY_TIMEOUT_S)
-        send, listen = free_udp_ports(2)
-        self.payload = VirtualPayloadProcess(
-            [f"udpin:127.0.0.1:{px4.ports.display_send}" for px4 in self.instances], send, listen
-        ).start()
         sih = self.instances[0]
-        limits = replace(
-            self.template.limits,
-            tracking_error_max_m=max(self.template.limits.tracking_error_max_m,
-                                     GPS_TRACKING_ERROR_MAX_M),
-        )  # fmt: skip
+        limits = self.template.limits
+        if not mocap:
+            bound = max(limits.tracking_error_max_m, GPS_TRACKING_ERROR_MAX_M)
+            limits = replace(limits, tracking_error_max_m=bound)
         self.config = replace(
             self.template,
             limits=limits,
@@ -148,7 +163,7 @@ class SitlFleet:
             vehicle_drag_n_per_mps=sih.param("SIH_KDV"),
             vehicles=tuple(slots),
             payload=PayloadSource(self.payload.payload_url, PAYLOAD_SYSID, virtual=True),
-            frames=Frames("gps"),
+            frames=Frames("shared" if mocap else "gps"),
             source=str(self.fleet_path),
         )
         self.fleet_path.write_text(dump_fleet(self.config, self.run_dir))

@@ -37,6 +37,21 @@ READY_TEXTS = ("Startup script returned successfully", "home set")
 # boot: SIH's battery drains to SIM_BAT_MIN_PCT within a minute, and PX4's default 50 %
 # would sit exactly on the preflight's battery reserve.
 SIMULATOR_PARAMS = {"SIM_BAT_MIN_PCT": 80}
+# How a SITL vehicle knows where it is, set at boot. `mocap`: EKF2 fuses the vision poses the
+# virtual payload sends (position, height, yaw; no GPS, no magnetometer), so every vehicle's
+# local frame is the payload's, as under the hardware fleet's motion capture. `gps`: PX4's
+# own GPS, baro and magnetometer, each EKF starting its frame at its first fix.
+NAVIGATION_PARAMS: dict[str, dict[str, float | int]] = {
+    "mocap": {
+        "EKF2_EV_CTRL": 15,
+        "EKF2_HGT_REF": 3,
+        "EKF2_GPS_CTRL": 0,
+        "EKF2_MAG_TYPE": 5,
+        "EKF2_BARO_CTRL": 0,
+        "EKF2_RNG_CTRL": 0,
+    },
+    "gps": {},
+}
 
 
 class Px4Error(RuntimeError):
@@ -218,7 +233,8 @@ def _with_parent_death_signal(argv: list[str]) -> list[str]:
 
 class Px4Instance:
     """PX4 instance `lock.instance` in `work_dir`, SIH quadrotor at `home` (lat, lon deg),
-    with PX4's own parameter defaults (but :data:`SIMULATOR_PARAMS`). PX4 runs in a session of
+    navigating by `navigation` (:data:`NAVIGATION_PARAMS`), with PX4's own parameter defaults
+    otherwise (but :data:`SIMULATOR_PARAMS`). PX4 runs in a session of
     its own, so a Ctrl-C at the terminal reaches only the ground station, whose SAFETY landing
     the vehicle must still fly; it gets SIGTERM if the thread that started it dies.
     """
@@ -230,6 +246,7 @@ class Px4Instance:
         work_dir: Path,
         bin_dir: Path,
         home_lat_lon_deg: tuple[float, float] | None = None,
+        navigation: str = "gps",
     ) -> None:
         self.build = build
         self.lock = lock
@@ -240,6 +257,7 @@ class Px4Instance:
         self.output_path = work_dir / "px4.out"
         self._bin = bin_dir
         self._home = home_lat_lon_deg
+        self._boot_params = {**SIMULATOR_PARAMS, **NAVIGATION_PARAMS[navigation]}
         self._proc: subprocess.Popen | None = None
 
     def start(self) -> Px4Instance:
@@ -252,7 +270,7 @@ class Px4Instance:
         )
         if self._home is not None:
             env["PX4_HOME_LAT"], env["PX4_HOME_LON"] = (f"{v:.9f}" for v in self._home)
-        env.update({f"PX4_PARAM_{name}": str(value) for name, value in SIMULATOR_PARAMS.items()})
+        env.update({f"PX4_PARAM_{k}": str(v) for k, v in self._boot_params.items()})
         with self.output_path.open("w") as out:
             argv = [str(self._bin / "px4"), "-d", "-i", str(self.instance), "-w",
                     str(self.work_dir), str(self.build.etc)]  # fmt: skip

@@ -79,11 +79,12 @@ class MockRequest:
 @dataclass(frozen=True)
 class SitlRequest:
     """PX4 SITL vehicles for the flight side to start, own and stop (`groundstation fly
-    --sitl`), standing in for the fleet file's vehicles: `px4_dir` ("" = $GROUNDSTATION_PX4)
-    and where they spawn (`formation` or `same`)."""
+    --sitl`), standing in for the fleet file's vehicles: `px4_dir` ("" = $GROUNDSTATION_PX4),
+    where they spawn (`formation` or `same`) and how they navigate (`mocap` or `gps`)."""
 
     px4_dir: str = ""
     spawn: str = "formation"
+    navigation: str = "mocap"
 
 
 class _MockControl:
@@ -358,7 +359,7 @@ class FlightSide:
         from groundstation.sitl.px4 import Px4Build
 
         sitl = SitlFleet(Px4Build.find(request.px4_dir or None), self.spec.fleet_config,
-                         request.spawn)  # fmt: skip
+                         request.spawn, navigation=request.navigation)  # fmt: skip
         self.note("ui", f"starting {len(self.spec.fleet_config.vehicles)} PX4 SITL vehicles "
                         f"({request.spawn}) in {sitl.run_dir}")  # fmt: skip
         owned.callback(sitl.stop)
