@@ -9,6 +9,7 @@ MCAP log, and keeps PX4's own output, where each vehicle says who disarmed it.
 from __future__ import annotations
 
 import asyncio
+import json
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -42,6 +43,7 @@ class SitlFlight:
     log_path: Path
     disarmed_by: tuple[str, ...]  # per vehicle: "external command", "landing", … or ""
     config: FleetConfig
+    frame_offsets_ned_m: tuple[tuple[float, ...], ...]  # where each vehicle's origin lay
 
 
 def last_disarm(px4_output: str) -> str:
@@ -58,12 +60,13 @@ def fly_sitl(
     spawn: str = "formation",
     script: str | None = None,
     during: Callable[[MissionEvent, SitlFleet], None] | None = None,
+    navigation: str = "mocap",
 ) -> SitlFlight:
     """Fly `script` (default: the default script) on PX4 SITL; `during(event, sitl)` sees
     every mission event as it happens (e.g. to kill a vehicle on a transition)."""
     template = load_fleet(FLEET)
     events: list[MissionEvent] = []
-    with SitlFleet(build, template, spawn) as sitl:
+    with SitlFleet(build, template, spawn, navigation=navigation) as sitl:
         plan = load_plan(PLAN, sitl.config.model)
 
         def listen(record) -> None:
@@ -82,7 +85,16 @@ def fly_sitl(
             recorder.close()
         disarmed = tuple(last_disarm(px4.output()) for px4 in sitl.instances)
         config = sitl.config
-    return SitlFlight(result, tuple(events), recorder.path, disarmed, config)
+    offsets = tuple(tuple(o) for o in _offsets(events))
+    return SitlFlight(result, tuple(events), recorder.path, disarmed, config, offsets)
+
+
+def _offsets(events) -> list[list[float]]:
+    """The frame offsets the runner reported at its start ("frames: …" event)."""
+    for e in events:
+        if e.text.startswith("frames: "):
+            return json.loads(e.text.split(": ", 1)[1].split(" NED m")[0])
+    return []
 
 
 def figures(flight: SitlFlight) -> dict:

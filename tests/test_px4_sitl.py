@@ -16,17 +16,19 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from groundstation.mission.machine import State
 from groundstation.mission.records import EventKind
+from groundstation.sitl.fleet import spawn_points_ned_m
 
 from .px4_flights import PLAN, ROOT, figures, fly_sitl, last_disarm
 from .test_tui_cli import ANSI, _read_until
 
 pytestmark = [pytest.mark.px4, pytest.mark.xdist_group("px4"), pytest.mark.timeout(420)]
 
-TRACKING_MAX_M = 1.2  # the SITL fleet's tracking bound (GPS navigation): SAFETY beyond it
+TRACKING_MAX_M = 0.8  # the hardware fleet's limits.tracking_error_max_m: SAFETY beyond it
 
 
 def _show(figures: dict) -> str:
@@ -87,6 +89,24 @@ def test_baseline_flies_px4_from_one_spawn_point(px4_build, tmp_path):
     assert f["max_err_m"] < TRACKING_MAX_M, _show(f)
     assert _by_ground_station(f["disarmed_by"]), _show(f)
     assert flight.log_path.is_file()
+
+
+def test_gps_navigated_px4_flies_in_frames_reconciled_from_their_origins(px4_build, tmp_path):
+    """PX4's own GPS navigation, spawned on the formation spots: each EKF starts its frame at
+    its own first fix, and the fleet carries each vehicle into the payload's frame by its
+    GPS_GLOBAL_ORIGIN. The offsets found are the spawn points; the flight gets the payload up
+    and ends on the ground, every vehicle disarmed by the ground station, whether or not
+    GPS-grade navigation kept the payload within the SITL fleet's 1.2 m bound."""
+    flight = fly_sitl(px4_build, tmp_path, navigation="gps")
+    f = figures(flight)
+    offsets = np.array(flight.frame_offsets_ned_m)
+    spots = np.array(spawn_points_ned_m(flight.config, "formation"))
+    assert offsets.shape == (4, 3), _show(f)
+    relative = (offsets[:, :2] - offsets[0, :2]) - (spots - spots[0])
+    assert np.abs(relative).max() < 0.5, (offsets.tolist(), _show(f))
+    assert f["final"] == "GROUND" and f["lift_m"] is not None, _show(f)
+    assert all(s.startswith("payload") and "reference" in s for s in f["safety"]), _show(f)
+    assert _by_ground_station(f["disarmed_by"]), _show(f)
 
 
 def test_a_px4_killed_in_follow_traj_is_safety_and_the_others_land(px4_build, tmp_path):

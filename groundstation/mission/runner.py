@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import math
 import time
@@ -220,6 +221,9 @@ class MissionRunner:
         self._loop = asyncio.get_running_loop()
         self._controller_zero, self._hover_zero = await asyncio.to_thread(self._build_controllers)
         self._info(f"controller {self.config.controller} ready, {self.config.rate_hz:g} Hz")
+        offsets = np.round(self.fleet.frame_offsets_ned_m(), 3).tolist()
+        self._info(f"frames: {json.dumps(offsets)} NED m, each vehicle's origin in the payload's "
+                   f"frame ({self.fleet.config.frames.origins})")  # fmt: skip
         self.started.set()
         try:
             await self._tick_loop()
