@@ -23,6 +23,8 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from groundstation.tomlfile import is_finite_number
+
 GRAVITY_MPS2 = 9.81
 STATE_SIZE = 12
 STATE_NAMES = (
@@ -39,6 +41,68 @@ PAPER_ATTACHMENTS_BODY_M = (
     (-0.115, 0.090, -0.203),
     (-0.115, -0.090, -0.203),
 )
+
+
+MIN_CABLES = 3
+MAX_CABLES = 16  # a bound checked when a file is read: no file builds a model of 1000 cables
+
+
+def _within(v, lo: float, hi: float, closed: bool = False) -> bool:
+    """A finite number in (lo, hi], or [lo, hi] when `closed`."""
+    return is_finite_number(v) and (lo <= v if closed else lo < v) and v <= hi
+
+
+def _number(v) -> float:
+    if not is_finite_number(v):
+        raise ValueError(v)
+    return float(v)
+
+
+def _vec3(value) -> tuple[float, float, float]:
+    if not isinstance(value, list | tuple) or len(value) != 3:
+        raise ValueError(value)
+    return tuple(_number(c) for c in value)
+
+
+def _as_shape(value, shape: str):
+    """A parameter read from a file, as `shape`: number, vec3, points or per-cable."""
+    if shape == "number":
+        return _number(value)
+    if shape == "per-cable":
+        if isinstance(value, list | tuple):
+            return tuple(_number(v) for v in value)
+        return _number(value)
+    if not isinstance(value, list | tuple):
+        raise ValueError(value)
+    if shape == "vec3":
+        return _vec3(value)
+    if len(value) > MAX_CABLES:
+        raise ValueError(value)
+    return tuple(_vec3(p) for p in value)
+
+
+def _short(value) -> str:
+    text = repr(value) if not isinstance(value, list | tuple) else f"a list of {len(value)}"
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+_PARAM_SHAPES = {
+    "mass_kg": "number",
+    "inertia_kgm2": "vec3",
+    "attachments_body_m": "points",
+    "cone_angle_deg": "number",
+    "cable_length_m": "number",
+    "tension_max_n": "number",
+    "sector_center_deg": "per-cable",
+    "sector_width_deg": "per-cable",
+    "size_m": "vec3",
+}
+_SHAPE_TEXT = {
+    "number": "a finite number",
+    "vec3": "three finite numbers",
+    "points": f"{MIN_CABLES} to {MAX_CABLES} points [x_m, y_m, z_m] of finite numbers",
+    "per-cable": "a finite number, or one per cable",
+}
 
 
 @dataclass(frozen=True)
@@ -61,31 +125,38 @@ class PayloadParams:
     size_m: tuple[float, float, float] = (0.3525, 0.298, 0.325)  # length, width, height
 
     def __post_init__(self) -> None:
+        g = self.attachments_body_m
         checks = [
-            ("mass_kg", self.mass_kg > 0, "> 0"),
-            ("inertia_kgm2", len(self.inertia_kgm2) == 3 and min(self.inertia_kgm2) > 0,
-             "three values > 0"),
-            ("attachments_body_m", len(self.attachments_body_m) >= 3
-             and all(len(g) == 3 for g in self.attachments_body_m), "at least 3 points of 3"),
-            ("cone_angle_deg", 0 < self.cone_angle_deg < 80, "(0, 80)"),
-            ("cable_length_m", self.cable_length_m > 0, "> 0"),
-            ("tension_max_n", self.tension_max_n > 0, "> 0"),
+            ("mass_kg", _within(self.mass_kg, 0, 1000), "(0, 1000] kg"),
+            ("inertia_kgm2", len(self.inertia_kgm2) == 3
+             and all(_within(v, 0, 1000) for v in self.inertia_kgm2), "three in (0, 1000] kg·m²"),
+            ("attachments_body_m", MIN_CABLES <= len(g) <= MAX_CABLES
+             and all(len(p) == 3 and all(_within(c, -10, 10, True) for c in p) for p in g),
+             f"{MIN_CABLES} to {MAX_CABLES} points of three numbers in [-10, 10] m"),
+            ("cone_angle_deg", _within(self.cone_angle_deg, 0, 80) and self.cone_angle_deg < 80,
+             "(0, 80)"),
+            ("cable_length_m", _within(self.cable_length_m, 0, 100), "(0, 100] m"),
+            ("tension_max_n", _within(self.tension_max_n, 0, 10_000), "(0, 10000] N"),
             ("sector_center_deg", self._per_cable_ok(self.sector_center_deg, 0, 90, True),
              "[0, 90], one value or one per cable"),
             ("sector_width_deg", self._per_cable_ok(self.sector_width_deg, 0, 90, False),
              "(0, 90), one value or one per cable"),
+            ("size_m", len(self.size_m) == 3 and all(_within(v, 0, 100) for v in self.size_m),
+             "three in (0, 100] m"),
         ]  # fmt: skip
         for name, ok, allowed in checks:
             if not ok:
-                raise ValueError(
-                    f"payload parameter {name} = {getattr(self, name)!r}: allowed {allowed}"
-                )
+                value = getattr(self, name)
+                shown = f"{len(value)} points" if name == "attachments_body_m" else repr(value)
+                raise ValueError(f"payload parameter {name} = {shown}: allowed {allowed}")
 
     def _per_cable_ok(self, value, lo: float, hi: float, closed: bool) -> bool:
         values = value if isinstance(value, tuple) else (value,)
         if isinstance(value, tuple) and len(value) != len(self.attachments_body_m):
             return False
-        return all((lo <= v <= hi) if closed else (lo < v < hi) for v in values)
+        return all(
+            is_finite_number(v) and ((lo <= v <= hi) if closed else (lo < v < hi)) for v in values
+        )
 
     def _per_cable(self, value) -> np.ndarray:
         return np.broadcast_to(np.asarray(value, dtype=float), (self.n_cables,)).copy()
@@ -155,27 +226,29 @@ class PayloadParams:
     @classmethod
     def from_dict(cls, data: dict, source: str = "payload parameters") -> PayloadParams:
         known = {f.name for f in fields(cls)}
+        if not isinstance(data, dict):
+            raise ValueError(f"{source}: must be a table of payload parameters")
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"{source}: unknown field(s) {unknown}; allowed {sorted(known)}")
-        kw = dict(data)
-        for key in ("inertia_kgm2", "size_m"):
-            if key in kw:
-                kw[key] = tuple(float(v) for v in kw[key])
-        for key in ("sector_center_deg", "sector_width_deg"):
-            if isinstance(kw.get(key), list | tuple):
-                kw[key] = tuple(float(v) for v in kw[key])
-        if "attachments_body_m" in kw:
-            kw["attachments_body_m"] = tuple(
-                tuple(float(c) for c in g) for g in kw["attachments_body_m"]
-            )
+        kw = {}
+        for key, value in data.items():
+            shape = _PARAM_SHAPES[key]
+            try:
+                kw[key] = _as_shape(value, shape)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"{source}: {key} = {_short(value)}: allowed {_SHAPE_TEXT[shape]}"
+                ) from None
         try:
             return cls(**kw)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{source}: {exc}") from exc
 
     def with_overrides(self, overrides: dict, source: str) -> PayloadParams:
-        merged = self.to_dict() | dict(overrides)
+        if not isinstance(overrides, dict):
+            raise ValueError(f"{source}: must be a table of payload parameters")
+        merged = self.to_dict() | overrides
         return PayloadParams.from_dict(merged, source)
 
     def model_hash(self) -> str:

@@ -98,7 +98,9 @@ def test_params_round_trip_and_hash():
 @pytest.mark.parametrize(
     ("field", "value", "allowed"),
     [
-        ("mass_kg", -1.0, "> 0"),
+        ("mass_kg", -1.0, "(0, 1000] kg"),
+        ("mass_kg", "heavy", "a finite number"),
+        ("attachments_body_m", [[0.1, 0.1, -0.2]] * 1000, "3 to 16 points"),
         ("cone_angle_deg", 95.0, "(0, 80)"),
         ("sector_width_deg", (10.0, 20.0), "one per cable"),
     ],

@@ -4,11 +4,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
 from groundstation.planning.mission import MissionError, load_mission
-from groundstation.planning.planfile import PlanError, load_plan, save_plan
+from groundstation.planning.planfile import (
+    SCHEMA,
+    PlanError,
+    load_plan,
+    read_plan_document,
+    save_plan,
+)
 from groundstation.planning.planner import Planner, PlanningError, PlanOutcome
 
 
@@ -17,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-o",
         "--output",
-        help="plan file to write (default missions/plans/<mission name>.plan.json)",
+        help="plan file to write (default missions/plans/<mission file stem>.plan.json)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument(
@@ -80,9 +87,41 @@ def _print_table(report: dict) -> None:
         print(f"{key:<{width}}  {value}")
 
 
+def output_path(args: argparse.Namespace) -> Path:
+    """Where the plan goes: `-o`, or named after the mission file's own stem (never a field
+    inside it). Refused before any solve if writing there would clobber something else."""
+    suffix = "-min-time" if args.min_time else ""
+    out = (
+        Path(args.output)
+        if args.output
+        else Path("missions/plans") / f"{Path(args.mission).stem}{suffix}.plan.json"
+    )
+    flag = "-o" if args.output else "the default output"
+    if out.is_dir():
+        raise PlanError(f"{flag} {out}: is a directory; allowed a plan file path (*.plan.json)")
+    if out.exists():
+        if out.resolve() == Path(args.mission).resolve():
+            raise PlanError(f"{flag} {out}: is the mission file itself; refusing to overwrite it")
+        try:
+            doc = read_plan_document(out)
+        except PlanError:
+            doc = None
+        if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+            raise PlanError(
+                f"{flag} {out}: exists and is not a plan file; refusing to overwrite it"
+            )
+    parent = next(p for p in out.absolute().parents if p.exists())
+    if not parent.is_dir():
+        raise PlanError(f"{flag} {out}: {parent} is not a directory")
+    if not os.access(parent, os.W_OK):
+        raise PlanError(f"{flag} {out}: {parent} is not writable")
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         mission = load_mission(args.mission)
+        out = output_path(args)
         warm = load_plan(args.warm, expected=mission.params) if args.warm else None
         planner = Planner(mission)
         if args.min_time:
@@ -105,13 +144,12 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps({"status": exc.report.get("status"), "error": str(exc), **exc.report}))
         print(f"error: {exc}; no plan written", file=sys.stderr)
         return 1
-    out = (
-        Path(args.output)
-        if args.output
-        else Path("missions/plans")
-        / (f"{mission.name}{'-min-time' if args.min_time else ''}.plan.json")
-    )
-    save_plan(outcome.plan, out)
+    try:
+        save_plan(outcome.plan, out)
+    except OSError as exc:
+        print(f"error: {out}: cannot write the plan: {exc.strerror}; no plan written",
+              file=sys.stderr)  # fmt: skip
+        return 2
     report = report_of(outcome) | extra | {"plan_file": str(out)}
     if args.json:
         print(json.dumps(report))

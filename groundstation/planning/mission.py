@@ -6,17 +6,23 @@ the allowed range.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from groundstation.model import PayloadParams
-from groundstation.tomlfile import read_toml
+from groundstation.tomlfile import is_finite_number, read_toml
 
 DEFAULT_MOVE_POINTS = 31
 DEFAULT_HOLD_POINTS = 6
+# Sizes are bounded when the file is read, so no mission can exhaust memory or solve for
+# minutes before it is refused (see missions/README.md for the measured solve times).
+MAX_WAYPOINTS = 100
+MAX_SEGMENTS = 100
+MAX_SEGMENT_POINTS = 1000
+MAX_NODES = 1001  # all segments together, shared end nodes counted once
+MAX_NAME_CHARS = 64
 _LIMIT_TO_MODEL = ("tension_max_n", "sector_center_deg", "sector_width_deg", "cone_angle_deg")
 
 
@@ -82,6 +88,8 @@ class _Fields:
     """Reads typed, range-checked fields from one table of a TOML document."""
 
     def __init__(self, source: str, table: dict, prefix: str = "") -> None:
+        if not isinstance(table, dict):
+            raise MissionError(f"{source}: field {prefix.rstrip('.')}: must be a table")
         self.source, self.table, self.prefix = source, table, prefix
 
     def error(self, key: str, message: str) -> MissionError:
@@ -102,11 +110,7 @@ class _Fields:
                 )
             return default
         value = self.table[key]
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | float)
-            or not math.isfinite(value)
-        ):
+        if not is_finite_number(value):
             raise self.error(
                 key, f"{value!r} is not a number; allowed {self._range(lo, hi, lo_open)}"
             )
@@ -122,7 +126,7 @@ class _Fields:
             raise self.error(key, f"{value!r}: allowed an integer in [{lo}, {hi}]")
         return value
 
-    def string(self, key: str, default: str | None = None) -> str:
+    def string(self, key: str, default: str | None = None, max_chars: int | None = None) -> str:
         value = self.table.get(key, default)
         if not isinstance(value, str) or (default is None and not value.strip()):
             raise self.error(
@@ -131,6 +135,8 @@ class _Fields:
                 if value is None
                 else f"{value!r} is not a string",
             )
+        if max_chars is not None and (len(value) > max_chars or not value.isprintable()):
+            raise self.error(key, f"allowed a printable string of at most {max_chars} characters")
         return value
 
     @staticmethod
@@ -148,24 +154,20 @@ def parse_mission(doc: dict, source: str) -> Mission:
     top.check_known(
         {"name", "description", "start", "waypoints", "segments", "collocation", "limits", "model"}
     )
-    name = top.string("name")
+    name = top.string("name", max_chars=MAX_NAME_CHARS)
     description = top.string("description", "")
 
     raw_wps = doc.get("waypoints")
     if not isinstance(raw_wps, dict) or not raw_wps:
         raise top.error("waypoints", "missing; a table of NAME = [north_m, east_m, down_m]")
+    if len(raw_wps) > MAX_WAYPOINTS:
+        raise top.error("waypoints", f"{len(raw_wps)} waypoints: allowed 1 to {MAX_WAYPOINTS}")
     waypoints: dict[str, tuple[float, float, float]] = {}
     for wp_name, pos in raw_wps.items():
         if (
             not isinstance(pos, list)
             or len(pos) != 3
-            or not all(
-                isinstance(c, int | float)
-                and not isinstance(c, bool)
-                and math.isfinite(c)
-                and abs(c) <= 1000
-                for c in pos
-            )
+            or not all(is_finite_number(c) and abs(c) <= 1000 for c in pos)
         ):
             raise top.error(
                 f"waypoints.{wp_name}",
@@ -178,22 +180,34 @@ def parse_mission(doc: dict, source: str) -> Mission:
 
     colloc = _Fields(source, doc.get("collocation", {}), "collocation.")
     colloc.check_known({"points", "hold_points"})
-    move_points = colloc.integer("points", 3, 1000, DEFAULT_MOVE_POINTS)
-    hold_points = colloc.integer("hold_points", 2, 1000, DEFAULT_HOLD_POINTS)
+    move_points = colloc.integer("points", 3, MAX_SEGMENT_POINTS, DEFAULT_MOVE_POINTS)
+    hold_points = colloc.integer("hold_points", 2, MAX_SEGMENT_POINTS, DEFAULT_HOLD_POINTS)
 
     raw_segs = doc.get("segments")
     if not isinstance(raw_segs, list) or not raw_segs:
         raise top.error("segments", "missing; an array of tables [[segments]] with to, duration_s")
+    if len(raw_segs) > MAX_SEGMENTS:
+        raise top.error("segments", f"{len(raw_segs)} segments: allowed 1 to {MAX_SEGMENTS}")
     segments = []
     here = start
+    nodes = 1
     for i, raw in enumerate(raw_segs):
-        seg = _Fields(source, raw if isinstance(raw, dict) else {}, f"segments[{i}].")
+        seg = _Fields(source, raw, f"segments[{i}].")
         seg.check_known({"to", "duration_s", "points"})
         to = seg.string("to")
         if to not in waypoints:
             raise seg.error("to", f"{to!r} is not a waypoint; allowed {sorted(waypoints)}")
         duration = seg.number("duration_s", 0.0, 600.0, lo_open=True)
-        points = seg.integer("points", 2, 1000, hold_points if to == here else move_points)
+        points = seg.integer(
+            "points", 2, MAX_SEGMENT_POINTS, hold_points if to == here else move_points
+        )
+        nodes += points - 1
+        if nodes > MAX_NODES:
+            raise seg.error(
+                "points",
+                f"the segments up to this one have {nodes} nodes; allowed at most {MAX_NODES} "
+                f"in the whole mission",
+            )
         segments.append(Segment(here, to, duration, points))
         here = to
 
@@ -208,7 +222,7 @@ def parse_mission(doc: dict, source: str) -> Mission:
         if key in limits.table:
             overrides[key] = limits.table[key]
     try:
-        params = PayloadParams().with_overrides(overrides, source)
+        params = PayloadParams().with_overrides(overrides, f"{source}: [model] or [limits]")
     except ValueError as exc:
         raise MissionError(str(exc)) from exc
     tension_min = limits.number("tension_min_n", 0.0, params.tension_max_n, 0.0)

@@ -1,25 +1,34 @@
 """Plan files: the solved trajectory and everything needed to fly and audit it.
 
-JSON, schema `groundstation.plan` version 1 (documented in missions/README.md). Loading
-validates shapes, values and the model hash, and refuses a plan made for another payload.
+JSON, schema `groundstation.plan` version 2 (documented in missions/README.md). Loading
+validates shapes, values, the model hash and the content hash over the whole file, re-checks
+the trajectories from the model (:mod:`groundstation.planning.verify`), and refuses a plan
+made for another payload.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
-import tempfile
+import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from groundstation.model import STATE_SIZE, PayloadParams
+from groundstation.planning.mission import MAX_NAME_CHARS, MAX_NODES, MAX_SEGMENTS, MAX_WAYPOINTS
 from groundstation.planning.trajectory import Trajectory
+from groundstation.planning.verify import PlanLimits, verify_trajectory
+from groundstation.tomlfile import is_finite_number
 
 SCHEMA = "groundstation.plan"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+CONTENT_HASH_KEY = "content_sha256"
+MAX_PLAN_BYTES = 64_000_000  # a plan of MAX_NODES nodes is about 1.5 MB
+SHOWN_VIOLATIONS = 3
 
 
 class PlanError(ValueError):
@@ -92,17 +101,32 @@ class Plan:
         }
 
 
+def content_hash(doc: dict) -> str:
+    """SHA-256 over the canonical JSON of a plan document without its own hash field."""
+    body = {k: v for k, v in doc.items() if k != CONTENT_HASH_KEY}
+    canon = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return hashlib.sha256(canon.encode()).hexdigest()
+
+
+def plan_document(plan: Plan) -> dict:
+    """The JSON document of a plan, with its content hash."""
+    doc = _jsonable(plan.to_dict())
+    doc[CONTENT_HASH_KEY] = content_hash(doc)
+    return doc
+
+
 def save_plan(plan: Plan, path: str | Path) -> None:
-    """Write atomically: a reader never sees a half-written plan."""
+    """Write atomically (a reader never sees a half-written plan), mode 0666 less the umask."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "w") as fh:
-            json.dump(_jsonable(plan.to_dict()), fh, indent=1)
+            json.dump(plan_document(plan), fh, indent=1)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 
@@ -120,20 +144,72 @@ def _jsonable(obj):
     return obj
 
 
-def load_plan(path: str | Path, expected: PayloadParams | None = None) -> Plan:
-    """Read and validate a plan file; with `expected`, also refuse a mismatched model."""
+def read_plan_document(path: str | Path) -> dict:
+    """The JSON document of a plan file, or PlanError naming the file."""
     path = Path(path)
-    src = str(path)
     try:
-        doc = json.loads(path.read_text())
+        with path.open("rb") as fh:
+            data = fh.read(MAX_PLAN_BYTES + 1)
     except FileNotFoundError as exc:
-        raise PlanError(f"{src}: no such plan file") from exc
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise PlanError(f"{src}: not a valid plan file (JSON: {exc})") from exc
+        raise PlanError(f"{path}: no such plan file") from exc
+    except IsADirectoryError as exc:
+        raise PlanError(f"{path}: is a directory, expected a plan file (*.plan.json)") from exc
+    except OSError as exc:
+        raise PlanError(f"{path}: cannot read the plan file: {exc.strerror}") from exc
+    if len(data) > MAX_PLAN_BYTES:
+        raise PlanError(f"{path}: larger than {MAX_PLAN_BYTES} bytes; not a plan file")
+    try:
+        return json.loads(data.decode("utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise PlanError(f"{path}: not a valid plan file (JSON: {exc})") from exc
+
+
+def load_plan(path: str | Path, expected: PayloadParams | None = None) -> Plan:
+    """Read, validate and re-check a plan file; with `expected`, also refuse another model.
+
+    Raises PlanError naming the file and, for a plan that fails its re-check, the node, the
+    quantity and its limit."""
+    src = str(path)
+    doc = read_plan_document(path)
     plan = plan_from_dict(doc, src)
+    verify_plan(plan, doc, src)
     if expected is not None:
         plan.check_model(expected, src)
     return plan
+
+
+def verify_plan(plan: Plan, doc: dict, src: str) -> None:
+    """Refuse a plan whose trajectories fail the re-check or whose content hash differs."""
+    limits = PlanLimits(plan.params, plan.tension_min_n, plan.attitude_limit_deg)
+    problems = []
+    for key, traj, collocated in (
+        ("trajectory", plan.trajectory, True),
+        ("initial_guess", plan.initial_guess, False),
+    ):
+        found = verify_trajectory(
+            traj, limits, plan.segments, plan.waypoints_ned_m, collocated=collocated
+        )
+        problems += [f"{key} {v.describe()}" for v in found]
+    hash_ok = doc.get(CONTENT_HASH_KEY) == content_hash(doc)
+    replan = f"re-plan mission {plan.mission_name!r} with `groundstation plan MISSION.toml`"
+    if problems:
+        more = len(problems) - SHOWN_VIOLATIONS
+        raise PlanError(
+            f"{src}: refused, the re-check from the model fails at "
+            + "; ".join(problems[:SHOWN_VIOLATIONS])
+            + (f" (and {more} more)" if more > 0 else "")
+            + (
+                ""
+                if hash_ok
+                else f"; field {CONTENT_HASH_KEY} does not match: changed after planning"
+            )
+            + f"; {replan}"
+        )
+    if not hash_ok:
+        raise PlanError(
+            f"{src}: refused, field {CONTENT_HASH_KEY} does not match the file's content "
+            f"(changed after planning, or corrupt); {replan}"
+        )
 
 
 def plan_from_dict(doc: dict, src: str) -> Plan:
@@ -147,9 +223,17 @@ def plan_from_dict(doc: dict, src: str) -> Plan:
             f"{src}: field schema: expected {SCHEMA!r}, found "
             f"{doc.get('schema') if isinstance(doc, dict) else type(doc).__name__!r}"
         )
-    if doc.get("version") != SCHEMA_VERSION:
+    version = doc.get("version")
+    if isinstance(version, int) and not isinstance(version, bool) and 1 <= version < SCHEMA_VERSION:
         raise PlanError(
-            f"{src}: field version: {doc.get('version')!r}, this ground station "
+            f"{src}: field version: {version} is an older plan format, made before plans "
+            f"carried a content hash and were re-checked on loading; re-plan it from its "
+            f"mission file: `groundstation plan MISSION.toml -o {src}` "
+            f"(mission {str(doc.get('mission'))[:64]!r})"
+        )
+    if version != SCHEMA_VERSION:
+        raise PlanError(
+            f"{src}: field version: {str(version)[:20]!r}, this ground station "
             f"reads version {SCHEMA_VERSION}"
         )
     model = need(doc, "model", "")
@@ -164,9 +248,14 @@ def plan_from_dict(doc: dict, src: str) -> Plan:
     trajectories = {}
     for key in ("trajectory", "initial_guess"):
         raw = need(doc, key, "")
+        nodes = len(raw.get("t_s", [])) if isinstance(raw, dict) else 0
+        if not isinstance(raw, dict) or not isinstance(raw.get("t_s"), list):
+            raise PlanError(f"{src}: field {key}: must hold t_s, x, xdot and u arrays")
+        if nodes > MAX_NODES:
+            raise PlanError(f"{src}: field {key}.t_s: {nodes} nodes; allowed 2 to {MAX_NODES}")
         try:
             traj = Trajectory.from_dict(raw)
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise PlanError(f"{src}: field {key}: {exc}") from exc
         if traj.x.shape[1] != STATE_SIZE or traj.u.shape[1] != params.input_size:
             raise PlanError(
@@ -175,21 +264,42 @@ def plan_from_dict(doc: dict, src: str) -> Plan:
                 f"{traj.x.shape[1]} and {traj.u.shape[1]}"
             )
         trajectories[key] = traj
+    fields = _Fields(src)
     limits = need(doc, "limits", "")
-    try:
-        segments = tuple(
-            SegmentInfo(str(s["start"]), str(s["to"]), float(s["t_start_s"]), float(s["t_end_s"]))
-            for s in need(doc, "segments", "")
+    tension_min = fields.number(
+        need(limits, "tension_min_n", "limits."), "limits.tension_min_n", 0.0, params.tension_max_n
+    )
+    attitude_limit = fields.number(
+        need(limits, "attitude_limit_deg", "limits."),
+        "limits.attitude_limit_deg",
+        0.0,
+        45.0,
+        lo_open=True,
+    )
+    raw_segments = fields.array(need(doc, "segments", ""), "segments", MAX_SEGMENTS)
+    segments = tuple(fields.segment(raw, f"segments[{j}]") for j, raw in enumerate(raw_segments))
+    raw_waypoints = need(doc, "waypoints_ned_m", "")
+    if not isinstance(raw_waypoints, dict) or not 1 <= len(raw_waypoints) <= MAX_WAYPOINTS:
+        raise PlanError(
+            f"{src}: field waypoints_ned_m: allowed a table of 1 to "
+            f"{MAX_WAYPOINTS} NAME: [north_m, east_m, down_m]"
         )
-        waypoints = {
-            str(k): tuple(float(c) for c in v) for k, v in need(doc, "waypoints_ned_m", "").items()
-        }
-        tension_min = float(need(limits, "tension_min_n", "limits."))
-        attitude_limit = float(need(limits, "attitude_limit_deg", "limits."))
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise PlanError(f"{src}: malformed segments, waypoints or limits: {exc}") from exc
+    waypoints = {k: fields.vector(v, f"waypoints_ned_m.{k}", 3) for k, v in raw_waypoints.items()}
+    solver = need(doc, "solver", "")
+    summary = doc.get("summary", {})
+    for key, table in (("solver", solver), ("summary", summary)):
+        if not isinstance(table, dict):
+            raise PlanError(f"{src}: field {key}: must be a table")
+    n = len(trajectories["trajectory"].t_s)
+    sizes = {"lam_x": n * (STATE_SIZE + params.input_size), "lam_g": (n - 1) * STATE_SIZE}
+    for key, size in sizes.items():
+        if key in solver:
+            fields.vector(solver[key], f"solver.{key}", size)
+    mission = need(doc, "mission", "")
+    if not isinstance(mission, str) or not 0 < len(mission) <= MAX_NAME_CHARS:
+        raise PlanError(f"{src}: field mission: allowed a name of 1 to {MAX_NAME_CHARS} characters")
     return Plan(
-        mission_name=str(need(doc, "mission", "")),
+        mission_name=mission,
         params=params,
         tension_min_n=tension_min,
         attitude_limit_deg=attitude_limit,
@@ -197,6 +307,46 @@ def plan_from_dict(doc: dict, src: str) -> Plan:
         segments=segments,
         trajectory=trajectories["trajectory"],
         initial_guess=trajectories["initial_guess"],
-        solver=dict(need(doc, "solver", "")),
-        summary=dict(doc.get("summary", {})),
+        solver=dict(solver),
+        summary=dict(summary),
     )
+
+
+@dataclass(frozen=True)
+class _Fields:
+    """Strict readers of a plan document's values: errors name the file and the field."""
+
+    src: str
+
+    def error(self, where: str, allowed: str) -> PlanError:
+        return PlanError(f"{self.src}: field {where}: allowed {allowed}")
+
+    def number(self, value, where: str, lo: float, hi: float, *, lo_open: bool = False) -> float:
+        ok = is_finite_number(value) and (lo < value if lo_open else lo <= value) and value <= hi
+        if not ok:
+            raise self.error(
+                where,
+                f"a number in {'(' if lo_open else '['}{lo:g}, {hi:g}], found {str(value)[:40]!r}",
+            )
+        return float(value)
+
+    def vector(self, value, where: str, size: int) -> tuple[float, ...]:
+        if not isinstance(value, list) or len(value) != size:
+            raise self.error(where, f"a list of {size} finite numbers")
+        if not all(is_finite_number(v) for v in value):
+            raise self.error(where, f"a list of {size} finite numbers")
+        return tuple(float(v) for v in value)
+
+    def array(self, value, where: str, most: int) -> list:
+        if not isinstance(value, list) or not 1 <= len(value) <= most:
+            raise self.error(where, f"a list of 1 to {most} entries")
+        return value
+
+    def segment(self, raw, where: str) -> SegmentInfo:
+        if not isinstance(raw, dict) or not all(
+            isinstance(raw.get(k), str) for k in ("start", "to")
+        ):
+            raise self.error(where, "a table of start, to (waypoint names), t_start_s, t_end_s")
+        t0 = self.number(raw.get("t_start_s"), f"{where}.t_start_s", 0.0, 1e5)
+        t1 = self.number(raw.get("t_end_s"), f"{where}.t_end_s", 0.0, 1e5)
+        return SegmentInfo(raw["start"], raw["to"], t0, t1)

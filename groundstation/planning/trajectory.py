@@ -23,14 +23,25 @@ class Trajectory:
 
     def __post_init__(self) -> None:
         n = len(self.t_s)
-        if n < 2 or np.any(np.diff(self.t_s) <= 0):
-            raise ValueError("trajectory node times must be at least two, strictly increasing")
+        if self.t_s.ndim != 1 or n < 2:
+            raise ValueError(f"trajectory t_s has shape {self.t_s.shape}: allowed 2 or more times")
+        if not np.all(np.isfinite(self.t_s)):
+            raise ValueError(f"trajectory t_s: node {int(np.argmin(np.isfinite(self.t_s)))} "
+                             "is not a finite time")  # fmt: skip
+        not_after = np.diff(self.t_s) <= 0
+        if not_after.any():
+            k = int(np.argmax(not_after)) + 1
+            raise ValueError(
+                f"trajectory t_s: node {k} (t = {self.t_s[k]:.6g} s) is not after node {k - 1} "
+                f"(t = {self.t_s[k - 1]:.6g} s); node times must increase strictly"
+            )
         for name in ("x", "xdot", "u"):
             arr = getattr(self, name)
             if arr.ndim != 2 or arr.shape[0] != n:
                 raise ValueError(f"trajectory {name} has shape {arr.shape}, expected ({n}, ·)")
             if not np.all(np.isfinite(arr)):
-                raise ValueError(f"trajectory {name} holds non-finite values")
+                k, i = np.argwhere(~np.isfinite(arr))[0]
+                raise ValueError(f"trajectory {name}: node {k} column {i} is not a finite number")
         if self.x.shape != self.xdot.shape:
             raise ValueError("trajectory x and xdot shapes differ")
 
