@@ -8,12 +8,18 @@ comment directly above a parameter documents it.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
+
+from groundstation.tomlfile import read_text
 
 PARAM_TYPE_INT32 = 6
 PARAM_TYPE_REAL32 = 9
 _ALLOWED_TYPES = {PARAM_TYPE_INT32: "INT32", PARAM_TYPE_REAL32: "REAL32"}
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+REAL32_MAX = 3.4028234663852886e38
+_NAME = re.compile(r"^[A-Za-z0-9_]{1,16}$")
 
 
 @dataclass(frozen=True)
@@ -44,7 +50,8 @@ def read_params_file(path: str | Path) -> list[ParamEntry]:
     entries: list[ParamEntry] = []
     seen: set[str] = set()
     comment: list[str] = []
-    for lineno, raw in enumerate(path.read_text().splitlines(), start=1):
+    text = read_text(path, "parameter file (.params)", ValueError)
+    for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
         if not line:
             comment = []
@@ -72,17 +79,34 @@ def read_params_file(path: str | Path) -> list[ParamEntry]:
             )
         if not 1 <= vehicle_id <= 255:
             raise ValueError(f"{where}: vehicle_id {vehicle_id}: allowed 1..255")
+        if not 0 <= component_id <= 255:
+            raise ValueError(f"{where}: component_id {component_id}: allowed 0..255")
         name = cols[2]
-        if len(name) > 16:
-            raise ValueError(f"{where}: parameter name {name!r} is longer than 16 characters")
+        if not _NAME.match(name):
+            raise ValueError(
+                f"{where}: parameter name {name[:40]!r}: allowed 1 to 16 of A-Z, a-z, 0-9, _"
+            )
         if name in seen:
             raise ValueError(f"{where}: parameter {name} appears twice")
         try:
             value: float | int = int(cols[3]) if ptype == PARAM_TYPE_INT32 else float(cols[3])
-        except ValueError as exc:
+        except ValueError:
+            value = math.nan
+        in_range = (
+            INT32_MIN <= value <= INT32_MAX
+            if ptype == PARAM_TYPE_INT32
+            else math.isfinite(value) and abs(value) <= REAL32_MAX
+        )
+        if not in_range:
+            allowed = (
+                f"an integer in [{INT32_MIN}, {INT32_MAX}]"
+                if ptype == PARAM_TYPE_INT32
+                else "a finite number within float32 range"
+            )
             raise ValueError(
-                f"{where}: value {cols[3]!r} of {name} is not a valid {_ALLOWED_TYPES[ptype]}"
-            ) from exc
+                f"{where}: value {cols[3][:40]!r} of {name} ({_ALLOWED_TYPES[ptype]}): "
+                f"allowed {allowed}"
+            )
         seen.add(name)
         entries.append(ParamEntry(vehicle_id, component_id, name, value, ptype, " ".join(comment)))
         comment = []

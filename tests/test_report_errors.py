@@ -7,7 +7,7 @@ from groundstation.flightlog.synthetic import write_synthetic_flight
 
 
 def report_error(capsys, *argv: str) -> str:
-    assert main(["report", *argv]) == 1
+    assert main(["report", *argv]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
     return err

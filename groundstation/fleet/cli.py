@@ -6,9 +6,10 @@ import argparse
 import asyncio
 import sys
 
+from groundstation.flagtypes import number_in
 from groundstation.fleet.config import FleetConfigError, load_fleet
 from groundstation.fleet.fleet import Fleet, FleetError
-from groundstation.fleet.params import apply_fleet, compare_fleet
+from groundstation.fleet.params import apply_fleet, check_param_files, compare_fleet
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -16,11 +17,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="check: list mismatches, exit 1 if any; diff: every parameter; "
                              "apply: write the files' values, then check")  # fmt: skip
     parser.add_argument("fleet", help="fleet file, e.g. missions/fleet.toml")
-    parser.add_argument("--timeout", type=float, default=10.0, help="connect timeout, s (10)")
+    parser.add_argument(
+        "--timeout",
+        type=number_in(0.0, 600.0, "s", lo_open=True),
+        default=10.0,
+        help="connect timeout, s (10)",
+    )
 
 
 async def _run(args: argparse.Namespace) -> int:
-    fleet = await Fleet.connect(load_fleet(args.fleet), timeout_s=args.timeout)
+    config = load_fleet(args.fleet)
+    check_param_files(config)  # a bad file is refused before anything connects
+    fleet = await Fleet.connect(config, timeout_s=args.timeout)
     try:
         if args.action == "apply":
             result = await apply_fleet(fleet)

@@ -6,14 +6,20 @@ file are relative to the file. Errors name the file, the field and what is allow
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 from groundstation.model import PayloadParams
-from groundstation.tomlfile import read_toml
+from groundstation.tomlfile import is_finite_number, read_toml
 
 GAMEPAD_TIMEOUT_MIN_S = 0.1
 _URL_SCHEMES = ("udpin://", "udpout://", "udp://", "tcpin://", "tcpout://", "tcp://", "serial://")
+_NET_URL = re.compile(r"^(udpin|udpout|udp|tcpin|tcpout|tcp)://([A-Za-z0-9.\-]*):([0-9]{1,5})$")
+_SERIAL_URL = re.compile(r"^serial://(/[^\s:]+)(?::([0-9]{1,7}))?$")
+_VEHICLE_KEYS = {"cable", "url", "system_id", "params"}
+_PAYLOAD_KEYS = {"url", "system_id", "model"}
+_AIRFRAME_KEYS = {"mass_kg"}
 
 
 class FleetConfigError(ValueError):
@@ -61,8 +67,9 @@ class Limits:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            if not getattr(self, f.name) > 0:
-                raise ValueError(f"limits.{f.name} = {getattr(self, f.name)!r}: allowed > 0")
+            value = getattr(self, f.name)
+            if not (is_finite_number(value) and value > 0):
+                raise ValueError(f"limits.{f.name} = {value!r}: allowed a finite number > 0")
         for name in ("battery_reserve_frac", "battery_critical_frac"):
             if not getattr(self, name) < 1:
                 raise ValueError(f"limits.{name} = {getattr(self, name)!r}: allowed (0, 1)")
@@ -91,6 +98,8 @@ class FleetConfig:
 
 
 def _need(table: dict, key: str, where: str, kind: type | tuple[type, ...]):
+    if not isinstance(table, dict):
+        raise FleetConfigError(f"{where}: must be a table")
     if key not in table:
         raise FleetConfigError(f"{where}: missing field {key}")
     value = table[key]
@@ -100,9 +109,25 @@ def _need(table: dict, key: str, where: str, kind: type | tuple[type, ...]):
 
 
 def _check_url(url: str, where: str) -> str:
+    """A MAVSDK connection URL: `scheme://host:port` (port 1..65535) or `serial://PATH[:BAUD]`."""
     if not url.startswith(_URL_SCHEMES):
-        raise FleetConfigError(f"{where}.url = {url!r}: allowed schemes {list(_URL_SCHEMES)}")
-    return url
+        raise FleetConfigError(f"{where}.url = {url[:80]!r}: allowed schemes {list(_URL_SCHEMES)}")
+    net, serial = _NET_URL.match(url), _SERIAL_URL.match(url)
+    if net and 1 <= int(net.group(3)) <= 65535:
+        return url
+    if serial and (serial.group(2) is None or 1 <= int(serial.group(2)) <= 4_000_000):
+        return url
+    raise FleetConfigError(
+        f"{where}.url = {url[:80]!r}: allowed SCHEME://HOST:PORT with PORT in 1..65535 "
+        f"(HOST may be empty), or serial:///dev/PATH[:BAUD] with BAUD in 1..4000000"
+    )
+
+
+def _check_known(table, allowed: set[str], where: str) -> None:
+    if not isinstance(table, dict):
+        raise FleetConfigError(f"{where}: must be a table")
+    if unknown := sorted(set(table) - allowed):
+        raise FleetConfigError(f"{where}: unknown field(s) {unknown}; allowed {sorted(allowed)}")
 
 
 def _check_sysid(value: int, where: str) -> int:
@@ -123,6 +148,7 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
     payload_doc = doc.get("payload")
     if not isinstance(payload_doc, dict):
         raise FleetConfigError(f"{source}: missing table [payload]")
+    _check_known(payload_doc, _PAYLOAD_KEYS, f"{source}: payload")
     model_over = payload_doc.get("model", {})
     try:
         model = PayloadParams().with_overrides(model_over, f"{source}: payload.model")
@@ -131,11 +157,14 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
     vehicles = []
     for k, v in enumerate(raw_vehicles):
         where = f"{source}: vehicles[{k}]"
+        _check_known(v, _VEHICLE_KEYS, where)
         cable = _need(v, "cable", where, int)
         url = _check_url(_need(v, "url", where, str), where)
         sysid = _check_sysid(_need(v, "system_id", where, int), where)
         params = v.get("params")
-        path = (base_dir / params).resolve() if isinstance(params, str) else None
+        if params is not None and (not isinstance(params, str) or not params.isprintable()):
+            raise FleetConfigError(f"{where}.params = {params!r}: allowed a file path (text)")
+        path = (base_dir / params).resolve() if params is not None else None
         if path is not None and not path.is_file():
             raise FleetConfigError(f"{where}.params: no such file {path}")
         vehicles.append(VehicleSlot(cable, url, sysid, path))
@@ -155,17 +184,27 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
     if len(set(ids)) != len(ids):
         raise FleetConfigError(f"{source}: system IDs {ids} must be distinct")
     limits_doc = doc.get("limits", {})
+    if not isinstance(limits_doc, dict):
+        raise FleetConfigError(f"{source}: limits: must be a table")
     allowed = {f.name for f in fields(Limits)}
     if unknown := sorted(set(limits_doc) - allowed):
         raise FleetConfigError(f"{source}: unknown limits {unknown}; allowed {sorted(allowed)}")
+    for key, value in limits_doc.items():
+        if not is_finite_number(value):
+            raise FleetConfigError(
+                f"{source}: limits.{key} = {str(value)[:40]!r}: allowed a finite number > 0"
+            )
     try:
         limits = Limits(**{k: float(v) for k, v in limits_doc.items()})
     except (TypeError, ValueError) as exc:
         raise FleetConfigError(f"{source}: {exc}") from exc
     airframe = doc.get("airframe", {})
+    _check_known(airframe, _AIRFRAME_KEYS, f"{source}: airframe")
     mass = airframe.get("mass_kg", 1.5)
-    if not isinstance(mass, int | float) or not 0 < mass < 100:
-        raise FleetConfigError(f"{source}: airframe.mass_kg = {mass!r}: allowed (0, 100) kg")
+    if not is_finite_number(mass) or not 0 < mass < 100:
+        raise FleetConfigError(
+            f"{source}: airframe.mass_kg = {str(mass)[:40]!r}: allowed (0, 100) kg"
+        )
     return FleetConfig(tuple(vehicles), payload, model, limits, source, float(mass))
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 from dataclasses import dataclass
 
+from groundstation.fleet.config import FleetConfig, VehicleSlot
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.vehicle import CommandError, VehicleLink
 from groundstation.paramfile import ParamEntry, read_params_file
@@ -38,8 +39,18 @@ class ParamComparison:
 
 
 def entries_for(link: VehicleLink) -> list[ParamEntry]:
+    """The link's parameter file entries (see :func:`slot_entries`)."""
+    return slot_entries(link.slot)
+
+
+def check_param_files(config: FleetConfig) -> None:
+    """Read every slot's parameter file before anything connects; raises ValueError."""
+    for slot in config.vehicles:
+        slot_entries(slot)
+
+
+def slot_entries(slot: VehicleSlot) -> list[ParamEntry]:
     """The slot's parameter file; refuses a file written for another system ID."""
-    slot = link.slot
     if slot.params_path is None:
         return []
     entries = read_params_file(slot.params_path)

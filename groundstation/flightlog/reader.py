@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 from mcap.decoder import DecoderFactory
-from mcap.exceptions import McapError
 from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
@@ -164,15 +163,22 @@ def iter_records(path: Path) -> tuple[list[Any], bool]:
         raise FlightLogError(f"{path}: cannot read: {exc.strerror}") from exc
     if not data.startswith(_MAGIC):
         raise FlightLogError(f"{path}: not an MCAP file (bad magic)")
-    reader = StreamReader(BytesIO(data[: _complete_prefix(data)]), validate_crcs=True)
+    end = _complete_prefix(data)
+    stream = BytesIO(data[:end])
+    reader = StreamReader(stream, validate_crcs=True)
     records: list[Any] = []
     complete = False
     try:
         for record in reader.records:
             records.append(record)
             complete = complete or isinstance(record, Footer)
-    except (McapError, ValueError, struct.error, EOFError):
-        pass  # end of the complete prefix, or a damaged last chunk: keep what came before
+    except Exception as exc:  # any decoder's error (CRC, zstd, lz4, struct) on hostile bytes
+        if stream.tell() < end:
+            raise FlightLogError(
+                f"{path}: damaged record ending at byte {stream.tell()} of {len(data)} "
+                f"({type(exc).__name__}: {str(exc)[:120]}); not a readable flight log"
+            ) from exc
+        # the last record of the complete prefix, as a killed writer can leave it: keep the rest
     return records, complete
 
 
@@ -214,7 +220,12 @@ def read_flight(path: str | Path, schemas: Collection[str] = ALL_SCHEMAS) -> Fli
             t_max = t if t_max is None or t > t_max else t_max
             name = channel_schema.get(rec.channel_id)
             if name in wanted:
-                by_schema[name].append((t, json.loads(rec.data)))
+                try:
+                    by_schema[name].append((t, json.loads(rec.data)))
+                except (ValueError, RecursionError) as exc:
+                    raise FlightLogError(
+                        f"{path}: a {name} message at log time {t} ns is not JSON ({exc})"
+                    ) from exc
         elif isinstance(rec, Schema):
             schema_names[rec.id] = rec.name
         elif isinstance(rec, Channel):
@@ -222,10 +233,28 @@ def read_flight(path: str | Path, schemas: Collection[str] = ALL_SCHEMAS) -> Fli
         elif isinstance(rec, Metadata) and rec.name == s.FLIGHT_METADATA_NAME:
             try:
                 metadata = FlightMetadata.from_record(rec.metadata)
-            except (KeyError, ValueError) as exc:
+            except (KeyError, ValueError, TypeError, AttributeError) as exc:
                 raise FlightLogError(f"{path}: malformed flight metadata record: {exc}") from exc
     for msgs in by_schema.values():
         msgs.sort(key=lambda tm: tm[0])
+    try:
+        return _assemble(path, metadata, complete, t_min, t_max, by_schema)
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        raise FlightLogError(
+            f"{path}: a message does not have the fields its schema names "
+            f"({type(exc).__name__}: {str(exc)[:120]}); not a readable flight log"
+        ) from exc
+
+
+def _assemble(
+    path: Path,
+    metadata: FlightMetadata | None,
+    complete: bool,
+    t_min: int | None,
+    t_max: int | None,
+    by_schema: dict[str, list[tuple[int, dict]]],
+) -> FlightLog:
+    """The series of each schema's messages (raises on a message missing its fields)."""
     return FlightLog(
         path=path,
         metadata=metadata,

@@ -14,12 +14,15 @@ import sys
 import time
 from pathlib import Path
 
-from groundstation.fleet.config import FleetConfigError, load_fleet
+from groundstation.flagtypes import number_in
+from groundstation.fleet.config import FleetConfig, FleetConfigError, load_fleet
 from groundstation.fleet.fleet import Fleet, FleetError
+from groundstation.fleet.params import check_param_files
 from groundstation.mission.flight import fly, fly_mock
+from groundstation.mission.machine import State
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import MissionEvent
-from groundstation.mission.runner import FlightResult, RunnerConfig
+from groundstation.mission.runner import MAX_RATE_HZ, FlightResult, RunnerConfig
 from groundstation.mission.script import ScriptError, load_script
 from groundstation.planning.planfile import PlanError, load_plan
 
@@ -42,7 +45,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--script", help="operator script (default: take off, hover, follow the plan, land)"
     )
     parser.add_argument("--controller", choices=("ldp", "baseline"), default="ldp")
-    parser.add_argument("--rate", type=float, default=50.0, help="control rate, Hz (50, ≤ 100)")
+    parser.add_argument(
+        "--rate",
+        type=number_in(1.0, MAX_RATE_HZ, "Hz"),
+        default=50.0,
+        help=f"control rate, Hz (50, ≤ {MAX_RATE_HZ:g})",
+    )
     parser.add_argument(
         "--mock-fault",
         action="append",
@@ -93,11 +101,27 @@ def flight_summary(result: FlightResult) -> str:
     return "\n".join(lines)
 
 
+def check_inputs(args: argparse.Namespace, fleet_config: FleetConfig) -> None:
+    """What `fly` checks before anything connects or is written, with or without the UI: the
+    fleet's parameter files, the fault specs, the log directory. Raises ValueError."""
+    from groundstation.mock.faults import parse_fault
+
+    check_param_files(fleet_config)
+    if args.mock_fault and not args.mock:
+        raise ValueError("--mock-fault needs --mock")
+    for spec in args.mock_fault:
+        parse_fault(spec, [s.value for s in State])
+    log_dir = Path(args.log_dir)
+    if log_dir.exists() and not log_dir.is_dir():
+        raise ValueError(f"--log-dir {log_dir}: is not a directory")
+
+
 async def _run(args: argparse.Namespace) -> int:
     config_path = args.mock_fleet if args.mock else args.fleet
     fleet_config = load_fleet(config_path)
     plan = load_plan(args.plan, fleet_config.model)
     steps = load_script(args.script)
+    check_inputs(args, fleet_config)
     runner_config = RunnerConfig(rate_hz=args.rate, controller=args.controller)
     recorder, log_listener = open_flight_log(
         args.log_dir, plan, args.plan, args.controller,
@@ -115,11 +139,8 @@ async def _run(args: argparse.Namespace) -> int:
 
 async def _fly(args, fleet_config, plan, steps, runner_config, listeners) -> FlightResult:
     if args.mock:
-        from groundstation.mock.faults import parse_fault
         from groundstation.mock.process import MockProcess
 
-        for spec in args.mock_fault:
-            parse_fault(spec)
         with MockProcess(faults=args.mock_fault) as mock:
             return await fly_mock(mock, fleet_config, plan, steps, runner_config, listeners)
     fleet = await Fleet.connect(fleet_config)

@@ -79,7 +79,8 @@ def open_flight_log(
     vehicle_sysids: tuple[int, ...],
     rate_hz: float,
 ) -> tuple[FlightRecorder, FlightLogListener]:
-    """A new `logs/<UTC time>_<mission>_<controller>.mcap` and the listener that fills it."""
+    """A new `logs/<UTC time>_<plan file stem>_<controller>.mcap` and the listener that fills
+    it (named after the plan file, never after a field inside it)."""
     Path(log_dir).mkdir(parents=True, exist_ok=True)
     meta = FlightMetadata(
         mission=plan.mission_name,
@@ -94,6 +95,9 @@ def open_flight_log(
         },
     )
     recorder = FlightRecorder(
-        log_path(log_dir, plan.mission_name, controller, time.time_ns()), meta
+        log_path(
+            log_dir, Path(plan_path).name.removesuffix(".plan.json"), controller, time.time_ns()
+        ),
+        meta,
     )
     return recorder, FlightLogListener(recorder)

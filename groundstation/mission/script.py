@@ -18,8 +18,11 @@ from pathlib import Path
 
 from groundstation.mission.machine import COMMANDS, Event, State
 from groundstation.mission.runner import MissionRunner
+from groundstation.tomlfile import read_text
 
 DEFAULT_WAIT_TIMEOUT_S = 120.0
+MAX_SECONDS = 3600.0  # the longest sleep or wait a script may ask for
+MAX_STEPS = 10_000
 DEFAULT_SCRIPT = """\
 # take off, hover, follow the plan, hover at its end, land
 TAKE_OFF
@@ -58,18 +61,22 @@ def parse_script(text: str, source: str = "script") -> tuple[ScriptStep, ...]:
             continue
         where = f"{source}:{lineno}"
         head = words[0]
+        if len(steps) == MAX_STEPS:
+            raise ScriptError(f"{where}: more than {MAX_STEPS} steps; allowed at most {MAX_STEPS}")
         try:
             if head.upper() in names and len(words) == 1:
                 steps.append(ScriptStep("command", lineno, event=names[head.upper()]))
             elif head == "wait" and len(words) in (2, 3):
-                timeout = float(words[2]) if len(words) == 3 else DEFAULT_WAIT_TIMEOUT_S
+                timeout = _seconds(words[2], where) if len(words) == 3 else DEFAULT_WAIT_TIMEOUT_S
                 steps.append(
                     ScriptStep("wait", lineno, state=State[words[1].upper()], seconds=timeout)
                 )
             elif head == "sleep" and len(words) == 2:
-                steps.append(ScriptStep("sleep", lineno, seconds=float(words[1])))
+                steps.append(ScriptStep("sleep", lineno, seconds=_seconds(words[1], where)))
             else:
                 raise ValueError
+        except ScriptError:
+            raise
         except (KeyError, ValueError):
             raise ScriptError(
                 f"{where}: {raw.strip()!r}: expected one of {sorted(names)}, "
@@ -79,10 +86,21 @@ def parse_script(text: str, source: str = "script") -> tuple[ScriptStep, ...]:
     return tuple(steps)
 
 
+def _seconds(text: str, where: str) -> float:
+    """A duration in [0, MAX_SECONDS] s; anything else (NaN, inf, negative) is refused."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError from None
+    if not 0.0 <= value <= MAX_SECONDS:  # also False for NaN
+        raise ScriptError(f"{where}: {text!r} seconds: allowed a number in [0, {MAX_SECONDS:g}]")
+    return value
+
+
 def load_script(path: str | Path | None) -> tuple[ScriptStep, ...]:
     if path is None:
         return parse_script(DEFAULT_SCRIPT, "default script")
-    return parse_script(Path(path).read_text(), str(path))
+    return parse_script(read_text(path, "script", ScriptError), str(path))
 
 
 async def play(runner: MissionRunner, steps: tuple[ScriptStep, ...]) -> None:

@@ -14,26 +14,38 @@ import os
 import sys
 import threading
 
+from groundstation.flagtypes import integer_in, integers_in, number_in
 from groundstation.mock.faults import parse_fault
+from groundstation.model import MAX_CABLES, MIN_CABLES
 
-
-def _ports(text: str) -> tuple[int, ...]:
-    return tuple(int(p) for p in text.split(",") if p)
+MAX_VEHICLES = MAX_CABLES
+PORT = integer_in(1, 65535)
+# A stated range around the 500 Hz default, chosen, not a measured stability limit.
+MIN_PHYSICS_RATE_HZ = 200.0
+MAX_PHYSICS_RATE_HZ = 5000.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--vehicles", type=int, default=4, help="number of vehicles (4)")
+    parser.add_argument(
+        "--vehicles", type=integer_in(1, MAX_VEHICLES), default=4, help="number of vehicles (4)"
+    )
     parser.add_argument(
         "--base-port",
-        type=int,
+        type=PORT,
         default=14540,
         help="PX4 SITL ports: vehicle i sends B+i, listens B+40+i (14540)",
     )
-    parser.add_argument("--send-ports", type=_ports, help="explicit send ports, comma list")
-    parser.add_argument("--listen-ports", type=_ports, help="explicit listen ports")
-    parser.add_argument("--payload-port", type=int, help="payload send port (B+N)")
-    parser.add_argument("--payload-listen-port", type=int, help="payload listen port (B+40+N)")
-    parser.add_argument("--sysids", type=_ports, help="system IDs, comma list (1..N)")
+    parser.add_argument(
+        "--send-ports", type=integers_in(1, 65535, MAX_VEHICLES), help="send ports, comma list"
+    )
+    parser.add_argument(
+        "--listen-ports", type=integers_in(1, 65535, MAX_VEHICLES), help="listen ports"
+    )
+    parser.add_argument("--payload-port", type=PORT, help="payload send port (B+N)")
+    parser.add_argument("--payload-listen-port", type=PORT, help="payload listen port (B+40+N)")
+    parser.add_argument(
+        "--sysids", type=integers_in(1, 255, MAX_VEHICLES), help="system IDs, comma list (1..N)"
+    )
     parser.add_argument(
         "--fault",
         action="append",
@@ -47,17 +59,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="URL",
         help="simulate the payload on these real autopilots' MAVLink URLs",
     )
-    parser.add_argument("--physics-rate", type=float, default=500.0, help="Hz (500)")
-    parser.add_argument("--odometry-rate", type=float, default=100.0, help="Hz (100)")
+    parser.add_argument(
+        "--physics-rate",
+        type=number_in(MIN_PHYSICS_RATE_HZ, MAX_PHYSICS_RATE_HZ, "Hz"),
+        default=500.0,
+        help="Hz (500)",
+    )
+    parser.add_argument(
+        "--odometry-rate", type=number_in(1.0, 1000.0, "Hz"), default=100.0, help="Hz (100)"
+    )
     parser.add_argument(
         "--control-port",
-        type=int,
+        type=integer_in(0, 65535),
         default=0,
         help="TCP port of the JSON control channel (0 = ephemeral)",
     )
     parser.add_argument(
         "--status-interval",
-        type=float,
+        type=number_in(-1e6, 1e6, "s"),
         default=1.0,
         help="seconds between status lines (≤ 0: none)",
     )
@@ -68,9 +87,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def check_arguments(args: argparse.Namespace) -> None:
+    """What one flag's type cannot see: the flags against each other. Raises ValueError."""
+    n = len(args.virtual_payload) if args.virtual_payload else args.vehicles
+    if args.virtual_payload and not MIN_CABLES <= n <= MAX_CABLES:
+        raise ValueError(f"--virtual-payload: {n} URLs; allowed {MIN_CABLES} to {MAX_CABLES}")
+    if args.base_port + 40 + n > 65535:
+        raise ValueError(
+            f"--base-port {args.base_port}: with {n} vehicles allowed at most {65535 - 40 - n}"
+        )
+    for flag in ("send_ports", "listen_ports", "sysids"):
+        values = getattr(args, flag)
+        if values is not None and len(values) != n:
+            raise ValueError(f"--{flag.replace('_', '-')}: {len(values)} values for {n} vehicles")
+    if args.odometry_rate > args.physics_rate:
+        raise ValueError(
+            f"--odometry-rate {args.odometry_rate:g}: allowed at most --physics-rate "
+            f"({args.physics_rate:g} Hz)"
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     args.parent_pid = os.getppid() if args.exit_with_parent else None  # before any setup
     try:
+        check_arguments(args)
         faults = tuple(parse_fault(f) for f in args.fault)
     except ValueError as exc:
         print(f"groundstation mock: {exc}", file=sys.stderr)
@@ -90,11 +130,6 @@ def run(args: argparse.Namespace) -> int:
         args.payload_port or sitl.payload_send_port,
         args.payload_listen_port or sitl.payload_listen_port,
     )
-    if len(ports.send_ports) != n or len(ports.listen_ports) != n:
-        print(
-            f"groundstation mock: --send-ports/--listen-ports need {n} ports each", file=sys.stderr
-        )
-        return 2
     try:
         fleet = MockFleet(
             MockConfig(

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Collection
 from dataclasses import dataclass
 
 KINDS = ("link-loss", "packet-loss", "latency", "battery-low", "arm-refuse", "gust")
@@ -30,7 +31,8 @@ _VALUE_RANGE = {
     "gust": (0.0, 30.0, None),
 }
 _KEYS = ("vehicle", "at", "duration", "value", "dir")
-_STATE_AT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\+([0-9.]+))?$")
+_STATE_AT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\+([0-9]+(?:\.[0-9]*)?))?$")
+MAX_DELAY_S = 1e6
 
 
 @dataclass(frozen=True)
@@ -52,8 +54,9 @@ class Fault:
         return f"{self.kind}[{who}, {when}, {self.duration_s:g}s{val}]"
 
 
-def parse_fault(text: str) -> Fault:
-    """Parse `KIND:key=value,…`; errors name the field and its allowed range."""
+def parse_fault(text: str, states: Collection[str] | None = None) -> Fault:
+    """Parse `KIND:key=value,…`; errors name the field and its allowed range. With `states`,
+    an `at=STATE…` must name one of them."""
     kind, _, rest = text.strip().partition(":")
     kind = kind.strip()
     if kind not in KINDS:
@@ -87,11 +90,21 @@ def parse_fault(text: str) -> Fault:
     at_s, at_state = 0.0, None
     if "at" in fields:
         m = _STATE_AT.match(fields["at"])
-        if m and not fields["at"].replace(".", "", 1).isdigit():
+        if m:
             at_state, at_s = m.group(1), float(m.group(2) or 0.0)
+            if states is not None and at_state not in states:
+                raise ValueError(
+                    f"fault {text!r}: at={fields['at']}: state {at_state!r} unknown; allowed "
+                    f"seconds in [0, {MAX_DELAY_S:g}] or STATE[+seconds] with STATE in "
+                    f"{', '.join(states)}"
+                )
+            if at_s > MAX_DELAY_S:
+                raise ValueError(
+                    f"fault {text!r}: at={fields['at']}: the delay allowed [0, {MAX_DELAY_S:g}] s"
+                )
         else:
-            at_s = number("at", 0.0, 1e6)
-    duration = number("duration", 0.0, 1e6) if "duration" in fields else math.inf
+            at_s = number("at", 0.0, MAX_DELAY_S)
+    duration = number("duration", 0.0, MAX_DELAY_S) if "duration" in fields else math.inf
     value = None
     if kind in _VALUE_RANGE:
         lo, hi, default = _VALUE_RANGE[kind]

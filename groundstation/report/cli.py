@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from groundstation.flagtypes import number_in
 from groundstation.flightlog import schemas as s
 from groundstation.flightlog.reader import FlightLogError, read_flight
 from groundstation.report.energy import EnergyReport, ReportError, analyse
@@ -33,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--grid-dt",
-        type=float,
+        type=number_in(1e-3, 10.0, "s"),
         default=0.02,
         metavar="S",
         help="step of the common time grid the batteries are resampled onto (default 0.02 s)",
@@ -51,21 +52,21 @@ def _default_out(log: Path, other: Path | None) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not args.grid_dt > 0:
-        print(
-            f"groundstation report: error: --grid-dt must be > 0 s, got {args.grid_dt}",
-            file=sys.stderr,
-        )
-        return 2
     paths = [args.log] + ([args.compare] if args.compare else [])
-    try:
-        reports = [report_for(p, args.whole_flight, args.grid_dt) for p in paths]
-    except (FlightLogError, ReportError) as exc:
-        print(f"groundstation report: error: {exc}", file=sys.stderr)
-        return 1
     other = Path(args.compare) if args.compare else None
     out_dir = Path(args.out) if args.out else _default_out(Path(args.log), other)
-    written = write_report(reports, out_dir)
+    try:
+        if out_dir.exists() and not out_dir.is_dir():
+            flag = "--out" if args.out else "the default output"
+            raise ReportError(f"{flag} {out_dir}: exists and is not a directory")
+        reports = [report_for(p, args.whole_flight, args.grid_dt) for p in paths]
+        written = write_report(reports, out_dir)
+    except (FlightLogError, ReportError) as exc:
+        print(f"groundstation report: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"groundstation report: error: {out_dir}: cannot write: {exc}", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps(json_object(reports), indent=2))
     else:

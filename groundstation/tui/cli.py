@@ -18,8 +18,10 @@ import sys
 from pathlib import Path
 
 from groundstation.fleet.config import FleetConfigError, load_fleet
+from groundstation.mission.cli import check_inputs
 from groundstation.mission.runner import RunnerConfig
 from groundstation.operator.mapping import load_mapping
+from groundstation.planning.planfile import load_plan
 from groundstation.tui.app import GroundStationApp
 from groundstation.tui.flight_side import MockRequest
 from groundstation.tui.gamepad_link import start_gamepad
@@ -35,16 +37,13 @@ def run_ui(args: argparse.Namespace) -> int:
     try:
         fleet_config = load_fleet(args.mock_fleet if args.mock else args.fleet)
         mapping = None if args.no_gamepad else load_mapping(args.gamepad_mapping)
+        load_plan(args.plan, fleet_config.model)  # the plan asked for must pass its re-check
+        check_inputs(args, fleet_config)
         plan_path = Path(args.plan).resolve()
         plans = list_plans(plan_path.parent)
         paths = [c.path.resolve() for c in plans]
         if plan_path not in paths:
             raise ValueError(f"{args.plan}: no such plan file (*.plan.json)")
-        if args.mock_fault:
-            from groundstation.mock.faults import parse_fault
-
-            for spec in args.mock_fault:
-                parse_fault(spec)
     except (FleetConfigError, ValueError, OSError) as exc:
         print(f"groundstation fly: {exc}; nothing armed", file=sys.stderr)
         return 2

@@ -1,47 +1,51 @@
-"""The plans the operator can pick on the ground: every `*.plan.json` in a directory, with the
-figures of its summary, read without loading the trajectories."""
+"""The plans the operator can pick on the ground: every `*.plan.json` in a directory, each
+loaded and re-checked as a flight would load it; one that fails is listed as refused, with
+the reason (the node, the quantity and its limit), and cannot be flown."""
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from groundstation.planning.planfile import PlanError, load_plan
+from groundstation.tomlfile import is_finite_number
 
 DEFAULT_PLANS_DIR = Path(__file__).resolve().parents[2] / "missions" / "plans"
 
 
 @dataclass(frozen=True)
 class PlanChoice:
-    """One plan file: its mission name, duration (s) and summary (the planner's figures)."""
+    """One plan file: its mission name, duration (s) and summary (the planner's figures), or
+    why it is refused (`refused` not empty)."""
 
     path: Path
     mission: str
     duration_s: float
     summary: dict = field(default_factory=dict)
+    refused: str = ""
 
     def describe(self) -> str:
-        s = self.summary
+        if self.refused:
+            return f"REFUSED: {self.refused}"
+        s = {k: v for k, v in self.summary.items() if is_finite_number(v) or k == "active_bounds"}
         parts = [f"{self.duration_s:.1f} s"]
         if "max_tilt_deg" in s:
             parts.append(f"tilt {s['max_tilt_deg']:.1f}°")
         if "tension_min_n" in s and "tension_max_n" in s:
             parts.append(f"T {s['tension_min_n']:.2f}–{s['tension_max_n']:.2f} N")
-        if s.get("active_bounds"):
+        if isinstance(s.get("active_bounds"), list) and s["active_bounds"]:
             parts.append(f"active: {', '.join(map(str, s['active_bounds']))}")
         return ", ".join(parts)
 
 
 def read_choice(path: Path) -> PlanChoice:
-    """The header of a plan file; unreadable files are listed with the reason as mission."""
+    """A plan file as the picker lists it: loaded and re-checked, or refused with the reason."""
     try:
-        doc = json.loads(path.read_text())
-        segments = doc.get("segments") or []
-        duration = max((float(s["t_end_s"]) for s in segments), default=float("nan"))
-        return PlanChoice(
-            path, str(doc.get("mission", path.stem)), duration, dict(doc.get("summary") or {})
-        )
-    except (OSError, ValueError, TypeError, KeyError) as exc:
-        return PlanChoice(path, f"{path.name}: unreadable ({exc})", float("nan"))
+        plan = load_plan(path)
+    except PlanError as exc:
+        reason = str(exc).removeprefix(f"{path}: ")
+        return PlanChoice(path, path.name.removesuffix(".plan.json"), float("nan"), refused=reason)
+    return PlanChoice(path, plan.mission_name, plan.duration_s, dict(plan.summary))
 
 
 def list_plans(directory: Path = DEFAULT_PLANS_DIR) -> tuple[PlanChoice, ...]:
