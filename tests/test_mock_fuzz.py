@@ -1,21 +1,33 @@
-"""Random bytes and malformed MAVLink frames to every port: ignored, no crash, no stall."""
+"""Random bytes and malformed MAVLink frames to every port: ignored, no crash, no stall.
+
+10⁵ hostile datagrams reach each port, counted by the mock itself (sending is paced by its
+counters, so none is lost to a full socket buffer); afterwards the mock still answers
+pymavlink and MAVSDK on every port."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import random
 import socket
 import struct
 import time
+from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation.fleet.config import load_fleet, with_urls
+from groundstation.fleet.fleet import Fleet
+from groundstation.fleet.params import compare_fleet
 from groundstation.mock.process import MockProcess
 
-pytestmark = pytest.mark.timeout(120)
-DATAGRAMS_PER_PORT = 10_000
+pytestmark = pytest.mark.timeout(900)
+ROOT = Path(__file__).resolve().parents[1]
+DATAGRAMS_PER_PORT = 100_000
+BATCH = 500  # per port, then wait for the mock to have read them
+BACKLOG = 2_000  # datagrams per port the mock may be behind before sending pauses
 
 
 def garbage(rng: random.Random, frames: list[bytes]) -> bytes:
@@ -62,21 +74,35 @@ def mock_fuzzed():
         yield proc
 
 
+def received(proc: MockProcess) -> list[int]:
+    """Datagrams each port has read so far (vehicles in order, then the payload)."""
+    truth = proc.truth()
+    return [v["rx_datagrams"] for v in truth["vehicles"]] + [truth["payload"]["rx_datagrams"]]
+
+
 def test_hostile_datagrams_are_ignored(mock_fuzzed):
     ports = mock_fuzzed.ports
     targets = [*ports.listen_ports, ports.payload_listen_port]
     rng = random.Random(4)
     frames = sample_frames()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    start = received(mock_fuzzed)
     sent = 0
-    for k in range(DATAGRAMS_PER_PORT):
-        for port in targets:
-            sock.sendto(garbage(rng, frames), ("127.0.0.1", port))
-            sent += 1
-        if k % 200 == 199:
-            time.sleep(0.01)  # let the mock's socket buffers drain
+    read = [0] * len(targets)
+    while min(read) < DATAGRAMS_PER_PORT:
+        for _ in range(BATCH):
+            for port in targets:
+                sock.sendto(garbage(rng, frames), ("127.0.0.1", port))
+        sent += BATCH
+        # pace by what the mock has read: a full socket buffer would drop the surplus
+        deadline = time.monotonic() + 10
+        while True:
+            read = [n - n0 for n, n0 in zip(received(mock_fuzzed), start, strict=True)]
+            if min(read) >= sent - BACKLOG or time.monotonic() > deadline:
+                break
+            time.sleep(0.005)
     sock.close()
-    assert sent >= DATAGRAMS_PER_PORT * len(targets)
+    assert min(read) >= DATAGRAMS_PER_PORT, read
 
     # The control channel shrugs off a garbage line and still answers.
     with socket.create_connection(("127.0.0.1", mock_fuzzed.ready["control_port"]), 3) as c:
@@ -106,3 +132,18 @@ def test_hostile_datagrams_are_ignored(mock_fuzzed):
                 got.add(msg.get_type())
         conn.close()
         assert got == {"HEARTBEAT", "PARAM_VALUE"}, (port, got)
+
+    # MAVSDK connects to all five systems, gets their telemetry and reads every parameter.
+    asyncio.run(_mavsdk_answers(mock_fuzzed))
+
+
+async def _mavsdk_answers(proc: MockProcess) -> None:
+    urls = proc.ports.urls()
+    config = with_urls(load_fleet(ROOT / "missions" / "fleet.toml"), urls[:-1], urls[-1])
+    fleet = await Fleet.connect(config)
+    try:
+        await fleet.wait_for_telemetry()
+        params = await compare_fleet(fleet)
+        assert params and all(c.vehicle_value is not None for c in params)
+    finally:
+        fleet.close()

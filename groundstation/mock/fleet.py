@@ -317,6 +317,8 @@ class MockFleet:
                         "consumed_mah": b.consumed_mah,
                         "energy_j": b.energy_j,
                         "link_down": self.links[i].condition.down,
+                        "rx_datagrams": self.links[i].stats.rx_datagrams,
+                        "rx_bad": self.links[i].stats.rx_bad,
                     }
                 )
             x = s.payload_x
@@ -329,6 +331,8 @@ class MockFleet:
                     "euler_rad": x[3:6].tolist(),
                     "vel_ned_mps": x[6:9].tolist(),
                     "omega_body_radps": x[9:12].tolist(),
+                    "rx_datagrams": self.payload_link.link.stats.rx_datagrams,
+                    "rx_bad": self.payload_link.link.stats.rx_bad,
                 }
             )
             return {
