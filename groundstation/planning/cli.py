@@ -8,9 +8,10 @@ import os
 import sys
 from pathlib import Path
 
-from groundstation.planning.mission import MissionError, load_mission
+from groundstation.planning.mission import Mission, MissionError, load_mission
 from groundstation.planning.planfile import (
     SCHEMA,
+    Plan,
     PlanError,
     load_plan,
     read_plan_document,
@@ -118,11 +119,19 @@ def output_path(args: argparse.Namespace) -> Path:
     return out
 
 
+def _warm_plan(path: str, mission: Mission) -> Plan:
+    """The --warm plan, loaded and re-checked like any plan; refusals name the flag."""
+    try:
+        return load_plan(path, expected=mission.params)
+    except PlanError as exc:
+        raise PlanError(f"--warm {exc}") from exc
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         mission = load_mission(args.mission)
         out = output_path(args)
-        warm = load_plan(args.warm, expected=mission.params) if args.warm else None
+        warm = _warm_plan(args.warm, mission) if args.warm else None
         planner = Planner(mission)
         if args.min_time:
             found = planner.min_time()

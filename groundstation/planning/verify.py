@@ -183,12 +183,11 @@ def check_dynamics(traj: Trajectory, params: PayloadParams, midpoints: bool) -> 
             )
         )
     if midpoints:
-        h = np.diff(traj.t_s)[:, None]
-        x0, x1, f0, f1 = traj.x[:-1], traj.x[1:], f_nodes[:-1], f_nodes[1:]
-        x_mid = 0.5 * (x0 + x1) + h / 8 * (f0 - f1)
-        xdot_mid = -1.5 / h * (x0 - x1) - 0.25 * (f0 + f1)
-        u_mid = 0.5 * (traj.u[:-1] + traj.u[1:])
-        defect = np.abs(xdot_mid - np.asarray(f.map(n - 1)(x_mid.T, u_mid.T)).T)
+        # the cubic the flight evaluates between nodes (Trajectory), against the model there
+        t_mid = 0.5 * (traj.t_s[:-1] + traj.t_s[1:])
+        x_mid, u_mid = traj.state(t_mid), traj.input(t_mid)
+        f_mid = np.asarray(f.map(n - 1)(x_mid.T, u_mid.T)).T
+        defect = np.abs(traj.state_rate(t_mid) - f_mid)
         if not np.all(defect <= MIDPOINT_DEFECT_TOL):
             k, i = np.argwhere(~(defect <= MIDPOINT_DEFECT_TOL))[0]
             out.append(
@@ -261,17 +260,8 @@ def verify_trajectory(
     """Every failed check of one trajectory (empty: it may be flown).
 
     `collocated` is True for the optimal trajectory, whose midpoints satisfy the dynamics;
-    the initial guess only carries f(x, u) at its nodes.
+    the initial guess only carries f(x, u) at its nodes. Shapes are the reader's to check.
     """
-    if traj.x.shape[1] != STATE_SIZE or traj.u.shape[1] != limits.params.input_size:
-        return [
-            Violation(
-                "trajectory",
-                "shape",
-                f"{traj.x.shape} and {traj.u.shape}",
-                f"states of {STATE_SIZE} and inputs of {limits.params.input_size} per node",
-            )
-        ]
     out = check_times(traj, segments)
     if out:
         return out
