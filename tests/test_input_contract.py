@@ -53,7 +53,7 @@ PROPERTY = settings(
 SCALARS = st.one_of(
     st.booleans(),
     st.integers(-(2**63), 2**63 - 1),
-    st.sampled_from([0, 1, -1, 2, 3, 16, 17, 1000, 1001, 65535, 65536, 99999]),
+    st.sampled_from([0, 1, -1, 2, 3, 16, 17, 400, 401, 402, 65535, 65536, 99999]),
     st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from([math.nan, math.inf, -math.inf, 0.0, -0.0, 1e308, 5e-324]),
     st.text(max_size=12),
@@ -615,8 +615,8 @@ def test_plan_default_output_is_named_after_the_file_not_the_name_field(tmp_path
             "allowed 1 to 100",
         ),
         (
-            "[collocation]\npoints = 1000\n" + '[[segments]]\nto = "B"\nduration_s = 1.0\n' * 2,
-            "allowed at most 1001 in the whole mission",
+            "[collocation]\npoints = 300\n" + '[[segments]]\nto = "B"\nduration_s = 1.0\n' * 2,
+            "allowed at most 401 in the whole mission",
         ),
     ],
     ids=["1000-cables", "400-segments", "too-many-nodes"],

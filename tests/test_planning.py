@@ -152,7 +152,7 @@ def test_three_and_six_cable_payloads_plan(tmp_path, n):
         ),
         (
             '[[segments]]\nto = "B"\nduration_s = 5.0\n[collocation]\npoints = 1\n',
-            "field collocation.points: 1: allowed an integer in [3, 1000]",
+            "field collocation.points: 1: allowed an integer in [3, 401]",
         ),
     ],
 )

@@ -16,12 +16,12 @@ from groundstation.tomlfile import is_finite_number, read_toml
 
 DEFAULT_MOVE_POINTS = 31
 DEFAULT_HOLD_POINTS = 6
-# Sizes are bounded when the file is read, so no mission can exhaust memory or solve for
-# minutes before it is refused (see missions/README.md for the measured solve times).
+# Sizes are bounded when the file is read, so no mission can exhaust memory or plan for
+# minutes (missions/README.md: 400 nodes took 35 s and 0.7 GB, 1000 nodes 2 min 47 s, 1.7 GB).
 MAX_WAYPOINTS = 100
 MAX_SEGMENTS = 100
-MAX_SEGMENT_POINTS = 1000
-MAX_NODES = 1001  # all segments together, shared end nodes counted once
+MAX_NODES = 401  # all segments together, shared end nodes counted once
+MAX_SEGMENT_POINTS = MAX_NODES
 MAX_NAME_CHARS = 64
 _LIMIT_TO_MODEL = ("tension_max_n", "sector_center_deg", "sector_width_deg", "cone_angle_deg")
 

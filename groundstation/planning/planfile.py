@@ -27,7 +27,7 @@ from groundstation.tomlfile import is_finite_number
 SCHEMA = "groundstation.plan"
 SCHEMA_VERSION = 2
 CONTENT_HASH_KEY = "content_sha256"
-MAX_PLAN_BYTES = 64_000_000  # a plan of MAX_NODES nodes is about 1.5 MB
+MAX_PLAN_BYTES = 16_000_000  # a plan of 400 nodes is 0.9 MB
 SHOWN_VIOLATIONS = 3
 
 
