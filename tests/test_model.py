@@ -121,3 +121,12 @@ def test_numeric_wrench_and_jacobian_match_the_symbolic_model():
         w_num, j_num = model.wrench_and_jacobian(u)
         assert np.allclose(w_num, w_sym.ravel(), atol=1e-12)
         assert np.allclose(j_num, j_sym, atol=1e-12)
+
+
+def test_every_payload_parameter_has_a_file_shape():
+    """from_dict reads each field by its declared shape; a new field must declare one."""
+    from dataclasses import fields
+
+    from groundstation import model
+
+    assert set(model._PARAM_SHAPES) == {f.name for f in fields(PayloadParams)}

@@ -248,9 +248,9 @@ def plan_from_dict(doc: dict, src: str) -> Plan:
     trajectories = {}
     for key in ("trajectory", "initial_guess"):
         raw = need(doc, key, "")
-        nodes = len(raw.get("t_s", [])) if isinstance(raw, dict) else 0
         if not isinstance(raw, dict) or not isinstance(raw.get("t_s"), list):
             raise PlanError(f"{src}: field {key}: must hold t_s, x, xdot and u arrays")
+        nodes = len(raw["t_s"])
         if nodes > MAX_NODES:
             raise PlanError(f"{src}: field {key}.t_s: {nodes} nodes; allowed 2 to {MAX_NODES}")
         try:
@@ -334,7 +334,7 @@ class _Fields:
         if not isinstance(value, list) or len(value) != size:
             raise self.error(where, f"a list of {size} finite numbers")
         if not all(is_finite_number(v) for v in value):
-            raise self.error(where, f"a list of {size} finite numbers")
+            raise self.error(where, f"a list of {size} finite numbers, found a non-number")
         return tuple(float(v) for v in value)
 
     def array(self, value, where: str, most: int) -> list:
