@@ -43,7 +43,7 @@ def read_choice(path: Path) -> PlanChoice:
     try:
         plan = load_plan(path)
     except PlanError as exc:
-        reason = str(exc).removeprefix(f"{path}: ")
+        reason = str(exc).removeprefix(f"{path}: ").removeprefix("refused, ")
         return PlanChoice(path, path.name.removesuffix(".plan.json"), float("nan"), refused=reason)
     return PlanChoice(path, plan.mission_name, plan.duration_s, dict(plan.summary))
 
