@@ -561,6 +561,18 @@ def test_mock_list_flags(flag, items, vehicles, capsys):
         ["params", "check", str(FLEET), "--timeout", "-1"],
         ["report", "f.mcap", "--grid-dt", "nan"],
         ["fly", "--headless", "--mock", "--plan", str(PLAN), "--rate", "nan"],
+        ["fly", "--headless", "--mock", "--plan", str(PLAN), "--log-dir", str(FLEET)],
+        [
+            "fly",
+            "--headless",
+            "--plan",
+            str(PLAN),
+            "--fleet",
+            str(FLEET),
+            "--mock-fault",
+            "gust:value=1",
+        ],
+        ["report", str(PLAN), "--out", str(FLEET)],
     ],
     ids=lambda a: " ".join(a[:1] + a[-2:]),
 )
