@@ -21,20 +21,28 @@ def is_finite_number(value) -> bool:
         return False
 
 
-def read_text(path: str | Path, what: str, error: type[Exception]) -> str:
-    """The UTF-8 text at `path`, at most MAX_INPUT_BYTES, or `error` naming the file."""
+def read_bytes(
+    path: str | Path, what: str, error: type[Exception], max_bytes: int = MAX_INPUT_BYTES
+) -> bytes:
+    """The file at `path`, at most `max_bytes`, or `error` naming the file and `what` it is."""
     path = Path(path)
     try:
         with path.open("rb") as fh:
-            data = fh.read(MAX_INPUT_BYTES + 1)
+            data = fh.read(max_bytes + 1)
     except FileNotFoundError as exc:
         raise error(f"{path}: no such {what}") from exc
     except IsADirectoryError as exc:
         raise error(f"{path}: is a directory, expected a {what}") from exc
     except OSError as exc:
         raise error(f"{path}: cannot read the {what}: {exc.strerror}") from exc
-    if len(data) > MAX_INPUT_BYTES:
-        raise error(f"{path}: larger than {MAX_INPUT_BYTES} bytes; not a {what}")
+    if len(data) > max_bytes:
+        raise error(f"{path}: larger than {max_bytes} bytes; not a {what}")
+    return data
+
+
+def read_text(path: str | Path, what: str, error: type[Exception]) -> str:
+    """The UTF-8 text at `path`, at most MAX_INPUT_BYTES, or `error` naming the file."""
+    data = read_bytes(path, what, error)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -22,7 +22,7 @@ from groundstation.model import STATE_SIZE, PayloadParams
 from groundstation.planning.mission import MAX_NAME_CHARS, MAX_NODES, MAX_SEGMENTS, MAX_WAYPOINTS
 from groundstation.planning.trajectory import Trajectory
 from groundstation.planning.verify import PlanLimits, verify_trajectory
-from groundstation.tomlfile import is_finite_number
+from groundstation.tomlfile import is_finite_number, read_bytes
 
 SCHEMA = "groundstation.plan"
 SCHEMA_VERSION = 2
@@ -146,18 +146,7 @@ def _jsonable(obj):
 
 def read_plan_document(path: str | Path) -> dict:
     """The JSON document of a plan file, or PlanError naming the file."""
-    path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = fh.read(MAX_PLAN_BYTES + 1)
-    except FileNotFoundError as exc:
-        raise PlanError(f"{path}: no such plan file") from exc
-    except IsADirectoryError as exc:
-        raise PlanError(f"{path}: is a directory, expected a plan file (*.plan.json)") from exc
-    except OSError as exc:
-        raise PlanError(f"{path}: cannot read the plan file: {exc.strerror}") from exc
-    if len(data) > MAX_PLAN_BYTES:
-        raise PlanError(f"{path}: larger than {MAX_PLAN_BYTES} bytes; not a plan file")
+    data = read_bytes(path, "plan file (*.plan.json)", PlanError, MAX_PLAN_BYTES)
     try:
         return json.loads(data.decode("utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
