@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 async def _run(args: argparse.Namespace) -> int:
     config = load_fleet(args.fleet)
     check_param_files(config)  # a bad file is refused before anything connects
-    fleet = await Fleet.connect(config, timeout_s=args.timeout)
+    fleet = await Fleet.connect(config, timeout_s=args.timeout, payload=False)
     try:
         if args.action == "apply":
             result = await apply_fleet(fleet)

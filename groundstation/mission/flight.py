@@ -14,14 +14,15 @@ import signal
 import sys
 import threading
 from collections.abc import Iterable
+from dataclasses import replace
 
-from groundstation.fleet.config import FleetConfig, with_urls
+from groundstation.fleet.config import FleetConfig, Frames, with_urls
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import apply_fleet
 from groundstation.mission.machine import Event, State
 from groundstation.mission.records import EventKind, Listener, MissionEvent
 from groundstation.mission.runner import FlightResult, MissionRunner, RunnerConfig
-from groundstation.mission.script import ScriptStep, play
+from groundstation.mission.script import ScriptStep, ScriptTimeout, play
 from groundstation.planning.planfile import Plan
 
 SETTLE_S = 5.0
@@ -36,7 +37,8 @@ async def fly(
 ) -> FlightResult:
     """Fly `steps` with a new runner; returns when the flight is over, or when the script
     ends. A script that fails or ends in the air is SAFETY first (hold, land, disarm); one
-    that ends on the ground stops the runner, calling off a take-off still in preflight.
+    that ends on the ground stops the runner, calling off a take-off still in preflight. A
+    wait that timed out is in the result (`script_failure`, not ok).
     Ctrl-C, SIGTERM and SIGHUP (a closed terminal) are SAFETY too (on the ground: stop); a
     second one stops the runner at once, leaving any vehicle in the air to PX4's
     offboard-loss failsafe."""
@@ -62,7 +64,10 @@ async def fly(
             runner.stop()
             result = await run_task
     if script.done() and not script.cancelled() and script.exception() is not None:
-        raise script.exception()
+        exc = script.exception()
+        if not isinstance(exc, ScriptTimeout):
+            raise exc
+        return replace(result, ok=False, script_failure=str(exc))
     return result
 
 
@@ -151,6 +156,31 @@ def mock_trigger_listener(mock) -> Listener:
     return listener
 
 
+async def fly_fleet(
+    fleet_config: FleetConfig,
+    plan: Plan,
+    steps: tuple[ScriptStep, ...],
+    config: RunnerConfig | None = None,
+    listeners: Iterable[Listener] = (),
+) -> FlightResult:
+    """Connect to the fleet of `fleet_config`, fly `steps` (see :func:`fly`), disconnect."""
+    fleet = await Fleet.connect(fleet_config)
+    try:
+        await fleet.wait_for_telemetry()
+        return await fly(fleet, plan, steps, config, listeners)
+    finally:
+        with contextlib.suppress(Exception):
+            fleet.close()
+
+
+def fleet_on_mock(fleet_config: FleetConfig, urls: list[str], local_origins: str) -> FleetConfig:
+    """`fleet_config`'s vehicles as a running mock stands in for them: on its `urls`
+    (vehicles, then the payload), in its frames (`local_origins` "own": each vehicle's own
+    origin, as on PX4 with GPS; "shared": one frame, as with motion capture)."""
+    config = with_urls(fleet_config, list(urls[:-1]), urls[-1])
+    return replace(config, frames=Frames("gps" if local_origins == "own" else "shared"))
+
+
 async def fly_mock(
     mock,
     fleet_config: FleetConfig,
@@ -160,9 +190,12 @@ async def fly_mock(
     listeners: Iterable[Listener] = (),
     apply_params: bool = True,
 ) -> FlightResult:
-    """Fly against a running :class:`~groundstation.mock.process.MockProcess`."""
+    """Fly against a running :class:`~groundstation.mock.process.MockProcess`: the fleet of
+    `fleet_config` on the mock's ports, in the mock's frames (each vehicle's own origin, as
+    on PX4 with GPS, unless the mock was started with shared local origins)."""
     urls = mock.ports.urls()
-    fleet = await Fleet.connect(with_urls(fleet_config, urls[:-1], urls[-1]))
+    local_origins = mock.ready.get("local_origins", "own")
+    fleet = await Fleet.connect(fleet_on_mock(fleet_config, urls, local_origins))
     try:
         if apply_params:
             await apply_fleet(fleet)

@@ -11,12 +11,16 @@ vehicle's position controller follows. What it imitates of PX4 (v1.14):
   denied), disarm, kill (param2 = 21196), takeoff (NaN altitude → MIS_TAKEOFF_ALT), land,
   DO_SET_MODE, flight termination, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
   REQUEST_AUTOPILOT_CAPABILITIES; anything else UNSUPPORTED;
-- OFFBOARD only after SET_POSITION_TARGET_LOCAL_NED has streamed at > 2 Hz for 1 s,
-  TEMPORARILY_REJECTED otherwise; setpoints honoured by type_mask;
+- OFFBOARD accepted while disarmed, or while the last SET_POSITION_TARGET_LOCAL_NED is
+  younger than COM_OF_LOSS_T (one setpoint is enough, as PX4 does), TEMPORARILY_REJECTED
+  otherwise; setpoints honoured by type_mask;
 - failsafes: offboard loss after COM_OF_LOSS_T (action COM_OBL_RC_ACT), GCS link loss
   (NAV_DLL_ACT, COM_DL_LOSS_T), battery thresholds (BAT_*_THR, COM_LOW_BAT_ACT); system
   status CRITICAL while a failsafe holds;
-- auto-disarm: COM_DISARM_PRFLT after arming without take-off, COM_DISARM_LAND after
+- land detection only while a descent is commanded (Land, or offboard vz above
+  1.1 × LNDMC_Z_VEL_MAX) for 3 × LNDMC_TRIG_TIME on the ground (PX4 triples its land
+  detector's hysteresis when a distance sensor sees the ground, as SIH's does);
+  auto-disarm COM_DISARM_PRFLT after arming without take-off, COM_DISARM_LAND after
   landing; the parameter protocol with bytewise-encoded INT32 values; TIMESYNC replies.
 """
 
@@ -24,10 +28,11 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation.geo import GeoOrigin
 from groundstation.mock import telemetry as tm
 from groundstation.mock.physics import VehicleCommand
 from groundstation.mock.px4_params import (
@@ -38,6 +43,7 @@ from groundstation.mock.px4_params import (
 )
 
 KILL_MAGIC = 21196
+LAND_HYSTERESIS_FACTOR = 3.0
 SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 DENIED = mavlink.MAV_RESULT_DENIED
@@ -54,8 +60,6 @@ _FLYABLE = {"POSCTL", "TAKEOFF", "HOLD", "RTL", "LAND", "OFFBOARD"}
 
 # type_mask bits of SET_POSITION_TARGET_LOCAL_NED.
 _IGNORE_POS, _IGNORE_VEL, _IGNORE_ACC, _IGNORE_YAW = 0b111, 0b111 << 3, 0b111 << 6, 1 << 10
-OFFBOARD_MIN_RATE_HZ = 2.0
-OFFBOARD_MIN_STREAM_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -96,19 +100,27 @@ def decode_setpoint(msg, yaw_now_rad: float) -> OffboardSetpoint | None:
 
 
 class Autopilot:
-    """One PX4-like autopilot. `home_ned_m` is where it stands at start (shared NED frame)."""
+    """One PX4-like autopilot. `home_ned_m` is where it stands at start in the mock's world
+    frame (geodetic origin `origin`); everything inside works in that frame.
+
+    `own_origin`: its local NED frame starts where it stands, as PX4's EKF puts its origin at
+    the first fix, so LOCAL_POSITION_NED, HOME_POSITION and setpoints are relative to
+    `home_ned_m` and GPS_GLOBAL_ORIGIN says so; otherwise they are in the world frame (one
+    frame for all, as with motion capture)."""
 
     def __init__(
         self,
         sysid: int,
         home_ned_m,
         params: ParamStore | None = None,
-        origin: tm.GeoOrigin | None = None,
+        origin: GeoOrigin | None = None,
+        own_origin: bool = False,
     ) -> None:
         self.sysid = sysid
         self.params = params or ParamStore({"MAV_SYS_ID": sysid})
         self.home_ned_m = tuple(float(v) for v in home_ned_m)
-        self.origin = origin = origin or tm.GeoOrigin()
+        self.local_origin_ned_m = self.home_ned_m if own_origin else (0.0, 0.0, 0.0)
+        self.origin = origin = origin or GeoOrigin()
         self.armed = False
         self.mode = "HOLD"
         self.failsafe: str | None = None
@@ -124,9 +136,9 @@ class Autopilot:
         self._takeoff_z = self.home_ned_m[2] - 2.5
         self._sp: OffboardSetpoint | None = None
         self._sp_times: deque[float] = deque(maxlen=64)
-        self._stream_start: float | None = None
         self._armed_t = 0.0
         self._ground_since: float | None = None
+        self._contact_s: float | None = None  # on the ground with a descent commanded since
         self._landed_t: float | None = None
         self._taken_off = False
         self._last_gcs_s: float | None = None
@@ -135,13 +147,16 @@ class Autopilot:
             "HEARTBEAT": lambda s, m: tm.heartbeat(m),
             "ATTITUDE": tm.attitude,
             "ATTITUDE_QUATERNION": tm.attitude_quaternion,
-            "LOCAL_POSITION_NED": tm.local_position_ned,
+            "LOCAL_POSITION_NED": tm.make_local_position_ned(self.local_origin_ned_m),
             "GLOBAL_POSITION_INT": tm.make_global_position_int(origin, self.home_ned_m),
             "GPS_RAW_INT": tm.make_gps_raw_int(origin),
             "SYS_STATUS": tm.sys_status,
             "BATTERY_STATUS": tm.battery_status,
             "EXTENDED_SYS_STATE": tm.extended_sys_state,
-            "HOME_POSITION": tm.make_home_position(origin, self.home_ned_m),
+            "HOME_POSITION": tm.make_home_position(
+                origin, self.home_ned_m, self.local_origin_ned_m
+            ),
+            "GPS_GLOBAL_ORIGIN": tm.make_gps_global_origin(origin, self.local_origin_ned_m),
         }
         self.streams = tm.StreamTable(builders)
 
@@ -339,7 +354,7 @@ class Autopilot:
             self._text(SEV_CRITICAL, "Switching to mode denied: no manual control")
             return TEMP_REJECTED if mode is not None else UNSUPPORTED
         if mode == "OFFBOARD":
-            if not self._stream_ok(now_s):
+            if self.armed and not self._stream_ok(now_s):  # disarmed: PX4 takes the mode
                 return TEMP_REJECTED
         elif mode == "TAKEOFF":
             return self._cmd_takeoff(float("nan"), now_s)
@@ -379,25 +394,23 @@ class Autopilot:
         sp = decode_setpoint(msg, yaw_now)
         if sp is None:
             return
-        if self._sp_times and now_s - self._sp_times[-1] > 1.0 / OFFBOARD_MIN_RATE_HZ:
-            self._stream_start = None
-        if self._stream_start is None:
-            self._stream_start = now_s
+        if sp.pos_ned_m is not None:  # the vehicle's own frame → the world's
+            sp = replace(
+                sp,
+                pos_ned_m=tuple(
+                    p + o for p, o in zip(sp.pos_ned_m, self.local_origin_ned_m, strict=True)
+                ),
+            )
         self._sp_times.append(now_s)
         self._sp = sp
         if self.mode == "OFFBOARD" and sp.yaw_rad is not None:
             self._yaw_sp = sp.yaw_rad
 
     def _stream_ok(self, now_s: float) -> bool:
-        """PX4's rule: setpoints at > 2 Hz for the last second."""
-        if self._stream_start is None or not self._sp_times:
-            return False
-        if now_s - self._sp_times[-1] > 1.0 / OFFBOARD_MIN_RATE_HZ:
-            return False
-        recent = sum(1 for t in self._sp_times if now_s - t <= OFFBOARD_MIN_STREAM_S)
-        return (
-            now_s - self._stream_start >= OFFBOARD_MIN_STREAM_S
-            and recent > OFFBOARD_MIN_RATE_HZ * OFFBOARD_MIN_STREAM_S
+        """PX4's rule (commander's offboard check): the offboard signal is alive while the
+        last setpoint is younger than COM_OF_LOSS_T."""
+        return bool(self._sp_times) and now_s - self._sp_times[-1] < float(
+            self.params["COM_OF_LOSS_T"]
         )
 
     # ------------------------------------------------------------------ modes over time
@@ -416,10 +429,16 @@ class Autopilot:
             self.in_air = True
             self._taken_off = True
             self._text(SEV_INFO, "Takeoff detected")
-        elif self.in_air and self._ground_since is not None and now_s - self._ground_since > 0.5:
-            self.in_air = False
-            self._landed_t = now_s
-            self._text(SEV_INFO, "Landing detected")
+        elif self.in_air and self._ground_since is not None and self._descent_commanded():
+            self._contact_s = now_s if self._contact_s is None else self._contact_s
+            if now_s - self._contact_s > LAND_HYSTERESIS_FACTOR * float(
+                self.params["LNDMC_TRIG_TIME"]
+            ):
+                self.in_air = False
+                self._landed_t = now_s
+                self._text(SEV_INFO, "Landing detected")
+        else:
+            self._contact_s = None
         if not self.armed:
             self.in_air = not snap.on_ground
             return
@@ -435,6 +454,15 @@ class Autopilot:
         ):
             self._landed_t = None
             self._disarm("Disarmed by landing")
+
+    def _descent_commanded(self) -> bool:
+        """PX4's land detector takes ground contact only while a descent is commanded: its
+        own Land, or an offboard velocity setpoint down faster than 1.1 × LNDMC_Z_VEL_MAX."""
+        if self.mode == "LAND":
+            return True
+        if self.mode != "OFFBOARD" or self._sp is None or self._sp.vel_ned_mps is None:
+            return False
+        return self._sp.vel_ned_mps[2] >= 1.1 * float(self.params["LNDMC_Z_VEL_MAX"])
 
     def _run_mode(self, now_s: float, snap: tm.VehicleSnapshot) -> None:
         if self.mode == "OFFBOARD" and self._sp is not None and self._sp.yaw_rad is not None:

@@ -60,6 +60,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="simulate the payload on these real autopilots' MAVLink URLs",
     )
     parser.add_argument(
+        "--local-origins",
+        choices=("own", "shared"),
+        default="own",
+        help="each vehicle's local NED frame starts where it stands, as on PX4 (own, the "
+        "default), or all share the world frame, as with motion capture (shared)",
+    )
+    parser.add_argument(
         "--physics-rate",
         type=number_in(MIN_PHYSICS_RATE_HZ, MAX_PHYSICS_RATE_HZ, "Hz"),
         default=500.0,
@@ -138,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
                 faults=faults,
                 physics_rate_hz=args.physics_rate,
                 odometry_rate_hz=args.odometry_rate,
+                own_origins=args.local_origins == "own",
             )
         )
     except (OSError, ValueError) as exc:
@@ -155,6 +163,7 @@ def run(args: argparse.Namespace) -> int:
                 "send_ports": ports.send_ports,
                 "listen_ports": ports.listen_ports,
                 "payload_port": ports.payload_send_port,
+                "local_origins": args.local_origins,
             }
         ),
         flush=True,

@@ -12,15 +12,10 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation.geo import GeoOrigin
 from groundstation.mock.battery import BatteryState
 
-EARTH_RADIUS_M = 6_378_137.0
 UINT16_MAX = 65535
-
-# PX4 SITL's default home (Zürich), the origin of the mock's shared local NED frame.
-DEFAULT_ORIGIN_LAT_DEG = 47.397742
-DEFAULT_ORIGIN_LON_DEG = 8.545594
-DEFAULT_ORIGIN_ALT_M = 488.0
 
 _SENSORS = (
     mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -37,34 +32,6 @@ _SENSORS = (
     | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
 )
 _PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
-
-
-@dataclass(frozen=True)
-class GeoOrigin:
-    """Latitude/longitude (deg) and AMSL altitude (m) of local NED (0, 0, 0)."""
-
-    lat_deg: float = DEFAULT_ORIGIN_LAT_DEG
-    lon_deg: float = DEFAULT_ORIGIN_LON_DEG
-    alt_m: float = DEFAULT_ORIGIN_ALT_M
-
-    def to_global(self, pos_ned_m) -> tuple[float, float, float]:
-        """(lat deg, lon deg, alt AMSL m) of a local NED position (flat earth)."""
-        n, e, d = pos_ned_m
-        lat = self.lat_deg + math.degrees(n / EARTH_RADIUS_M)
-        lon = self.lon_deg + math.degrees(
-            e / (EARTH_RADIUS_M * math.cos(math.radians(self.lat_deg)))
-        )
-        return lat, lon, self.alt_m - d
-
-    def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, ...]:
-        """Inverse of :meth:`to_global`."""
-        n = math.radians(lat_deg - self.lat_deg) * EARTH_RADIUS_M
-        e = (
-            math.radians(lon_deg - self.lon_deg)
-            * EARTH_RADIUS_M
-            * math.cos(math.radians(self.lat_deg))
-        )
-        return n, e, self.alt_m - alt_m
 
 
 @dataclass(frozen=True)
@@ -136,8 +103,30 @@ def attitude_quaternion(s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_m
     )
 
 
-def local_position_ned(s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_message:
-    return mavlink.MAVLink_local_position_ned_message(_boot_ms(s), *s.pos_ned_m, *s.vel_ned_mps)
+def make_local_position_ned(local_origin_ned_m):
+    """LOCAL_POSITION_NED in the vehicle's own frame, whose origin lies at
+    `local_origin_ned_m` in the mock's world frame."""
+    o = tuple(float(v) for v in local_origin_ned_m)
+
+    def build(s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_message:
+        n, e, d = s.pos_ned_m
+        return mavlink.MAVLink_local_position_ned_message(
+            _boot_ms(s), n - o[0], e - o[1], d - o[2], *s.vel_ned_mps
+        )
+
+    return build
+
+
+def make_gps_global_origin(origin: GeoOrigin, local_origin_ned_m):
+    """GPS_GLOBAL_ORIGIN: latitude, longitude and altitude of the vehicle's local (0, 0, 0)."""
+    lat, lon, alt = origin.to_global(local_origin_ned_m)
+
+    def build(s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_message:
+        return mavlink.MAVLink_gps_global_origin_message(
+            int(lat * 1e7), int(lon * 1e7), int(alt * 1000), int(s.time_s * 1e6)
+        )
+
+    return build
 
 
 def make_global_position_int(origin: GeoOrigin, home_ned_m):
@@ -181,14 +170,16 @@ def make_gps_raw_int(origin: GeoOrigin):
     return build
 
 
-def make_home_position(origin: GeoOrigin, home_ned_m):
+def make_home_position(origin: GeoOrigin, home_ned_m, local_origin_ned_m=(0.0, 0.0, 0.0)):
+    home_local = tuple(h - o for h, o in zip(home_ned_m, local_origin_ned_m, strict=True))
+
     def build(_s: VehicleSnapshot, _m: ModeReport) -> mavlink.MAVLink_message:
         lat, lon, alt = origin.to_global(home_ned_m)
         return mavlink.MAVLink_home_position_message(
             int(lat * 1e7),
             int(lon * 1e7),
             int(alt * 1000),
-            *home_ned_m,
+            *home_local,
             [1.0, 0.0, 0.0, 0.0],
             0.0,
             0.0,

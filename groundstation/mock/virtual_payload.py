@@ -1,11 +1,17 @@
 """Virtual-payload mode: the mock's payload and cables hung from real autopilots.
 
-:class:`VirtualPayload` reads each real vehicle's GLOBAL_POSITION_INT over MAVLink
-(pymavlink URLs such as `udpin://0.0.0.0:14550` or `udpout:127.0.0.1:14580`, one per
-cable, in cable order), expresses them in one local NED frame (origin: vehicle 0's first
-fix; ground: the vehicles' mean starting altitude), and integrates the same payload and
-cable physics as the full mock with the vehicles' motion imposed (one-way coupling: the
-real vehicles never feel the cables). The payload starts resting on the ground at the
+:class:`VirtualPayload` reads each real vehicle's position over MAVLink (pymavlink URLs
+such as `udpin:127.0.0.1:19410` or `udpout:127.0.0.1:14580`, one per cable, in cable
+order): its true position where the autopilot sends one (HIL_STATE_QUATERNION, which PX4's
+SIH simulator streams on its display link), otherwise its own estimate (GLOBAL_POSITION_INT),
+as a real payload hangs from where the vehicle is, not from where it thinks it is. It
+expresses them in one local NED frame (origin: vehicle 0's first fix; ground: the vehicles'
+mean starting altitude), and integrates the same payload and cable physics as the full mock
+with the vehicles' motion imposed (one-way coupling: the real vehicles never feel the
+cables). Its cables are soft (:data:`VIRTUAL_CABLE`): a vehicle that feels its cable gives way
+to it through its position loop, which the one-way coupling leaves out; on the full mock's
+500 N/m cables (5 mm stretch at hover) a centimetre of PX4 position jitter slackens one cable
+and overloads another, and the payload tumbles. The payload starts resting on the ground at the
 centroid of the vehicles' first positions, and its state goes out as ODOMETRY through a
 :class:`~groundstation.mock.payload_link.PayloadLink`, so the flight software can fly real
 PX4 vehicles (SITL or hardware) with a simulated payload before a real one is hung.
@@ -18,18 +24,29 @@ import json
 import select
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation.geo import GeoOrigin
 from groundstation.mock.faults import Fault
 from groundstation.mock.payload_link import PAYLOAD_SYSID, PayloadLink
-from groundstation.mock.physics import MultiliftPhysics
-from groundstation.mock.telemetry import GeoOrigin
+from groundstation.mock.physics import CableParams, MultiliftPhysics
 from groundstation.model import PayloadParams
 
 SOURCE_SYSID = 252  # what the virtual payload calls itself toward the real autopilots
+# 4 cm stretch at the hover tension: compliant enough for PX4 SIH's 3–8 cm hover jitter
+# (offline: 3 cm vehicle jitter kept every tension within 1.0–3.8 N, attitude std < 1°).
+VIRTUAL_CABLE = CableParams(length_m=PayloadParams().cable_length_m, stiffness_npm=60.0,
+                            damping_nspm=10.0)  # fmt: skip
+# A vehicle's true state (SIH's display link), else its estimate; both lat/lon/alt + v.
+POSITION_MESSAGES = ["HIL_STATE_QUATERNION", "GLOBAL_POSITION_INT"]
+POSITION_MESSAGE_IDS = (
+    mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+)
 
 
 class VirtualPayload:
@@ -44,6 +61,7 @@ class VirtualPayload:
         physics_rate_hz: float = 500.0,
         odometry_rate_hz: float = 100.0,
         sysid: int = PAYLOAD_SYSID,
+        smoothing_hz: float = 2.0,
     ) -> None:
         self.params = params or PayloadParams()
         if len(urls) != self.params.n_cables:
@@ -62,6 +80,9 @@ class VirtualPayload:
         self.physics: MultiliftPhysics | None = None
         self.origin: GeoOrigin | None = None
         self._fix: list[tuple[float, np.ndarray, np.ndarray] | None] = [None] * len(urls)
+        self._truth = [False] * len(urls)  # this vehicle sends its true state
+        self.smoothing_hz = smoothing_hz
+        self._smooth: tuple[np.ndarray, np.ndarray] | None = None  # filtered vehicles
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -79,21 +100,17 @@ class VirtualPayload:
                 c.mav.heartbeat_send(
                     mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
                 )
-                c.mav.command_long_send(
-                    c.target_system or 0,
-                    1,
-                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                    0,
-                    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-                    20000,
-                    0,
-                    0,
-                    0,
-                    0,
-                    0,
-                )
+                for msg_id in POSITION_MESSAGE_IDS:
+                    c.mav.command_long_send(
+                        c.target_system or 0, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                        msg_id, 20000, 0, 0, 0, 0, 0,
+                    )  # fmt: skip
         for i, c in enumerate(self.conns):
-            while (msg := c.recv_match(type="GLOBAL_POSITION_INT", blocking=False)) is not None:
+            while (msg := c.recv_match(type=POSITION_MESSAGES, blocking=False)) is not None:
+                if msg.get_type() == "HIL_STATE_QUATERNION":
+                    self._truth[i] = True
+                elif self._truth[i]:  # the truth is coming: the estimate is not wanted
+                    continue
                 lat, lon, alt = msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0
                 if self.origin is None and i == 0:
                     self.origin = GeoOrigin(lat, lon, alt)
@@ -108,19 +125,34 @@ class VirtualPayload:
             self.origin = GeoOrigin(
                 self.origin.lat_deg, self.origin.lon_deg, self.origin.alt_m - ground_down
             )
+            self.link.geo_origin = self.origin
             self._fix = [(t, p - np.array([0, 0, ground_down]), v) for t, p, v in self._fix]
             centre = first.mean(axis=0)
             self.physics = MultiliftPhysics(
                 self.params.n_cables,
                 self.params,
+                cable=replace(VIRTUAL_CABLE, length_m=self.params.cable_length_m),
                 dt_s=self.dt_s,
                 payload_start_ned_m=(centre[0], centre[1], 0.0),
             )
             self._sim_s = now
 
     def _vehicles_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Where the cables hang from at `t`: each vehicle's last fix carried forward by its
+        velocity, through a critically damped filter (`smoothing_hz`, the velocity fed
+        forward so a steady motion has no lag). Fixes come quantised (1e-7° ≈ 1.1 cm,
+        1 cm/s) at 25–50 Hz; on 500 N/m cables each step would kick the payload with ~5 N,
+        enough to swing it by degrees with the vehicles standing still."""
         pos = np.array([p + v * min(t - t0, 0.2) for t0, p, v in self._fix])
-        return pos, np.array([v for _, _, v in self._fix])
+        vel = np.array([v for _, _, v in self._fix])
+        if self._smooth is None:
+            self._smooth = (pos.copy(), vel.copy())
+        p_f, v_f = self._smooth
+        w, dt = 2 * np.pi * self.smoothing_hz, self.dt_s
+        v_f = v_f + dt * (w * w * (pos - p_f) + 2 * w * (vel - v_f))
+        p_f = p_f + dt * v_f
+        self._smooth = (p_f, v_f)
+        return p_f, v_f
 
     def iterate(self, now: float) -> None:
         """Poll the sources, step the payload to `now`, send what is due."""
@@ -186,7 +218,11 @@ class VirtualPayload:
                     "omega_body_radps": x[9:12].tolist(),
                 },
                 "vehicles": [
-                    {"pos_ned_m": s.veh_pos_ned_m[i].tolist(), "tension_n": float(s.tension_n[i])}
+                    {
+                        "pos_ned_m": s.veh_pos_ned_m[i].tolist(),
+                        "tension_n": float(s.tension_n[i]),
+                        "true_position": self._truth[i],
+                    }
                     for i in range(self.physics.n)
                 ],
             }

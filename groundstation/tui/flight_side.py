@@ -27,10 +27,10 @@ from datetime import datetime
 from multiprocessing.connection import Connection
 from pathlib import Path
 
-from groundstation.fleet.config import FleetConfig, with_urls
+from groundstation.fleet.config import FleetConfig
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import apply_fleet
-from groundstation.mission.flight import SETTLE_S, mock_trigger_listener
+from groundstation.mission.flight import SETTLE_S, fleet_on_mock, mock_trigger_listener
 from groundstation.mission.machine import AIRBORNE, Event, State
 from groundstation.mission.recording import FlightLogListener, open_flight_log
 from groundstation.mission.records import EventKind, MissionEvent
@@ -50,15 +50,21 @@ LINK_SOURCE = "ui-link"  # the source of the SAFETY sent when the operator's UI 
 @dataclass(frozen=True)
 class MockTarget:
     """A running mock, as the flight side reaches it: its MAVLink URLs (vehicles, then the
-    payload) and its control port (for `at=STATE+s` faults)."""
+    payload), its control port (for `at=STATE+s` faults) and its vehicles' local origins
+    (`own` or `shared`, see `groundstation mock --local-origins`)."""
 
     urls: tuple[str, ...]
     control_port: int
+    local_origins: str = "own"
 
     @classmethod
     def of(cls, mock) -> MockTarget:
         """From a started :class:`~groundstation.mock.process.MockProcess`."""
-        return cls(tuple(mock.ports.urls()), int(mock.ready["control_port"]))
+        return cls(
+            tuple(mock.ports.urls()),
+            int(mock.ready["control_port"]),
+            str(mock.ready.get("local_origins", "own")),
+        )
 
 
 @dataclass(frozen=True)
@@ -67,6 +73,16 @@ class MockRequest:
     lives as long as the flight side, so a dead UI still leaves its vehicles landed."""
 
     faults: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class SitlRequest:
+    """PX4 SITL vehicles for the flight side to start, own and stop (`groundstation fly
+    --sitl`), standing in for the fleet file's vehicles: `px4_dir` ("" = $GROUNDSTATION_PX4)
+    and where they spawn (`formation` or `same`)."""
+
+    px4_dir: str = ""
+    spawn: str = "formation"
 
 
 class _MockControl:
@@ -91,7 +107,7 @@ class SideSpec:
     selected: int
     runner_config: RunnerConfig
     log_dir: str
-    mock: MockTarget | MockRequest | None = None
+    mock: MockTarget | MockRequest | SitlRequest | None = None
     output_path: str | None = None  # the child's stdout/stderr (the UI owns the terminal)
 
 
@@ -138,6 +154,7 @@ class FlightSide:
         self._log_close = None
         self._log_path: str | None = None
         self._mock: MockTarget | None = spec.mock if isinstance(spec.mock, MockTarget) else None
+        self._fleet_config = spec.fleet_config  # the SITL's own, once it runs
 
     # ------------------------------------------------------------------ any thread
 
@@ -242,7 +259,7 @@ class FlightSide:
         try:
             recorder, self._log = open_flight_log(
                 spec.log_dir, runner.plan, choice.path, spec.runner_config.controller,
-                tuple(v.system_id for v in spec.fleet_config.vehicles), spec.runner_config.rate_hz,
+                runner.fleet.config, spec.runner_config.rate_hz,
             )  # fmt: skip
         except OSError as exc:
             self.note("error", f"flight log: {exc}: this flight is NOT recorded", ok=False)
@@ -277,6 +294,15 @@ class FlightSide:
                     self._mock = await asyncio.to_thread(self._start_mock, owned, self.spec.mock)
                 except (RuntimeError, OSError) as exc:
                     self.error = f"mock: {exc}"
+                    self.note("error", self.error, ok=False)
+                    return
+            elif isinstance(self.spec.mock, SitlRequest):
+                try:
+                    self._fleet_config = await asyncio.to_thread(
+                        self._start_sitl, owned, self.spec.mock
+                    )
+                except (RuntimeError, OSError) as exc:
+                    self.error = f"PX4 SITL: {exc}"
                     self.note("error", self.error, ok=False)
                     return
             connecting = asyncio.create_task(self._connect())
@@ -314,11 +340,25 @@ class FlightSide:
         self.note("ui", f"starting the SITL mock{faults}")
         return MockTarget.of(owned.enter_context(MockProcess(faults=list(request.faults))))
 
+    def _start_sitl(self, owned: contextlib.ExitStack, request: SitlRequest) -> FleetConfig:
+        """Start PX4 SITL vehicles and the virtual payload (their parameter files applied);
+        they stop when `owned` closes. Returns their fleet."""
+        from groundstation.sitl.fleet import SitlFleet
+        from groundstation.sitl.px4 import Px4Build
+
+        sitl = SitlFleet(Px4Build.find(request.px4_dir or None), self.spec.fleet_config,
+                         request.spawn)  # fmt: skip
+        self.note("ui", f"starting {len(self.spec.fleet_config.vehicles)} PX4 SITL vehicles "
+                        f"({request.spawn}) in {sitl.run_dir}")  # fmt: skip
+        owned.callback(sitl.stop)
+        sitl.start()
+        self.note("ui", f"PX4 SITL up: fleet file {sitl.fleet_path}")
+        return sitl.config
+
     async def _connect(self) -> Fleet:
-        config = self.spec.fleet_config
+        config = self._fleet_config
         if self._mock is not None:
-            urls = self._mock.urls
-            config = with_urls(config, list(urls[:-1]), urls[-1])
+            config = fleet_on_mock(config, list(self._mock.urls), self._mock.local_origins)
         self.note("ui", f"connecting to {len(config.vehicles)} vehicles and the payload")
         fleet = await Fleet.connect(config)
         if self._mock is not None:
