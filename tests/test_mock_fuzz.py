@@ -18,9 +18,10 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from groundstation.fleet.config import load_fleet, with_urls
+from groundstation.fleet.config import load_fleet
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import compare_fleet
+from groundstation.mission.flight import fleet_on_mock
 from groundstation.mock.process import MockProcess
 
 pytestmark = pytest.mark.timeout(900)
@@ -138,8 +139,8 @@ def test_hostile_datagrams_are_ignored(mock_fuzzed):
 
 
 async def _mavsdk_answers(proc: MockProcess) -> None:
-    urls = proc.ports.urls()
-    config = with_urls(load_fleet(ROOT / "missions" / "fleet.toml"), urls[:-1], urls[-1])
+    fleet_file = load_fleet(ROOT / "missions" / "fleet.toml")
+    config = fleet_on_mock(fleet_file, proc.ports.urls(), proc.ready.get("local_origins", "own"))
     fleet = await Fleet.connect(config)
     try:
         await fleet.wait_for_telemetry()
