@@ -98,7 +98,9 @@ def test_params_round_trip_and_hash():
 @pytest.mark.parametrize(
     ("field", "value", "allowed"),
     [
-        ("mass_kg", -1.0, "> 0"),
+        ("mass_kg", -1.0, "(0, 1000] kg"),
+        ("mass_kg", "heavy", "a finite number"),
+        ("attachments_body_m", [[0.1, 0.1, -0.2]] * 1000, "3 to 16 points"),
         ("cone_angle_deg", 95.0, "(0, 80)"),
         ("sector_width_deg", (10.0, 20.0), "one per cable"),
     ],
@@ -119,3 +121,12 @@ def test_numeric_wrench_and_jacobian_match_the_symbolic_model():
         w_num, j_num = model.wrench_and_jacobian(u)
         assert np.allclose(w_num, w_sym.ravel(), atol=1e-12)
         assert np.allclose(j_num, j_sym, atol=1e-12)
+
+
+def test_every_payload_parameter_has_a_file_shape():
+    """from_dict reads each field by its declared shape; a new field must declare one."""
+    from dataclasses import fields
+
+    from groundstation import model
+
+    assert set(model._PARAM_SHAPES) == {f.name for f in fields(PayloadParams)}

@@ -79,10 +79,11 @@ def open_flight_log(
     rate_hz: float,
     live: LiveServer | None = None,
 ) -> tuple[FlightRecorder, FlightLogListener]:
-    """A new `logs/<UTC time>_<mission>_<controller>.mcap` with the plan's 3D scene, and the
-    listener that fills it; with `live`, every message also goes to that server. The metadata
-    says which fleet flew (system IDs, frames, whether the payload was virtual, so the report
-    knows the vehicles carried no load)."""
+    """A new `logs/<UTC time>_<plan file stem>_<controller>.mcap` (named after the plan file,
+    never after a field inside it) with the plan's 3D scene, and the listener that fills it;
+    with `live`, every message also goes to that server. The metadata says which fleet flew
+    (system IDs, frames, whether the payload was virtual, so the report knows the vehicles
+    carried no load)."""
     Path(log_dir).mkdir(parents=True, exist_ok=True)
     meta = FlightMetadata(
         mission=plan.mission_name,
@@ -101,7 +102,11 @@ def open_flight_log(
     )
     scene = SceneModel.of(plan.params, plan.trajectory.x[:, 0:3])
     recorder = FlightRecorder(
-        log_path(log_dir, plan.mission_name, controller, time.time_ns()), meta, scene=scene,
+        log_path(
+            log_dir, Path(plan_path).name.removesuffix(".plan.json"), controller, time.time_ns()
+        ),
+        meta,
+        scene=scene,
         live=live,
-    )  # fmt: skip
+    )
     return recorder, FlightLogListener(recorder)

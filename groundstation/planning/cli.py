@@ -5,11 +5,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
-from groundstation.planning.mission import MissionError, load_mission
-from groundstation.planning.planfile import PlanError, load_plan, save_plan
+from groundstation.planning.mission import Mission, MissionError, load_mission
+from groundstation.planning.planfile import (
+    SCHEMA,
+    Plan,
+    PlanError,
+    load_plan,
+    read_plan_document,
+    save_plan,
+)
 from groundstation.planning.planner import Planner, PlanningError, PlanOutcome, segment_mission
 from groundstation.planning.state import StateError, load_state
 
@@ -19,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-o",
         "--output",
-        help="plan file to write (default missions/plans/<mission name>.plan.json)",
+        help="plan file to write (default missions/plans/<mission file stem>.plan.json)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument(
@@ -99,19 +107,58 @@ def _print_table(report: dict) -> None:
         print(f"{key:<{width}}  {value}")
 
 
+def output_path(args: argparse.Namespace) -> Path:
+    """Where the plan goes: `-o`, or named after the mission file's own stem (never a field
+    inside it). Refused before any solve if writing there would clobber something else."""
+    suffix = "-from-state" if args.from_state else "-min-time" if args.min_time else ""
+    out = (
+        Path(args.output)
+        if args.output
+        else Path("missions/plans") / f"{Path(args.mission).stem}{suffix}.plan.json"
+    )
+    flag = "-o" if args.output else "the default output"
+    if out.is_dir():
+        raise PlanError(f"{flag} {out}: is a directory; allowed a plan file path (*.plan.json)")
+    if out.exists():
+        if out.resolve() == Path(args.mission).resolve():
+            raise PlanError(f"{flag} {out}: is the mission file itself; refusing to overwrite it")
+        try:
+            doc = read_plan_document(out)
+        except PlanError:
+            doc = None
+        if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+            raise PlanError(
+                f"{flag} {out}: exists and is not a plan file; refusing to overwrite it"
+            )
+    parent = next(p for p in out.absolute().parents if p.exists())
+    if not parent.is_dir():
+        raise PlanError(f"{flag} {out}: {parent} is not a directory")
+    if not os.access(parent, os.W_OK):
+        raise PlanError(f"{flag} {out}: {parent} is not writable")
+    return out
+
+
+def _warm_plan(path: str, mission: Mission) -> Plan:
+    """The --warm plan, loaded and re-checked like any plan; refusals name the flag."""
+    try:
+        return load_plan(path, expected=mission.params)
+    except PlanError as exc:
+        raise PlanError(f"--warm {exc}") from exc
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         mission = load_mission(args.mission)
+        out = output_path(args)
         _check_from_state_flags(args)
-        warm = load_plan(args.warm, expected=mission.params) if args.warm else None
+        warm = _warm_plan(args.warm, mission) if args.warm else None
         if args.from_state:
             state = load_state(args.from_state, mission)
             mission = segment_mission(mission, state, args.to, args.duration)
             outcome = Planner(mission).solve_from(mission, state)
             extra = {}
         elif args.min_time:
-            planner = Planner(mission)
-            found = planner.min_time()
+            found = Planner(mission).min_time()
             outcome = found.plan
             extra = {
                 "min_time_s": found.min_time_s,
@@ -130,13 +177,12 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps({"status": exc.report.get("status"), "error": str(exc), **exc.report}))
         print(f"error: {exc}; no plan written", file=sys.stderr)
         return 1
-    out = (
-        Path(args.output)
-        if args.output
-        else Path("missions/plans")
-        / (f"{mission.name}{'-min-time' if args.min_time else ''}.plan.json")
-    )
-    save_plan(outcome.plan, out)
+    try:
+        save_plan(outcome.plan, out)
+    except OSError as exc:
+        print(f"error: {out}: cannot write the plan: {exc.strerror}; no plan written",
+              file=sys.stderr)  # fmt: skip
+        return 2
     report = report_of(outcome) | extra | {"plan_file": str(out)}
     if args.json:
         print(json.dumps(report))
