@@ -11,6 +11,7 @@ import json
 import os
 import pty
 import re
+import select
 import subprocess
 import sys
 import threading
@@ -24,7 +25,7 @@ from groundstation.mission.records import EventKind
 from groundstation.sitl.fleet import spawn_points_ned_m
 
 from .px4_flights import PLAN, ROOT, figures, fly_sitl, last_disarm
-from .test_tui_cli import ANSI, _read_until
+from .test_tui_cli import ANSI
 
 pytestmark = [pytest.mark.px4, pytest.mark.xdist_group("px4"), pytest.mark.timeout(420)]
 
@@ -183,6 +184,21 @@ def test_the_operator_ui_flies_px4_sitl_in_a_pty(px4_build, tmp_path):
             proc.kill()
             proc.wait()
         os.close(leader)
+
+
+def _read_until(fd: int, pattern: bytes, timeout_s: float, seen: bytearray) -> bool:
+    """Read the terminal into `seen` until `pattern` shows (escape codes stripped)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([fd], [], [], 0.2)
+        if ready:
+            try:
+                seen += os.read(fd, 65536)
+            except OSError:
+                return False
+            if pattern in ANSI.sub(b"", bytes(seen)):
+                return True
+    return False
 
 
 def _exit_code_reading(fd: int, proc: subprocess.Popen, timeout_s: float) -> int | None:
