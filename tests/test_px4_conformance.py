@@ -141,7 +141,7 @@ def test_the_mock_keeps_the_px4_rules_the_flight_software_relies_on(px4_build):
         urls = mock.ports.urls()
         mock_forwarded = forwarded(urls[0], ("127.0.0.1", mock.ports.listen_ports[0]))
         mock_out = _run(fleet_on_mock(template, urls, "own"))
-    with SitlFleet(px4_build, template, "formation") as sitl:
+    with SitlFleet(px4_build, template, "formation", navigation="gps") as sitl:
         px4 = sitl.instances[0]
         px4_forwarded = forwarded(sitl.config.vehicles[0].url, ("127.0.0.1", px4.ports.gcs_listen))
         px4_out = _run(sitl.config)

@@ -131,15 +131,16 @@ def test_a_px4_killed_in_follow_traj_is_safety_and_the_others_land(px4_build, tm
 
 
 def test_the_virtual_payload_going_silent_is_safety_and_all_land(px4_build, tmp_path):
-    """The payload estimate stops 2 s into HOVER: SAFETY (payload stale), and all four land
-    and are disarmed by the ground station."""
+    """The payload estimate stops 2 s into HOVER (its link down; the vehicles' motion capture
+    goes on): SAFETY (payload stale), and all four land and are disarmed by the ground
+    station."""
     stopped: list[float] = []
 
     def stop_in_hover(event, sitl) -> None:
         out = event.outcome
         if event.kind is EventKind.TRANSITION and out.after is State.HOVER and not stopped:
             stopped.append(time.monotonic())
-            threading.Timer(2.0, sitl.stop_payload).start()
+            threading.Timer(2.0, sitl.silence_payload).start()
 
     flight = fly_sitl(
         px4_build, tmp_path, script="TAKE_OFF\nwait HOVER\nsleep 10\nFOLLOW\nwait GROUND 120\n",

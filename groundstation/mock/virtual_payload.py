@@ -36,7 +36,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from groundstation.geo import GeoOrigin
-from groundstation.mock.faults import Fault
+from groundstation.mock.faults import Fault, FaultSchedule
+from groundstation.mock.link import LinkCondition
 from groundstation.mock.payload_link import PAYLOAD_SYSID, PayloadLink
 from groundstation.mock.physics import CableParams, MultiliftPhysics
 from groundstation.mock.telemetry import euler_from_quaternion
@@ -92,6 +93,7 @@ class VirtualPayload:
         self._truth = [False] * len(urls)  # this vehicle sends its true state
         self.vision = vision
         self._origin_sent_s: list[float | None] = [None] * len(urls)
+        self.faults = FaultSchedule()
         self.smoothing_hz = smoothing_hz
         self._smooth: tuple[np.ndarray, np.ndarray] | None = None  # filtered vehicles
         self._lock = threading.RLock()
@@ -192,6 +194,8 @@ class VirtualPayload:
 
     def iterate(self, now: float) -> None:
         """Poll the sources, step the payload to `now`, send what is due."""
+        down = any(f.kind == "link-loss" for f in self.faults.active(now))
+        self.link.link.condition = LinkCondition(down=down)
         self._poll(now)
         self.link.poll(now)
         if self.physics is None:
@@ -232,10 +236,19 @@ class VirtualPayload:
         self.stop()
 
     def inject(self, fault: Fault) -> None:
-        raise ValueError("faults apply to the full mock, not to virtual-payload mode")
+        """Arm a fault now: only a link loss of the payload's own link (its ODOMETRY stops;
+        the vehicles' motion capture goes on); the rest are the full mock's."""
+        if fault.kind != "link-loss" or fault.vehicle not in (None, self.link.sysid):
+            raise ValueError(
+                f"virtual payload: fault {fault.kind} on {fault.vehicle}: allowed only "
+                f"link-loss of the payload (vehicle={self.link.sysid})"
+            )
+        with self._lock:
+            self.faults.inject(fault, self.now_s())
 
     def trigger_state(self, state: str) -> int:
-        return 0
+        with self._lock:
+            return self.faults.trigger_state(state, self.now_s())
 
     def truth(self) -> dict:
         """Payload state, cable tensions and the vehicles as received (NED, SI)."""

@@ -11,7 +11,7 @@ shows up on the links the fleet connects to), and writes `RUN/fleet.toml`::
     with SitlFleet(Px4Build.find(), load_fleet("missions/fleet.toml")) as sitl:
         sitl.fleet_path        # fly --fleet this; params check this
         sitl.kill_vehicle(2)   # PX4 of cable 2 dies (SIGKILL)
-        sitl.stop_payload()    # the payload estimate goes silent
+        sitl.silence_payload() # the payload estimate goes silent
 
 Each PX4 instance sets MAV_SYS_ID = instance + 1 at every boot, so vehicle k's copy of its
 parameter file (`RUN/params/vehicle{k}.params`) carries that ID, and the fleet file expects
@@ -188,8 +188,14 @@ class SitlFleet:
         """SIGKILL the PX4 of `cable` (1-based): the vehicle goes silent at once."""
         self.instance_of(cable).kill()
 
+    def silence_payload(self, seconds: float = 600.0) -> None:
+        """The payload's link goes down for `seconds`: its ODOMETRY stops (the vehicles' motion
+        capture, from the same simulator, goes on)."""
+        self.payload.inject(f"link-loss:vehicle={PAYLOAD_SYSID},duration={seconds:g}")
+
     def stop_payload(self) -> None:
-        """Stop the virtual payload: its ODOMETRY ends."""
+        """Stop the virtual payload: its ODOMETRY ends, and with it the vehicles' motion
+        capture."""
         if self.payload is not None:
             self.payload.stop()
 
