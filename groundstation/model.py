@@ -185,8 +185,11 @@ class PayloadParams:
 
 
 def rotation_body_to_ned(euler: ca.SX | np.ndarray):
-    """R_L2e = Rz(ψ)·Ry(θ)·Rx(φ) for Ω = [φ, θ, ψ]; symbolic or numeric."""
+    """R_L2e = Rz(ψ)·Ry(θ)·Rx(φ) for Ω = [φ, θ, ψ]; symbolic, or numeric of shape (…, 3) to
+    (…, 3, 3)."""
     lib = ca if isinstance(euler, ca.SX | ca.MX) else np
+    if lib is np:
+        euler = np.moveaxis(np.asarray(euler, dtype=float), -1, 0)
     phi, theta, psi = euler[0], euler[1], euler[2]
     cf, sf = lib.cos(phi), lib.sin(phi)
     ct, st = lib.cos(theta), lib.sin(theta)
@@ -198,7 +201,7 @@ def rotation_body_to_ned(euler: ca.SX | np.ndarray):
     ]
     if lib is ca:
         return ca.vertcat(*[ca.horzcat(*r) for r in rows])
-    return np.array(rows, dtype=float)
+    return np.moveaxis(np.array(rows, dtype=float), (0, 1), (-2, -1))
 
 
 def euler_rate_matrix(euler: ca.SX):
@@ -257,6 +260,10 @@ class PayloadModel:
     """
 
     params: PayloadParams
+
+    def __reduce__(self):
+        # Pickles as its parameters (CasADi symbols do not pickle); functions rebuild on use.
+        return (PayloadModel, (self.params,))
 
     @cached_property
     def _symbols(self):
@@ -317,34 +324,36 @@ class PayloadModel:
         return np.asarray(jac(np.zeros((3, self.params.n_cables))))
 
     def wrench_and_jacobian(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Numeric [F; M] (6,) of the cables on the payload, body frame, and d[F; M]/du (6, 2n).
+        """Numeric [F; M] (6,) of the cables on the payload, body frame, and d[F; M]/du (6, 2n);
+        for u of shape (…, 2n), shapes (…, 6) and (…, 6, 2n).
 
         The fast path of :attr:`wrench` for real-time allocation: G·vec(T_i d_i(β_i)) with
         the exact derivatives, about ten numpy operations.
         """
         u = np.asarray(u, dtype=float)
-        tension, beta = u[0::2], u[1::2]
+        tension, beta = u[..., 0::2], u[..., 1::2]
         units = self.cable_units_body(beta)
         d_units = np.zeros_like(units)  # d(unit)/dβ
-        d_units[:, 0], d_units[:, 1] = -units[:, 1], units[:, 0]
+        d_units[..., 0], d_units[..., 1] = -units[..., 1], units[..., 0]
         g = self._wrench_blocks
-        jac = np.empty((6, u.size))
-        jac[:, 0::2] = np.einsum("wnk,nk->wn", g, units)
-        jac[:, 1::2] = np.einsum("wnk,nk->wn", g, d_units) * tension
-        return jac[:, 0::2] @ tension, jac
+        jac = np.empty((*u.shape[:-1], 6, u.shape[-1]))
+        jac[..., 0::2] = np.einsum("wnk,...nk->...wn", g, units)
+        jac[..., 1::2] = np.einsum("wnk,...nk->...wn", g, d_units) * tension[..., None, :]
+        return (jac[..., 0::2] @ tension[..., None])[..., 0], jac
 
     @cached_property
     def _wrench_blocks(self) -> np.ndarray:
         return self.wrench_matrix.reshape(6, self.params.n_cables, 3)
 
     def cable_units_body(self, beta_rad: np.ndarray) -> np.ndarray:
-        """Unit cable directions (payload → vehicle), shape (n, 3), body frame."""
+        """Unit cable directions (payload → vehicle), shape (n, 3) (or (…, n, 3) for β of
+        shape (…, n)), body frame."""
         a = self.params.cone_angle_rad
         beta_rad = np.asarray(beta_rad, dtype=float)
-        units = np.empty((beta_rad.size, 3))
-        units[:, 0] = math.sin(a) * np.cos(beta_rad)
-        units[:, 1] = math.sin(a) * np.sin(beta_rad)
-        units[:, 2] = -math.cos(a)
+        units = np.empty((*beta_rad.shape, 3))
+        units[..., 0] = math.sin(a) * np.cos(beta_rad)
+        units[..., 1] = math.sin(a) * np.sin(beta_rad)
+        units[..., 2] = -math.cos(a)
         return units
 
     def cable_forces_body(self, u: np.ndarray) -> np.ndarray:

@@ -15,12 +15,11 @@ reference (zero attitude, allocated forces) and no error this returns the guess'
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.control.command import Command, InputLimits
+from groundstation.control.command import Command, InputLimits, wrap_angle_rad
 from groundstation.model import GRAVITY_MPS2, PayloadParams, rotation_body_to_ned
 from groundstation.planning.allocation import Allocation, CableAllocator
 from groundstation.planning.trajectory import Trajectory
@@ -54,19 +53,22 @@ def desired_wrench_body(
     xdot_ref: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Net cable force and moment [F; M] (body, N and N·m) the follower asks for, and the
-    payload rate ẋ it predicts (entries 6:12: a_des NED, ω̇_des body)."""
+    payload rate ẋ it predicts (entries 6:12: a_des NED, ω̇_des body). For states x of shape
+    (B, 12) both have the batch axis first."""
     kp, kd = gains.pos_kp_kd
     kpa, kda = gains.att_kp_kd
     dx = x_ref - x
-    dx[5] = math.remainder(dx[5], 2 * math.pi)
-    acc = xdot_ref[6:9] + kp * dx[0:3] + kd * dx[6:9]
-    omega_dot = xdot_ref[9:12] + kpa * dx[3:6] + kda * dx[9:12]
+    dx[..., 5] = wrap_angle_rad(dx[..., 5])
+    acc = xdot_ref[6:9] + kp * dx[..., 0:3] + kd * dx[..., 6:9]
+    omega_dot = xdot_ref[9:12] + kpa * dx[..., 3:6] + kda * dx[..., 9:12]
     inertia = np.asarray(params.inertia_kgm2)
-    omega = x[9:12]
+    omega = x[..., 9:12]
     force_ned = params.mass_kg * (acc - np.array([0.0, 0.0, GRAVITY_MPS2]))
     moment = inertia * omega_dot + np.cross(omega, inertia * omega)
-    wrench = np.concatenate([rotation_body_to_ned(x[3:6]).T @ force_ned, moment])
-    x_rate = np.concatenate([x[6:9], xdot_ref[3:6], acc, omega_dot])
+    rot_t = np.swapaxes(rotation_body_to_ned(x[..., 3:6]), -1, -2)
+    wrench = np.concatenate([(rot_t @ force_ned[..., None])[..., 0], moment], axis=-1)
+    euler_rate_ref = np.broadcast_to(xdot_ref[3:6], acc.shape)
+    x_rate = np.concatenate([x[..., 6:9], euler_rate_ref, acc, omega_dot], axis=-1)
     return wrench, x_rate
 
 
@@ -118,7 +120,7 @@ class BaselineController:
         sat |= alloc.saturated
         self._u_prev = u
         dx = x_measured - x_ref
-        dx[5] = math.remainder(dx[5], 2 * math.pi)
+        dx[..., 5] = wrap_angle_rad(dx[..., 5])
         u_rate_ref = ref.input_rate(t)
         return Command(
             t_plan_s=t_plan_s,

@@ -4,6 +4,7 @@ The mission runner calls `controller.command(t_plan_s, x_measured)` at 50–100 
 the returned :class:`Command` into vehicle setpoints with
 :func:`groundstation.control.kinematics.setpoints_for`. Everything a monitor needs (commanded
 tensions and sector angles against their limits, the tracking error δx) is on the command.
+The simulator calls the same `command` with a batch of states, one row per simulated flight.
 """
 
 from __future__ import annotations
@@ -38,6 +39,11 @@ class InputLimits:
         return clipped, clipped != u
 
 
+def wrap_angle_rad(angle_rad: np.ndarray) -> np.ndarray:
+    """The angle (rad) wrapped into [−π, π], elementwise; exact for angles already inside."""
+    return angle_rad - 2 * np.pi * np.round(angle_rad / (2 * np.pi))
+
+
 @dataclass(frozen=True, eq=False)
 class Command:
     """One control tick.
@@ -49,6 +55,10 @@ class Command:
     predicted payload ẋ under `u` (its entries 6:12, acceleration NED and body angular
     acceleration, feed the setpoint accelerations); `x_rate_ref`, `u_rate_ref` the reference's
     own ẋ and u̇ at `t_plan_s` (no feedback in them); `saturated` bool per entry of u.
+
+    For a batch of measured states x (B, 12) every array but the reference's own (`u_ref`,
+    `x_ref`, `x_rate_ref`, `u_rate_ref`) has the batch axis first, each row the command of that
+    row alone.
     """
 
     t_plan_s: float
@@ -66,16 +76,16 @@ class Command:
 
     @property
     def tensions_n(self) -> np.ndarray:
-        return self.u[0::2]
+        return self.u[..., 0::2]
 
     @property
     def betas_rad(self) -> np.ndarray:
-        return self.u[1::2]
+        return self.u[..., 1::2]
 
     @property
     def tension_error_n(self) -> np.ndarray:
         """Commanded minus planned tension per cable (N)."""
-        return self.u[0::2] - self.u_ref[0::2]
+        return self.u[..., 0::2] - self.u_ref[..., 0::2]
 
     @property
     def position_error_m(self) -> float:
@@ -88,7 +98,9 @@ class Controller(Protocol):
 
     `command` must be cheap (tens of µs) and never return u outside `limits`. `t_end_s` is the
     plan time at which the reference ends (the runner switches to hover after it). `reset`
-    clears any tick-to-tick state (the baseline's warm start) before a new flight.
+    clears any tick-to-tick state (the baseline's warm start) before a new flight. Given a
+    batch of states (B, 12), `command` treats each row as its own flight (the same batch size
+    from one `reset` to the next).
     """
 
     limits: InputLimits

@@ -9,13 +9,12 @@ no numerical differentiation at run time.
 
 from __future__ import annotations
 
-import math
 from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.control.command import Command, InputLimits
+from groundstation.control.command import Command, InputLimits, wrap_angle_rad
 from groundstation.control.sweep import GainSchedule
 from groundstation.model import STATE_SIZE
 from groundstation.planning.trajectory import Trajectory
@@ -108,21 +107,21 @@ class NeighbouringFeedback:
         n, m = STATE_SIZE, self._m
         x_ref = row[:n] + self._offset
         dx = x_measured - x_ref
-        dx[5] = math.remainder(dx[5], 2 * math.pi)
-        y = row[2 * n + 2 * m :].reshape(self._mat_shape) @ dx
+        dx[..., 5] = wrap_angle_rad(dx[..., 5])
+        y = dx @ row[2 * n + 2 * m :].reshape(self._mat_shape).T
         u_ref = row[self._sl_u]
-        u, sat = self.limits.clip(u_ref - y[:m])
+        u, sat = self.limits.clip(u_ref - y[..., :m])
         live = ~sat
         return Command(
             t_plan_s=t_plan_s,
             u=u,
-            u_rate=(row[self._sl_udot] - y[m : 2 * m]) * live,
-            u_accel=-y[2 * m : 3 * m] * live,
+            u_rate=(row[self._sl_udot] - y[..., m : 2 * m]) * live,
+            u_accel=-y[..., 2 * m : 3 * m] * live,
             u_ref=u_ref,
             x=x_measured,
             x_ref=x_ref,
             dx=dx,
-            x_rate=row[n : 2 * n] + y[3 * m :],
+            x_rate=row[n : 2 * n] + y[..., 3 * m :],
             x_rate_ref=row[n : 2 * n],
             u_rate_ref=row[self._sl_udot],
             saturated=sat,

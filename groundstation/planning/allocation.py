@@ -49,10 +49,13 @@ class AllocationLimits:
 
 @dataclass(frozen=True)
 class Allocation:
-    """Result: the input u, the wrench residual ‖w(u) − w_desired‖, the saturated entries."""
+    """Result: the input u, the wrench residual ‖w(u) − w_desired‖, the saturated entries.
+
+    For a batch of wrenches (B, 6): u (B, 2n), residual (B,), saturated (B, 2n).
+    """
 
     u: np.ndarray
-    residual: float
+    residual: float | np.ndarray
     saturated: np.ndarray  # bool per entry of u
 
 
@@ -79,31 +82,40 @@ class CableAllocator:
         self._tol = tol
 
     def allocate(self, wrench_body: np.ndarray, u_start: np.ndarray | None = None) -> Allocation:
-        """Cable inputs producing `wrench_body` (N, N·m), starting from `u_start` or hover."""
-        target = np.asarray(wrench_body, dtype=float).ravel()
-        u = np.clip(
-            self._u_hover if u_start is None else np.array(u_start, float), self._lo, self._hi
-        )
-        residual = np.inf
+        """Cable inputs producing `wrench_body` (N, N·m), starting from `u_start` or hover.
+
+        `wrench_body` (6,) gives one allocation; (B, 6) with `u_start` (B, 2n) or None gives B,
+        each row iterated on its own exactly as it would be alone (it stops when it converges).
+        """
+        target = np.asarray(wrench_body, dtype=float)
+        single = target.ndim == 1
+        targets = target.reshape(-1, 6)
+        start = self._u_hover if u_start is None else np.asarray(u_start, dtype=float)
+        u = np.clip(np.broadcast_to(start, (len(targets), self._u_ref.size)), self._lo, self._hi)
+        active = np.arange(len(targets))
         for _ in range(self._iterations):
-            w, jac = self._wrench(u)
-            r = target - w
-            residual = float(np.linalg.norm(r))
-            e = u - self._u_ref
+            ua = u[active]
+            w, jac = self._wrench(ua)
+            r = targets[active] - w
+            e = ua - self._u_ref
             # weighted least-norm step for J·du = r: du = W⁻¹Jᵀλ − e (null-space pull to u_ref)
             jw = jac / self._weight_sq
-            try:
-                lam = np.linalg.solve(jw @ jac.T, r + jac @ e)
-            except np.linalg.LinAlgError:
-                lam = np.linalg.lstsq(jw @ jac.T, r + jac @ e, rcond=None)[0]
-            du = jw.T @ lam - e
-            if np.any(u + du < self._lo) or np.any(u + du > self._hi):
-                du = self._bounded_step(u, jac, r, e)
-            u = np.clip(u + du, self._lo, self._hi)
-            if residual < self._tol or np.max(np.abs(du)) < self._tol:
+            lam = _solve_rows(jw @ np.swapaxes(jac, 1, 2), r + (jac @ e[..., None])[..., 0])
+            du = (np.swapaxes(jw, 1, 2) @ lam[..., None])[..., 0] - e
+            step = ua + du
+            for j in np.flatnonzero(np.any((step < self._lo) | (step > self._hi), axis=1)):
+                du[j] = self._bounded_step(ua[j], jac[j], r[j], e[j])
+            u[active] = np.clip(ua + du, self._lo, self._hi)
+            done = (np.linalg.norm(r, axis=1) < self._tol) | (
+                np.max(np.abs(du), axis=1) < self._tol
+            )
+            active = active[~done]
+            if active.size == 0:
                 break
-        residual = float(np.linalg.norm(target - self._wrench(u)[0]))
+        residual = np.linalg.norm(targets - self._wrench(u)[0], axis=1)
         saturated = (u <= self._lo + 1e-9) | (u >= self._hi - 1e-9)
+        if single:
+            return Allocation(u=u[0], residual=float(residual[0]), saturated=saturated[0])
         return Allocation(u=u, residual=residual, saturated=saturated)
 
     def _bounded_step(self, u, jac, r, e) -> np.ndarray:
@@ -114,3 +126,17 @@ class CableAllocator:
         a = np.vstack([_WRENCH_PRIORITY * jac, np.diag(d)])
         b = np.concatenate([_WRENCH_PRIORITY * r, -d * e])
         return lsq_linear(a, b, bounds=(self._lo - u, self._hi - u), method="bvls").x
+
+
+def _solve_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with a[k]·x[k] = b[k] for each k; a singular a[k] gets its least-squares solution."""
+    try:
+        return np.linalg.solve(a, b[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        out = np.empty_like(b)
+        for k in range(len(b)):
+            try:
+                out[k] = np.linalg.solve(a[k], b[k])
+            except np.linalg.LinAlgError:
+                out[k] = np.linalg.lstsq(a[k], b[k], rcond=None)[0]
+        return out

@@ -9,7 +9,6 @@ setting as far as its figures tell) or held for `hold_s` seconds (a correlated g
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,10 +27,11 @@ class Drag:
     air_density_kgpm3: float = AIR_DENSITY_KGPM3
 
     def force_ned(self, v_ned_mps: np.ndarray, wind_ned_mps: np.ndarray) -> np.ndarray:
-        """Drag force (N, NED) on a payload moving at `v_ned_mps` in wind `wind_ned_mps`."""
+        """Drag force (N, NED) on a payload moving at `v_ned_mps` in wind `wind_ned_mps`;
+        arrays of shape (…, 3), one force per row."""
         v_air = v_ned_mps - wind_ned_mps
         k = 0.5 * self.air_density_kgpm3 * self.area_m2 * self.drag_coefficient
-        return -k * math.sqrt(float(v_air @ v_air)) * v_air
+        return -k * np.sqrt(np.sum(v_air * v_air, axis=-1, keepdims=True)) * v_air
 
 
 @dataclass(frozen=True)
