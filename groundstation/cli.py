@@ -13,6 +13,7 @@ import sys
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("groundstation.planning.cli", "solve a mission file into a plan file"),
     "sim": ("groundstation.sim.cli", "closed-loop gust simulation of a plan: Tables 3 and 4"),
+    "study": ("groundstation.study.cli", "gust study: plans × controllers × gusts × seeds on Dask"),
     "report": ("groundstation.report.cli", "energy report of flight logs: Table 5, plots, compare"),
     "mock": ("groundstation.mock.cli", "run the SITL-mock: PX4-like vehicles and the payload"),
     "params": ("groundstation.fleet.cli", "check, diff or apply the fleet's PX4 parameter files"),

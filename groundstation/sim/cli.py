@@ -19,13 +19,27 @@ from groundstation.control.factory import (
 from groundstation.control.sweep import DEFAULT_TERMINAL_WEIGHT, GAIN_LAWS, WEIGHT_SETS
 from groundstation.model import model_for
 from groundstation.planning.planfile import Plan, PlanError, load_plan
-from groundstation.sim.closed_loop import SimConfig, SimRun, simulate
+from groundstation.sim.closed_loop import SimConfig, SimRun, simulate_batch
 from groundstation.sim.disturbance import Drag, Gust
-from groundstation.sim.metrics import RunMetrics, Spread, run_metrics, tension_variance_cost_n2
+from groundstation.sim.metrics import RunMetrics, Spread, batch_metrics, tension_variance_cost_n2
+from groundstation.sim.settings import (
+    CONTROL_HZ,
+    GUST_HOLD_S,
+    GUST_SIGMA_MPS,
+    RATE_HZ,
+    SEED0,
+    SIM_SEEDS,
+    TERMINAL_WEIGHT,
+    SettingError,
+    check_control_rate,
+    check_output_dir,
+    check_seed_range,
+)
 
 # The paper's Table 3 (optimised trajectory, max tension error, N) and Table 4 (optimal
 # trajectory tracking, N²), by final time (s).
 PAPER_TABLES = {5.0: (0.0596, 0.0075), 2.8: (0.0893, 0.0337)}
+SEEDS_PER_BATCH = 50  # flights integrated together (memory: ~0.3 MB per flight-second)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,21 +53,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--compare", action="store_true", help="also fly the other reference; print the ratio"
     )
-    parser.add_argument("--seeds", type=int, default=20, help="flights (default 20)")
-    parser.add_argument("--seed0", type=int, default=0, help="first random seed")
-    parser.add_argument("--gust", type=float, default=2.5, help="gust σ per axis, m/s")
     parser.add_argument(
-        "--gust-hold", type=float, metavar="S", help="hold each gust S seconds (default: redraw)"
+        "--seeds", type=SIM_SEEDS.flag(), default=20, help="flights (default 20, at most 1000)"
     )
-    parser.add_argument("--rate-hz", type=float, default=200.0, help="RK4 rate (≥ 200)")
-    parser.add_argument("--control-hz", type=float, help="control rate (default: RK4 rate)")
+    parser.add_argument("--seed0", type=SEED0.flag(), default=0, help="first random seed (≥ 0)")
+    parser.add_argument(
+        "--gust", type=GUST_SIGMA_MPS.flag(), default=2.5, help="gust σ per axis, m/s (0–20)"
+    )
+    parser.add_argument(
+        "--gust-hold",
+        type=GUST_HOLD_S.flag(),
+        metavar="S",
+        help="hold each gust S seconds, at most 60 (default or 0: redraw every step)",
+    )
+    parser.add_argument(
+        "--rate-hz", type=RATE_HZ.flag(), default=200.0, help="RK4 rate (200–2000 Hz)"
+    )
+    parser.add_argument(
+        "--control-hz",
+        type=CONTROL_HZ.flag(),
+        help="control rate, a divisor of the RK4 rate (default: the RK4 rate)",
+    )
     parser.add_argument("--weights", choices=WEIGHT_SETS, default="paper")
     parser.add_argument("--gains", choices=GAIN_LAWS, default="bryson", help="gain law (ldp)")
     parser.add_argument(
         "--terminal-weight",
-        type=float,
+        type=TERMINAL_WEIGHT.flag(),
         default=DEFAULT_TERMINAL_WEIGHT,
-        help="κ in S_f = κ·S_∞ for the bryson law",
+        help="κ in S_f = κ·S_∞ for the bryson law (1–1e6)",
     )
     parser.add_argument("--out", type=Path, help="directory for PNG plots (default: none)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -70,16 +97,19 @@ def _fly(plan: Plan, args, reference: str, config: SimConfig) -> tuple[dict, Sim
     )
     traj = reference_of(plan, reference)
     model = model_for(plan.params)
+    seeds = range(args.seed0, args.seed0 + args.seeds)
     runs: list[RunMetrics] = []
     first = None
-    for seed in range(args.seed0, args.seed0 + args.seeds):
-        run = simulate(model, controller, traj, config, np.random.default_rng(seed))
-        first = first or run
-        runs.append(run_metrics(run))
+    for start in range(0, len(seeds), SEEDS_PER_BATCH):
+        rngs = [np.random.default_rng(s) for s in seeds[start : start + SEEDS_PER_BATCH]]
+        batch = simulate_batch(model, controller, traj, config, rngs)
+        first = first or batch.flight(0)
+        runs += batch_metrics(batch)
     summary = {
         "reference": reference,
         "reference_cost_n2": tension_variance_cost_n2(traj.t_s, traj.u),
         "saturated_seeds": sum(r.saturated_steps > 0 for r in runs),
+        "diverged_seeds": [s for s, r in zip(seeds, runs, strict=True) if r.diverged],
         "per_seed": [asdict(r) for r in runs],
     }
     for key in (
@@ -95,16 +125,18 @@ def _fly(plan: Plan, args, reference: str, config: SimConfig) -> tuple[dict, Sim
 
 def run(args: argparse.Namespace) -> int:
     try:
+        check_seed_range(args.seed0, args.seeds, "--seed0, --seeds")
+        check_control_rate(args.control_hz, args.rate_hz, "--control-hz, --rate-hz")
+        if args.out is not None:
+            check_output_dir(args.out, "--out")
         plan = load_plan(args.plan)
-        if args.seeds < 1:
-            raise ValueError(f"--seeds {args.seeds}: allowed ≥ 1")
         config = SimConfig(
             rate_hz=args.rate_hz,
             control_hz=args.control_hz,
-            gust=Gust(args.gust, args.gust_hold),
+            gust=Gust(args.gust, args.gust_hold or None),
             drag=Drag(),
         )
-    except (PlanError, ValueError) as exc:
+    except (PlanError, SettingError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     reference = args.reference or ("optimal" if args.controller == "ldp" else "initial")
@@ -130,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
         "weights": args.weights if args.controller == "ldp" else None,
         "seeds": args.seeds,
         "gust_sigma_mps": args.gust,
-        "gust_hold_s": args.gust_hold,
+        "gust_hold_s": args.gust_hold or None,
         "rate_hz": config.rate_hz,
         "control_hz": config.control_hz or config.rate_hz,
         "drag": asdict(config.drag),
@@ -152,6 +184,14 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=1))
     else:
         _print_table(report, rows)
+    diverged = {ref: r["diverged_seeds"] for ref, r in rows.items() if r["diverged_seeds"]}
+    if diverged:
+        print(
+            f"error: flights diverged (the state stopped being finite), seeds by reference: "
+            f"{diverged}; their figures are not meaningful",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 

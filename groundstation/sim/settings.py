@@ -1,0 +1,109 @@
+"""The allowed range of every simulation setting, stated once.
+
+`groundstation sim` checks its flags and `groundstation study` its study file against these
+before any work starts: a value outside (NaN and ±∞ included) is refused with the flag or
+field, the value and the range, and nothing is flown or written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+SEED_MAX = 2**32 - 1  # the last seed of a run of seeds
+
+
+class SettingError(ValueError):
+    """A setting outside its allowed range; the message names what and the range."""
+
+
+@dataclass(frozen=True)
+class Bound:
+    """An allowed range [lo, hi] (lo excluded if `lo_open`), of integers or finite floats."""
+
+    lo: float
+    hi: float
+    unit: str = ""
+    lo_open: bool = False
+    integer: bool = False
+
+    def describe(self) -> str:
+        kind = "an integer" if self.integer else "a finite number"
+        left = "(" if self.lo_open else "["
+        unit = f" {self.unit}" if self.unit else ""
+        return f"{kind} in {left}{_num(self.lo)}, {_num(self.hi)}]{unit}"
+
+    def check(self, value: object, name: str) -> float | int:
+        """`value` if allowed (an int stays an int); SettingError naming `name` otherwise."""
+        ok_type = isinstance(value, int) if self.integer else isinstance(value, int | float)
+        if isinstance(value, bool) or not ok_type:
+            raise SettingError(f"{name} = {value!r}: allowed {self.describe()}")
+        v = value if self.integer else float(value)
+        if not math.isfinite(v) or v < self.lo or v > self.hi or (self.lo_open and v == self.lo):
+            raise SettingError(f"{name} = {value!r}: allowed {self.describe()}")
+        return v
+
+    def flag(self) -> Callable[[str], float | int]:
+        """An argparse `type` that parses a flag's text and checks it (argparse names it)."""
+
+        def parse(text: str) -> float | int:
+            try:
+                return self.check(int(text) if self.integer else float(text), text)
+            except ValueError:  # not a number, or outside (SettingError is a ValueError)
+                raise argparse.ArgumentTypeError(f"{text!r}: allowed {self.describe()}") from None
+
+        return parse
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else f"{x:g}"
+
+
+SIM_SEEDS = Bound(1, 1000, integer=True)
+STUDY_SEEDS = Bound(1, 10_000, integer=True)
+SEED0 = Bound(0, SEED_MAX, integer=True)
+GUST_SIGMA_MPS = Bound(0.0, 20.0, "m/s")
+GUST_HOLD_S = Bound(0.0, 60.0, "s (0: redrawn every integration step)")
+RATE_HZ = Bound(200.0, 2000.0, "Hz")
+CONTROL_HZ = Bound(0.0, 2000.0, "Hz, a divisor of the integration rate", lo_open=True)
+TERMINAL_WEIGHT = Bound(1.0, 1e6)
+
+
+def check_seed_range(seed0: int, seeds: int, names: str) -> None:
+    """The last seed seed0 + seeds − 1 must not pass SEED_MAX."""
+    if seed0 + seeds - 1 > SEED_MAX:
+        raise SettingError(
+            f"{names} = {seed0}, {seeds}: the last seed {seed0 + seeds - 1} passes {SEED_MAX}"
+        )
+
+
+def check_control_rate(control_hz: float | None, rate_hz: float, names: str) -> None:
+    """The control rate must divide the integration rate (an integer number of steps a tick)."""
+    if control_hz is None:
+        return
+    ratio = rate_hz / control_hz
+    if abs(ratio - round(ratio)) > 1e-9:
+        raise SettingError(
+            f"{names} = {control_hz:g}, {rate_hz:g} Hz: the control rate must divide the "
+            f"integration rate ({rate_hz:g} Hz / {control_hz:g} Hz = {ratio:.4g} steps a tick)"
+        )
+
+
+def check_output_dir(path: Path, name: str) -> None:
+    """`path` is a directory, or one that can be made: its nearest existing ancestor is a
+    writable directory and nothing on the way is a file. Nothing is created here."""
+    if path.exists() and not path.is_dir():
+        raise SettingError(f"{name} {path}: is a file, not a directory")
+    ancestor = path
+    while not ancestor.exists():
+        if ancestor.parent == ancestor:
+            break
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise SettingError(f"{name} {path}: {ancestor} is a file, not a directory")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise SettingError(f"{name} {path}: {ancestor} is not writable")
