@@ -147,8 +147,8 @@ def test_the_reported_bad_flags_exit_2_naming_flag_and_range(flag, value, plan_p
 def test_combinations_of_flags_are_checked_before_the_plan_is_read(tmp_path):
     out = tmp_path / "out"
     missing = str(tmp_path / "no.plan.json")  # never reached: the flags are refused first
-    err = assert_refused([missing, "--control-hz", "70"], out, "--control-hz, --rate-hz")
-    assert "must divide" in err
+    err = assert_refused([missing, "--control-hz", "70"], out, "--control-hz 70 Hz")
+    assert "does not divide --rate-hz 200 Hz" in err and "allowed a divisor" in err
     err = assert_refused([missing, "--seed0", str(SEED_MAX), "--seeds", "2"], out, "--seed0")
     assert str(SEED_MAX) in err
 

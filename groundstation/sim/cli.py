@@ -125,8 +125,14 @@ def _fly(plan: Plan, args, reference: str, config: SimConfig) -> tuple[dict, Sim
 
 def run(args: argparse.Namespace) -> int:
     try:
-        check_seed_range(args.seed0, args.seeds, "--seed0, --seeds")
-        check_control_rate(args.control_hz, args.rate_hz, "--control-hz, --rate-hz")
+        try:
+            check_seed_range(args.seed0, args.seeds, "--seeds")
+        except SettingError as exc:
+            raise SettingError(f"--seed0 {exc}") from None
+        try:
+            check_control_rate(args.control_hz, args.rate_hz, "--rate-hz")
+        except SettingError as exc:
+            raise SettingError(f"--control-hz {exc}") from None
         if args.out is not None:
             check_output_dir(args.out, "--out")
         plan = load_plan(args.plan)

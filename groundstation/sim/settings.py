@@ -73,23 +73,26 @@ CONTROL_HZ = Bound(0.0, 2000.0, "Hz, a divisor of the integration rate", lo_open
 TERMINAL_WEIGHT = Bound(1.0, 1e6)
 
 
-def check_seed_range(seed0: int, seeds: int, names: str) -> None:
-    """The last seed seed0 + seeds − 1 must not pass SEED_MAX."""
+def check_seed_range(seed0: int, seeds: int, seeds_name: str) -> None:
+    """The last seed seed0 + seeds − 1 must not pass SEED_MAX (the message starts at seed0's
+    value: the caller puts seed0's name before it)."""
     if seed0 + seeds - 1 > SEED_MAX:
         raise SettingError(
-            f"{names} = {seed0}, {seeds}: the last seed {seed0 + seeds - 1} passes {SEED_MAX}"
+            f"{seed0} with {seeds_name} {seeds}: the last seed {seed0 + seeds - 1} passes "
+            f"{SEED_MAX}; allowed a last seed ≤ {SEED_MAX}"
         )
 
 
-def check_control_rate(control_hz: float | None, rate_hz: float, names: str) -> None:
-    """The control rate must divide the integration rate (an integer number of steps a tick)."""
+def check_control_rate(control_hz: float | None, rate_hz: float, rate_name: str) -> None:
+    """The control rate must divide the integration rate, a whole number of steps a tick
+    (the message starts at the control rate's value: the caller puts its name before it)."""
     if control_hz is None:
         return
     ratio = rate_hz / control_hz
     if abs(ratio - round(ratio)) > 1e-9:
         raise SettingError(
-            f"{names} = {control_hz:g}, {rate_hz:g} Hz: the control rate must divide the "
-            f"integration rate ({rate_hz:g} Hz / {control_hz:g} Hz = {ratio:.4g} steps a tick)"
+            f"{control_hz:g} Hz does not divide {rate_name} {rate_hz:g} Hz ({ratio:.4g} steps "
+            f"a tick); allowed a divisor of it"
         )
 
 

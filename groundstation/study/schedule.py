@@ -16,6 +16,7 @@ from contextlib import contextmanager
 
 from distributed import Client, LocalCluster, as_completed
 
+from groundstation.sim.settings import SettingError
 from groundstation.study.spec import Cell, Study
 from groundstation.study.tasks import RunRow, build_controller, fly_chunk, plan_mission
 
@@ -34,10 +35,10 @@ class StudyRunError(RuntimeError):
 
 
 def check_scheduler_address(address: str) -> None:
-    """ValueError unless `address` is [PROTOCOL://]HOST:PORT with PORT in [1, 65535]."""
+    """SettingError unless `address` is [PROTOCOL://]HOST:PORT with PORT in [1, 65535]."""
     match = _ADDRESS.match(address)
     if not match or not 1 <= int(match["port"]) <= 65535:
-        raise ValueError(
+        raise SettingError(
             f"--scheduler {address!r}: allowed [tcp://]HOST:PORT with PORT in [1, 65535]"
         )
 

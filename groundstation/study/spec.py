@@ -177,7 +177,7 @@ def parse_study(doc: dict, source: str, base_dir: Path) -> Study:
     seed0 = fields.number("seed0", SEED0, 0)
     per_task = fields.number("seeds_per_task", SEEDS_PER_TASK, 25)
     try:
-        check_seed_range(seed0, seeds, "seed0, seeds")
+        check_seed_range(seed0, seeds, "seeds")
     except SettingError as exc:
         raise fields.error("seed0", str(exc)) from exc
     study = Study(
@@ -210,7 +210,7 @@ def _sim_settings(source: str, table: object) -> SimSettings:
     rate = fields.number("rate_hz", RATE_HZ, 200.0)
     control = fields.number("control_hz", CONTROL_HZ, None)
     try:
-        check_control_rate(control, rate, "sim.control_hz, sim.rate_hz")
+        check_control_rate(control, rate, "sim.rate_hz")
     except SettingError as exc:
         raise fields.error("control_hz", str(exc)) from exc
     return SimSettings(
