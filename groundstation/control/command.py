@@ -9,6 +9,7 @@ The simulator calls the same `command` with a batch of states, one row per simul
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -39,8 +40,10 @@ class InputLimits:
         return clipped, clipped != u
 
 
-def wrap_angle_rad(angle_rad: np.ndarray) -> np.ndarray:
+def wrap_angle_rad(angle_rad: float | np.ndarray) -> float | np.ndarray:
     """The angle (rad) wrapped into [−π, π], elementwise; exact for angles already inside."""
+    if np.ndim(angle_rad) == 0:  # one tick of the runner: the cheap scalar path
+        return math.remainder(float(angle_rad), 2 * math.pi)
     return angle_rad - 2 * np.pi * np.round(angle_rad / (2 * np.pi))
 
 

@@ -88,35 +88,49 @@ class CableAllocator:
         each row iterated on its own exactly as it would be alone (it stops when it converges).
         """
         target = np.asarray(wrench_body, dtype=float)
-        single = target.ndim == 1
-        targets = target.reshape(-1, 6)
         start = self._u_hover if u_start is None else np.asarray(u_start, dtype=float)
-        u = np.clip(np.broadcast_to(start, (len(targets), self._u_ref.size)), self._lo, self._hi)
-        active = np.arange(len(targets))
-        for _ in range(self._iterations):
-            ua = u[active]
-            w, jac = self._wrench(ua)
-            r = targets[active] - w
-            e = ua - self._u_ref
-            # weighted least-norm step for J·du = r: du = W⁻¹Jᵀλ − e (null-space pull to u_ref)
-            jw = jac / self._weight_sq
-            lam = _solve_rows(jw @ np.swapaxes(jac, 1, 2), r + (jac @ e[..., None])[..., 0])
-            du = (np.swapaxes(jw, 1, 2) @ lam[..., None])[..., 0] - e
-            step = ua + du
-            for j in np.flatnonzero(np.any((step < self._lo) | (step > self._hi), axis=1)):
-                du[j] = self._bounded_step(ua[j], jac[j], r[j], e[j])
-            u[active] = np.clip(ua + du, self._lo, self._hi)
-            done = (np.linalg.norm(r, axis=1) < self._tol) | (
-                np.max(np.abs(du), axis=1) < self._tol
-            )
-            active = active[~done]
-            if active.size == 0:
-                break
-        residual = np.linalg.norm(targets - self._wrench(u)[0], axis=1)
+        u = np.clip(
+            np.broadcast_to(start, (*target.shape[:-1], self._u_ref.size)), self._lo, self._hi
+        )
+        if target.ndim == 1:
+            for _ in range(self._iterations):
+                du, done = self._step(u, target)
+                u = np.clip(u + du, self._lo, self._hi)
+                if done:
+                    break
+            residual = float(np.linalg.norm(target - self._wrench(u)[0]))
+        else:
+            active = np.arange(len(target))
+            for _ in range(self._iterations):
+                du, done = self._step(u[active], target[active])
+                u[active] = np.clip(u[active] + du, self._lo, self._hi)
+                active = active[~done]
+                if active.size == 0:
+                    break
+            residual = np.linalg.norm(target - self._wrench(u)[0], axis=-1)
         saturated = (u <= self._lo + 1e-9) | (u >= self._hi - 1e-9)
-        if single:
-            return Allocation(u=u[0], residual=float(residual[0]), saturated=saturated[0])
         return Allocation(u=u, residual=residual, saturated=saturated)
+
+    def _step(self, u: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One Gauss–Newton step du for u (2n,) or rows (B, 2n), and whether each has
+        converged (its wrench error or its step below `tol`)."""
+        w, jac = self._wrench(u)
+        r = target - w
+        e = u - self._u_ref
+        # weighted least-norm step for J·du = r: du = W⁻¹Jᵀλ − e (null-space pull to u_ref)
+        jw = jac / self._weight_sq
+        lam = _solve(jw @ np.swapaxes(jac, -1, -2), r + (jac @ e[..., None])[..., 0])
+        du = (np.swapaxes(jw, -1, -2) @ lam[..., None])[..., 0] - e
+        step = u + du
+        leaves = np.any((step < self._lo) | (step > self._hi), axis=-1)
+        if u.ndim == 1:
+            if leaves:
+                du = self._bounded_step(u, jac, r, e)
+        else:
+            for j in np.flatnonzero(leaves):
+                du[j] = self._bounded_step(u[j], jac[j], r[j], e[j])
+        done = (np.linalg.norm(r, axis=-1) < self._tol) | (np.max(np.abs(du), axis=-1) < self._tol)
+        return du, done
 
     def _bounded_step(self, u, jac, r, e) -> np.ndarray:
         """The step within the bounds that best meets the wrench (weighted by
@@ -128,15 +142,12 @@ class CableAllocator:
         return lsq_linear(a, b, bounds=(self._lo - u, self._hi - u), method="bvls").x
 
 
-def _solve_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """x with a[k]·x[k] = b[k] for each k; a singular a[k] gets its least-squares solution."""
+def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with a·x = b, or per row for stacked (B, k, k) and (B, k); a singular matrix gets its
+    least-squares solution."""
     try:
         return np.linalg.solve(a, b[..., None])[..., 0]
     except np.linalg.LinAlgError:
-        out = np.empty_like(b)
-        for k in range(len(b)):
-            try:
-                out[k] = np.linalg.solve(a[k], b[k])
-            except np.linalg.LinAlgError:
-                out[k] = np.linalg.lstsq(a[k], b[k], rcond=None)[0]
-        return out
+        if a.ndim == 2:
+            return np.linalg.lstsq(a, b, rcond=None)[0]
+        return np.stack([_solve(ak, bk) for ak, bk in zip(a, b, strict=True)])
