@@ -54,25 +54,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--compare", action="store_true", help="also fly the other reference; print the ratio"
     )
     parser.add_argument(
-        "--seeds", type=SIM_SEEDS.flag(), default=20, help="flights (default 20, at most 1000)"
+        "--seeds",
+        type=SIM_SEEDS.flag(),
+        default=20,
+        help=f"flights (default 20; {SIM_SEEDS.describe()})",
     )
-    parser.add_argument("--seed0", type=SEED0.flag(), default=0, help="first random seed (≥ 0)")
     parser.add_argument(
-        "--gust", type=GUST_SIGMA_MPS.flag(), default=2.5, help="gust σ per axis, m/s (0–20)"
+        "--seed0", type=SEED0.flag(), default=0, help=f"first random seed ({SEED0.describe()})"
+    )
+    parser.add_argument(
+        "--gust",
+        type=GUST_SIGMA_MPS.flag(),
+        default=2.5,
+        help=f"gust σ per axis ({GUST_SIGMA_MPS.describe()})",
     )
     parser.add_argument(
         "--gust-hold",
         type=GUST_HOLD_S.flag(),
         metavar="S",
-        help="hold each gust S seconds, at most 60 (default or 0: redraw every step)",
+        help=f"hold each gust S seconds ({GUST_HOLD_S.describe()}; default 0)",
     )
     parser.add_argument(
-        "--rate-hz", type=RATE_HZ.flag(), default=200.0, help="RK4 rate (200–2000 Hz)"
+        "--rate-hz", type=RATE_HZ.flag(), default=200.0, help=f"RK4 rate ({RATE_HZ.describe()})"
     )
     parser.add_argument(
         "--control-hz",
         type=CONTROL_HZ.flag(),
-        help="control rate, a divisor of the RK4 rate (default: the RK4 rate)",
+        help=f"control rate ({CONTROL_HZ.describe()}; default: the RK4 rate)",
     )
     parser.add_argument("--weights", choices=WEIGHT_SETS, default="paper")
     parser.add_argument("--gains", choices=GAIN_LAWS, default="bryson", help="gain law (ldp)")
@@ -80,7 +88,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--terminal-weight",
         type=TERMINAL_WEIGHT.flag(),
         default=DEFAULT_TERMINAL_WEIGHT,
-        help="κ in S_f = κ·S_∞ for the bryson law (1–1e6)",
+        help=f"κ in S_f = κ·S_∞ for the bryson law ({TERMINAL_WEIGHT.describe()})",
     )
     parser.add_argument("--out", type=Path, help="directory for PNG plots (default: none)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")

@@ -29,8 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--workers",
         type=WORKERS.flag(),
-        help=f"worker processes of the local cluster (1–256; default: this machine's "
-        f"{machine_cores()} cores)",
+        help=f"worker processes of the local cluster ({WORKERS.describe()}; default: this "
+        f"machine's {machine_cores()} cores)",
     )
     parser.add_argument(
         "--out",
