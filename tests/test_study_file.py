@@ -13,7 +13,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from groundstation.cli import main
+from groundstation.planning.mission import load_mission
+from groundstation.planning.planfile import load_plan
 from groundstation.sim.settings import (
+    BATCH_FLIGHT_STEPS_MAX,
     CONTROL_HZ,
     GUST_HOLD_S,
     GUST_SIGMA_MPS,
@@ -21,12 +24,16 @@ from groundstation.sim.settings import (
     SEED_MAX,
     STUDY_SEEDS,
     TERMINAL_WEIGHT,
+    flight_steps,
 )
 from groundstation.study.spec import LIST_MAX, RUNS_MAX, SEEDS_PER_TASK, load_study
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 PLANS = sorted(str(p) for p in (MISSIONS / "plans").glob("*.plan.json"))
 MISSION_FILES = sorted(str(p) for p in MISSIONS.glob("*.toml") if p.name != "fleet.toml")
+DURATIONS_S = {p: load_plan(p).duration_s for p in PLANS} | {
+    m: load_mission(m).duration_s for m in MISSION_FILES
+}
 PROPERTY = settings(
     max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
@@ -94,10 +101,12 @@ def good_studies(draw) -> dict:
     doc["seeds"] = draw(st.integers(1, 300))
     if draw(st.booleans()):
         doc["seed0"] = draw(st.integers(0, SEED_MAX - doc["seeds"] + 1))
+    rate = draw(st.floats(RATE_HZ.lo, RATE_HZ.hi)) if draw(st.booleans()) else None
+    longest_s = max(DURATIONS_S[f] for f in [*plans, *missions])
+    fits = BATCH_FLIGHT_STEPS_MAX // flight_steps(longest_s, rate or 200.0)
     if draw(st.booleans()):
-        doc["seeds_per_task"] = draw(st.integers(1, int(SEEDS_PER_TASK.hi)))
-    if draw(st.booleans()):
-        rate = draw(st.floats(RATE_HZ.lo, RATE_HZ.hi))
+        doc["seeds_per_task"] = draw(st.integers(1, min(fits, int(SEEDS_PER_TASK.hi))))
+    if rate is not None:
         sim = {"rate_hz": rate}
         if draw(st.booleans()):
             sim["control_hz"] = rate / draw(st.integers(1, 10))
@@ -154,6 +163,7 @@ def broken_studies(draw, tmp_dir: Path) -> tuple[dict | bytes, str]:
                 "control-rate",
                 "too-many-runs",
                 "sim-table",
+                "too-much-memory",
                 "not-toml",
             ]
         )
@@ -243,6 +253,12 @@ def broken_studies(draw, tmp_dir: Path) -> tuple[dict | bytes, str]:
         doc["seeds"] = int(STUDY_SEEDS.hi)
         doc["gust_sigma_mps"] = [0.5 * i for i in range(LIST_MAX)]  # 32 × 10⁴ flights
         return doc, "seeds"
+    if kind == "too-much-memory":  # 21001 steps a flight of the 10.5 s hardware plan
+        doc["plans"], doc["sim"] = [str(MISSIONS / "plans" / "hardware.plan.json")], {}
+        doc.pop("missions", None)
+        doc["sim"]["rate_hz"] = 2000.0
+        doc["seeds_per_task"] = draw(st.integers(BATCH_FLIGHT_STEPS_MAX // 21001 + 1, 1000))
+        return doc, "seeds_per_task"
     if kind == "sim-table":
         doc["sim"] = draw(st.sampled_from([1, "fast", [200.0]]))
         return doc, "sim"
@@ -332,6 +348,28 @@ def test_bad_study_flags_exit_2_naming_the_flag(good_file, tmp_path, argv, named
     code, err = run_study_cli([str(good_file), *argv, "--out", str(out)])
     assert code == 2 and named in err and "Traceback" not in err, err
     assert not out.exists()
+
+
+def test_a_flight_too_long_to_hold_in_memory_is_refused(tmp_path):
+    long = tmp_path / "long.toml"  # three 600 s segments: 3.6 million steps at 2000 Hz
+    long.write_text(
+        'name = "long"\nstart = "A"\n[waypoints]\nA = [0.0, 0.0, 0.0]\nB = [1.0, 0.0, 0.0]\n'
+        + "".join(f'[[segments]]\nto = "{w}"\nduration_s = 600.0\n' for w in "BAB")
+    )
+    study = write_study(
+        tmp_path,
+        {
+            "missions": [str(long)],
+            "controllers": ["ldp"],
+            "gust_sigma_mps": [1.0],
+            "seeds": 1,
+            "seeds_per_task": 1,
+            "sim": {"rate_hz": 2000.0},
+        },
+    )
+    code, err = run_study_cli([str(study), "--out", str(tmp_path / "out")])
+    assert code == 2 and "field sim.rate_hz: long: sim.rate_hz 2000 Hz over 1800 s" in err, err
+    assert f"allowed at most {BATCH_FLIGHT_STEPS_MAX}" in err
 
 
 def test_out_onto_a_file_and_a_directory_as_study_are_refused(good_file, tmp_path):

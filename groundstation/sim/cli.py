@@ -34,12 +34,13 @@ from groundstation.sim.settings import (
     check_control_rate,
     check_output_dir,
     check_seed_range,
+    seeds_per_batch_max,
 )
 
 # The paper's Table 3 (optimised trajectory, max tension error, N) and Table 4 (optimal
 # trajectory tracking, N²), by final time (s).
 PAPER_TABLES = {5.0: (0.0596, 0.0075), 2.8: (0.0893, 0.0337)}
-SEEDS_PER_BATCH = 50  # flights integrated together (memory: ~0.3 MB per flight-second)
+SEEDS_PER_BATCH = 50  # flights integrated together, fewer if they would not fit in memory
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -94,7 +95,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def _fly(plan: Plan, args, reference: str, config: SimConfig) -> tuple[dict, SimRun]:
+def _fly(
+    plan: Plan, args, reference: str, config: SimConfig, per_batch: int
+) -> tuple[dict, SimRun]:
     controller = controller_for_plan(
         plan,
         args.controller,
@@ -108,8 +111,8 @@ def _fly(plan: Plan, args, reference: str, config: SimConfig) -> tuple[dict, Sim
     seeds = range(args.seed0, args.seed0 + args.seeds)
     runs: list[RunMetrics] = []
     first = None
-    for start in range(0, len(seeds), SEEDS_PER_BATCH):
-        rngs = [np.random.default_rng(s) for s in seeds[start : start + SEEDS_PER_BATCH]]
+    for start in range(0, len(seeds), per_batch):
+        rngs = [np.random.default_rng(s) for s in seeds[start : start + per_batch]]
         batch = simulate_batch(model, controller, traj, config, rngs)
         first = first or batch.flight(0)
         runs += batch_metrics(batch)
@@ -144,6 +147,9 @@ def run(args: argparse.Namespace) -> int:
         if args.out is not None:
             check_output_dir(args.out, "--out")
         plan = load_plan(args.plan)
+        per_batch = min(
+            SEEDS_PER_BATCH, seeds_per_batch_max(plan.duration_s, args.rate_hz, "--rate-hz")
+        )
         config = SimConfig(
             rate_hz=args.rate_hz,
             control_hz=args.control_hz,
@@ -159,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
         refs.append(next(r for r in REFERENCE_KINDS if r != reference))
     rows, plots = {}, []
     for ref in refs:
-        rows[ref], first = _fly(plan, args, ref, config)
+        rows[ref], first = _fly(plan, args, ref, config, per_batch)
         if args.out:
             stem = f"{Path(args.plan).name.removesuffix('.plan.json')}_{args.controller}_{ref}"
             title = f"{plan.mission_name} {args.controller}, {ref} reference, seed {args.seed0}"

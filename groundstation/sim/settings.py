@@ -73,6 +73,29 @@ CONTROL_HZ = Bound(0.0, 2000.0, "Hz, a divisor of the integration rate", lo_open
 TERMINAL_WEIGHT = Bound(1.0, 1e6)
 
 
+# A flight holds its whole history until its figures are taken: 330–390 bytes per integration
+# step (measured with tracemalloc, batches of 10 and 40, both controllers). One call
+# integrates at most this many flight-steps, about 1 GB.
+BATCH_FLIGHT_STEPS_MAX = 2_500_000
+
+
+def flight_steps(duration_s: float, rate_hz: float) -> int:
+    """Rows of one flight's history: the integration steps plus the end state."""
+    return round(duration_s * rate_hz) + 1
+
+
+def seeds_per_batch_max(duration_s: float, rate_hz: float, rate_name: str) -> int:
+    """How many flights of `duration_s` at `rate_hz` one call may integrate together;
+    SettingError (naming the rate) if not even one fits."""
+    steps = flight_steps(duration_s, rate_hz)
+    if steps > BATCH_FLIGHT_STEPS_MAX:
+        raise SettingError(
+            f"{rate_name} {rate_hz:g} Hz over {duration_s:g} s is {steps} steps a flight; "
+            f"allowed at most {BATCH_FLIGHT_STEPS_MAX} (about 1 GB of flight history)"
+        )
+    return BATCH_FLIGHT_STEPS_MAX // steps
+
+
 def check_seed_range(seed0: int, seeds: int, seeds_name: str) -> None:
     """The last seed seed0 + seeds − 1 must not pass SEED_MAX (the message starts at seed0's
     value: the caller puts seed0's name before it)."""

@@ -17,6 +17,7 @@ from groundstation.control.sweep import DEFAULT_TERMINAL_WEIGHT, GAIN_LAWS, WEIG
 from groundstation.planning.mission import Mission, MissionError, load_mission
 from groundstation.planning.planfile import Plan, PlanError, load_plan
 from groundstation.sim.settings import (
+    BATCH_FLIGHT_STEPS_MAX,
     CONTROL_HZ,
     GUST_HOLD_S,
     GUST_SIGMA_MPS,
@@ -28,6 +29,7 @@ from groundstation.sim.settings import (
     SettingError,
     check_control_rate,
     check_seed_range,
+    seeds_per_batch_max,
 )
 from groundstation.tomlfile import read_toml
 
@@ -193,6 +195,21 @@ def parse_study(doc: dict, source: str, base_dir: Path) -> Study:
         per_task,
         _sim_settings(source, doc.get("sim", {})),
     )
+    for name, duration_s in [
+        *((n, p.duration_s) for n, p in plans.items()),
+        *((n, m.duration_s) for n, m in missions.items()),
+    ]:
+        try:
+            fits = seeds_per_batch_max(duration_s, study.sim.rate_hz, "sim.rate_hz")
+        except SettingError as exc:
+            raise fields.error("sim.rate_hz", f"{name}: {exc}") from None
+        if per_task > fits:
+            raise fields.error(
+                "seeds_per_task",
+                f"{per_task}: {name} ({duration_s:g} s at {study.sim.rate_hz:g} Hz) allows at "
+                f"most {fits} flights a task (at most {BATCH_FLIGHT_STEPS_MAX} flight-steps, "
+                f"about 1 GB)",
+            )
     if study.runs > RUNS_MAX:
         raise fields.error(
             "seeds",
