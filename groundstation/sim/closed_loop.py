@@ -172,8 +172,11 @@ def _fly(
             k4 = rate(x + dt * k3, u, w)
             x_next = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         finite = np.all(np.isfinite(x_next), axis=-1)
-        diverged |= ~finite
-        x = np.where(finite[..., None], x_next, x)
+        if np.all(finite):
+            x = x_next
+        else:
+            diverged |= ~finite
+            x = np.where(finite[..., None], x_next, x)
     return SimRun(
         ts, xs, us, x_refs, u_refs, sats, winds_out, diverged if batched else bool(diverged)
     )

@@ -9,6 +9,7 @@ setting as far as its figures tell) or held for `hold_s` seconds (a correlated g
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,8 @@ class Drag:
         arrays of shape (…, 3), one force per row."""
         v_air = v_ned_mps - wind_ned_mps
         k = 0.5 * self.air_density_kgpm3 * self.area_m2 * self.drag_coefficient
+        if v_air.ndim == 1:  # one flight: the scalar square root is the cheaper
+            return -k * math.sqrt(float(v_air @ v_air)) * v_air
         return -k * np.sqrt(np.sum(v_air * v_air, axis=-1, keepdims=True)) * v_air
 
 
