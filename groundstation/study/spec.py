@@ -50,6 +50,7 @@ _TOP = {
     "sim",
 }
 _SIM = {"rate_hz", "control_hz", "weights", "gains", "terminal_weight"}
+_REQUIRED = object()  # a field with no default
 
 
 class StudyError(ValueError):
@@ -267,9 +268,10 @@ class _Fields:
             if key not in allowed:
                 raise self.error(key, f"unknown field; allowed fields here: {sorted(allowed)}")
 
-    def number(self, key: str, bound: Bound, default: float | int | None = ...):
+    def number(self, key: str, bound: Bound, default: float | int | object | None = _REQUIRED):
+        """The field checked against `bound`; `default` if absent, unless it is required."""
         if key not in self.table:
-            if default is ...:
+            if default is _REQUIRED:
                 raise self.error(key, f"missing; required, {bound.describe()}")
             return default
         try:
