@@ -74,7 +74,9 @@ def dask_client(scheduler: str | None, workers: int) -> Iterator[Client]:
             threads_per_worker=1,
             processes=True,
             dashboard_address=None,
-            silence_logs=logging.ERROR,
+            # A task's failure comes back through its future; what the workers log while
+            # the cluster shuts down (heartbeats to a closed scheduler) is not the user's.
+            silence_logs=logging.CRITICAL,
         ) as cluster,
         Client(cluster) as client,
     ):
