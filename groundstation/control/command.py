@@ -91,9 +91,11 @@ class Command:
         return self.u[..., 0::2] - self.u_ref[..., 0::2]
 
     @property
-    def position_error_m(self) -> float:
-        """‖p − p_ref‖ (m)."""
-        return float(np.linalg.norm(self.dx[0:3]))
+    def position_error_m(self) -> float | np.ndarray:
+        """‖p − p_ref‖ (m); one per row for a batch."""
+        if self.dx.ndim == 1:
+            return float(np.linalg.norm(self.dx[0:3]))
+        return np.linalg.norm(self.dx[..., 0:3], axis=-1)
 
 
 class Controller(Protocol):
