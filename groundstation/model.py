@@ -188,7 +188,8 @@ def rotation_body_to_ned(euler: ca.SX | np.ndarray):
     """R_L2e = Rz(ψ)·Ry(θ)·Rx(φ) for Ω = [φ, θ, ψ]; symbolic, or numeric of shape (…, 3) to
     (…, 3, 3)."""
     lib = ca if isinstance(euler, ca.SX | ca.MX) else np
-    if lib is np:
+    batch = lib is np and np.ndim(euler) > 1
+    if batch:
         euler = np.moveaxis(np.asarray(euler, dtype=float), -1, 0)
     phi, theta, psi = euler[0], euler[1], euler[2]
     cf, sf = lib.cos(phi), lib.sin(phi)
@@ -201,7 +202,8 @@ def rotation_body_to_ned(euler: ca.SX | np.ndarray):
     ]
     if lib is ca:
         return ca.vertcat(*[ca.horzcat(*r) for r in rows])
-    return np.moveaxis(np.array(rows, dtype=float), (0, 1), (-2, -1))
+    rot = np.array(rows, dtype=float)
+    return np.moveaxis(rot, (0, 1), (-2, -1)) if batch else rot
 
 
 def euler_rate_matrix(euler: ca.SX):
