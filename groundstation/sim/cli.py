@@ -19,13 +19,28 @@ from groundstation.control.factory import (
 from groundstation.control.sweep import DEFAULT_TERMINAL_WEIGHT, GAIN_LAWS, WEIGHT_SETS
 from groundstation.model import model_for
 from groundstation.planning.planfile import Plan, PlanError, load_plan
-from groundstation.sim.closed_loop import SimConfig, SimRun, simulate
+from groundstation.sim.closed_loop import SimConfig, SimRun, simulate_batch
 from groundstation.sim.disturbance import Drag, Gust
-from groundstation.sim.metrics import RunMetrics, Spread, run_metrics, tension_variance_cost_n2
+from groundstation.sim.metrics import RunMetrics, Spread, batch_metrics, tension_variance_cost_n2
+from groundstation.sim.settings import (
+    CONTROL_HZ,
+    GUST_HOLD_S,
+    GUST_SIGMA_MPS,
+    RATE_HZ,
+    SEED0,
+    SIM_SEEDS,
+    TERMINAL_WEIGHT,
+    SettingError,
+    check_control_rate,
+    check_output_dir,
+    check_seed_range,
+    seeds_per_batch_max,
+)
 
 # The paper's Table 3 (optimised trajectory, max tension error, N) and Table 4 (optimal
 # trajectory tracking, N²), by final time (s).
 PAPER_TABLES = {5.0: (0.0596, 0.0075), 2.8: (0.0893, 0.0337)}
+SEEDS_PER_BATCH = 50  # flights integrated together, fewer if they would not fit in memory
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,27 +54,50 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--compare", action="store_true", help="also fly the other reference; print the ratio"
     )
-    parser.add_argument("--seeds", type=int, default=20, help="flights (default 20)")
-    parser.add_argument("--seed0", type=int, default=0, help="first random seed")
-    parser.add_argument("--gust", type=float, default=2.5, help="gust σ per axis, m/s")
     parser.add_argument(
-        "--gust-hold", type=float, metavar="S", help="hold each gust S seconds (default: redraw)"
+        "--seeds",
+        type=SIM_SEEDS.flag(),
+        default=20,
+        help=f"flights (default 20; {SIM_SEEDS.describe()})",
     )
-    parser.add_argument("--rate-hz", type=float, default=200.0, help="RK4 rate (≥ 200)")
-    parser.add_argument("--control-hz", type=float, help="control rate (default: RK4 rate)")
+    parser.add_argument(
+        "--seed0", type=SEED0.flag(), default=0, help=f"first random seed ({SEED0.describe()})"
+    )
+    parser.add_argument(
+        "--gust",
+        type=GUST_SIGMA_MPS.flag(),
+        default=2.5,
+        help=f"gust σ per axis ({GUST_SIGMA_MPS.describe()})",
+    )
+    parser.add_argument(
+        "--gust-hold",
+        type=GUST_HOLD_S.flag(),
+        metavar="S",
+        help=f"hold each gust S seconds ({GUST_HOLD_S.describe()}; default 0)",
+    )
+    parser.add_argument(
+        "--rate-hz", type=RATE_HZ.flag(), default=200.0, help=f"RK4 rate ({RATE_HZ.describe()})"
+    )
+    parser.add_argument(
+        "--control-hz",
+        type=CONTROL_HZ.flag(),
+        help=f"control rate ({CONTROL_HZ.describe()}; default: the RK4 rate)",
+    )
     parser.add_argument("--weights", choices=WEIGHT_SETS, default="paper")
     parser.add_argument("--gains", choices=GAIN_LAWS, default="bryson", help="gain law (ldp)")
     parser.add_argument(
         "--terminal-weight",
-        type=float,
+        type=TERMINAL_WEIGHT.flag(),
         default=DEFAULT_TERMINAL_WEIGHT,
-        help="κ in S_f = κ·S_∞ for the bryson law",
+        help=f"κ in S_f = κ·S_∞ for the bryson law ({TERMINAL_WEIGHT.describe()})",
     )
     parser.add_argument("--out", type=Path, help="directory for PNG plots (default: none)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def _fly(plan: Plan, args, reference: str, config: SimConfig) -> tuple[dict, SimRun]:
+def _fly(
+    plan: Plan, args, reference: str, config: SimConfig, per_batch: int
+) -> tuple[dict, SimRun]:
     controller = controller_for_plan(
         plan,
         args.controller,
@@ -70,16 +108,19 @@ def _fly(plan: Plan, args, reference: str, config: SimConfig) -> tuple[dict, Sim
     )
     traj = reference_of(plan, reference)
     model = model_for(plan.params)
+    seeds = range(args.seed0, args.seed0 + args.seeds)
     runs: list[RunMetrics] = []
     first = None
-    for seed in range(args.seed0, args.seed0 + args.seeds):
-        run = simulate(model, controller, traj, config, np.random.default_rng(seed))
-        first = first or run
-        runs.append(run_metrics(run))
+    for start in range(0, len(seeds), per_batch):
+        rngs = [np.random.default_rng(s) for s in seeds[start : start + per_batch]]
+        batch = simulate_batch(model, controller, traj, config, rngs)
+        first = first or batch.flight(0)
+        runs += batch_metrics(batch)
     summary = {
         "reference": reference,
         "reference_cost_n2": tension_variance_cost_n2(traj.t_s, traj.u),
         "saturated_seeds": sum(r.saturated_steps > 0 for r in runs),
+        "diverged_seeds": [s for s, r in zip(seeds, runs, strict=True) if r.diverged],
         "per_seed": [asdict(r) for r in runs],
     }
     for key in (
@@ -95,16 +136,27 @@ def _fly(plan: Plan, args, reference: str, config: SimConfig) -> tuple[dict, Sim
 
 def run(args: argparse.Namespace) -> int:
     try:
+        try:
+            check_seed_range(args.seed0, args.seeds, "--seeds")
+        except SettingError as exc:
+            raise SettingError(f"--seed0 {exc}") from None
+        try:
+            check_control_rate(args.control_hz, args.rate_hz, "--rate-hz")
+        except SettingError as exc:
+            raise SettingError(f"--control-hz {exc}") from None
+        if args.out is not None:
+            check_output_dir(args.out, "--out")
         plan = load_plan(args.plan)
-        if args.seeds < 1:
-            raise ValueError(f"--seeds {args.seeds}: allowed ≥ 1")
+        per_batch = min(
+            SEEDS_PER_BATCH, seeds_per_batch_max(plan.duration_s, args.rate_hz, "--rate-hz")
+        )
         config = SimConfig(
             rate_hz=args.rate_hz,
             control_hz=args.control_hz,
-            gust=Gust(args.gust, args.gust_hold),
+            gust=Gust(args.gust, args.gust_hold or None),
             drag=Drag(),
         )
-    except (PlanError, ValueError) as exc:
+    except (PlanError, SettingError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     reference = args.reference or ("optimal" if args.controller == "ldp" else "initial")
@@ -113,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
         refs.append(next(r for r in REFERENCE_KINDS if r != reference))
     rows, plots = {}, []
     for ref in refs:
-        rows[ref], first = _fly(plan, args, ref, config)
+        rows[ref], first = _fly(plan, args, ref, config, per_batch)
         if args.out:
             stem = f"{Path(args.plan).name.removesuffix('.plan.json')}_{args.controller}_{ref}"
             title = f"{plan.mission_name} {args.controller}, {ref} reference, seed {args.seed0}"
@@ -130,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
         "weights": args.weights if args.controller == "ldp" else None,
         "seeds": args.seeds,
         "gust_sigma_mps": args.gust,
-        "gust_hold_s": args.gust_hold,
+        "gust_hold_s": args.gust_hold or None,
         "rate_hz": config.rate_hz,
         "control_hz": config.control_hz or config.rate_hz,
         "drag": asdict(config.drag),
@@ -152,6 +204,14 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=1))
     else:
         _print_table(report, rows)
+    diverged = {ref: r["diverged_seeds"] for ref, r in rows.items() if r["diverged_seeds"]}
+    if diverged:
+        print(
+            f"error: flights diverged (the state stopped being finite), seeds by reference: "
+            f"{diverged}; their figures are not meaningful",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
