@@ -32,6 +32,12 @@ pytestmark = [pytest.mark.px4, pytest.mark.xdist_group("px4"), pytest.mark.timeo
 TRACKING_MAX_M = 0.8  # the hardware fleet's limits.tracking_error_max_m: SAFETY beyond it
 
 
+def _event_time(out: str, text: str) -> float:
+    """The time (s) of the printed event line holding `text`."""
+    line = next(line for line in out.splitlines() if text in line)
+    return float(line.split(" s ")[0])
+
+
 def _show(figures: dict) -> str:
     """A flight's figures, whole, for an assertion message."""
     return json.dumps(figures, default=str)
@@ -55,6 +61,7 @@ def test_cli_flies_px4_lands_every_vehicle_and_reports(px4_build, tmp_path):
     out = done.stdout + done.stderr
     assert done.returncode == 0, out[-4000:]
     assert "flight: OK — landed" in out
+    print(f"PX4 CLI flight: {out[out.index('payload lifted') :][:60]!r} …", out[-400:])
     lifted = float(out.split("payload lifted ")[1].split(" m")[0])
     assert 0.25 < lifted < 0.8, out
     tracking = out.split("over FOLLOW_TRAJ: max ")[1]
@@ -85,6 +92,7 @@ def test_baseline_flies_px4_from_one_spawn_point(px4_build, tmp_path):
     completes and every vehicle is disarmed by the ground station."""
     flight = fly_sitl(px4_build, tmp_path, controller="baseline", spawn="same")
     f = figures(flight)
+    print(f"PX4 flight figures: {_show(f)}")  # pytest -s shows them: the closing note's table
     assert f["ok"] and f["final"] == "GROUND", _show(f)
     assert 0.25 < f["lift_m"] < 0.8, _show(f)
     assert f["max_err_m"] < TRACKING_MAX_M, _show(f)
@@ -100,6 +108,7 @@ def test_gps_navigated_px4_flies_in_frames_reconciled_from_their_origins(px4_bui
     GPS-grade navigation kept the payload within the SITL fleet's 1.2 m bound."""
     flight = fly_sitl(px4_build, tmp_path, navigation="gps")
     f = figures(flight)
+    print(f"PX4 flight figures: {_show(f)}")  # pytest -s shows them: the closing note's table
     offsets = np.array(flight.frame_offsets_ned_m)
     spots = np.array(spawn_points_ned_m(flight.config, "formation"))
     assert offsets.shape == (4, 3), _show(f)
@@ -123,6 +132,7 @@ def test_a_px4_killed_in_follow_traj_is_safety_and_the_others_land(px4_build, tm
 
     flight = fly_sitl(px4_build, tmp_path, during=kill_in_follow)
     f = figures(flight)
+    print(f"PX4 flight figures: {_show(f)}")  # pytest -s shows them: the closing note's table
     assert killed and not f["ok"] and f["final"] == "GROUND", _show(f)
     assert any("vehicle2" in s for s in f["safety"]), _show(f)
     assert f["unreachable"] == ("vehicle2",), _show(f)
@@ -147,6 +157,7 @@ def test_the_virtual_payload_going_silent_is_safety_and_all_land(px4_build, tmp_
         during=stop_in_hover,
     )  # fmt: skip
     f = figures(flight)
+    print(f"PX4 flight figures: {_show(f)}")  # pytest -s shows them: the closing note's table
     assert stopped and not f["ok"] and f["final"] == "GROUND", _show(f)
     assert any("payload" in s for s in f["safety"]), _show(f)
     assert _by_ground_station(f["disarmed_by"]), _show(f)
