@@ -61,8 +61,11 @@ def test_cli_flies_px4_lands_every_vehicle_and_reports(px4_build, tmp_path):
     out = done.stdout + done.stderr
     assert done.returncode == 0, out[-4000:]
     assert "flight: OK — landed" in out
-    print(f"PX4 CLI flight: {out[out.index('payload lifted') :][:60]!r} …", out[-400:])
     lifted = float(out.split("payload lifted ")[1].split(" m")[0])
+    down = _event_time(out, "transition: HOVER → LANDING")
+    landed = _event_time(out, "transition: LANDING → GROUND")
+    print(f"PX4 CLI flight: lifted {lifted} m, LAND to all disarmed {landed - down:.1f} s; "
+          + out[out.index("payload tracking error"):].splitlines()[0])  # fmt: skip
     assert 0.25 < lifted < 0.8, out
     tracking = out.split("over FOLLOW_TRAJ: max ")[1]
     assert float(tracking.split(" m")[0]) < TRACKING_MAX_M
