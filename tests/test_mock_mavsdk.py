@@ -348,7 +348,10 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
     assert listener.counts.get("HEARTBEAT", 0) >= 10
     assert listener.counts.get("LOCAL_POSITION_NED", 0) >= 300
     assert listener.counts.get("BATTERY_STATUS", 0) >= 10
-    assert all(h.get_srcSystem() == 1 for h in listener.heartbeats)
+    # ... and no other autopilot: what else came through is the GCS clients' heartbeats,
+    # forwarded by vehicle 1's link as PX4's links forward them
+    autopilots = {h.get_srcSystem() for h in listener.heartbeats if h.type != mavlink.MAV_TYPE_GCS}
+    assert autopilots == {1}, autopilots
 
 
 async def _async(value):
