@@ -22,6 +22,7 @@ from groundstation.fleet.fleet import Fleet, probe_heartbeats
 from groundstation.fleet.snapshot import Setpoint
 from groundstation.fleet.vehicle import CommandError
 from groundstation.mission.flight import fleet_on_mock
+from groundstation.mission.profiles import DescentProfile
 from groundstation.mock.process import MockProcess
 from groundstation.sitl.fleet import SitlFleet
 
@@ -70,9 +71,13 @@ async def px4_rules(fleet: Fleet) -> dict:
     await v.arm()  # on the ground, in Hold: PX4 disarms by itself 10 s later
     out["OFFBOARD armed, no setpoint ever"] = await _offboard(v)
     target = {"pos": tuple(start), "vel": (0.0, 0.0, 0.0)}
+    descent: list[DescentProfile] = []  # the runner's own descent, once commanded
 
     async def stream() -> None:
         while True:
+            if descent:
+                sp = descent[0].at(time.monotonic(), fleet.snapshot().positions_ned_m()[:1])
+                target["pos"], target["vel"] = tuple(sp.pos_ned_m[0]), tuple(sp.vel_ned_mps[0])
             v.send_setpoint(Setpoint(target["pos"], target["vel"]))
             await asyncio.sleep(0.05)
 
@@ -89,8 +94,10 @@ async def px4_rules(fleet: Fleet) -> dict:
         await asyncio.sleep(6.0)
         s = fleet.snapshot().vehicles[0]
         out["landed holding below the ground at vz = 0"] = not s.in_air
-        target["vel"] = (0.0, 0.0, DESCENT_MPS)
         t0 = time.monotonic()
+        descent.append(
+            DescentProfile(np.array([target["pos"]]), np.array([start[2]]), t0, DESCENT_MPS)
+        )
         out["landed with the descent commanded"] = await _until(
             lambda: not fleet.snapshot().vehicles[0].in_air, 20
         )

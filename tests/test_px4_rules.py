@@ -84,6 +84,12 @@ def test_the_descent_keeps_commanding_its_speed_on_the_ground():
     late = profile.at(profile.end_s + 60.0)  # long on the ground, not yet disarmed
     assert np.allclose(late.pos_ned_m[:, 2], ground + GROUND_PUSH_M)
     assert np.allclose(late.vel_ned_mps[:, 2], 0.5)  # PX4 lands only while this is commanded
+    # vehicle 1's estimate sank 0.8 m below its ground, vehicle 2's is unknown: 1 is told to go
+    # on down from where it thinks it is, never to climb back to its floor
+    sunk = profile.at(profile.end_s + 60.0, np.array([[0.0, 0.0, 0.8], [1.0, 0.0, np.nan]]))
+    assert sunk.pos_ned_m[:, 2] == pytest.approx([0.8 + GROUND_PUSH_M, 0.1 + GROUND_PUSH_M])
+    up = profile.at(10.5, np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.5]]))  # still descending
+    assert np.allclose(up.pos_ned_m[:, 2], [-1.75, -2.25])  # the push only once at the floor
 
 
 def test_drag_is_fed_forward_and_the_trim_integrates_the_payload_error_within_its_limit():

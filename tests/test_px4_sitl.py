@@ -116,7 +116,10 @@ def test_gps_navigated_px4_flies_in_frames_reconciled_from_their_origins(px4_bui
     spots = np.array(spawn_points_ned_m(flight.config, "formation"))
     assert offsets.shape == (4, 3), _show(f)
     relative = (offsets[:, :2] - offsets[0, :2]) - (spots - spots[0])
-    assert np.abs(relative).max() < 0.5, (offsets.tolist(), _show(f))
+    # Each origin is a first GPS fix, noisy (0.46–0.63 m off the spots in a loaded run); frames
+    # taken as one would be off by a whole spacing between spots, at least twice this bound.
+    spacing = min(np.linalg.norm(a - b) for i, a in enumerate(spots) for b in spots[i + 1 :])
+    assert np.linalg.norm(relative, axis=1).max() < spacing / 2, (offsets.tolist(), _show(f))
     assert f["final"] == "GROUND" and f["lift_m"] is not None, _show(f)
     assert all(s.startswith("payload") and "reference" in s for s in f["safety"]), _show(f)
     assert _by_ground_station(f["disarmed_by"]), _show(f)

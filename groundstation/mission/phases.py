@@ -175,7 +175,7 @@ def descent_source(
     down, pulling would drag the descending vehicles outward)."""
 
     def source(now: float, snap: FleetSnapshot):
-        sp = profile.at(now)
+        sp = profile.at(now, snap.positions_ned_m())
         airborne = snap.payload.pos_ned_m[2] < payload_ground_down_m - AIRBORNE_MARGIN_M
         return (shaper.hover_pulled(sp, yaw_rad) if airborne else sp), None, None
 

@@ -108,8 +108,12 @@ class DescentProfile:
     commanding the descent speed there until the vehicle is disarmed.
 
     PX4's land detector accepts ground contact only while a descent is commanded (a
-    trajectory setpoint with vz above about 1.1 × LNDMC_Z_VEL_MAX); a vehicle told to hold
-    a point below the ground at vz = 0 sits there armed, never reported landed."""
+    trajectory setpoint with vz above about 1.1 × LNDMC_Z_VEL_MAX) and the thrust is low; a
+    vehicle told to hold a point below the ground at vz = 0 sits there armed, never
+    reported landed. Once down, a vehicle whose own height estimate sinks below its floor
+    (PX4 SIH's does, 0.5–0.9 m, while the thrust is low on the ground) is still told to go
+    `GROUND_PUSH_M` lower than it thinks it is: a floor above the estimate would make PX4
+    climb back toward it, and the thrust never gets low enough to land."""
 
     start_ned_m: np.ndarray
     ground_down_m: np.ndarray
@@ -126,11 +130,18 @@ class DescentProfile:
         drop = np.max(np.maximum(self.floor_down_m - self.start_ned_m[:, 2], 0.0))
         return self.hold_until_s + float(drop) / self.speed_mps
 
-    def at(self, t_s: float) -> VehicleSetpoints:
+    def at(self, t_s: float, measured_ned_m: np.ndarray | None = None) -> VehicleSetpoints:
+        """The setpoints at `t_s`; with each vehicle's `measured_ned_m` (NaN rows: unknown),
+        a vehicle at its floor is pushed on below its own estimate."""
         pos = self.start_ned_m.copy()
         vel = np.zeros_like(pos)
         dt = max(0.0, t_s - self.hold_until_s)
-        pos[:, 2] = np.minimum(self.start_ned_m[:, 2] + self.speed_mps * dt, self.floor_down_m)
+        down = np.minimum(self.start_ned_m[:, 2] + self.speed_mps * dt, self.floor_down_m)
+        if measured_ned_m is not None:
+            below = np.asarray(measured_ned_m, dtype=float)[:, 2] + GROUND_PUSH_M
+            at_floor = (down >= self.floor_down_m) & np.isfinite(below)
+            down = np.where(at_floor, np.maximum(down, below), down)
+        pos[:, 2] = down
         vel[:, 2] = self.speed_mps if dt > 0 else 0.0
         return VehicleSetpoints(pos, vel, np.zeros_like(pos))
 

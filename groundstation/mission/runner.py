@@ -65,6 +65,7 @@ from groundstation.planning.planfile import Plan
 LOG = logging.getLogger("groundstation.mission")
 MAX_RATE_HZ = 100.0
 ACTION_GRACE_S = 5.0  # a stopping runner still waits this long for a disarm or kill in flight
+SETTLED_SPEED_MPS = 0.3  # a lifted payload slower than this (and near its hold point) has settled
 # Operator commands (and the lost gamepad) that, on the ground, call off a TAKE_OFF still
 # in its preflight.
 CALL_OFF_TAKE_OFF = frozenset({Event.SAFETY, Event.LAND, Event.KILL, Event.GAMEPAD_LOST})
@@ -88,6 +89,7 @@ class RunnerConfig:
     prearm_stream_s: float = 1.2
     disarm_retry_s: float = 1.0
     land_escalation_s: float = 10.0  # after the descent's end: PX4's Land for who is still up
+    settle_timeout_s: float = 5.0  # after the lift: HOVER once the payload settles, or this late
     landed_timeout_s: float = 40.0  # after that: report who is still armed, every this long
 
     def __post_init__(self) -> None:
@@ -586,9 +588,33 @@ class MissionRunner:
             f"lifting {self.limits.lift_height_m:g} m ({profile.lift_s:.1f} s)"
         )
         await asyncio.sleep(max(0.0, profile.end_s - time.monotonic()))
+        settled_s = await self._payload_settled(self.config.settle_timeout_s)
         lifted = payload0[2] - self.fleet.snapshot().payload.pos_ned_m[2]
-        self._info(f"payload lifted {lifted:.2f} m", lifted > 0.5 * self.limits.lift_height_m)
+        settling = (
+            f"settled after {settled_s:.1f} s" if settled_s is not None
+            else f"still swinging after {self.config.settle_timeout_s:g} s"
+        )  # fmt: skip
+        self._info(
+            f"payload lifted {lifted:.2f} m, {settling}",
+            lifted > 0.5 * self.limits.lift_height_m and settled_s is not None,
+        )
         self._apply(Event.LIFTED, "runner", EventKind.INFO)
+
+    async def _payload_settled(self, timeout_s: float) -> float | None:
+        """Seconds until the lifted payload hangs near its hold point (within half the
+        tracking bound) and slower than SETTLED_SPEED_MPS; None if not within `timeout_s`.
+        A payload snatched off the ground swings for a while (0.6 m seen on PX4 SITL), and
+        HOVER starts judging the tracking the moment it begins."""
+        t0 = time.monotonic()
+        while True:
+            p = self.fleet.snapshot().payload
+            off_m = float(np.linalg.norm(p.pos_ned_m - self._hold_point))
+            speed_mps = float(np.linalg.norm(p.state[3:6]))
+            if off_m <= 0.5 * self.limits.tracking_error_max_m and speed_mps <= SETTLED_SPEED_MPS:
+                return time.monotonic() - t0
+            if time.monotonic() - t0 >= timeout_s:
+                return None
+            await asyncio.sleep(1.0 / self.config.rate_hz)
 
     async def _arm_all(self) -> list[str]:
         """Arm all four, then OFFBOARD; the failures' messages."""
