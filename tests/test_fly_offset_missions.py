@@ -74,5 +74,6 @@ def test_a_mission_away_from_the_origin_flies_from_the_hover_point(a, b, tmp_pat
     assert errors.max() <= max_bound and np.sqrt(np.mean(errors**2)) <= rms_bound, errors.max()
     end = follow[-1].command.x_ref[0:3]
     assert np.allclose(end - follow[0].command.x_ref[0:3], np.subtract(b, a), atol=0.02)
-    texts = [r.text for r in records if isinstance(r, MissionEvent) and r.kind is EventKind.INFO]
-    assert any("from the hold point" in t for t in texts)
+    (flown,) = [r for r in records if isinstance(r, MissionEvent) and r.kind is EventKind.PLAN]
+    assert "from the hold point" in flown.text and not flown.plan.replanned
+    assert np.allclose(flown.plan.first_reference_ned[0:3], held, atol=1e-9)

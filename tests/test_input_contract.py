@@ -25,8 +25,8 @@ from groundstation.cli import SUBCOMMANDS, main
 from groundstation.fleet.config import FleetConfigError, load_fleet
 from groundstation.flightlog.reader import FlightLogError, read_flight
 from groundstation.flightlog.synthetic import write_synthetic_flight
-from groundstation.mission.machine import State
-from groundstation.mission.script import ScriptError, load_script
+from groundstation.mission.machine import Event, State
+from groundstation.mission.script import ScriptError, check_waypoints, load_script
 from groundstation.mock.faults import KINDS, parse_fault
 from groundstation.operator.mapping import DEFAULT_MAPPING_PATH, load_mapping
 from groundstation.paramfile import read_params_file
@@ -359,6 +359,10 @@ SCRIPT_WORDS = st.sampled_from(
         "#",
         "take_off",
         "x",
+        "goto",
+        "GOTO",
+        "C",
+        "replan",
     ]
 )
 
@@ -375,6 +379,14 @@ def test_scripts(lines):
         steps = expect_contract(load_script, ScriptError, path)
         for s in steps or ():
             assert 0 <= s.seconds <= 3600
+            assert (s.waypoint is not None) == (s.event is Event.GOTO)
+        if steps is not None:  # a goto to a waypoint the plan lacks: refused, naming the line
+            try:
+                check_waypoints(steps, ("A", "B"), str(path))
+            except ScriptError as exc:
+                assert str(exc).startswith(f"{path}:") and "allowed ['A', 'B']" in str(exc)
+            else:
+                assert all(s.waypoint in (None, "A", "B") for s in steps)
 
 
 MAPPING_DOC = read_toml(DEFAULT_MAPPING_PATH, "mapping", ValueError)

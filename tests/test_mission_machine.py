@@ -22,18 +22,23 @@ G, T, H, F, L, S = "GROUND", "TAKE_OFF", "HOVER", "FOLLOW_TRAJ", "LANDING", "SAF
 # Written out by hand from the issue and the paper, independently of the table: the target
 # state of every move, "stay" or "refuse". Alarms are checked separately below.
 EXPECTED = {
-    G: {"TAKE_OFF": T, "FOLLOW": "refuse", "HOLD": "refuse", "LAND": "stay",
+    G: {"TAKE_OFF": T, "FOLLOW": "refuse", "HOLD": "refuse", "GOTO": "refuse", "LAND": "stay",
         "SAFETY": "stay", "LIFTED": "stay", "TRAJECTORY_DONE": "stay", "LANDED": "stay",
         "ARM_FAILED": "stay"},
-    T: {"TAKE_OFF": "stay", "FOLLOW": "refuse", "HOLD": H, "LAND": L, "SAFETY": S,
+    T: {"TAKE_OFF": "stay", "FOLLOW": "refuse", "HOLD": H, "GOTO": "refuse", "LAND": L,
+        "SAFETY": S,
         "LIFTED": H, "TRAJECTORY_DONE": "stay", "LANDED": G, "ARM_FAILED": G},
-    H: {"TAKE_OFF": "stay", "FOLLOW": F, "HOLD": "stay", "LAND": L, "SAFETY": S,
+    H: {"TAKE_OFF": "stay", "FOLLOW": F, "HOLD": "stay", "GOTO": "replan", "LAND": L,
+        "SAFETY": S,
         "LIFTED": "stay", "TRAJECTORY_DONE": "stay", "LANDED": "stay", "ARM_FAILED": "stay"},
-    F: {"TAKE_OFF": "stay", "FOLLOW": "stay", "HOLD": H, "LAND": "refuse", "SAFETY": S,
+    F: {"TAKE_OFF": "stay", "FOLLOW": "stay", "HOLD": H, "GOTO": "refuse", "LAND": "refuse",
+        "SAFETY": S,
         "LIFTED": "stay", "TRAJECTORY_DONE": H, "LANDED": "stay", "ARM_FAILED": "stay"},
-    L: {"TAKE_OFF": "refuse", "FOLLOW": "refuse", "HOLD": H, "LAND": "stay", "SAFETY": S,
+    L: {"TAKE_OFF": "refuse", "FOLLOW": "refuse", "HOLD": H, "GOTO": "refuse", "LAND": "stay",
+        "SAFETY": S,
         "LIFTED": "stay", "TRAJECTORY_DONE": "stay", "LANDED": G, "ARM_FAILED": "stay"},
-    S: {"TAKE_OFF": "refuse", "FOLLOW": "refuse", "HOLD": "refuse", "LAND": "stay",
+    S: {"TAKE_OFF": "refuse", "FOLLOW": "refuse", "HOLD": "refuse", "GOTO": "refuse",
+        "LAND": "stay",
         "SAFETY": "stay", "LIFTED": "stay", "TRAJECTORY_DONE": "stay", "LANDED": G,
         "ARM_FAILED": "stay"},
 }  # fmt: skip
@@ -58,6 +63,8 @@ def test_walk_every_event_from_every_state(state):
         if want == "stay":
             assert (out.verdict, out.after, out.action) == (Verdict.STAY, state, Action.NONE)
             assert out.reason, f"a stay needs a reason: {state} {event}"
+        elif want == "replan":  # the vehicles keep hovering while the worker plans
+            assert (out.verdict, out.after, out.action) == (Verdict.STAY, state, Action.REPLAN)
         elif want == "refuse":
             assert out.verdict is Verdict.REFUSE and out.after is state
             assert out.reason and machine.state is state
@@ -119,3 +126,28 @@ def test_step_is_pure():
     step(m, Event.FOLLOW, 0.0)
     step(m, Event.KILL, 0.0)
     assert m == Machine(State.HOVER)
+
+
+def test_goto_and_follow_are_refused_with_the_runners_reason_in_hover():
+    """HOLD → GOTO → FOLLOW is the normal path; the runner's refusals (re-planner not ready,
+    a re-plan under way, the payload gone from a re-plan's start) come back as the reason."""
+    hover = Machine(State.HOVER)
+    why = Conditions(goto_refusal="re-planner still starting")
+    machine, out = step(hover, Event.GOTO, 0.0, why)
+    assert (out.verdict, out.reason, machine.state) == (
+        Verdict.REFUSE,
+        why.goto_refusal,
+        State.HOVER,
+    )
+    why = Conditions(follow_refusal="re-plan to C under way")
+    machine, out = step(hover, Event.FOLLOW, 0.0, why)
+    assert (out.verdict, out.reason, machine.state) == (
+        Verdict.REFUSE,
+        why.follow_refusal,
+        State.HOVER,
+    )
+    machine, out = step(Machine(State.FOLLOW_TRAJ), Event.HOLD, 0.0)
+    machine, out = step(machine, Event.GOTO, 0.0)
+    assert out.action is Action.REPLAN and machine.state is State.HOVER
+    machine, out = step(machine, Event.FOLLOW, 0.0)
+    assert out.action is Action.START_TRAJECTORY and machine.state is State.FOLLOW_TRAJ

@@ -4,6 +4,7 @@ previous solution reach the same plan."""
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +14,12 @@ from hypothesis import strategies as st
 from groundstation.cli import main
 from groundstation.planning.mission import load_mission
 from groundstation.planning.planfile import PlanError, load_plan
-from groundstation.planning.planner import MIN_SEGMENT_S, Planner, segment_mission
+from groundstation.planning.planner import (
+    MIN_SEGMENT_S,
+    Planner,
+    mission_of_plan,
+    segment_mission,
+)
 from groundstation.planning.state import PayloadState, StateError, load_state, parse_state
 from groundstation.planning.warmstart import shifted
 
@@ -248,3 +254,18 @@ def test_any_document_is_a_state_within_limits_or_an_error_naming_the_file(missi
     lo, hi = mission_abc.params.sector_bounds_rad()
     assert np.all((lo <= u[1::2]) & (u[1::2] <= hi))
     assert np.all(np.abs(x[3:5]) <= math.radians(mission_abc.attitude_limit_deg))
+
+
+@pytest.mark.parametrize("name", ["hardware", "goto-demo", "paper-tf5"])
+def test_a_plan_tells_the_mission_it_was_solved_for(name):
+    """What a re-plan in the air plans with: the mission read back out of its plan file."""
+    missions = Path(__file__).resolve().parents[1] / "missions"
+    mission = load_mission(missions / f"{name}.toml")
+    told = mission_of_plan(load_plan(missions / "plans" / f"{name}.plan.json"), "the plan")
+    assert told.segments == mission.segments
+    assert told.waypoints_ned_m == mission.waypoints_ned_m and told.start == mission.start
+    assert told.params == mission.params
+    assert (told.tension_min_n, told.attitude_limit_deg) == (
+        mission.tension_min_n,
+        mission.attitude_limit_deg,
+    )

@@ -1,7 +1,8 @@
 """The keyboard drives one whole mock flight through every state, in real time, and the screen
 shows it: GROUND (plan picking) → TAKE_OFF → HOVER → FOLLOW_TRAJ → HOVER → LANDING → SAFETY →
-GROUND, then a confirmed kill on the ground. One flight (~50 s); every step asserts what the
-operator sees, and the flight side (a child process) wrote the flight's MCAP log."""
+GROUND, then a confirmed kill on the ground; in the hover at the plan's end, a GOTO re-plan
+asked for and shown. One flight (~50 s); every step asserts what the operator sees, and the
+flight side (a child process) wrote the flight's MCAP log."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pytest
 from groundstation.fleet.config import load_fleet
 from groundstation.flightlog import read_flight
 from groundstation.mission.machine import State
+from groundstation.mission.runner import RunnerConfig
 from groundstation.mock.process import MockProcess
 from groundstation.tui.app import GroundStationApp
 from groundstation.tui.flight_side import MockTarget
@@ -31,8 +33,8 @@ async def test_keys_fly_every_state_and_the_screen_shows_it(tmp_path):
     plans = list_plans(ROOT / "missions" / "plans")
     hardware = next(i for i, c in enumerate(plans) if c.mission == "hardware")
     with MockProcess() as mock:
-        session = FlightLink(load_fleet(FLEET), plans, hardware, mock=MockTarget.of(mock),
-                             log_dir=tmp_path)  # fmt: skip
+        session = FlightLink(load_fleet(FLEET), plans, hardware, RunnerConfig(replan=True),
+                             mock=MockTarget.of(mock), log_dir=tmp_path)  # fmt: skip
         with captured_logs(session.feed):
             session.start()
             app = GroundStationApp(session)
@@ -87,8 +89,9 @@ async def _fly(pilot, app, session, plans, hardware):
     screen = await wait_state(pilot, State.TAKE_OFF, 15)
     assert " TAKE_OFF " in screen and "[h] HOLD  [l] LAND  [s] SAFETY  [k] KILL" in screen
     assert "preflight (at the last TAKE_OFF)" in screen and "✔ parameters" in screen
-    await pilot.press("down")  # the plan is fixed once the take-off is commanded
-    await wait_for(pilot, lambda: any("plan: fixed" in t for t in log_texts(app)), 5, "refusal")
+    await pilot.press("down")  # the plan is fixed once the take-off is commanded: ↓ now
+    await wait_for(pilot, lambda: any("GOTO waypoint: B" in t for t in log_texts(app)), 5,
+                   "GOTO's waypoint picked")  # fmt: skip
     await wait_for(pilot, lambda: panel(app, "fleet").count("ARMED") == 4, 15, "four armed")
     assert panel(app, "fleet").count("OFFBOARD") == 4
 
@@ -116,8 +119,16 @@ async def _fly(pilot, app, session, plans, hardware):
     await pilot.pause(1.0)
     assert app.view.ticks - ticks >= 40, "the screen does not follow the 50 Hz records"
 
-    screen = await wait_state(pilot, State.HOVER, 20)  # the plan finished by itself
-    await pilot.press("l")
+    screen = await wait_state(pilot, State.HOVER, 20)  # the plan finished by itself, at A
+    await pilot.press("g")  # re-plan from here to B; the operator reads its summary
+
+    def summary_shown() -> bool:
+        return any("re-plan to B: " in t and "FOLLOW flies it" in t for t in log_texts(app))
+
+    await wait_for(pilot, summary_shown, 20, "the re-plan's summary")
+    await pilot.press("l")  # landing instead drops it
+    await wait_for(pilot, lambda: any("re-plan to B dropped" in t for t in log_texts(app)), 5,
+                   "the re-plan dropped")  # fmt: skip
     screen = await wait_state(pilot, State.LANDING, 5)
     assert " LANDING " in screen and "[h] HOLD" in screen
     await pilot.pause(1.0)

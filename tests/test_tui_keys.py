@@ -25,10 +25,10 @@ async def test_every_key_sends_its_command():
     link = RecordedLink(State.GROUND)
     app = GroundStationApp(link)
     async with app.run_test(size=SIZE) as pilot:
-        await pilot.press("n", "t", "f", "h", "l", "s", "up", "down")
+        await pilot.press("n", "t", "f", "h", "l", "s", "g", "up", "down")
     assert link.sent == [(c, "keyboard") for c in (
         Command.NEXT, Command.TAKE_OFF, Command.FOLLOW, Command.HOLD, Command.LAND,
-        Command.SAFETY, Command.PLAN_PREV, Command.PLAN_NEXT)]  # fmt: skip
+        Command.SAFETY, Command.GOTO, Command.PLAN_PREV, Command.PLAN_NEXT)]  # fmt: skip
 
 
 async def test_kill_needs_the_prompt_twice_and_anything_else_cancels():

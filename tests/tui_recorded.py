@@ -146,8 +146,9 @@ class RecordedLink:
     def __init__(self, phase: State, gamepad: GamepadStatus | None = None) -> None:
         self.feed = deque(recorded(phase))
         self.plans = list_plans(ROOT / "missions" / "plans")
-        self.selected = 0
-        self.loaded = self.plans[0]
+        # the recorded flight is the hardware plan's
+        self.selected = next(i for i, c in enumerate(self.plans) if c.mission == "hardware")
+        self.loaded = self.plans[self.selected]
         self.fleet_config = load_fleet(ROOT / "missions" / "fleet.toml")
         self.loaded_plan = load_plan(self.loaded.path)
         self.state = phase

@@ -1,10 +1,11 @@
 """Re-planning off the control loop: a worker process that plans from a measured state.
 
 The control loop must never wait for a solve: IPOPT and the sweep hold the interpreter for
-tens of milliseconds. :class:`Replanner` starts one worker process (spawned, so it shares
-nothing with the caller's threads and event loop) that keeps the mission's NLP built and
-answers one request at a time: from a measured :class:`PayloadState` to a waypoint at rest,
-it returns the plan, the feedback table of its gains (what
+tens of milliseconds. :class:`Replanner` starts one worker process (a fresh interpreter, so
+it shares nothing with the caller's threads and event loop; started as a plain subprocess,
+so a daemonic process such as the TUI's flight side may have one) that keeps the mission's
+NLP built and answers one request at a time: from a measured :class:`PayloadState` to a
+waypoint at rest, it returns the plan, the feedback table of its gains (what
 :class:`~groundstation.control.feedback.NeighbouringFeedback` flies) and a summary, or the
 reason it failed. Each request has a deadline; an answer that has not arrived by then is
 "late", and the caller gets that verdict at the deadline (the answer, if it comes, is
@@ -21,6 +22,8 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import subprocess
+import sys
 import time
 import traceback
 from dataclasses import dataclass
@@ -41,6 +44,7 @@ from groundstation.planning.warmstart import shifted
 DEFAULT_DEADLINE_S = 1.0
 DEFAULT_SOLVE_LIMIT_S = 1.0  # IPOPT's wall-time limit in the worker: a hopeless solve ends
 START_TIMEOUT_S = 120.0  # the worker's first answer: import, NLP build, compiled functions
+WORKER_NICE = 10  # the worker's niceness added to the caller's
 
 
 @dataclass(frozen=True)
@@ -103,15 +107,10 @@ class Replanner:
         gains: GainSettings | None = None,
         solve_limit_s: float = DEFAULT_SOLVE_LIMIT_S,
     ) -> None:
-        ctx = mp.get_context("spawn")
-        self._conn, child = ctx.Pipe()
-        self._process = ctx.Process(
-            target=_serve,
-            args=(child, mission, gains or GainSettings(), solve_limit_s),
-            daemon=True,
-        )
-        self._process.start()
+        self._conn, child = mp.Pipe()
+        self._process = _WorkerProcess(child)
         child.close()
+        self._conn.send((mission, gains or GainSettings(), solve_limit_s))
         self._next_id = 1
         self._pending: tuple[int, float, float] | None = None  # id, sent, deadline (monotonic)
         self._ready = False
@@ -127,6 +126,15 @@ class Replanner:
     def busy(self) -> bool:
         return self._pending is not None
 
+    @property
+    def ready(self) -> bool:
+        """The worker has said it is ready (seen by :meth:`wait_ready` or :meth:`poll`)."""
+        return self._ready
+
+    def forget(self) -> None:
+        """Drop the pending request: its answer, when it comes, is ignored."""
+        self._pending = None
+
     def wait_ready(self, timeout_s: float = START_TIMEOUT_S) -> None:
         """Block until the worker has built its NLP (the first request is then not slowed)."""
         while not self._ready:
@@ -139,6 +147,24 @@ class Replanner:
             if message != "ready":
                 raise RuntimeError(f"re-planner worker failed to start: {message}")
             self._ready = True
+
+    def check_ready(self) -> bool:
+        """Without waiting: has the worker said it is ready? RuntimeError if it failed to
+        start or exited."""
+        if self._ready:
+            return True
+        try:
+            if self._conn.poll(0):
+                message = self._conn.recv()
+                if message != "ready":
+                    raise RuntimeError(f"re-planner worker failed to start: {message}")
+                self._ready = True
+                return True
+        except (EOFError, OSError) as exc:
+            raise RuntimeError(self._exit_reason()) from exc
+        if not self._process.is_alive():
+            raise RuntimeError(self._exit_reason())
+        return False
 
     def request(
         self,
@@ -210,11 +236,13 @@ class Replanner:
         return answer
 
     def close(self) -> None:
-        """Stop the worker (waits up to 5 s, then terminates it)."""
+        """Stop the worker: a ready one is asked and waited for up to 5 s, one still
+        building its NLP (it reads no requests yet) is terminated at once."""
         if self._process.is_alive():
-            with contextlib.suppress(BrokenPipeError, OSError):
-                self._conn.send(None)
-            self._process.join(5.0)
+            if self._ready:
+                with contextlib.suppress(BrokenPipeError, OSError):
+                    self._conn.send(None)
+                self._process.join(5.0)
             if self._process.is_alive():
                 self._process.terminate()
                 self._process.join(5.0)
@@ -241,6 +269,54 @@ def _with_latency(answer: ReplanAnswer, latency_s: float) -> ReplanAnswer:
         answer.request_id, answer.ok, answer.reason, False, latency_s,
         answer.plan, answer.table, answer.summary,
     )  # fmt: skip
+
+
+class _WorkerProcess:
+    """The worker's interpreter: `python -c _CHILD FD`, holding the other end of the pipe."""
+
+    def __init__(self, child: Connection) -> None:
+        fd = child.fileno()
+        self._popen = subprocess.Popen(
+            [sys.executable, "-c", _CHILD, str(fd), str(WORKER_NICE)],
+            pass_fds=(fd,),
+            stdin=subprocess.DEVNULL,
+        )
+
+    def is_alive(self) -> bool:
+        return self._popen.poll() is None
+
+    def join(self, timeout_s: float) -> None:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self._popen.wait(timeout_s)
+
+    def terminate(self) -> None:
+        self._popen.terminate()
+
+    def kill(self) -> None:
+        self._popen.kill()
+
+    @property
+    def exitcode(self) -> int | None:
+        return self._popen.poll()
+
+
+# Niced before anything is imported: beside a control loop on the same cores, the worker's
+# start (imports, NLP build: ~3 s of CPU) and every solve wait, never a tick.
+_CHILD = (
+    "import os, sys; os.nice(int(sys.argv[2])); "
+    "from groundstation.control.replanner import child_main; child_main(sys.argv)"
+)
+
+
+def child_main(argv: list[str]) -> None:
+    """The worker's entry point: the pipe's descriptor in argv[1], the mission the first
+    message on it."""
+    conn = Connection(int(argv[1]))
+    try:
+        mission, settings, solve_limit_s = conn.recv()
+    except (EOFError, OSError):
+        return
+    _serve(conn, mission, settings, solve_limit_s)
 
 
 def _serve(

@@ -124,6 +124,7 @@ class FlightLog:
     operator_commands: tuple[Event, ...]
     preflight: tuple[Event, ...]
     alarms: tuple[Event, ...]
+    plans: tuple[Event, ...] = ()  # /mission/plan: each plan FOLLOW started to fly
 
 
 ALL_SCHEMAS = frozenset(
@@ -137,6 +138,7 @@ ALL_SCHEMAS = frozenset(
         s.OPERATOR_COMMAND,
         s.PREFLIGHT,
         s.ALARM,
+        s.FLOWN_PLAN,
     }
 )
 
@@ -273,6 +275,7 @@ def _assemble(
         operator_commands=_events(by_schema[s.OPERATOR_COMMAND]),
         preflight=_events(by_schema[s.PREFLIGHT]),
         alarms=_events(by_schema[s.ALARM]),
+        plans=_events(by_schema[s.FLOWN_PLAN]),
     )
 
 

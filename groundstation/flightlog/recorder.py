@@ -215,6 +215,7 @@ class FlightRecorder:
             (s.SETPOINTS_TOPIC, s.SETPOINTS),
             (s.SETPOINT_POSES_TOPIC, s.POSES_IN_FRAME),
             (s.TRANSITION_TOPIC, s.STATE_TRANSITION),
+            (s.PLAN_TOPIC, s.FLOWN_PLAN),
             (s.OPERATOR_COMMAND_TOPIC, s.OPERATOR_COMMAND),
             (s.PREFLIGHT_TOPIC, s.PREFLIGHT),
             (s.ALARM_TOPIC, s.ALARM),
@@ -342,6 +343,34 @@ class FlightRecorder:
         msg = {"from_state": str(from_state), "to_state": str(to_state), "reason": str(reason)}
         self._put(s.TRANSITION_TOPIC, utc_ns, msg)
         self._log(utc_ns, s.LOG_INFO, "mission", f"{from_state} → {to_state}: {reason}")
+
+    def flown_plan(
+        self,
+        utc_ns: int,
+        label: str,
+        replanned: bool,
+        to: str,
+        origin_ned_m: Sequence[float],
+        duration_s: float,
+        summary: Mapping[str, float],
+        first_reference: Sequence[float],
+        handover_gap_m: float,
+        start_state: Sequence[float] | None,
+    ) -> None:
+        """The plan FOLLOW starts to fly (the loaded one or a re-plan); 12-entry states."""
+        msg = {
+            "label": str(label),
+            "replanned": bool(replanned),
+            "to": str(to),
+            "origin_ned_m": _vec(origin_ned_m),
+            "duration_s": float(duration_s),
+            "summary": {str(k): _num(v) for k, v in summary.items()},
+            "first_reference": _payload_state(first_reference),
+            "handover_gap_m": _num(handover_gap_m),
+            "start_state": _payload_state(start_state) if start_state is not None else None,
+        }
+        self._put(s.PLAN_TOPIC, utc_ns, msg)
+        self._log(utc_ns, s.LOG_INFO, "mission", f"following {label} ({duration_s:.2f} s)")
 
     def operator_command(self, utc_ns: int, source: str, command: str) -> None:
         """An operator command received from `source` (gamepad, keyboard, script, tui)."""

@@ -24,6 +24,7 @@ CABLE_COMMAND_TOPIC = "/control/cable_command"
 SETPOINTS_TOPIC = "/control/setpoints"
 SETPOINT_POSES_TOPIC = "/control/setpoint_poses"
 TRANSITION_TOPIC = "/mission/transition"
+PLAN_TOPIC = "/mission/plan"
 OPERATOR_COMMAND_TOPIC = "/operator/command"
 PREFLIGHT_TOPIC = "/preflight"
 ALARM_TOPIC = "/monitor/alarm"
@@ -38,6 +39,7 @@ PAYLOAD_STATE = "multilift.PayloadState"
 CABLE_COMMAND = "multilift.CableCommand"
 SETPOINTS = "multilift.Setpoints"
 STATE_TRANSITION = "multilift.StateTransition"
+FLOWN_PLAN = "multilift.FlownPlan"
 OPERATOR_COMMAND = "multilift.OperatorCommand"
 PREFLIGHT = "multilift.PreflightResult"
 ALARM = "multilift.Alarm"
@@ -185,6 +187,37 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "from_state": {"type": "string"},
             "to_state": {"type": "string"},
             "reason": {"type": "string"},
+        },
+    ),
+    FLOWN_PLAN: _obj(
+        FLOWN_PLAN,
+        "a plan FOLLOW started to fly: the loaded plan or a re-plan made in the air, its "
+        "mission frame placed at origin_ned_m",
+        {
+            "label": {"type": "string", "description": "'plan NAME' or 're-plan to WAYPOINT'"},
+            "replanned": {"type": "boolean"},
+            "to": {"type": "string", "description": "the waypoint it ends at rest on"},
+            "origin_ned_m": _VEC3,
+            "duration_s": {"type": "number"},
+            "summary": {
+                "type": "object",
+                "additionalProperties": _NUM_OR_NULL,
+                "description": "the plan's figures (max_tilt_deg, tension_min_n, cost_n2, …)",
+            },
+            "first_reference": {
+                **_PAYLOAD_STATE_OBJ,
+                "description": "the plan's first state, placed at the origin",
+            },
+            "handover_gap_m": {
+                **_NUM_OR_NULL,
+                "description": "payload position to first reference when FOLLOW took over",
+            },
+            "start_state": {
+                **_PAYLOAD_STATE_OBJ,
+                "type": ["object", "null"],
+                "description": "a re-plan's measured payload state it was planned from; null "
+                "for the loaded plan",
+            },
         },
     ),
     OPERATOR_COMMAND: _obj(

@@ -21,12 +21,14 @@ from groundstation.fleet.fleet import FleetError
 from groundstation.fleet.params import check_param_files
 from groundstation.flightlog.live import DEFAULT_ADDRESS, LiveAddress, LiveServer
 from groundstation.mission.flight import fleet_on_mock, fly_fleet, fly_mock
+from groundstation.mission.goto import goto_targets
 from groundstation.mission.machine import State
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import MissionEvent
 from groundstation.mission.runner import MAX_RATE_HZ, FlightResult, RunnerConfig
-from groundstation.mission.script import ScriptError, load_script
+from groundstation.mission.script import ScriptError, check_waypoints, load_script
 from groundstation.planning.planfile import PlanError, load_plan
+from groundstation.planning.planner import mission_of_plan
 from groundstation.sitl.px4 import Px4Error
 
 DEFAULT_FLEET = Path(__file__).resolve().parents[2] / "missions" / "fleet.toml"
@@ -75,6 +77,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--script", help="operator script (default: take off, hover, follow the plan, land)"
     )
     parser.add_argument("--controller", choices=("ldp", "baseline"), default="ldp")
+    parser.add_argument(
+        "--no-replan",
+        action="store_true",
+        help="no re-planner worker: GOTO (re-plan in the air) is refused",
+    )
     parser.add_argument(
         "--rate",
         type=number_in(1.0, MAX_RATE_HZ, "Hz"),
@@ -168,8 +175,12 @@ async def _run(args: argparse.Namespace) -> int:
     fleet_config = load_fleet(config_path)
     plan = load_plan(args.plan, fleet_config.model)
     steps = load_script(args.script)
+    targets = () if args.no_replan else goto_targets(mission_of_plan(plan, args.plan))
+    check_waypoints(steps, targets, args.script or "default script")
     check_inputs(args, fleet_config)
-    runner_config = RunnerConfig(rate_hz=args.rate, controller=args.controller)
+    runner_config = RunnerConfig(
+        rate_hz=args.rate, controller=args.controller, replan=not args.no_replan
+    )
     with contextlib.ExitStack() as stack:  # the live view's port is taken before anything flies
         live = stack.enter_context(LiveServer(args.foxglove)) if args.foxglove else None
         async with _vehicles(args, fleet_config) as (config, fly_them):

@@ -3,7 +3,9 @@
 Every (state, event) pair has exactly one row in :data:`TABLE`; :func:`step` looks the pair
 up, applies its guard and returns an :class:`Outcome`: *stay* (accepted, nothing changes),
 *move* (to another state, with the action the runner performs on entry) or *refuse* (an
-operator command that is not allowed now, with the reason to show). Nothing here does I/O
+operator command that is not allowed now, with the reason to show). One stay carries an
+action: GOTO in HOVER re-plans while the vehicles keep hovering; the re-plan is flown by the
+next FOLLOW. Nothing here does I/O
 or reads a clock: time comes in with the event.
 """
 
@@ -43,6 +45,7 @@ class Event(Enum):
     LAND = ("LAND", EventKind.COMMAND)
     SAFETY = ("SAFETY", EventKind.COMMAND)
     KILL = ("KILL", EventKind.COMMAND)
+    GOTO = ("GOTO", EventKind.COMMAND)  # re-plan from the measured state to a waypoint
     LIFTED = ("LIFTED", EventKind.PROGRESS)
     TRAJECTORY_DONE = ("TRAJECTORY_DONE", EventKind.PROGRESS)
     LANDED = ("LANDED", EventKind.PROGRESS)
@@ -76,6 +79,7 @@ class Action(Enum):
     SAFETY_HOLD_THEN_DESCEND = "safety_hold_then_descend"
     DISARM = "disarm"  # arming refused by one: disarm everyone now
     KILL_ALL = "kill_all"  # force-disarm all four
+    REPLAN = "replan"  # (staying in HOVER) plan from the measured state to the GOTO waypoint
     END = "end"  # on the ground and disarmed
 
 
@@ -87,10 +91,14 @@ class Verdict(Enum):
 
 @dataclass(frozen=True)
 class Conditions:
-    """Facts the guards read, gathered by the runner at the event's time."""
+    """Facts the guards read, gathered by the runner at the event's time: the preflight's
+    verdict, and why a GOTO or a FOLLOW cannot be done now ("" = it can; e.g. the re-planner
+    is still starting, a re-plan is under way, the payload has left a re-plan's start)."""
 
     preflight_ok: bool = True
     preflight_reason: str = ""
+    goto_refusal: str = ""
+    follow_refusal: str = ""
 
 
 @dataclass(frozen=True)
@@ -131,6 +139,14 @@ def _preflight(c: Conditions) -> str:
     return "" if c.preflight_ok else f"preflight failed: {c.preflight_reason}"
 
 
+def _goto(c: Conditions) -> str:
+    return c.goto_refusal
+
+
+def _follow(c: Conditions) -> str:
+    return c.follow_refusal
+
+
 def _stay(reason: str) -> Rule:
     return Rule(reason=reason)
 
@@ -160,6 +176,7 @@ def _build_table() -> dict[tuple[State, Event], Rule]:
         (g, Event.TAKE_OFF): Rule(to=t, action=Action.ARM_AND_CLIMB, guard=_preflight),
         (g, Event.FOLLOW): _refuse("on the ground: take off first"),
         (g, Event.HOLD): _refuse("on the ground: take off first"),
+        (g, Event.GOTO): _refuse("on the ground: take off first"),
         (g, Event.LAND): _stay("already on the ground"),
         (g, Event.SAFETY): _stay("on the ground and disarmed"),
         (g, Event.LIFTED): _stay("not taking off"),
@@ -170,6 +187,7 @@ def _build_table() -> dict[tuple[State, Event], Rule]:
         (t, Event.TAKE_OFF): _stay("already taking off"),
         (t, Event.FOLLOW): _refuse("taking off: wait for HOVER"),
         (t, Event.HOLD): _to(h, Action.HOLD_HERE, "take-off stopped by the operator"),
+        (t, Event.GOTO): _refuse("taking off: wait for HOVER"),
         (t, Event.LAND): _to(lnd, Action.DESCEND, "take-off aborted"),
         (t, Event.SAFETY): _SAFETY,
         (t, Event.LIFTED): _to(h, Action.HOLD_HERE),
@@ -178,8 +196,9 @@ def _build_table() -> dict[tuple[State, Event], Rule]:
         (t, Event.ARM_FAILED): _to(g, Action.DISARM, "arming refused"),
         # HOVER
         (h, Event.TAKE_OFF): _stay("already airborne"),
-        (h, Event.FOLLOW): _to(f, Action.START_TRAJECTORY),
+        (h, Event.FOLLOW): Rule(to=f, action=Action.START_TRAJECTORY, guard=_follow),
         (h, Event.HOLD): _stay("already holding"),
+        (h, Event.GOTO): Rule(action=Action.REPLAN, reason="re-planning from here", guard=_goto),
         (h, Event.LAND): _to(lnd, Action.DESCEND),
         (h, Event.SAFETY): _SAFETY,
         (h, Event.LIFTED): _stay("already hovering"),
@@ -190,6 +209,7 @@ def _build_table() -> dict[tuple[State, Event], Rule]:
         (f, Event.TAKE_OFF): _stay("already airborne"),
         (f, Event.FOLLOW): _stay("already following the plan"),
         (f, Event.HOLD): _to(h, Action.HOLD_HERE, "trajectory stopped by the operator"),
+        (f, Event.GOTO): _refuse("following the plan: HOLD first"),
         (f, Event.LAND): _refuse("following the plan: HOLD first, or SAFETY"),
         (f, Event.SAFETY): _SAFETY,
         (f, Event.LIFTED): _stay("already airborne"),
@@ -200,6 +220,7 @@ def _build_table() -> dict[tuple[State, Event], Rule]:
         (lnd, Event.TAKE_OFF): _refuse("landing: wait for GROUND"),
         (lnd, Event.FOLLOW): _refuse("landing: wait for GROUND"),
         (lnd, Event.HOLD): _to(h, Action.HOLD_HERE, "landing stopped by the operator"),
+        (lnd, Event.GOTO): _refuse("landing: HOLD first"),
         (lnd, Event.LAND): _stay("already landing"),
         (lnd, Event.SAFETY): _SAFETY,
         (lnd, Event.LIFTED): _stay("landing"),
@@ -210,6 +231,7 @@ def _build_table() -> dict[tuple[State, Event], Rule]:
         (s, Event.TAKE_OFF): _refuse("SAFETY: descending, wait for GROUND"),
         (s, Event.FOLLOW): _refuse("SAFETY: descending, wait for GROUND"),
         (s, Event.HOLD): _refuse("SAFETY: descending, wait for GROUND"),
+        (s, Event.GOTO): _refuse("SAFETY: descending, wait for GROUND"),
         (s, Event.LAND): _stay("SAFETY is already descending"),
         (s, Event.SAFETY): _stay("already in SAFETY"),
         (s, Event.LIFTED): _stay("SAFETY"),
@@ -246,7 +268,7 @@ def step(
     refusal = rule.reason if rule.refuse else (rule.guard(conditions) if rule.guard else "")
     if refusal:
         return machine, Outcome(event, Verdict.REFUSE, before, before, Action.NONE, refusal)
-    if rule.to is None:
-        return machine, Outcome(event, Verdict.STAY, before, before, Action.NONE, rule.reason)
+    if rule.to is None:  # a stay; GOTO's stays with an action (REPLAN)
+        return machine, Outcome(event, Verdict.STAY, before, before, rule.action, rule.reason)
     after = Machine(rule.to, machine.kill_requested_s)
     return after, Outcome(event, Verdict.MOVE, before, rule.to, rule.action, rule.reason)

@@ -63,6 +63,11 @@ class FlightLogListener:
             rec.operator_command(utc, e.source, f"{out.event.label} ({verdict})")
         elif e.kind is EventKind.ALARM:
             rec.alarm(utc, out.event.label if out is not None else e.source, e.text)
+        elif e.kind is EventKind.PLAN and e.plan is not None:
+            f = e.plan
+            rec.flown_plan(utc, f.label, f.replanned, f.to, f.origin_ned_m, f.duration_s,
+                           dict(f.summary), f.first_reference_ned, f.handover_gap_m,
+                           f.start_state_ned)  # fmt: skip
         elif e.kind is EventKind.PREFLIGHT:
             check, _, reason = e.text.partition(":")
             rec.preflight(utc, check.strip(), e.ok, reason.strip())

@@ -22,7 +22,28 @@ class EventKind(Enum):
     ALARM = "alarm"  # a monitor fired (outcome set)
     PREFLIGHT = "preflight"  # one preflight check (ok, text)
     ACTION = "action"  # arming, offboard, disarm, kill: what was done and how it went
+    PLAN = "plan"  # FOLLOW started flying a plan: the loaded one or a re-plan (plan set)
     INFO = "info"
+
+
+@dataclass(frozen=True)
+class FlownPlan:
+    """A plan FOLLOW started to fly, placed with the mission's frame at `origin_ned_m`.
+
+    `label` names it in the log and the report ("plan hardware", "re-plan to C"); a re-plan
+    has the measured payload state it was planned from (`start_state_ned`, NED / body, as
+    the payload's 12 states); `first_reference_ned` is the plan's first state placed at the
+    origin, `handover_gap_m` how far the payload was from it when FOLLOW took over."""
+
+    label: str
+    replanned: bool
+    to: str
+    origin_ned_m: tuple[float, float, float]
+    duration_s: float
+    summary: tuple[tuple[str, float], ...]
+    first_reference_ned: tuple[float, ...]
+    handover_gap_m: float
+    start_state_ned: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -37,6 +58,7 @@ class MissionEvent:
     ok: bool = True
     source: str = "runner"
     outcome: Outcome | None = None
+    plan: FlownPlan | None = None  # kind PLAN only
 
 
 @dataclass(frozen=True, eq=False)

@@ -14,6 +14,11 @@ Every command gets an outcome. A TAKE_OFF waits on its preflight; SAFETY, LAND, 
 lost gamepad on the ground calls it off, and so does a stop (then no take-off follows, even
 if the preflight answers late). Commands that arrive after the last tick are refused. A
 stop waits up to ACTION_GRACE_S for a disarm or kill already sent.
+
+With `RunnerConfig.replan`, GOTO in HOVER re-plans from the measured payload state to a
+waypoint of the mission in the re-planner worker (:mod:`groundstation.mission.goto`) while
+the vehicles hover; the next FOLLOW flies it. Every FOLLOW publishes the plan it flies
+(a PLAN event: the loaded plan or the re-plan, where it was placed, its summary).
 """
 
 from __future__ import annotations
@@ -34,10 +39,13 @@ from groundstation.control import (
     controller_for_plan,
     hover_controller,
 )
+from groundstation.control.command import InputLimits
+from groundstation.control.feedback import NeighbouringFeedback
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.snapshot import FleetSnapshot, Setpoint
 from groundstation.fleet.vehicle import CommandError
 from groundstation.mission import monitors
+from groundstation.mission.goto import GotoPlanner, Replan
 from groundstation.mission.machine import (
     Action,
     Conditions,
@@ -59,8 +67,15 @@ from groundstation.mission.phases import (
 )
 from groundstation.mission.preflight import PreflightResult, run_preflight
 from groundstation.mission.profiles import DescentProfile, TakeoffProfile, formation_ned, hold
-from groundstation.mission.records import EventKind, Listener, MissionEvent, TickRecord
+from groundstation.mission.records import (
+    EventKind,
+    FlownPlan,
+    Listener,
+    MissionEvent,
+    TickRecord,
+)
 from groundstation.planning.planfile import Plan
+from groundstation.planning.planner import mission_of_plan
 
 LOG = logging.getLogger("groundstation.mission")
 MAX_RATE_HZ = 100.0
@@ -89,6 +104,8 @@ class RunnerConfig:
     prearm_stream_s: float = 1.2
     disarm_retry_s: float = 1.0
     land_escalation_s: float = 10.0  # after the descent's end: PX4's Land for who is still up
+    replan: bool = False  # start the re-planner worker: GOTO in HOVER
+    replan_deadline_s: float = 2.0  # a re-plan not answered by then is late: still hovering
     settle_timeout_s: float = 5.0  # after the lift: HOVER once the payload settles, or this late
     landed_timeout_s: float = 40.0  # after that: report who is still armed, every this long
 
@@ -185,6 +202,9 @@ class MissionRunner:
         self._last_ref_pos: np.ndarray | None = None
         self._handed_over: set[int] = set()  # cables whose vehicle is in PX4's own Land
         self._trim = PayloadTrim()  # carried from HOVER to FOLLOW_TRAJ and back
+        self._goto: GotoPlanner | None = None
+        self._mission_origin: np.ndarray | None = None  # the mission's frame in NED (m)
+        self._last_u: np.ndarray | None = None  # the cable inputs last commanded
 
     # ------------------------------------------------------------------ public API
 
@@ -200,12 +220,29 @@ class MissionRunner:
         """Call `listener(record)` for every TickRecord and MissionEvent, on the loop."""
         self._listeners.append(listener)
 
-    def submit(self, event: Event, source: str = "script") -> None:
+    def submit(self, event: Event, source: str = "script", waypoint: str | None = None) -> None:
         """Queue an operator command (or an external alarm such as GAMEPAD_LOST) for the next
-        tick; safe to call from any thread."""
+        tick, GOTO with its `waypoint`; safe to call from any thread."""
         if self._loop is None:
             raise RuntimeError("the runner is not running")
-        self._loop.call_soon_threadsafe(self._accept, event, source)
+        try:
+            on_loop = asyncio.get_running_loop() is self._loop
+        except RuntimeError:  # another thread, no loop of its own
+            on_loop = False
+        if on_loop:  # queued now: the next tick (and next_tick()) sees it
+            self._accept(event, source, waypoint)
+        else:
+            self._loop.call_soon_threadsafe(self._accept, event, source, waypoint)
+
+    @property
+    def replan_status(self) -> str:
+        """`pending`, `ready`, or what became of the last re-plan (GOTO)."""
+        return self._goto.status if self._goto is not None else "re-planning is off"
+
+    @property
+    def goto_targets(self) -> tuple[str, ...]:
+        """The waypoints GOTO can go to (none without the re-planner)."""
+        return self._goto.targets if self._goto is not None else ()
 
     def stop(self) -> None:
         self._stop.set()
@@ -223,6 +260,10 @@ class MissionRunner:
         self._loop = asyncio.get_running_loop()
         self._controller_zero, self._hover_zero = await asyncio.to_thread(self._build_controllers)
         self._info(f"controller {self.config.controller} ready, {self.config.rate_hz:g} Hz")
+        if self.config.replan:
+            mission = mission_of_plan(self.plan, f"plan {self.plan.mission_name!r}")
+            self._goto = GotoPlanner(mission, self.config.weights, self.config.replan_deadline_s)
+            self._goto.start()
         offsets = np.round(self.fleet.frame_offsets_ned_m(), 3).tolist()
         self._info(f"frames: {json.dumps(offsets)} NED m, each vehicle's origin in the payload's "
                    f"frame ({self.fleet.config.frames.origins})")  # fmt: skip
@@ -241,15 +282,17 @@ class MissionRunner:
                     waiter.set_result(None)
             self._closed = True
             while not self._queue.empty():
-                self._refuse_stopped(*self._queue.get_nowait())
+                self._refuse_stopped(*self._queue.get_nowait()[:2])
+            if self._goto is not None:
+                await asyncio.to_thread(self._goto.close)
         return self._result or self._finish(False, "runner stopped before the flight ended")
 
-    def _accept(self, event: Event, source: str) -> None:
+    def _accept(self, event: Event, source: str, waypoint: str | None = None) -> None:
         """On the loop: queue a submitted command, or refuse it once the runner stopped."""
         if self._closed:
             self._refuse_stopped(event, source)
         else:
-            self._queue.put_nowait((event, source))
+            self._queue.put_nowait((event, source, waypoint))
 
     def _not_done(self, event: Event, source: str, verdict: str, why: str) -> None:
         """The outcome of a command the machine never saw: refused, or cancelled."""
@@ -278,9 +321,10 @@ class MissionRunner:
         ok: bool = True,
         source: str = "runner",
         outcome: Outcome | None = None,
+        plan: FlownPlan | None = None,
     ) -> None:
         ev = MissionEvent(
-            time.monotonic(), time.time_ns(), kind, self.state, text, ok, source, outcome
+            time.monotonic(), time.time_ns(), kind, self.state, text, ok, source, outcome, plan
         )
         LOG.info("[%s] %s: %s", self.state.value, kind.value, text)
         self._publish(ev)
@@ -344,6 +388,8 @@ class MissionRunner:
         now = time.monotonic()
         snap = self.fleet.snapshot(now)
         a = out.action
+        if before is State.HOVER and a is not Action.START_TRAJECTORY:
+            self._drop_replan(f"{out.event.label} left HOVER")
         if a is Action.ARM_AND_CLIMB:
             self._phase_task = self._spawn(self._arm_and_climb())
         elif a is Action.HOLD_HERE:
@@ -413,8 +459,12 @@ class MissionRunner:
         self._ticks += 1
         snap = self.fleet.snapshot(now)
         while not self._queue.empty():
-            event, source = self._queue.get_nowait()
-            self._on_command(event, source)
+            event, source, waypoint = self._queue.get_nowait()
+            self._on_command(event, source, waypoint)
+        if self._goto is not None:
+            if (news := self._goto.startup_news()) is not None:
+                self._info(*news)
+            self._replan_answered(self._goto.poll())
         alarms = monitors.link_alarms(snap, self.limits)
         alarms += monitors.payload_alarms(snap, self.limits)
         alarms += monitors.battery_alarms(snap, self.limits)
@@ -432,6 +482,8 @@ class MissionRunner:
             tracking = self.state in (State.HOVER, State.FOLLOW_TRAJ)
             if self._raise(monitors.command_alarms(command, self.params, self.limits, tracking)):
                 setpoints, command, t_plan = self._compute(now, snap)  # SAFETY: hold here
+        if command is not None:
+            self._last_u = command.u
         if command is not None and self.state is State.FOLLOW_TRAJ:
             self._track.add(command.position_error_m)
         if setpoints is not None:
@@ -495,9 +547,15 @@ class MissionRunner:
 
     # ------------------------------------------------------------------ commands
 
-    def _on_command(self, event: Event, source: str) -> None:
+    def _on_command(self, event: Event, source: str, waypoint: str | None = None) -> None:
         if self._stop.is_set():  # the tick after stop(): nothing new starts
             self._refuse_stopped(event, source)
+            return
+        if event is Event.GOTO:
+            self._on_goto(source, waypoint)
+            return
+        if event in (Event.FOLLOW, Event.HOLD) and self.state is State.HOVER:
+            self._on_follow_or_hold_in_hover(event, source)
             return
         preflight = self._preflight_task
         preflight_running = preflight is not None and not preflight.done()
@@ -514,6 +572,48 @@ class MissionRunner:
             preflight.cancel()
         kind = EventKind.ALARM if event.kind.value == "alarm" else EventKind.COMMAND
         self._apply(event, source, kind)
+
+    def _on_goto(self, source: str, waypoint: str | None) -> None:
+        """GOTO `waypoint`: in HOVER, ask the worker for a plan from the measured state."""
+        if self._goto is None:
+            refusal = "re-planning is off in this session"
+        else:
+            refusal = self._goto.goto_refusal(waypoint)
+        cond = Conditions(goto_refusal=refusal)
+        out = self._apply(Event.GOTO, source, EventKind.COMMAND, f"to {waypoint}", cond)
+        if out.action is not Action.REPLAN:
+            return
+        snap = self.fleet.snapshot()
+        if self._mission_origin is None:  # nothing flown yet: the hold point is the start
+            hold_ned = self._hold_point if self._hold_point is not None else snap.payload.pos_ned_m
+            self._mission_origin = np.asarray(hold_ned) - self.plan.trajectory.x[0, 0:3]
+        u = self._last_u if self._last_u is not None else self.params.hover_input()
+        why = self._goto.request(waypoint, snap.payload.state.copy(), u, self._mission_origin)
+        if why:
+            self._info(f"{why}; still hovering", ok=False)
+
+    def _on_follow_or_hold_in_hover(self, event: Event, source: str) -> None:
+        """FOLLOW flies the ready re-plan (or the plan); HOLD drops a re-plan."""
+        refusal = ""
+        if event is Event.FOLLOW and self._goto is not None:
+            refusal = self._goto.follow_refusal(self.fleet.snapshot().payload.state)
+        out = self._apply(event, source, EventKind.COMMAND, conditions=Conditions(
+            follow_refusal=refusal))  # fmt: skip
+        if event is Event.HOLD and out.verdict is Verdict.STAY:
+            self._drop_replan("HOLD")
+
+    def _replan_answered(self, done: Replan | None) -> None:
+        if done is None:
+            return
+        if done.answer.ok:
+            self._info(f"{done.summary_text()}; FOLLOW flies it")
+        else:
+            self._info(f"re-plan to {done.to} failed: {done.answer.reason}; still hovering", False)
+
+    def _drop_replan(self, why: str) -> None:
+        dropped = self._goto.drop() if self._goto is not None else None
+        if dropped is not None:
+            self._info(f"re-plan to {dropped.to} dropped ({why})")
 
     async def _preflight_then_take_off(self, source: str) -> None:
         try:
@@ -557,6 +657,17 @@ class MissionRunner:
             self.params, (0.0, 0.0, 0.0), plan.tension_min_n, weights=self.config.weights
         )
         return ctrl, hover
+
+    def _replan_controller(self, replan: Replan, origin: tuple[float, float, float]):
+        """The session's controller kind for a re-plan: the worker's gains for the proposed
+        one, the baseline's own for the baseline."""
+        if self.config.controller == "ldp":
+            limits = InputLimits.for_params(self.params, self.plan.tension_min_n)
+            return NeighbouringFeedback(replan.answer.table, limits, origin)
+        return controller_for_plan(
+            replan.answer.plan, self.config.controller, weights=self.config.weights,
+            origin_ned_m=origin,
+        )  # type: ignore[arg-type]  # fmt: skip
 
     async def _arm_and_climb(self) -> None:
         snap = self.fleet.snapshot()
@@ -609,7 +720,7 @@ class MissionRunner:
         while True:
             p = self.fleet.snapshot().payload
             off_m = float(np.linalg.norm(p.pos_ned_m - self._hold_point))
-            speed_mps = float(np.linalg.norm(p.state[3:6]))
+            speed_mps = float(np.linalg.norm(p.state[6:9]))
             if off_m <= 0.5 * self.limits.tracking_error_max_m and speed_mps <= SETTLED_SPEED_MPS:
                 return time.monotonic() - t0
             if time.monotonic() - t0 >= timeout_s:
@@ -639,23 +750,45 @@ class MissionRunner:
         self._source = hover_source(hover, self.shaper, self._trim)
 
     def _start_follow(self, now: float, snap: FleetSnapshot) -> None:
-        """The plan placed so that it starts at the hold point it takes over from: mission
-        waypoints are flown relative to the plan's first one, wherever the hover is."""
-        start = self._hold_point if self._hold_point is not None else snap.payload.pos_ned_m
-        plan_start = self.plan.trajectory.x[0, 0:3]
-        origin = tuple(float(c) for c in np.asarray(start) - plan_start)
-        base = self._controller_zero
-        if hasattr(base, "with_origin"):
-            ctrl = base.with_origin(origin)
+        """The ready re-plan, placed where it was planned; else the plan, placed so that it
+        starts at the hold point it takes over from: mission waypoints are flown relative to
+        the plan's first one, wherever the hover is."""
+        replan = self._goto.take() if self._goto is not None else None
+        if replan is not None:
+            plan, origin = replan.answer.plan, tuple(float(c) for c in replan.origin_ned_m)
+            ctrl = self._replan_controller(replan, origin)
+            label, where = f"re-plan to {replan.to}", "from the measured state"
         else:
-            ctrl = controller_for_plan(
-                self.plan, self.config.controller, weights=self.config.weights, origin_ned_m=origin
-            )  # type: ignore[arg-type]
+            plan = self.plan
+            start = self._hold_point if self._hold_point is not None else snap.payload.pos_ned_m
+            origin = tuple(float(c) for c in np.asarray(start) - plan.trajectory.x[0, 0:3])
+            self._mission_origin = np.array(origin)
+            base = self._controller_zero
+            if hasattr(base, "with_origin"):
+                ctrl = base.with_origin(origin)
+            else:
+                ctrl = controller_for_plan(
+                    plan, self.config.controller, weights=self.config.weights, origin_ned_m=origin
+                )  # type: ignore[arg-type]
+            label = f"plan {plan.mission_name}"
+            where = f"from the hold point {np.round(np.asarray(start), 3).tolist()} NED m"
         ctrl.reset()
         self._follow = (ctrl, now)
-        self._info(
-            f"following plan {self.plan.mission_name!r} from the hold point "
-            f"{np.round(np.asarray(start), 3).tolist()} NED m ({ctrl.t_end_s:g} s)"
+        first = plan.trajectory.x[0].copy()
+        first[0:3] += origin
+        gap_m = float(np.linalg.norm(first[0:3] - snap.payload.pos_ned_m))
+        flown = FlownPlan(
+            label, replan is not None, plan.segments[-1].to, origin, plan.duration_s,
+            tuple((k, float(v)) for k, v in plan.summary.items()
+                  if isinstance(v, int | float) and not isinstance(v, bool)),
+            tuple(float(v) for v in first), gap_m,
+            tuple(float(v) for v in replan.start_ned_m) if replan is not None else None,
+        )  # fmt: skip
+        self._event(
+            EventKind.PLAN,
+            f"following {label} {where} ({ctrl.t_end_s:.2f} s; first reference {gap_m:.3f} m "
+            "from the payload)",
+            plan=flown,
         )
 
         def on_reference(pos_ned_m: np.ndarray) -> None:

@@ -3,7 +3,10 @@
 One step a line, `#` starts a comment:
 
 - `COMMAND` — an operator command (TAKE_OFF, FOLLOW, HOLD, LAND, SAFETY, KILL);
+- `goto WAYPOINT` — GOTO: in HOVER, re-plan from the measured state to a mission waypoint;
 - `wait STATE [TIMEOUT_S]` — until the mission is in STATE (default timeout 120 s);
+- `wait replan [TIMEOUT_S]` — until the re-plan asked for is ready (the script stops if it
+  failed or is dropped);
 - `sleep SECONDS`.
 
 A script stops early when the flight is over (landed, refused, killed).
@@ -47,18 +50,20 @@ class ScriptTimeout(RuntimeError):
 
 @dataclass(frozen=True)
 class ScriptStep:
-    """`command` (an Event), or `wait` for `state` within `seconds`, or `sleep` `seconds`."""
+    """`command` (an Event; GOTO with its `waypoint`), `wait` for `state` (None: for the
+    re-plan) within `seconds`, or `sleep` `seconds`."""
 
     kind: str
     line: int
     event: Event | None = None
     state: State | None = None
     seconds: float = 0.0
+    waypoint: str | None = None
 
 
 def parse_script(text: str, source: str = "script") -> tuple[ScriptStep, ...]:
     steps = []
-    names = {e.label: e for e in COMMANDS}
+    names = {e.label: e for e in COMMANDS if e is not Event.GOTO}
     for lineno, raw in enumerate(text.splitlines(), start=1):
         words = raw.split("#", 1)[0].split()
         if not words:
@@ -70,6 +75,11 @@ def parse_script(text: str, source: str = "script") -> tuple[ScriptStep, ...]:
         try:
             if head.upper() in names and len(words) == 1:
                 steps.append(ScriptStep("command", lineno, event=names[head.upper()]))
+            elif head.lower() == "goto" and len(words) == 2:
+                steps.append(ScriptStep("command", lineno, event=Event.GOTO, waypoint=words[1]))
+            elif head == "wait" and len(words) in (2, 3) and words[1] == "replan":
+                timeout = _seconds(words[2], where) if len(words) == 3 else DEFAULT_WAIT_TIMEOUT_S
+                steps.append(ScriptStep("wait", lineno, seconds=timeout))
             elif head == "wait" and len(words) in (2, 3):
                 timeout = _seconds(words[2], where) if len(words) == 3 else DEFAULT_WAIT_TIMEOUT_S
                 steps.append(
@@ -83,9 +93,9 @@ def parse_script(text: str, source: str = "script") -> tuple[ScriptStep, ...]:
             raise
         except (KeyError, ValueError):
             raise ScriptError(
-                f"{where}: {raw.strip()!r}: expected one of {sorted(names)}, "
+                f"{where}: {raw.strip()!r}: expected one of {sorted(names)}, 'goto WAYPOINT', "
                 f"'wait STATE [TIMEOUT_S]' with STATE in {[s.value for s in State]}, "
-                f"or 'sleep SECONDS'"
+                f"'wait replan [TIMEOUT_S]', or 'sleep SECONDS'"
             ) from None
     return tuple(steps)
 
@@ -101,6 +111,16 @@ def _seconds(text: str, where: str) -> float:
     return value
 
 
+def check_waypoints(steps: tuple[ScriptStep, ...], allowed: tuple[str, ...], source: str) -> None:
+    """Refuse a `goto` to a waypoint the plan's mission does not have, before anything flies."""
+    for s in steps:
+        if s.event is Event.GOTO and s.waypoint not in allowed:
+            raise ScriptError(
+                f"{source}:{s.line}: goto {s.waypoint!r}: not a waypoint of the plan's mission; "
+                f"allowed {list(allowed)}"
+            )
+
+
 def load_script(path: str | Path | None) -> tuple[ScriptStep, ...]:
     if path is None:
         return parse_script(DEFAULT_SCRIPT, "default script")
@@ -113,9 +133,11 @@ async def play(runner: MissionRunner, steps: tuple[ScriptStep, ...]) -> None:
         if runner.flight_over.is_set():
             return
         if s.kind == "command":
-            runner.submit(s.event, source="script")
+            runner.submit(s.event, source="script", waypoint=s.waypoint)
         elif s.kind == "sleep":
             await asyncio.sleep(s.seconds)
+        elif s.state is None:
+            await _replan_ready(runner, s)
         else:
             deadline = time.monotonic() + s.seconds
             while runner.state is not s.state:
@@ -127,3 +149,19 @@ async def play(runner: MissionRunner, steps: tuple[ScriptStep, ...]) -> None:
                         f"{s.seconds:g} s waiting for {s.state.value}"
                     )
                 await asyncio.sleep(0.02)
+
+
+async def _replan_ready(runner: MissionRunner, s: ScriptStep) -> None:
+    """Wait for the re-plan asked for: ready, or ScriptTimeout (failed, dropped, too late)."""
+    await runner.next_tick()  # the GOTO before this line has been applied
+    deadline = time.monotonic() + s.seconds
+    while (status := runner.replan_status) == "pending":
+        if runner.flight_over.is_set():
+            return
+        if time.monotonic() > deadline:
+            raise ScriptTimeout(
+                f"script line {s.line}: the re-plan was not ready after {s.seconds:g} s"
+            )
+        await asyncio.sleep(0.02)
+    if status != "ready":
+        raise ScriptTimeout(f"script line {s.line}: no re-plan ready ({status})")

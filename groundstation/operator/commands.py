@@ -1,7 +1,8 @@
 """The operator's command vocabulary, the same whether from gamepad, keyboard or script.
 
-Most commands are mission events; NEXT advances to the natural next state, and the plan
-picker commands only move the UI's selection (they are refused once airborne).
+Most commands are mission events; NEXT advances to the natural next state. The picker
+commands only move a selection: on the ground the plan to fly, in the air the waypoint GOTO
+re-plans to.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ class Command(Enum):
     LAND = "LAND"
     SAFETY = "SAFETY"
     KILL = "KILL"
+    GOTO = "GOTO"
     PLAN_PREV = "PLAN_PREV"
     PLAN_NEXT = "PLAN_NEXT"
 

@@ -82,6 +82,32 @@ def segment_mission(
     )
 
 
+def mission_of_plan(plan: Plan, source: str) -> Mission:
+    """The mission `plan` was solved for, as far as the plan tells it: its waypoints, limits,
+    payload, and each segment's duration and nodes (what a re-plan from a measured state in
+    flight needs). A plan that itself starts at a measured state gets that start as the
+    waypoint FROM_STATE."""
+    t = plan.trajectory.t_s
+    waypoints = dict(plan.waypoints_ned_m)
+    if plan.segments[0].start not in waypoints:
+        waypoints[plan.segments[0].start] = tuple(float(c) for c in plan.trajectory.x[0, 0:3])
+    segments = []
+    for s in plan.segments:
+        nodes = np.count_nonzero((t >= s.t_start_s - 1e-9) & (t <= s.t_end_s + 1e-9))
+        segments.append(Segment(s.start, s.to, s.t_end_s - s.t_start_s, int(nodes)))
+    return Mission(
+        name=plan.mission_name,
+        source=source,
+        description=f"the mission of plan {plan.mission_name!r}",
+        waypoints_ned_m=waypoints,
+        start=plan.segments[0].start,
+        segments=tuple(segments),
+        params=plan.params,
+        tension_min_n=plan.tension_min_n,
+        attitude_limit_deg=plan.attitude_limit_deg,
+    )
+
+
 def analyse(mission: Mission, model: PayloadModel, traj: Trajectory) -> dict:
     """Figures an operator reads off a plan: tilt, tensions, active bounds, rank check."""
     dense_t = np.linspace(traj.t0_s, traj.tf_s, 20 * len(traj.t_s))

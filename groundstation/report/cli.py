@@ -14,7 +14,7 @@ from groundstation.report.energy import EnergyReport, ReportError, analyse
 from groundstation.report.render import json_object, text_table, write_report
 
 # The report decodes only what it uses; vehicle telemetry and setpoints are skipped.
-REPORT_SCHEMAS = frozenset({s.BATTERY, s.CABLE_COMMAND, s.STATE_TRANSITION})
+REPORT_SCHEMAS = frozenset({s.BATTERY, s.CABLE_COMMAND, s.STATE_TRANSITION, s.FLOWN_PLAN})
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -67,6 +67,7 @@ class EnergyReport:
     tension_t_s: np.ndarray  # (M,)
     tensions_n: np.ndarray  # (M, n)
     notes: tuple[str, ...] = ()  # what the figures do not mean (power not measured, ...)
+    plans: tuple[EnergyFigures, ...] = ()  # one per FOLLOW_TRAJ stay, named by its plan
 
     @property
     def power_measured(self) -> bool:
@@ -246,6 +247,7 @@ def analyse(log: FlightLog, whole_flight: bool = False, grid_dt_s: float = 0.02)
         )
     t0 = grids[0][0][0] if grids else intervals[0][0]
     n = len(expected)
+    plans = () if whole_flight else _plan_figures(log, intervals, series, unmeasured, grid_dt_s)
     return EnergyReport(
         path=where,
         mission=meta.mission if meta else "?",
@@ -257,7 +259,37 @@ def analyse(log: FlightLog, whole_flight: bool = False, grid_dt_s: float = 0.02)
         tension_t_s=(cable.utc_ns[in_segment] - t0) / 1e9,
         tensions_n=tensions,
         notes=tuple(notes),
+        plans=plans,
     )
+
+
+def _plan_figures(
+    log: FlightLog,
+    intervals: list[tuple[int, int]],
+    series: dict[int, tuple[np.ndarray, np.ndarray]],
+    unmeasured: list[str],
+    grid_dt_s: float,
+) -> tuple[EnergyFigures, ...]:
+    """Table 5 figures of each FOLLOW_TRAJ stay, named by the plan it flew (the
+    /mission/plan message inside it: "plan NAME", "re-plan to C"); none if the log has no
+    such messages (logs written before re-planning)."""
+    if not log.plans:
+        return ()
+    cable, out = log.cable, []
+    for a, b in intervals:
+        named = [e.fields["label"] for e in log.plans if a <= e.utc_ns < b]
+        label = named[0] if named else "plan (not named in the log)"
+        in_stay = (cable.utc_ns >= a) & (cable.utc_ns <= b)
+        if not in_stay.any():
+            continue
+        grids = []
+        if not unmeasured:
+            grids = resample_power(
+                [t for t, _ in series.values()], [p for _, p in series.values()], [(a, b)],
+                grid_dt_s,
+            )  # fmt: skip
+        out.append(table5_figures(label, grids, cable.tensions_n[in_stay], (b - a) / 1e9))
+    return tuple(out)
 
 
 def _current_seen(current_a: np.ndarray) -> str:

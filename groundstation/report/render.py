@@ -59,16 +59,29 @@ def table_rows(reports: Sequence[EnergyReport]) -> list[list[str]]:
     return rows
 
 
-def _cell(value: float, fmt: str) -> str:
-    """A figure, or "not measured" where it is NaN (no power without battery current)."""
-    return format(value, fmt) if math.isfinite(value) else "not measured"
+PLAN_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("Duration (s)", "duration_s", ".2f"),
+    ("Tension variance (N²)", "avg_tension_variance_n2", ".4f"),
+    ("Avg total power (W)", "avg_total_power_w", ".1f"),
+    ("Total energy (Wh)", "total_energy_wh", ".3f"),
+)
 
 
-def text_table(reports: Sequence[EnergyReport]) -> str:
-    """Aligned plain-text table with a title line per report."""
-    rows = table_rows(reports)
+def plan_rows(reports: Sequence[EnergyReport]) -> list[list[str]]:
+    """Header and one row per FOLLOW_TRAJ stay of each report, named by the plan it flew
+    (a re-plan made in the air has its own row); only the header if no log names its plans."""
+    rows = [["Report", "Plan flown", *(label for label, _, _ in PLAN_COLUMNS)]]
+    for i, r in enumerate(reports):
+        for f in r.plans:
+            rows.append(
+                [str(i + 1), f.segment, *(_cell(getattr(f, k), fmt) for _, k, fmt in PLAN_COLUMNS)]
+            )
+    return rows
+
+
+def _aligned(rows: list[list[str]]) -> list[str]:
     widths = [max(len(r[c]) for r in rows) for c in range(len(rows[0]))]
-    lines = [_title(r, i + 1) for i, r in enumerate(reports)] + [""]
+    lines = []
     for k, row in enumerate(rows):
         cells = [row[0].ljust(widths[0])] + [
             c.rjust(w) for c, w in zip(row[1:], widths[1:], strict=True)
@@ -76,6 +89,21 @@ def text_table(reports: Sequence[EnergyReport]) -> str:
         lines.append("  ".join(cells))
         if k == 0:
             lines.append("  ".join("-" * w for w in widths))
+    return lines
+
+
+def _cell(value: float, fmt: str) -> str:
+    """A figure, or "not measured" where it is NaN (no power without battery current)."""
+    return format(value, fmt) if math.isfinite(value) else "not measured"
+
+
+def text_table(reports: Sequence[EnergyReport]) -> str:
+    """Aligned plain-text table with a title line per report."""
+    lines = [_title(r, i + 1) for i, r in enumerate(reports)] + [""]
+    lines += _aligned(table_rows(reports))
+    plans = plan_rows(reports)
+    if len(plans) > 1:
+        lines += ["", "Plans flown (one row per FOLLOW_TRAJ)", *_aligned(plans)]
     return "\n".join(lines) + "\n"
 
 
@@ -97,6 +125,12 @@ def markdown(reports: Sequence[EnergyReport]) -> str:
     out.append("| " + " | ".join(rows[0]) + " |")
     out.append("|" + "|".join([":---"] + ["---:"] * (len(rows[0]) - 1)) + "|")
     out += ["| " + " | ".join(r) + " |" for r in rows[1:]]
+    plans = plan_rows(reports)
+    if len(plans) > 1:
+        out += ["", "## Plans flown (one row per FOLLOW_TRAJ)", ""]
+        out.append("| " + " | ".join(plans[0]) + " |")
+        out.append("|" + "|".join([":---", ":---"] + ["---:"] * (len(plans[0]) - 2)) + "|")
+        out += ["| " + " | ".join(r) + " |" for r in plans[1:]]
     out += [
         "",
         "## Total power and power spread (Fig. 18)",
@@ -118,6 +152,17 @@ def html_page(reports: Sequence[EnergyReport]) -> str:
     head = "".join(f"<th>{esc(c)}</th>" for c in rows[0])
     body = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>\n" for r in rows[1:])
     titles = "".join(f"<li>{esc(_title(r, i + 1))}</li>" for i, r in enumerate(reports))
+    plans = plan_rows(reports)
+    plan_table = ""
+    if len(plans) > 1:
+        plan_head = "".join(f"<th>{esc(c)}</th>" for c in plans[0])
+        plan_body = "".join(
+            "<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>\n" for r in plans[1:]
+        )
+        plan_table = (
+            "<h2>Plans flown (one row per FOLLOW_TRAJ)</h2><table><thead><tr>"
+            f"{plan_head}</tr></thead><tbody>\n{plan_body}</tbody></table>\n"
+        )
     return f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>Energy report</title>
 <style>body{{font-family:sans-serif;max-width:70em;margin:auto}}
@@ -126,7 +171,7 @@ td:not(:first-child){{text-align:right}}</style></head>
 <body><h1>Energy report</h1><ul>{titles}</ul>
 <table><thead><tr>{head}</tr></thead><tbody>
 {body}</tbody></table>
-<h2>Total power and power spread (Fig. 18)</h2><img src="{POWER_PNG}" alt="power">
+{plan_table}<h2>Total power and power spread (Fig. 18)</h2><img src="{POWER_PNG}" alt="power">
 <h2>Commanded cable tensions (Fig. 15)</h2><img src="{TENSIONS_PNG}" alt="tensions">
 </body></html>
 """
@@ -149,6 +194,7 @@ def _figures_dict(r: EnergyReport) -> dict[str, Any]:
         "complete": r.complete,
         "notes": list(r.notes),
         **{k: _json_number(v) for k, v in asdict(r.figures).items()},
+        "plans": [{k: _json_number(v) for k, v in asdict(f).items()} for f in r.plans],
     }
 
 

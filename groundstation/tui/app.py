@@ -33,7 +33,7 @@ from groundstation.tui.plans import PlanChoice
 from groundstation.tui.view import FlightView
 
 REFRESH_HZ = 20.0
-PLAN_KEYS = ("up", "down")
+TAIL_KEYS = ("g", "up", "down")  # last in the footer: GOTO and the pickers
 
 
 class OperatorLink(Protocol):
@@ -98,14 +98,14 @@ class GroundStationApp(App):
     Screen.-compact #payload { margin-left: 1; }
     #mission { width: 1fr; }
     """
-    # The footer lists them in this order and a narrow one cuts the last: the plan keys,
-    # which work on the ground only, go there.
+    # The footer lists them in this order and a narrow one cuts the last: GOTO and the
+    # pickers (the plan on the ground, GOTO's waypoint in the air) go there.
     BINDINGS: ClassVar[list[Binding]] = [
         *(Binding(key, f"command('{cmd.value}')", label)
-          for key, (cmd, label) in KEYS.items() if key not in PLAN_KEYS),
+          for key, (cmd, label) in KEYS.items() if key not in TAIL_KEYS),
         Binding("v", "next_detail", "details"),
         Binding("q", "quit", "quit"),
-        *(Binding(key, f"command('{KEYS[key][0].value}')", KEYS[key][1]) for key in PLAN_KEYS),
+        *(Binding(key, f"command('{KEYS[key][0].value}')", KEYS[key][1]) for key in TAIL_KEYS),
     ]  # fmt: skip
     PANEL_TITLES: ClassVar[dict[str, str]] = {
         "mission": "mission",

@@ -48,7 +48,9 @@ def run_ui(args: argparse.Namespace) -> int:
     except (FleetConfigError, ValueError, OSError) as exc:
         print(f"groundstation fly: {exc}; nothing armed", file=sys.stderr)
         return 2
-    runner_config = RunnerConfig(rate_hz=args.rate, controller=args.controller)
+    runner_config = RunnerConfig(
+        rate_hz=args.rate, controller=args.controller, replan=not args.no_replan
+    )
     with contextlib.ExitStack() as stack:
         mock = MockRequest(tuple(args.mock_fault or ())) if args.mock else None
         if args.sitl is not None:

@@ -153,6 +153,7 @@ class FlightSide:
         self._replan = asyncio.Event()
         self._ending = False  # the operator is gone or asked to stop: no new runner
         self._takeoff_sent = False
+        self._goto_pick = 0  # index into the runner's GOTO waypoints
         self._log: FlightLogListener | None = None
         self._log_close = None
         self._log_path: str | None = None
@@ -240,13 +241,23 @@ class FlightSide:
             self._open_log(runner)  # this runner flies (or is killed): record it
         if event is Event.TAKE_OFF and runner.state is State.GROUND:
             self._takeoff_sent = True
-        runner.submit(event, source)
+        waypoint = None
+        if event is Event.GOTO and runner.goto_targets:
+            waypoint = runner.goto_targets[self._goto_pick % len(runner.goto_targets)]
+        runner.submit(event, source, waypoint)
 
     def _pick(self, step: int, source: str) -> None:
+        """On the ground the plan to fly; once the take-off is commanded, GOTO's waypoint."""
         runner = self.runner
         if runner is not None and (runner.state is not State.GROUND or self._takeoff_sent):
-            state = runner.state.value
-            self.note(source, f"plan: fixed once the take-off is commanded ({state})", ok=False)
+            targets = runner.goto_targets
+            if not targets:
+                state = runner.state.value
+                self.note(source, f"plan: fixed once the take-off is commanded ({state}); "
+                          "no GOTO waypoints (re-planning off)", ok=False)  # fmt: skip
+                return
+            self._goto_pick = (self._goto_pick + step) % len(targets)
+            self.note(source, f"GOTO waypoint: {targets[self._goto_pick]} (GOTO in HOVER)")
             return
         self.selected = (self.selected + step) % len(self.spec.plans)
         self.note(source, f"plan: {self.spec.plans[self.selected].mission} selected")

@@ -13,8 +13,9 @@ KEYS: dict[str, tuple[Command, str]] = {
     "l": (Command.LAND, "land"),
     "s": (Command.SAFETY, "SAFETY"),
     "k": (Command.KILL, "kill…"),
-    "up": (Command.PLAN_PREV, "plan ↑"),
-    "down": (Command.PLAN_NEXT, "plan ↓"),
+    "g": (Command.GOTO, "goto"),
+    "up": (Command.PLAN_PREV, "pick ↑"),
+    "down": (Command.PLAN_NEXT, "pick ↓"),
 }
 
 
