@@ -112,12 +112,25 @@ def _gain_difference(earlier: np.lib.npyio.NpzFile, now: dict, law: str) -> floa
     return float((np.abs(g - g_old).max(axis=(1, 2)) / np.abs(g_old).max(axis=(1, 2))).max())
 
 
+def _as_version_1(plan_path: Path, tmp: Path) -> Path:
+    """The plan as the earlier code reads it: plan file version 1 is version 2 without the
+    content hash (the same trajectory, gains and all)."""
+    doc = json.loads(plan_path.read_text())
+    if doc.get("version") == 2:
+        doc.pop("content_sha256", None)
+        doc["version"] = 1
+    out = tmp / f"v1-{plan_path.name}"
+    out.write_text(json.dumps(doc))
+    return out
+
+
 def sweep_figures(plan_path: Path, repeats: int, against: str | None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         before = None
         if against:
             old_file = str(Path(tmp) / "earlier.npz")
-            args = ["--measure", str(plan_path), "--repeats", str(repeats), "--gains", old_file]
+            old_plan = _as_version_1(plan_path, Path(tmp))
+            args = ["--measure", str(old_plan), "--repeats", str(repeats), "--gains", old_file]
             before = measure_in(against, __file__, args)
             earlier = np.load(old_file)
         new_file = str(Path(tmp) / "now.npz")
