@@ -30,6 +30,11 @@ from .test_tui_cli import ANSI
 pytestmark = [pytest.mark.px4, pytest.mark.xdist_group("px4"), pytest.mark.timeout(420)]
 
 TRACKING_MAX_M = 0.8  # the hardware fleet's limits.tracking_error_max_m: SAFETY beyond it
+# The 0.5 m lift as PX4 SITL flies it: off the ground, and not dragged up by a cable-pull
+# feed-forward the virtual payload does not pull back (1.87–2.08 m once). SIH vehicles end
+# the lift 0.1–0.2 m off their height setpoints, and the payload bounces on soft cables:
+# lifts of 0.24–0.78 m measured.
+LIFT_RANGE_M = (0.15, 0.8)
 
 
 def _event_time(out: str, text: str) -> float:
@@ -66,7 +71,7 @@ def test_cli_flies_px4_lands_every_vehicle_and_reports(px4_build, tmp_path):
     landed = _event_time(out, "transition: LANDING → GROUND")
     print(f"PX4 CLI flight: lifted {lifted} m, LAND to all disarmed {landed - down:.1f} s; "
           + out[out.index("payload tracking error"):].splitlines()[0])  # fmt: skip
-    assert 0.25 < lifted < 0.8, out
+    assert LIFT_RANGE_M[0] < lifted < LIFT_RANGE_M[1], out
     tracking = out.split("over FOLLOW_TRAJ: max ")[1]
     assert float(tracking.split(" m")[0]) < TRACKING_MAX_M
     outputs = [p.read_text() for p in sorted(run_dir.glob("px4-*/px4.out"))]
@@ -97,7 +102,7 @@ def test_baseline_flies_px4_from_one_spawn_point(px4_build, tmp_path):
     f = figures(flight)
     print(f"PX4 flight figures: {_show(f)}")  # pytest -s shows them: the closing note's table
     assert f["ok"] and f["final"] == "GROUND", _show(f)
-    assert 0.25 < f["lift_m"] < 0.8, _show(f)
+    assert LIFT_RANGE_M[0] < f["lift_m"] < LIFT_RANGE_M[1], _show(f)
     assert f["max_err_m"] < TRACKING_MAX_M, _show(f)
     assert _by_ground_station(f["disarmed_by"]), _show(f)
     assert flight.log_path.is_file()

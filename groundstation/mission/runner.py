@@ -81,6 +81,7 @@ LOG = logging.getLogger("groundstation.mission")
 MAX_RATE_HZ = 100.0
 ACTION_GRACE_S = 5.0  # a stopping runner still waits this long for a disarm or kill in flight
 SETTLED_SPEED_MPS = 0.3  # a lifted payload slower than this (and near its hold point) has settled
+SETTLED_DWELL_S = 1.0  # … for this long
 # Operator commands (and the lost gamepad) that, on the ground, call off a TAKE_OFF still
 # in its preflight.
 CALL_OFF_TAKE_OFF = frozenset({Event.SAFETY, Event.LAND, Event.KILL, Event.GAMEPAD_LOST})
@@ -699,8 +700,8 @@ class MissionRunner:
             f"lifting {self.limits.lift_height_m:g} m ({profile.lift_s:.1f} s)"
         )
         await asyncio.sleep(max(0.0, profile.end_s - time.monotonic()))
-        settled_s = await self._payload_settled(self.config.settle_timeout_s)
-        lifted = payload0[2] - self.fleet.snapshot().payload.pos_ned_m[2]
+        settled_s, down_m = await self._payload_settled(self.config.settle_timeout_s)
+        lifted = payload0[2] - down_m
         settling = (
             f"settled after {settled_s:.1f} s" if settled_s is not None
             else f"still swinging after {self.config.settle_timeout_s:g} s"
@@ -711,21 +712,32 @@ class MissionRunner:
         )
         self._apply(Event.LIFTED, "runner", EventKind.INFO)
 
-    async def _payload_settled(self, timeout_s: float) -> float | None:
-        """Seconds until the lifted payload hangs near its hold point (within half the
-        tracking bound) and slower than SETTLED_SPEED_MPS; None if not within `timeout_s`.
-        A payload snatched off the ground swings for a while (0.6 m seen on PX4 SITL), and
-        HOVER starts judging the tracking the moment it begins."""
+    async def _payload_settled(self, timeout_s: float) -> tuple[float | None, float]:
+        """Seconds until the lifted payload has hung near its hold point (within half the
+        tracking bound) and slower than SETTLED_SPEED_MPS for SETTLED_DWELL_S (None if not
+        within `timeout_s`), and its mean height (down, m) over that dwell (or the last
+        sample). A payload snatched off the ground swings for a while (0.6 m seen on PX4
+        SITL), and HOVER starts judging the tracking the moment it begins; on soft cables it
+        also bounces (±0.1 m at ~3 s seen), so one sample's height is not the lift."""
         t0 = time.monotonic()
+        rest_since: float | None = None
+        heights: list[float] = []  # down (m), since the payload last came to rest
         while True:
+            now = time.monotonic()
             p = self.fleet.snapshot().payload
             off_m = float(np.linalg.norm(p.pos_ned_m - self._hold_point))
             speed_mps = float(np.linalg.norm(p.state[6:9]))
             if off_m <= 0.5 * self.limits.tracking_error_max_m and speed_mps <= SETTLED_SPEED_MPS:
-                return time.monotonic() - t0
-            if time.monotonic() - t0 >= timeout_s:
-                return None
-            await asyncio.sleep(1.0 / self.config.rate_hz)
+                if rest_since is None:
+                    rest_since, heights = now, []
+                heights.append(float(p.pos_ned_m[2]))
+                if now - rest_since >= SETTLED_DWELL_S:
+                    return now - t0, float(np.mean(heights))
+            else:
+                rest_since = None
+            if now - t0 >= timeout_s:
+                return None, float(p.pos_ned_m[2])
+            await asyncio.sleep(self.period_s)
 
     async def _arm_all(self) -> list[str]:
         """Arm all four, then OFFBOARD; the failures' messages."""
