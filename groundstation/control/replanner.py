@@ -137,16 +137,10 @@ class Replanner:
 
     def wait_ready(self, timeout_s: float = START_TIMEOUT_S) -> None:
         """Block until the worker has built its NLP (the first request is then not slowed)."""
-        while not self._ready:
-            try:
-                if not self._conn.poll(timeout_s):
-                    raise TimeoutError(f"re-planner worker not ready within {timeout_s:g} s")
-                message = self._conn.recv()
-            except (EOFError, OSError) as exc:
-                raise RuntimeError(self._exit_reason()) from exc
-            if message != "ready":
-                raise RuntimeError(f"re-planner worker failed to start: {message}")
-            self._ready = True
+        deadline = time.monotonic() + timeout_s
+        while not self.check_ready():
+            if not self._conn.poll(max(0.0, deadline - time.monotonic())):
+                raise TimeoutError(f"re-planner worker not ready within {timeout_s:g} s")
 
     def check_ready(self) -> bool:
         """Without waiting: has the worker said it is ready? RuntimeError if it failed to

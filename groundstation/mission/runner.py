@@ -461,7 +461,7 @@ class MissionRunner:
         snap = self.fleet.snapshot(now)
         while not self._queue.empty():
             event, source, waypoint = self._queue.get_nowait()
-            self._on_command(event, source, waypoint)
+            self._on_command(event, source, waypoint, snap)
         if self._goto is not None:
             if (news := self._goto.startup_news()) is not None:
                 self._info(*news)
@@ -548,15 +548,17 @@ class MissionRunner:
 
     # ------------------------------------------------------------------ commands
 
-    def _on_command(self, event: Event, source: str, waypoint: str | None = None) -> None:
+    def _on_command(
+        self, event: Event, source: str, waypoint: str | None, snap: FleetSnapshot
+    ) -> None:
         if self._stop.is_set():  # the tick after stop(): nothing new starts
             self._refuse_stopped(event, source)
             return
         if event is Event.GOTO:
-            self._on_goto(source, waypoint)
+            self._on_goto(source, waypoint, snap)
             return
         if event in (Event.FOLLOW, Event.HOLD) and self.state is State.HOVER:
-            self._on_follow_or_hold_in_hover(event, source)
+            self._on_follow_or_hold_in_hover(event, source, snap)
             return
         preflight = self._preflight_task
         preflight_running = preflight is not None and not preflight.done()
@@ -574,7 +576,7 @@ class MissionRunner:
         kind = EventKind.ALARM if event.kind.value == "alarm" else EventKind.COMMAND
         self._apply(event, source, kind)
 
-    def _on_goto(self, source: str, waypoint: str | None) -> None:
+    def _on_goto(self, source: str, waypoint: str | None, snap: FleetSnapshot) -> None:
         """GOTO `waypoint`: in HOVER, ask the worker for a plan from the measured state."""
         if self._goto is None:
             refusal = "re-planning is off in this session"
@@ -584,7 +586,6 @@ class MissionRunner:
         out = self._apply(Event.GOTO, source, EventKind.COMMAND, f"to {waypoint}", cond)
         if out.action is not Action.REPLAN:
             return
-        snap = self.fleet.snapshot()
         if self._mission_origin is None:  # nothing flown yet: the hold point is the start
             hold_ned = self._hold_point if self._hold_point is not None else snap.payload.pos_ned_m
             self._mission_origin = np.asarray(hold_ned) - self.plan.trajectory.x[0, 0:3]
@@ -593,11 +594,11 @@ class MissionRunner:
         if why:
             self._info(f"{why}; still hovering", ok=False)
 
-    def _on_follow_or_hold_in_hover(self, event: Event, source: str) -> None:
+    def _on_follow_or_hold_in_hover(self, event: Event, source: str, snap: FleetSnapshot) -> None:
         """FOLLOW flies the ready re-plan (or the plan); HOLD drops a re-plan."""
         refusal = ""
         if event is Event.FOLLOW and self._goto is not None:
-            refusal = self._goto.follow_refusal(self.fleet.snapshot().payload.state)
+            refusal = self._goto.follow_refusal(snap.payload.state)
         out = self._apply(event, source, EventKind.COMMAND, conditions=Conditions(
             follow_refusal=refusal))  # fmt: skip
         if event is Event.HOLD and out.verdict is Verdict.STAY:

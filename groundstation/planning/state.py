@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.planning.mission import Mission
+from groundstation.tomlfile import read_bytes
 
 SCHEMA = "groundstation.payload_state"
 SCHEMA_VERSION = 1
@@ -72,15 +73,7 @@ class PayloadState:
 def load_state(path: str | Path, mission: Mission) -> PayloadState:
     """Read a STATE.json and check it against `mission`'s payload and limits."""
     path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = fh.read(MAX_STATE_BYTES + 1)
-    except FileNotFoundError as exc:
-        raise StateError(f"{path}: no such state file") from exc
-    except OSError as exc:
-        raise StateError(f"{path}: cannot read the state file: {exc.strerror or exc}") from exc
-    if len(data) > MAX_STATE_BYTES:
-        raise StateError(f"{path}: larger than {MAX_STATE_BYTES} bytes; not a state file")
+    data = read_bytes(path, "state file", StateError, MAX_STATE_BYTES)
     try:
         doc = json.loads(data.decode("utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
