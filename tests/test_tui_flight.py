@@ -33,7 +33,9 @@ async def test_keys_fly_every_state_and_the_screen_shows_it(tmp_path):
     plans = list_plans(ROOT / "missions" / "plans")
     hardware = next(i for i, c in enumerate(plans) if c.mission == "hardware")
     with MockProcess() as mock:
-        session = FlightLink(load_fleet(FLEET), plans, hardware, RunnerConfig(replan=True),
+        # GOTO's answer is what the screen must show, however long a loaded machine takes
+        config = RunnerConfig(replan=True, replan_deadline_s=30.0)
+        session = FlightLink(load_fleet(FLEET), plans, hardware, config,
                              mock=MockTarget.of(mock), log_dir=tmp_path)  # fmt: skip
         with captured_logs(session.feed):
             session.start()

@@ -106,7 +106,7 @@ class RunnerConfig:
     disarm_retry_s: float = 1.0
     land_escalation_s: float = 10.0  # after the descent's end: PX4's Land for who is still up
     replan: bool = False  # start the re-planner worker: GOTO in HOVER
-    replan_deadline_s: float = 2.0  # a re-plan not answered by then is late: still hovering
+    replan_deadline_s: float = 5.0  # a re-plan not answered by then is late: still hovering
     settle_timeout_s: float = 5.0  # after the lift: HOVER once the payload settles, or this late
     landed_timeout_s: float = 40.0  # after that: report who is still armed, every this long
 
