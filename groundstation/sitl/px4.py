@@ -39,8 +39,13 @@ READY_TEXTS = ("Startup script returned successfully", "home set")
 SIMULATOR_PARAMS = {"SIM_BAT_MIN_PCT": 80}
 # How a SITL vehicle knows where it is, set at boot. `mocap`: EKF2 fuses the vision poses the
 # virtual payload sends (position, height, yaw; no GPS, no magnetometer), so every vehicle's
-# local frame is the payload's, as under the hardware fleet's motion capture. `gps`: PX4's
-# own GPS, baro and magnetometer, each EKF starting its frame at its first fix.
+# local frame is the payload's, as under the hardware fleet's motion capture, tuned as a
+# motion-capture setup is: the poses are SIH's truth to 1e-7° (about 1 cm), so 2 cm and 0.02
+# rad of noise instead of PX4's 10 cm and 0.1 rad, and they arrive about 20 ms old (SIH's
+# 50 Hz display stream, then the relay). On PX4's defaults the estimates lagged the truth by
+# up to 0.3 m in a move (0.11–0.14 m rms east), and the vehicles, which hold their estimates,
+# carried that error into the payload. `gps`: PX4's own GPS, baro and magnetometer, each EKF
+# starting its frame at its first fix.
 NAVIGATION_PARAMS: dict[str, dict[str, float | int]] = {
     "mocap": {
         "EKF2_EV_CTRL": 15,
@@ -49,6 +54,9 @@ NAVIGATION_PARAMS: dict[str, dict[str, float | int]] = {
         "EKF2_MAG_TYPE": 5,
         "EKF2_BARO_CTRL": 0,
         "EKF2_RNG_CTRL": 0,
+        "EKF2_EVP_NOISE": 0.02,
+        "EKF2_EVA_NOISE": 0.02,
+        "EKF2_EV_DELAY": 20,
     },
     "gps": {},
 }
