@@ -1,8 +1,11 @@
-"""The scene's geometry and colours, the live view's address, and its bad input."""
+"""The scene's geometry and colours, the live view's address, its channels, and its bad
+input."""
 
 from __future__ import annotations
 
 import math
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +16,11 @@ from hypothesis import strategies as st
 from groundstation.cli import main as groundstation_main
 from groundstation.flightlog import scene as sc
 from groundstation.flightlog.live import LiveAddress, LiveServer
+from groundstation.flightlog.recorder import flight_channels
 from groundstation.model import rotation_body_to_ned
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from foxglove_client import LiveClient
 
 PLAN = Path(__file__).resolve().parents[1] / "missions" / "plans" / "hardware.plan.json"
 angles = st.floats(-math.pi, math.pi)
@@ -74,3 +81,31 @@ def test_a_foxglove_port_in_use_is_exit_2_before_anything_flies(capsys, tmp_path
     err = capsys.readouterr().err
     assert f"--foxglove 127.0.0.1:{taken.port}" in err and "nothing armed" in err, err
     assert not list(tmp_path.iterdir())  # no log, no mock
+
+
+def test_the_live_server_has_every_flight_channel_before_a_client_connects():
+    """A channel created while a Foxglove client connects can reach it advertised but unknown
+    to the server's side of it, which refuses the subscription (CI lost /vehicle/0/battery so:
+    "attempted to subscribe to unknown channel: 1"). The flight's channels therefore exist
+    before the server listens: a client is advertised every one of them on connecting, before
+    any recorder runs, and gets a message on each; the recorder's channels are the same."""
+    specs = flight_channels(4)
+    with LiveServer(LiveAddress("127.0.0.1", 0), specs) as server:
+        client = LiveClient(server.url)
+        try:
+            assert client.connected.wait(20), client.error
+            deadline = time.monotonic() + 20
+            while len(client.channels) < len(specs) and time.monotonic() < deadline:
+                time.sleep(0.02)
+            advertised = sorted(ch["topic"] for ch in client.channels.values())
+            assert advertised == sorted(spec.topic for spec in specs)
+            channels = [server.channel(*spec) for spec in specs]  # the recorder's calls
+            assert all(c is server.channel(*spec) for c, spec in zip(channels, specs, strict=True))
+            while len(client.topics()) < len(specs) and time.monotonic() < deadline:
+                for c in channels:  # until the client's subscriptions are in
+                    c.log(b"{}", log_time=time.time_ns())
+                time.sleep(0.05)
+            assert set(client.topics()) == {spec.topic for spec in specs}, client.topics()
+        finally:
+            client.stop()
+    assert client.error is None, repr(client.error)

@@ -5,17 +5,30 @@
 the log (same topic, schema and bytes) onto the server from its writer thread, so a
 Foxglove client (`ws://HOST:PORT`) sees the flight as it is recorded, and the control loop
 does no more than without it. The server's channels live as long as the server: a second
-flight of the same session reuses them.
+flight of the same session reuses them. The flight's channels are created before the server
+starts (`channels`), so no client ever connects while one is being created.
 """
 
 from __future__ import annotations
 
 import ipaddress
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import foxglove
 
 DEFAULT_ADDRESS = "127.0.0.1:8765"
+
+
+class ChannelSpec(NamedTuple):
+    """One channel: its topic, schema (name, encoding, bytes) and message encoding."""
+
+    topic: str
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+    message_encoding: str
 
 
 @dataclass(frozen=True)
@@ -53,10 +66,18 @@ class LiveServer:
     """A running Foxglove WebSocket server with its own SDK context (nothing else logs to
     it). `port` is the bound port (useful with port 0)."""
 
-    def __init__(self, address: LiveAddress, name: str = "multilift ground station") -> None:
-        """Raises OSError naming the address if the server cannot listen there."""
+    def __init__(
+        self,
+        address: LiveAddress,
+        channels: Iterable[ChannelSpec] = (),
+        name: str = "multilift ground station",
+    ) -> None:
+        """Creates `channels` (e.g. :func:`~groundstation.flightlog.recorder.flight_channels`),
+        then listens; raises OSError naming the address if the server cannot listen there."""
         self._context = foxglove.Context()
         self._channels: dict[str, foxglove.Channel] = {}
+        for spec in channels:
+            self.channel(*spec)
         try:
             self._server = foxglove.start_server(
                 name=name, host=address.host, port=address.port, context=self._context

@@ -30,7 +30,7 @@ from typing import Any
 from mcap.writer import CompressionType, Writer
 
 from groundstation.flightlog import schemas as s
-from groundstation.flightlog.live import LiveServer
+from groundstation.flightlog.live import ChannelSpec, LiveServer
 from groundstation.flightlog.scene import SCHEMAS as SCENE_SCHEMAS
 from groundstation.flightlog.scene import TOPICS as SCENE_TOPICS
 from groundstation.flightlog.scene import SceneModel, SceneTracker, quaternion_321
@@ -139,6 +139,52 @@ def _payload_state(x: Sequence[float]) -> dict[str, list[float | None]]:
     return {name: v[3 * i : 3 * i + 3] for i, name in enumerate(s.PAYLOAD_STATE_FIELDS)}
 
 
+def _json_topics(n_vehicles: int) -> list[tuple[str, str]]:
+    """The JSON channels of a flight of `n_vehicles`: (topic, schema name)."""
+    per_vehicle = [
+        (s.BATTERY_TOPIC, s.BATTERY),
+        (s.VEHICLE_STATE_TOPIC, s.VEHICLE_STATE),
+        (s.VEHICLE_POSE_TOPIC, s.POSE_IN_FRAME),
+    ]
+    return [
+        (topic.format(slot=slot), schema)
+        for slot in range(n_vehicles)
+        for topic, schema in per_vehicle
+    ] + [
+        (s.PAYLOAD_STATE_TOPIC, s.PAYLOAD_STATE),
+        (s.PAYLOAD_POSE_TOPIC, s.POSE_IN_FRAME),
+        (s.PAYLOAD_REFERENCE_POSE_TOPIC, s.POSE_IN_FRAME),
+        (s.CABLE_COMMAND_TOPIC, s.CABLE_COMMAND),
+        (s.SETPOINTS_TOPIC, s.SETPOINTS),
+        (s.SETPOINT_POSES_TOPIC, s.POSES_IN_FRAME),
+        (s.TRANSITION_TOPIC, s.STATE_TRANSITION),
+        (s.PLAN_TOPIC, s.FLOWN_PLAN),
+        (s.OPERATOR_COMMAND_TOPIC, s.OPERATOR_COMMAND),
+        (s.PREFLIGHT_TOPIC, s.PREFLIGHT),
+        (s.ALARM_TOPIC, s.ALARM),
+        (s.LOG_TOPIC, s.LOG),
+    ]
+
+
+def flight_channels(n_vehicles: int, scene: bool = True) -> list[ChannelSpec]:
+    """Every channel a flight log of `n_vehicles` has (with `scene`, the 3D scene's too), in
+    the order the recorder registers them. A live server creates them all before it starts
+    (:class:`~groundstation.flightlog.live.LiveServer`): a channel created while a Foxglove
+    client connects can reach that client advertised but unknown to the server's side of it,
+    which then refuses the client's subscription (one channel lost in 2 of 40 connections
+    with the test suite running beside; never in 150 on an idle machine)."""
+    channels = [
+        ChannelSpec(topic, name, "jsonschema", s.schema_bytes(name), "json")
+        for topic, name in _json_topics(n_vehicles)
+    ]
+    if scene:
+        channels += [
+            ChannelSpec(topic, name, "protobuf", SCENE_SCHEMAS[name].data, "protobuf")
+            for topic, name in SCENE_TOPICS
+        ]
+    return channels
+
+
 class FlightRecorder:
     """Records one flight to `path` (an MCAP file, created; never overwritten).
 
@@ -165,15 +211,7 @@ class FlightRecorder:
         self._writer = Writer(self._file, chunk_size=_CHUNK_SIZE_BYTES, compression=compression)
         self._writer.start(library=f"groundstation {metadata.software_version}")
         n_vehicles = len(metadata.vehicle_sysids)
-        channels = [
-            (topic, name, "jsonschema", s.schema_bytes(name), "json")
-            for topic, name in self._topics(n_vehicles)
-        ]
-        if scene is not None:
-            channels += [
-                (topic, name, "protobuf", SCENE_SCHEMAS[name].data, "protobuf")
-                for topic, name in SCENE_TOPICS
-            ]
+        channels = flight_channels(n_vehicles, scene=scene is not None)
         schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
         self._live: dict[int, Any] = {}  # channel id → the live server's channel
@@ -195,32 +233,6 @@ class FlightRecorder:
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="flight-recorder", daemon=True)
         self._thread.start()
-
-    @staticmethod
-    def _topics(n_vehicles: int) -> list[tuple[str, str]]:
-        per_vehicle = [
-            (s.BATTERY_TOPIC, s.BATTERY),
-            (s.VEHICLE_STATE_TOPIC, s.VEHICLE_STATE),
-            (s.VEHICLE_POSE_TOPIC, s.POSE_IN_FRAME),
-        ]
-        return [
-            (topic.format(slot=slot), schema)
-            for slot in range(n_vehicles)
-            for topic, schema in per_vehicle
-        ] + [
-            (s.PAYLOAD_STATE_TOPIC, s.PAYLOAD_STATE),
-            (s.PAYLOAD_POSE_TOPIC, s.POSE_IN_FRAME),
-            (s.PAYLOAD_REFERENCE_POSE_TOPIC, s.POSE_IN_FRAME),
-            (s.CABLE_COMMAND_TOPIC, s.CABLE_COMMAND),
-            (s.SETPOINTS_TOPIC, s.SETPOINTS),
-            (s.SETPOINT_POSES_TOPIC, s.POSES_IN_FRAME),
-            (s.TRANSITION_TOPIC, s.STATE_TRANSITION),
-            (s.PLAN_TOPIC, s.FLOWN_PLAN),
-            (s.OPERATOR_COMMAND_TOPIC, s.OPERATOR_COMMAND),
-            (s.PREFLIGHT_TOPIC, s.PREFLIGHT),
-            (s.ALARM_TOPIC, s.ALARM),
-            (s.LOG_TOPIC, s.LOG),
-        ]
 
     @property
     def error(self) -> BaseException | None:

@@ -20,6 +20,7 @@ from groundstation.fleet.config import FleetConfig, FleetConfigError, load_fleet
 from groundstation.fleet.fleet import FleetError
 from groundstation.fleet.params import check_param_files
 from groundstation.flightlog.live import DEFAULT_ADDRESS, LiveAddress, LiveServer
+from groundstation.flightlog.recorder import flight_channels
 from groundstation.mission.flight import fleet_on_mock, fly_fleet, fly_mock
 from groundstation.mission.goto import goto_targets
 from groundstation.mission.machine import State
@@ -182,7 +183,10 @@ async def _run(args: argparse.Namespace) -> int:
         rate_hz=args.rate, controller=args.controller, replan=not args.no_replan
     )
     with contextlib.ExitStack() as stack:  # the live view's port is taken before anything flies
-        live = stack.enter_context(LiveServer(args.foxglove)) if args.foxglove else None
+        live = None
+        if args.foxglove:
+            channels = flight_channels(len(fleet_config.vehicles))
+            live = stack.enter_context(LiveServer(args.foxglove, channels))
         async with _vehicles(args, fleet_config) as (config, fly_them):
             recorder, log_listener = open_flight_log(
                 args.log_dir, plan, args.plan, args.controller, config, args.rate, live

@@ -31,6 +31,7 @@ from groundstation.fleet.config import FleetConfig
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import apply_fleet
 from groundstation.flightlog.live import LiveAddress, LiveServer
+from groundstation.flightlog.recorder import flight_channels
 from groundstation.mission.flight import SETTLE_S, fleet_on_mock, mock_trigger_listener
 from groundstation.mission.machine import AIRBORNE, Event, State
 from groundstation.mission.recording import FlightLogListener, open_flight_log
@@ -322,7 +323,8 @@ class FlightSide:
                     return
             if self.spec.foxglove is not None:
                 try:
-                    self._live = owned.enter_context(LiveServer(self.spec.foxglove))
+                    channels = flight_channels(len(self._fleet_config.vehicles))
+                    self._live = owned.enter_context(LiveServer(self.spec.foxglove, channels))
                 except OSError as exc:
                     self.error = str(exc)
                     self.note("error", self.error, ok=False)
