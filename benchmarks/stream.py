@@ -47,6 +47,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from groundstation.fleet.config import load_fleet, with_urls
 from groundstation.fleet.fleet import Fleet
 from groundstation.flightlog.live import LiveAddress, LiveServer
+from groundstation.flightlog.recorder import flight_channels
 from groundstation.mission.profiles import hold
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.runner import MissionRunner, RunnerConfig
@@ -280,11 +281,13 @@ async def _recorded_stream(rate_hz: float, seconds: float, log_dir: Path, live: 
     config = load_fleet(ROOT / "missions" / "fleet.toml")
     plan_path = ROOT / "missions" / "plans" / "hardware.plan.json"
     plan = load_plan(plan_path, config.model)
-    sysids = tuple(v.system_id for v in config.vehicles)
     with contextlib.ExitStack() as stack:
-        server = stack.enter_context(LiveServer(LiveAddress("127.0.0.1", 0))) if live else None
+        server = None
+        if live:
+            channels = flight_channels(len(config.vehicles))
+            server = stack.enter_context(LiveServer(LiveAddress("127.0.0.1", 0), channels))
         recorder, listener = open_flight_log(
-            log_dir, plan, plan_path, "baseline", sysids, rate_hz, server
+            log_dir, plan, plan_path, "baseline", config, rate_hz, server
         )
         stack.callback(recorder.close)
         client = None
