@@ -16,6 +16,7 @@ import subprocess
 import sys
 import threading
 import time
+import tomllib
 
 import numpy as np
 import pytest
@@ -23,6 +24,7 @@ import pytest
 from groundstation.mission.machine import State
 from groundstation.mission.records import EventKind
 from groundstation.sitl.fleet import spawn_points_ned_m
+from groundstation.sitl.px4 import NAVIGATION_PARAMS, SIMULATOR_PARAMS
 
 from .px4_flights import PLAN, ROOT, figures, fly_sitl, last_disarm
 from .test_tui_cli import ANSI
@@ -35,6 +37,7 @@ TRACKING_MAX_M = 0.8  # the hardware fleet's limits.tracking_error_max_m: SAFETY
 # the lift 0.1–0.2 m off their height setpoints, and the payload bounces on soft cables:
 # lifts of 0.24–0.78 m measured.
 LIFT_RANGE_M = (0.15, 0.8)
+BOOT_PARAMS = {**SIMULATOR_PARAMS, **NAVIGATION_PARAMS["mocap"]}  # `groundstation sitl`'s
 
 
 def _event_time(out: str, text: str) -> float:
@@ -268,11 +271,25 @@ def test_fleet_file_of_the_sitl_command_is_checked_by_params(px4_build, tmp_path
         assert applied.returncode == 0, applied.stdout + applied.stderr
         assert applied.stdout.strip().splitlines() == ["88/88 parameters as in the files"]
         assert params("check").returncode == 0
+        # what no firmware file holds, set at boot: the simulator's and mocap navigation's
+        for sysid in (v["system_id"] for v in tomllib.loads(fleet.read_text())["vehicles"]):
+            booted = {name: _px4_param(run_dir, sysid - 1, name) for name in BOOT_PARAMS}
+            assert booted == BOOT_PARAMS, (sysid, booted)
     finally:
         sitl.send_signal(2)
         rest = sitl.communicate(timeout=30)[0]
     assert "stopped: every PX4 instance" in rest
     assert not any(str(run_dir) in cmd for cmd in _px4_cmdlines())
+
+
+def _px4_param(run_dir, instance: int, name: str) -> float:
+    """A parameter of PX4 instance `instance` of a `groundstation sitl` run, from PX4's shell."""
+    out = subprocess.run(
+        [str(run_dir / "bin" / "px4-param"), "--instance", str(instance), "show", name],
+        cwd=run_dir / f"px4-{instance}", capture_output=True, text=True, timeout=10,
+    ).stdout  # fmt: skip
+    fields = next(line.split() for line in out.splitlines() if name in line.split())
+    return float(fields[fields.index(":") + 1])
 
 
 def _px4_cmdlines() -> list[str]:
