@@ -132,20 +132,13 @@ def test_goto_and_follow_are_refused_with_the_runners_reason_in_hover():
     """HOLD → GOTO → FOLLOW is the normal path; the runner's refusals (re-planner not ready,
     a re-plan under way, the payload gone from a re-plan's start) come back as the reason."""
     hover = Machine(State.HOVER)
-    why = Conditions(goto_refusal="re-planner still starting")
-    machine, out = step(hover, Event.GOTO, 0.0, why)
-    assert (out.verdict, out.reason, machine.state) == (
-        Verdict.REFUSE,
-        why.goto_refusal,
-        State.HOVER,
-    )
-    why = Conditions(follow_refusal="re-plan to C under way")
-    machine, out = step(hover, Event.FOLLOW, 0.0, why)
-    assert (out.verdict, out.reason, machine.state) == (
-        Verdict.REFUSE,
-        why.follow_refusal,
-        State.HOVER,
-    )
+    for event, why in [
+        (Event.GOTO, Conditions(goto_refusal="re-planner still starting")),
+        (Event.FOLLOW, Conditions(follow_refusal="re-plan to C under way")),
+    ]:
+        machine, out = step(hover, event, 0.0, why)
+        reason = why.goto_refusal or why.follow_refusal
+        assert (out.verdict, out.reason, machine.state) == (Verdict.REFUSE, reason, State.HOVER)
     machine, out = step(Machine(State.FOLLOW_TRAJ), Event.HOLD, 0.0)
     machine, out = step(machine, Event.GOTO, 0.0)
     assert out.action is Action.REPLAN and machine.state is State.HOVER

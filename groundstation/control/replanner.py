@@ -126,11 +126,6 @@ class Replanner:
     def busy(self) -> bool:
         return self._pending is not None
 
-    @property
-    def ready(self) -> bool:
-        """The worker has said it is ready (seen by :meth:`wait_ready` or :meth:`poll`)."""
-        return self._ready
-
     def forget(self) -> None:
         """Drop the pending request: its answer, when it comes, is ignored."""
         self._pending = None

@@ -586,9 +586,8 @@ class MissionRunner:
         out = self._apply(Event.GOTO, source, EventKind.COMMAND, f"to {waypoint}", cond)
         if out.action is not Action.REPLAN:
             return
-        if self._mission_origin is None:  # nothing flown yet: the hold point is the start
-            hold_ned = self._hold_point if self._hold_point is not None else snap.payload.pos_ned_m
-            self._mission_origin = np.asarray(hold_ned) - self.plan.trajectory.x[0, 0:3]
+        if self._mission_origin is None:  # nothing flown yet: the plan would start here
+            self._mission_origin = self._plan_origin(snap)
         u = self._last_u if self._last_u is not None else self.params.hover_input()
         why = self._goto.request(waypoint, snap.payload.state.copy(), u, self._mission_origin)
         if why:
@@ -762,6 +761,12 @@ class MissionRunner:
         self._info(f"holding the payload at {np.round(self._hold_point, 3).tolist()} NED m")
         self._source = hover_source(hover, self.shaper, self._trim)
 
+    def _plan_origin(self, snap: FleetSnapshot) -> np.ndarray:
+        """Where the mission's frame lies (NED m) if the plan starts at the hold point (or,
+        before there is one, at the payload): waypoints are flown relative to the first."""
+        start = self._hold_point if self._hold_point is not None else snap.payload.pos_ned_m
+        return np.asarray(start, dtype=float) - self.plan.trajectory.x[0, 0:3]
+
     def _start_follow(self, now: float, snap: FleetSnapshot) -> None:
         """The ready re-plan, placed where it was planned; else the plan, placed so that it
         starts at the hold point it takes over from: mission waypoints are flown relative to
@@ -773,9 +778,9 @@ class MissionRunner:
             label, where = f"re-plan to {replan.to}", "from the measured state"
         else:
             plan = self.plan
-            start = self._hold_point if self._hold_point is not None else snap.payload.pos_ned_m
-            origin = tuple(float(c) for c in np.asarray(start) - plan.trajectory.x[0, 0:3])
-            self._mission_origin = np.array(origin)
+            self._mission_origin = self._plan_origin(snap)
+            origin = tuple(float(c) for c in self._mission_origin)
+            start = self._mission_origin + plan.trajectory.x[0, 0:3]
             base = self._controller_zero
             if hasattr(base, "with_origin"):
                 ctrl = base.with_origin(origin)
