@@ -48,9 +48,12 @@ from groundstation.fleet.config import load_fleet, with_urls
 from groundstation.fleet.fleet import Fleet
 from groundstation.flightlog.live import LiveAddress, LiveServer
 from groundstation.flightlog.recorder import flight_channels
+from groundstation.mission.config import RunnerConfig
+from groundstation.mission.phases import Phase, PhaseTick
 from groundstation.mission.profiles import hold
 from groundstation.mission.recording import open_flight_log
-from groundstation.mission.runner import MissionRunner, RunnerConfig
+from groundstation.mission.runner import MissionRunner
+from groundstation.mission.shaping import Demand
 from groundstation.mock.link import free_udp_ports
 from groundstation.planning.planfile import load_plan
 
@@ -176,8 +179,8 @@ async def _stream(
     task = asyncio.create_task(runner.run())
     await runner.started.wait()
     ground = fleet.snapshot().positions_ned_m()
-    # The pre-arm ground-hold phase of TAKE_OFF: the stream PX4 needs before OFFBOARD.
-    runner._source = lambda now, snap: (hold(ground), None, None)
+    # The pre-arm ground hold of TAKE_OFF (the stream PX4 needs before OFFBOARD), as the phase.
+    runner._phase = _GroundHold(runner._ctx, ground)
     await asyncio.sleep(1.0)
     cpu0, wall0 = sum(os.times()[:2]), time.monotonic()
     await asyncio.sleep(seconds)
@@ -193,6 +196,17 @@ async def _stream(
     arrivals = out.get(timeout=30)
     proc.join()
     return [[t for t in a if wall0 - 0.0 <= t <= wall0 + wall] for a in arrivals], cpu / wall, wall
+
+
+class _GroundHold(Phase):
+    """Hold the vehicles where they stand, as TAKE_OFF does before arming."""
+
+    def __init__(self, ctx, ground_ned_m: np.ndarray) -> None:
+        super().__init__(ctx)
+        self.ground_ned_m = ground_ned_m
+
+    def tick(self, now_s, snap) -> PhaseTick:
+        return PhaseTick(Demand(hold(self.ground_ned_m)))
 
 
 async def _bare_schedule(rate_hz: float, seconds: float) -> np.ndarray:

@@ -17,9 +17,10 @@ from pathlib import Path
 
 from groundstation.fleet.config import load_fleet
 from groundstation.mission.cli import DEFAULT_FLEET, close_log, event_printer, flight_summary
+from groundstation.mission.config import RunnerConfig
 from groundstation.mission.flight import fly_mock
 from groundstation.mission.recording import open_flight_log
-from groundstation.mission.runner import FlightResult, RunnerConfig
+from groundstation.mission.result import FlightResult
 from groundstation.mission.script import load_script
 from groundstation.mock.process import MockProcess
 from groundstation.planning.planfile import load_plan

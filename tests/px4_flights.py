@@ -16,11 +16,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from groundstation.fleet.config import FleetConfig, load_fleet
+from groundstation.mission.config import RunnerConfig
 from groundstation.mission.flight import fly_fleet
 from groundstation.mission.machine import State
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import EventKind, MissionEvent
-from groundstation.mission.runner import FlightResult, RunnerConfig
+from groundstation.mission.result import FlightResult
 from groundstation.mission.script import load_script, parse_script
 from groundstation.planning.planfile import load_plan
 from groundstation.sitl.fleet import SitlFleet

@@ -25,13 +25,13 @@ from mcap.reader import make_reader
 from groundstation.cli import main as groundstation_main
 from groundstation.fleet.config import load_fleet
 from groundstation.flightlog import read_flight
+from groundstation.mission.config import RunnerConfig
 from groundstation.mission.flight import fly_mock
 from groundstation.mission.machine import State
-from groundstation.mission.phases import SetpointShaper
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
-from groundstation.mission.runner import RunnerConfig
 from groundstation.mission.script import load_script, parse_script
+from groundstation.mission.shaping import SetpointShaper
 from groundstation.mock.process import MockProcess
 from groundstation.planning.planfile import load_plan
 from groundstation.report.cli import report_for

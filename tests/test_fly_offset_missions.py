@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from groundstation.fleet.config import load_fleet
+from groundstation.mission.config import RunnerConfig
 from groundstation.mission.flight import fly_mock
 from groundstation.mission.machine import State
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
-from groundstation.mission.runner import RunnerConfig
 from groundstation.mission.script import load_script
 from groundstation.mock.process import MockProcess
 from groundstation.planning.planfile import load_plan

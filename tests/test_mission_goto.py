@@ -53,6 +53,6 @@ def test_an_answer_keeps_its_solve_and_a_stale_one_is_dropped_at_follow():
     assert done.solve == 2 and done.to == "C" and planner.status == "ready"
     moved = START.copy()
     moved[1] = STALE_POSITION_M + 0.01
-    refusal = planner.follow_refusal(moved)
+    refusal = planner.check_follow(moved)
     assert refusal.startswith("re-plan to C dropped: the payload is 0.16 m from its start")
     assert refusal.endswith("; GOTO again") and planner.current is None

@@ -17,7 +17,7 @@ import pytest
 
 from groundstation.fleet.config import load_fleet
 from groundstation.fleet.fleet import Fleet
-from groundstation.mission import runner as runner_module
+from groundstation.mission import commands as commands_module
 from groundstation.mission.flight import fleet_on_mock, fly
 from groundstation.mission.machine import Event, State
 from groundstation.mission.preflight import PreflightResult
@@ -51,7 +51,7 @@ def test_a_take_off_in_preflight_is_called_off_by_a_stop_or_safety(monkeypatch):
 
     async def one_runner(fleet, finish) -> None:
         preflight = HeldPreflight()
-        monkeypatch.setattr(runner_module, "run_preflight", preflight)
+        monkeypatch.setattr(commands_module, "run_preflight", preflight)
         events: list[MissionEvent] = []
         runs.append(events)
         runner = MissionRunner(fleet, plan)
@@ -82,7 +82,7 @@ def test_a_take_off_in_preflight_is_called_off_by_a_stop_or_safety(monkeypatch):
     async def failed_script(fleet) -> None:
         """Headless: a script whose wait fails while the preflight still runs."""
         preflight = HeldPreflight()
-        monkeypatch.setattr(runner_module, "run_preflight", preflight)
+        monkeypatch.setattr(commands_module, "run_preflight", preflight)
         events: list[MissionEvent] = []
         runs.append(events)
         record = [lambda r: events.append(r) if isinstance(r, MissionEvent) else 0]

@@ -28,8 +28,8 @@ from groundstation.fleet.config import (
 from groundstation.fleet.fleet import MavsdkLogRouter
 from groundstation.fleet.frames import FrameError, frame_offsets_ned_m
 from groundstation.geo import GeoOrigin
-from groundstation.mission.phases import PayloadTrim, SetpointShaper
 from groundstation.mission.profiles import GROUND_PUSH_M, DescentProfile
+from groundstation.mission.shaping import Demand, PayloadTrim, SetpointShaper
 from groundstation.mock.autopilot import Autopilot
 from groundstation.mock.link import MavlinkLink, free_udp_ports
 from groundstation.sitl.px4 import InstancePorts, Px4Build, Px4Error
@@ -129,7 +129,7 @@ def test_drag_is_fed_forward_and_the_trim_integrates_the_payload_error_within_it
     config = load_fleet(FLEET)
     shaper = SetpointShaper(config.model, 1.0, cable_pull=False, drag_n_per_mps=1.0)
     sp = VehicleSetpoints(np.zeros((4, 3)), np.tile([0.5, -0.2, 0.0], (4, 1)), np.zeros((4, 3)))
-    assert np.allclose(shaper.with_own_drag(sp).acc_ned_mps2, sp.vel_ned_mps)
+    assert np.allclose(shaper.shape(Demand(sp)).acc_ned_mps2, sp.vel_ned_mps)
     trim = PayloadTrim(gain_per_s=0.4, limit_m=0.5)
     for k in range(200):  # the payload stands 0.3 m east and 1 m low of its reference
         trim.update(k * 0.02, np.array([0.0, 0.3, 1.0]))

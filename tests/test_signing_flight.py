@@ -12,9 +12,9 @@ import pytest
 
 from groundstation.fleet.config import load_fleet, parse_fleet
 from groundstation.fleet.signing import create_key_file
+from groundstation.mission.config import RunnerConfig
 from groundstation.mission.flight import fly_mock
 from groundstation.mission.machine import State
-from groundstation.mission.runner import RunnerConfig
 from groundstation.mission.script import load_script
 from groundstation.mock.process import MockProcess
 from groundstation.operator.commands import Command

@@ -12,8 +12,8 @@ import pytest
 
 from groundstation.fleet.config import load_fleet
 from groundstation.flightlog import read_flight
+from groundstation.mission.config import RunnerConfig
 from groundstation.mission.machine import State
-from groundstation.mission.runner import RunnerConfig
 from groundstation.mock.process import MockProcess
 from groundstation.tui.app import GroundStationApp
 from groundstation.tui.flight_side import MockTarget

@@ -22,12 +22,13 @@ from groundstation.fleet.fleet import FleetError, claim_ports
 from groundstation.fleet.params import check_param_files
 from groundstation.flightlog.live import DEFAULT_ADDRESS, LiveAddress, LiveServer
 from groundstation.flightlog.recorder import FlightRecorder, RecorderError, flight_channels
+from groundstation.mission.config import MAX_RATE_HZ, RunnerConfig
 from groundstation.mission.flight import connected, fleet_on_mock, fly, mock_trigger_listener
 from groundstation.mission.goto import goto_targets
 from groundstation.mission.machine import State
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import MissionEvent
-from groundstation.mission.runner import MAX_RATE_HZ, FlightResult, RunnerConfig
+from groundstation.mission.result import FlightResult
 from groundstation.mission.script import ScriptError, check_waypoints, load_script
 from groundstation.planning.planfile import PlanError, load_plan
 from groundstation.planning.planner import mission_of_plan

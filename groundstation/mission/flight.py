@@ -26,9 +26,11 @@ from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.guard import LinkGuard
 from groundstation.fleet.params import apply_fleet
 from groundstation.flightlog.recorder import FlightRecorder
+from groundstation.mission.config import RunnerConfig
 from groundstation.mission.machine import Event, State
 from groundstation.mission.records import EventKind, Listener, MissionEvent
-from groundstation.mission.runner import FlightResult, MissionRunner, RunnerConfig
+from groundstation.mission.result import FlightResult
+from groundstation.mission.runner import MissionRunner
 from groundstation.mission.script import ScriptStep, ScriptTimeout, play
 from groundstation.planning.planfile import Plan
 

@@ -12,6 +12,7 @@ flies them at `origin_ned_m`, where the mission's frame lies in the vehicles' NE
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -79,8 +80,10 @@ class GotoPlanner:
         weights: str,
         deadline_s: float,
         response: SectorResponse | None = None,
+        worker: Callable[..., Replanner] = Replanner,
     ) -> None:
         self.mission = mission
+        self._worker = worker  # the re-planner's class (a stand-in solving inline in tests)
         self.deadline_s = deadline_s
         self.targets = goto_targets(mission)
         self._gains = GainSettings(weights=weights, response=response)
@@ -104,7 +107,7 @@ class GotoPlanner:
             # IPOPT may take as long as the runner waits: on a loaded machine a solve that
             # needed more than the worker's default 1 s failed a re-plan the runner would
             # still have taken ("Maximum_WallTime_Exceeded" with 30 s to go)
-            self._replanner = Replanner(self.mission, self._gains, solve_limit_s=self.deadline_s)
+            self._replanner = self._worker(self.mission, self._gains, solve_limit_s=self.deadline_s)
         except Exception as exc:  # e.g. no process can be started: an optional part fails
             self._failure = f"re-planner unavailable: {exc!r}"
 
@@ -149,8 +152,9 @@ class GotoPlanner:
             return f"re-plan to {self.current.to} under way"
         return ""
 
-    def follow_refusal(self, state_ned: np.ndarray) -> str:
-        """Why FOLLOW cannot start now ("" if it can: with the ready re-plan, or the plan)."""
+    def check_follow(self, state_ned: np.ndarray) -> str:
+        """Why FOLLOW cannot start now ("" if it can: with the ready re-plan, or the plan);
+        a ready re-plan the payload has left is dropped on the way."""
         c = self.current
         if c is None:
             return ""

@@ -125,6 +125,21 @@ class Outcome:
     action: Action = Action.NONE
     reason: str = ""
 
+    @property
+    def moved(self) -> bool:
+        return self.verdict is Verdict.MOVE
+
+    @property
+    def refused(self) -> bool:
+        return self.verdict is Verdict.REFUSE
+
+    def describe(self, source: str, detail: str = "") -> str:
+        """ "EVENT from source: verdict[ → state][ (reason)][: detail]", as the event log says."""
+        text = f"{self.event.label} from {source}: {self.verdict.value}"
+        text += f" → {self.after.value}" if self.moved else ""
+        text += f" ({self.reason})" if self.reason else ""
+        return text + (f": {detail}" if detail else "")
+
 
 @dataclass(frozen=True)
 class Rule:
@@ -167,89 +182,111 @@ def _to(state: State, action: Action, reason: str = "") -> Rule:
 _SAFETY = _to(State.SAFETY, Action.SAFETY_HOLD_THEN_DESCEND)
 
 
-def _build_table() -> dict[tuple[State, Event], Rule]:
-    g, t, h, f, lnd, s = (State.GROUND, State.TAKE_OFF, State.HOVER, State.FOLLOW_TRAJ,
-                          State.LANDING, State.SAFETY)  # fmt: skip
+_G, _T, _H, _F, _L, _S = State  # GROUND, TAKE_OFF, HOVER, FOLLOW_TRAJ, LANDING, SAFETY
+
+
+def _alarm_rows() -> dict[tuple[State, Event], Rule]:
+    """Alarms: SAFETY while airborne; warnings and a failed recorder change nothing."""
     table: dict[tuple[State, Event], Rule] = {}
     for alarm in ALARMS:
-        table[g, alarm] = _stay("on the ground: nothing to save; preflight re-checks")
+        table[_G, alarm] = _stay("on the ground: nothing to save; preflight re-checks")
         for airborne in AIRBORNE:
             table[airborne, alarm] = _SAFETY
-        table[s, alarm] = _stay("already in SAFETY")
+        table[_S, alarm] = _stay("already in SAFETY")
     for warning in WARNINGS:
         for state in State:
             table[state, warning] = _stay("for the operator to judge; SAFETY is one command away")
     for state in State:  # an unrecorded flight is still flyable: SAFETY is the operator's call
         table[state, Event.RECORDER_FAILED] = _stay("the flight goes on unrecorded")
-    table |= {
-        # GROUND
-        (g, Event.TAKE_OFF): Rule(to=t, action=Action.ARM_AND_CLIMB, guard=_preflight),
-        (g, Event.FOLLOW): _refuse("on the ground: take off first"),
-        (g, Event.HOLD): _refuse("on the ground: take off first"),
-        (g, Event.GOTO): _refuse("on the ground: take off first"),
-        (g, Event.LAND): _stay("already on the ground"),
-        (g, Event.SAFETY): _stay("on the ground and disarmed"),
-        (g, Event.LIFTED): _stay("not taking off"),
-        (g, Event.TRAJECTORY_DONE): _stay("no trajectory running"),
-        (g, Event.LANDED): _stay("already on the ground"),
-        (g, Event.ARM_FAILED): _stay("not arming"),
-        # TAKE_OFF
-        (t, Event.TAKE_OFF): _stay("already taking off"),
-        (t, Event.FOLLOW): _refuse("taking off: wait for HOVER"),
-        (t, Event.HOLD): _to(h, Action.HOLD_HERE, "take-off stopped by the operator"),
-        (t, Event.GOTO): _refuse("taking off: wait for HOVER"),
-        (t, Event.LAND): _to(lnd, Action.DESCEND, "take-off aborted"),
-        (t, Event.SAFETY): _SAFETY,
-        (t, Event.LIFTED): _to(h, Action.HOLD_HERE),
-        (t, Event.TRAJECTORY_DONE): _stay("no trajectory running"),
-        (t, Event.LANDED): _to(g, Action.END, "on the ground before lift-off"),
-        (t, Event.ARM_FAILED): _to(g, Action.DISARM, "arming refused"),
-        # HOVER
-        (h, Event.TAKE_OFF): _stay("already airborne"),
-        (h, Event.FOLLOW): Rule(to=f, action=Action.START_TRAJECTORY, guard=_follow),
-        (h, Event.HOLD): _stay("already holding"),
-        (h, Event.GOTO): Rule(action=Action.REPLAN, reason="re-planning from here", guard=_goto),
-        (h, Event.LAND): _to(lnd, Action.DESCEND),
-        (h, Event.SAFETY): _SAFETY,
-        (h, Event.LIFTED): _stay("already hovering"),
-        (h, Event.TRAJECTORY_DONE): _stay("no trajectory running"),
-        (h, Event.LANDED): _stay("hovering: a landing is commanded with LAND"),
-        (h, Event.ARM_FAILED): _stay("already armed"),
-        # FOLLOW_TRAJ
-        (f, Event.TAKE_OFF): _stay("already airborne"),
-        (f, Event.FOLLOW): _stay("already following the plan"),
-        (f, Event.HOLD): _to(h, Action.HOLD_HERE, "trajectory stopped by the operator"),
-        (f, Event.GOTO): _refuse("following the plan: HOLD first"),
-        (f, Event.LAND): _refuse("following the plan: HOLD first, or SAFETY"),
-        (f, Event.SAFETY): _SAFETY,
-        (f, Event.LIFTED): _stay("already airborne"),
-        (f, Event.TRAJECTORY_DONE): _to(h, Action.HOLD_HERE, "plan finished"),
-        (f, Event.LANDED): _stay("following the plan: landing is not detected in flight"),
-        (f, Event.ARM_FAILED): _stay("already armed"),
-        # LANDING
-        (lnd, Event.TAKE_OFF): _refuse("landing: wait for GROUND"),
-        (lnd, Event.FOLLOW): _refuse("landing: wait for GROUND"),
-        (lnd, Event.HOLD): _to(h, Action.HOLD_HERE, "landing stopped by the operator"),
-        (lnd, Event.GOTO): _refuse("landing: HOLD first"),
-        (lnd, Event.LAND): _stay("already landing"),
-        (lnd, Event.SAFETY): _SAFETY,
-        (lnd, Event.LIFTED): _stay("landing"),
-        (lnd, Event.TRAJECTORY_DONE): _stay("no trajectory running"),
-        (lnd, Event.LANDED): _to(g, Action.END),
-        (lnd, Event.ARM_FAILED): _stay("already armed"),
-        # SAFETY: only the ground (or a kill) ends it
-        (s, Event.TAKE_OFF): _refuse("SAFETY: descending, wait for GROUND"),
-        (s, Event.FOLLOW): _refuse("SAFETY: descending, wait for GROUND"),
-        (s, Event.HOLD): _refuse("SAFETY: descending, wait for GROUND"),
-        (s, Event.GOTO): _refuse("SAFETY: descending, wait for GROUND"),
-        (s, Event.LAND): _stay("SAFETY is already descending"),
-        (s, Event.SAFETY): _stay("already in SAFETY"),
-        (s, Event.LIFTED): _stay("SAFETY"),
-        (s, Event.TRAJECTORY_DONE): _stay("SAFETY"),
-        (s, Event.LANDED): _to(g, Action.END, "landed in SAFETY"),
-        (s, Event.ARM_FAILED): _stay("SAFETY"),
-    }
     return table
+
+
+def _on_the_ground_rows() -> dict[tuple[State, Event], Rule]:
+    """GROUND and TAKE_OFF."""
+    return {
+        # GROUND
+        (_G, Event.TAKE_OFF): Rule(to=_T, action=Action.ARM_AND_CLIMB, guard=_preflight),
+        (_G, Event.FOLLOW): _refuse("on the ground: take off first"),
+        (_G, Event.HOLD): _refuse("on the ground: take off first"),
+        (_G, Event.GOTO): _refuse("on the ground: take off first"),
+        (_G, Event.LAND): _stay("already on the ground"),
+        (_G, Event.SAFETY): _stay("on the ground and disarmed"),
+        (_G, Event.LIFTED): _stay("not taking off"),
+        (_G, Event.TRAJECTORY_DONE): _stay("no trajectory running"),
+        (_G, Event.LANDED): _stay("already on the ground"),
+        (_G, Event.ARM_FAILED): _stay("not arming"),
+        # TAKE_OFF
+        (_T, Event.TAKE_OFF): _stay("already taking off"),
+        (_T, Event.FOLLOW): _refuse("taking off: wait for HOVER"),
+        (_T, Event.HOLD): _to(_H, Action.HOLD_HERE, "take-off stopped by the operator"),
+        (_T, Event.GOTO): _refuse("taking off: wait for HOVER"),
+        (_T, Event.LAND): _to(_L, Action.DESCEND, "take-off aborted"),
+        (_T, Event.SAFETY): _SAFETY,
+        (_T, Event.LIFTED): _to(_H, Action.HOLD_HERE),
+        (_T, Event.TRAJECTORY_DONE): _stay("no trajectory running"),
+        (_T, Event.LANDED): _to(_G, Action.END, "on the ground before lift-off"),
+        (_T, Event.ARM_FAILED): _to(_G, Action.DISARM, "arming refused"),
+    }
+
+
+def _tracking_rows() -> dict[tuple[State, Event], Rule]:
+    """HOVER and FOLLOW_TRAJ."""
+    return {
+        # HOVER
+        (_H, Event.TAKE_OFF): _stay("already airborne"),
+        (_H, Event.FOLLOW): Rule(to=_F, action=Action.START_TRAJECTORY, guard=_follow),
+        (_H, Event.HOLD): _stay("already holding"),
+        (_H, Event.GOTO): Rule(action=Action.REPLAN, reason="re-planning from here", guard=_goto),
+        (_H, Event.LAND): _to(_L, Action.DESCEND),
+        (_H, Event.SAFETY): _SAFETY,
+        (_H, Event.LIFTED): _stay("already hovering"),
+        (_H, Event.TRAJECTORY_DONE): _stay("no trajectory running"),
+        (_H, Event.LANDED): _stay("hovering: a landing is commanded with LAND"),
+        (_H, Event.ARM_FAILED): _stay("already armed"),
+        # FOLLOW_TRAJ
+        (_F, Event.TAKE_OFF): _stay("already airborne"),
+        (_F, Event.FOLLOW): _stay("already following the plan"),
+        (_F, Event.HOLD): _to(_H, Action.HOLD_HERE, "trajectory stopped by the operator"),
+        (_F, Event.GOTO): _refuse("following the plan: HOLD first"),
+        (_F, Event.LAND): _refuse("following the plan: HOLD first, or SAFETY"),
+        (_F, Event.SAFETY): _SAFETY,
+        (_F, Event.LIFTED): _stay("already airborne"),
+        (_F, Event.TRAJECTORY_DONE): _to(_H, Action.HOLD_HERE, "plan finished"),
+        (_F, Event.LANDED): _stay("following the plan: landing is not detected in flight"),
+        (_F, Event.ARM_FAILED): _stay("already armed"),
+    }
+
+
+def _descending_rows() -> dict[tuple[State, Event], Rule]:
+    """LANDING and SAFETY."""
+    return {
+        # LANDING
+        (_L, Event.TAKE_OFF): _refuse("landing: wait for GROUND"),
+        (_L, Event.FOLLOW): _refuse("landing: wait for GROUND"),
+        (_L, Event.HOLD): _to(_H, Action.HOLD_HERE, "landing stopped by the operator"),
+        (_L, Event.GOTO): _refuse("landing: HOLD first"),
+        (_L, Event.LAND): _stay("already landing"),
+        (_L, Event.SAFETY): _SAFETY,
+        (_L, Event.LIFTED): _stay("landing"),
+        (_L, Event.TRAJECTORY_DONE): _stay("no trajectory running"),
+        (_L, Event.LANDED): _to(_G, Action.END),
+        (_L, Event.ARM_FAILED): _stay("already armed"),
+        # SAFETY: only the ground (or a kill) ends it
+        (_S, Event.TAKE_OFF): _refuse("SAFETY: descending, wait for GROUND"),
+        (_S, Event.FOLLOW): _refuse("SAFETY: descending, wait for GROUND"),
+        (_S, Event.HOLD): _refuse("SAFETY: descending, wait for GROUND"),
+        (_S, Event.GOTO): _refuse("SAFETY: descending, wait for GROUND"),
+        (_S, Event.LAND): _stay("SAFETY is already descending"),
+        (_S, Event.SAFETY): _stay("already in SAFETY"),
+        (_S, Event.LIFTED): _stay("SAFETY"),
+        (_S, Event.TRAJECTORY_DONE): _stay("SAFETY"),
+        (_S, Event.LANDED): _to(_G, Action.END, "landed in SAFETY"),
+        (_S, Event.ARM_FAILED): _stay("SAFETY"),
+    }
+
+
+def _build_table() -> dict[tuple[State, Event], Rule]:
+    return _alarm_rows() | _on_the_ground_rows() | _tracking_rows() | _descending_rows()
 
 
 TABLE: dict[tuple[State, Event], Rule] = _build_table()

@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from groundstation.control.kinematics import CableGeometry, VehicleSetpoints, vehicle_setpoints
-from groundstation.model import STATE_SIZE, PayloadParams, model_for, rotation_body_to_ned
+from groundstation.model import STATE_SIZE, PayloadParams
 
 MIN_JERK_PEAK_SPEED = 1.875  # peak of ds/dτ for s(τ) = 10τ³ − 15τ⁴ + 6τ⁵
 GROUND_PUSH_M = 0.5  # descent position setpoints end this far below each vehicle's ground
@@ -157,23 +157,3 @@ class DescentProfile:
         pos[:, 2] = down
         vel[:, 2] = self.speed_mps if dt > 0 else 0.0
         return VehicleSetpoints(pos, vel, np.zeros_like(pos))
-
-
-def with_cable_pull(
-    sp: VehicleSetpoints, forces_ned_n: np.ndarray, vehicle_mass_kg: float
-) -> VehicleSetpoints:
-    """Add the acceleration that makes each vehicle pull its cable with `forces_ned_n` (n, 3),
-    the force each cable exerts on the payload, direction payload → vehicle.
-
-    PX4 turns an acceleration feed-forward into thrust; without this term the cable's pull is
-    held only by the position loop's error and integrator, so the vehicles sag toward the
-    payload and the commanded tensions never appear.
-    """
-    acc = sp.acc_ned_mps2 + np.asarray(forces_ned_n) / vehicle_mass_kg
-    return VehicleSetpoints(sp.pos_ned_m, sp.vel_ned_mps, acc)
-
-
-def cable_forces_ned(params: PayloadParams, u: np.ndarray, euler_rad: np.ndarray) -> np.ndarray:
-    """Cable forces on the payload (n, 3) in NED for input u and payload attitude Ω."""
-    rot = rotation_body_to_ned(np.asarray(euler_rad, dtype=float))
-    return model_for(params).cable_forces_body(u) @ rot.T

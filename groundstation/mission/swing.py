@@ -10,13 +10,16 @@ payload's attitude modes (groundstation/control/response.py).
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
 from groundstation.control.swing import sector_swing
 
+LOG = logging.getLogger("groundstation.mission")
 SWING_LIMIT_DEG = 3.0
 WINDOW_S = 4.0  # two of the measure's 2 s moving-mean windows
 EVERY_S = 1.0
@@ -56,3 +59,17 @@ class SwingWatch:
             self.swinging = False
             return f"sector angles settled: every cable within {max(swing.spread_deg):.1f}°"
         return None
+
+    def watch(self, now_s: float, betas_rad: np.ndarray | None, say: Callable[[str, bool], None]):
+        """Each tick: the angles sent while tracking (None: not tracking); `say(text, ok)` what
+        to tell. Information only: a defect here never costs the flight its tick."""
+        if betas_rad is None:
+            self.reset()
+            return
+        try:
+            note = self.update(now_s, betas_rad)
+        except Exception:
+            LOG.exception("swing watch failed")
+            return
+        if note is not None:
+            say(note, not self.swinging)

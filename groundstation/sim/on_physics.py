@@ -1,7 +1,7 @@
 """The flight software's setpoint path on the mock's multilift physics, in simulated time.
 
 What `fly` does each tick in HOVER and FOLLOW_TRAJ (the controller's command placed by
-:class:`~groundstation.mission.phases.SetpointShaper`, the hover trimmed), against the
+:class:`~groundstation.mission.shaping.SetpointShaper`, the hover trimmed), against the
 vehicles, elastic cables and payload of :class:`~groundstation.mock.physics.
 MultiliftPhysics` stepped directly: no MAVLink, no wall clock, about 1.5 s of CPU per
 flown second. It starts with the payload hanging at rest in the hover formation, hovers,
@@ -16,7 +16,7 @@ import numpy as np
 
 from groundstation.control.factory import controller_for_plan, hover_controller
 from groundstation.control.response import design_response, design_weights
-from groundstation.mission.phases import PayloadTrim, SetpointShaper
+from groundstation.mission.shaping import SetpointShaper
 from groundstation.mock.physics import (
     CableParams,
     MultiliftPhysics,
@@ -66,7 +66,6 @@ def fly_on_physics(
     physics = MultiliftPhysics(params.n_cables, params, vehicle, cable, payload_start_ned_m=start)
     _hang(physics, start)
     shaper = SetpointShaper(params, vehicle.mass_kg, cable_pull=True)
-    trim = PayloadTrim()
     response, weights = design_response(design), design_weights(design)
     hover = hover_controller(params, start, plan.tension_min_n, weights=weights, response=response)
     follow = controller_for_plan(plan, controller, origin_ned_m=tuple(start), weights=weights,
@@ -91,8 +90,8 @@ def fly_on_physics(
         else:
             phase, cmd = HOVER_AFTER, hold.command(t, x)
         if phase != FOLLOW:
-            trim.update(t, cmd.dx[0:3])
-        sp = trim.shifted(shaper.controlled(cmd))
+            shaper.trim.update(t, cmd.dx[0:3])
+        sp = shaper.shape(shaper.controlled(cmd))
         commands = [
             VehicleCommand(True, tuple(sp.pos_ned_m[i]), tuple(sp.vel_ned_mps[i]),
                            tuple(sp.acc_ned_mps2[i]))

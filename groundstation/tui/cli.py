@@ -21,7 +21,7 @@ from pathlib import Path
 from groundstation.fleet.config import FleetConfigError, load_fleet
 from groundstation.fleet.fleet import FleetError, check_ports_free
 from groundstation.mission.cli import check_inputs
-from groundstation.mission.runner import RunnerConfig
+from groundstation.mission.config import RunnerConfig
 from groundstation.operator.mapping import load_mapping
 from groundstation.planning.planfile import load_plan
 from groundstation.tui.app import GroundStationApp

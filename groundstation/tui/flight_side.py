@@ -32,11 +32,12 @@ from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import apply_fleet
 from groundstation.flightlog.live import LiveAddress, LiveServer
 from groundstation.flightlog.recorder import RecorderError, flight_channels
+from groundstation.mission.config import RunnerConfig
 from groundstation.mission.flight import SETTLE_S, fleet_on_mock, mock_trigger_listener
 from groundstation.mission.machine import AIRBORNE, Event, State
 from groundstation.mission.recording import FlightLogListener, open_flight_log
 from groundstation.mission.records import EventKind, MissionEvent
-from groundstation.mission.runner import MissionRunner, RunnerConfig
+from groundstation.mission.runner import MissionRunner
 from groundstation.mock.control import ControlClient
 from groundstation.operator.commands import Command, mission_event
 from groundstation.planning.planfile import PlanError, load_plan

@@ -18,9 +18,10 @@ from pathlib import Path
 
 from groundstation.fleet.config import FleetConfig
 from groundstation.flightlog.live import LiveAddress
+from groundstation.mission.config import RunnerConfig
 from groundstation.mission.machine import State
 from groundstation.mission.records import MissionEvent, TickRecord
-from groundstation.mission.runner import FlightResult, RunnerConfig
+from groundstation.mission.result import FlightResult
 from groundstation.operator.commands import Command
 from groundstation.operator.gamepad import GamepadStatus, GamepadThread
 from groundstation.planning.planfile import Plan, PlanError, load_plan

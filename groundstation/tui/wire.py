@@ -17,7 +17,7 @@ from multiprocessing.connection import Connection
 
 from groundstation.mission.machine import State
 from groundstation.mission.records import TickRecord
-from groundstation.mission.runner import FlightResult
+from groundstation.mission.result import FlightResult
 
 BATCH_S = 0.03  # ≈ 33 batches/s: the UI (20 Hz) never waits for one more than a frame
 MAX_TICKS_PER_BATCH = 500  # a UI that stopped reading costs older ticks, never events
