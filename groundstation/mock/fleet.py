@@ -1,4 +1,4 @@
-"""The mock in one object: N autopilots, their links, the payload system and the physics.
+"""The networked mock: a :class:`~groundstation.mock.world.MockWorld` on UDP links, paced.
 
 :class:`MockFleet` runs everything in one loop (physics at `physics_rate_hz`, default
 500 Hz, paced to the wall clock; links polled with `select`). Its clock is its simulated
@@ -16,26 +16,22 @@ mode, true cable tension, thrust, battery; payload: state). Faults: :meth:`MockF
 
 from __future__ import annotations
 
-import math
 import select
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from groundstation.clock import ClockWriter
-from groundstation.mock import battery as bat
 from groundstation.mock import telemetry as tm
 from groundstation.mock.autopilot import Autopilot
-from groundstation.mock.faults import Fault, FaultSchedule
-from groundstation.mock.link import LinkCondition, MavlinkLink, free_udp_ports
+from groundstation.mock.faults import Fault
+from groundstation.mock.link import MavlinkLink, free_udp_ports
 from groundstation.mock.payload_link import PAYLOAD_SYSID, PayloadLink
-from groundstation.mock.physics import ControlLimits, MultiliftPhysics
-from groundstation.mock.px4_params import ParamStore
-from groundstation.mock.telemetry import VehicleSnapshot
+from groundstation.mock.physics import MultiliftPhysics
+from groundstation.mock.world import MockWorld, WorldConfig
 from groundstation.model import PayloadParams
 
 # Physics steps between two rounds of the links and the published clock (10 ms at 500 Hz):
@@ -113,29 +109,27 @@ class MockConfig:
             raise ValueError(f"sysids {ids}: need {self.n_vehicles} distinct system IDs")
         return ids
 
+    def world_config(self) -> WorldConfig:
+        """What the world behind the links needs of this configuration."""
+        return WorldConfig(
+            tuple(self.sysid_list()),
+            self.payload,
+            self.payload_sysid,
+            self.physics_rate_hz,
+            self.faults,
+            self.params,
+            self.own_origins,
+        )
+
 
 class MockFleet:
-    """N PX4-like vehicles and the payload, coupled by the physics, in real time."""
+    """N PX4-like vehicles and the payload, coupled by the physics, in real time: a
+    :class:`~groundstation.mock.world.MockWorld` on UDP links, paced to the wall clock."""
 
     def __init__(self, config: MockConfig) -> None:
         self.config = config
-        n = config.n_vehicles
-        self.sysids = config.sysid_list()
-        payload = (
-            config.payload if config.payload is not None and config.payload.n_cables == n else None
-        )
-        self.param_stores = [ParamStore({**config.params, "MAV_SYS_ID": s}) for s in self.sysids]
-        self.physics = MultiliftPhysics(
-            n,
-            payload,
-            dt_s=1.0 / config.physics_rate_hz,
-            limits=[ControlLimits.from_params(p) for p in self.param_stores],
-        )
-        homes = self.physics.state.veh_pos_ned_m.copy()
-        self.autopilots = [
-            Autopilot(s, homes[i], self.param_stores[i], own_origin=config.own_origins)
-            for i, s in enumerate(self.sysids)
-        ]
+        self.world = MockWorld(config.world_config())
+        self.sysids = self.world.sysids
         ports = config.ports
         self.links = [
             MavlinkLink(
@@ -151,47 +145,54 @@ class MockFleet:
                 config.odometry_rate_hz,
                 ports.host,
             )
-            if payload is not None
+            if self.world.has_payload
             else None
         )
         for sysid, link in zip(self.sysids, self.links, strict=True):
             if sysid in config.signing_keys:  # provisioned before the mock started
                 link.set_signing_key(config.signing_keys[sysid])
         if self.payload_link is not None:
-            self.payload_link.geo_origin = self.autopilots[0].origin
+            self.payload_link.geo_origin = self.world.autopilots[0].origin
             if config.payload_sysid in config.signing_keys:
                 self.payload_link.link.set_signing_key(config.signing_keys[config.payload_sysid])
-        self.pack = bat.LipoParams(n_cells=int(self.param_stores[0]["BAT1_N_CELLS"]))
-        self.rotor = bat.RotorPowerParams()
-        self.batteries = [bat.battery_step(bat.BatteryState(), 0.0, 0.0, self.pack)] * n
-        self.faults = FaultSchedule(config.faults)
+        self.world.attach_links(
+            self.links, self.payload_link.link if self.payload_link is not None else None
+        )
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._sim_s = 0.0
         self._clock = ClockWriter(config.clock_path) if config.clock_path is not None else None
-        self._last_now = 0.0
-        self.steps = 0
         self.overruns = 0
-        self.rejected = 0
         self._rate_window = (time.monotonic(), 0.0)  # (wall s, simulated s) a second ago
         self.real_time_factor = 1.0  # simulated over wall time, over the last second
+
+    @property
+    def physics(self) -> MultiliftPhysics:
+        return self.world.physics
+
+    @property
+    def steps(self) -> int:
+        return self.world.steps
+
+    @property
+    def rejected(self) -> int:
+        return self.world.rejected
 
     # ------------------------------------------------------------------ control
 
     def now_s(self) -> float:
         """Simulated seconds since the mock started (its clock, for faults and PX4's rules)."""
-        return self._sim_s
+        return self.world.sim_s
 
     def inject(self, fault: Fault) -> None:
         """Arm `fault` now (its `at` is an offset from now)."""
         with self._lock:
-            self.faults.inject(fault, self.now_s())
+            self.world.inject(fault)
 
     def trigger_state(self, state: str) -> int:
         """Arm the faults declared `at=STATE+s`; returns how many were armed."""
         with self._lock:
-            return self.faults.trigger_state(state, self.now_s())
+            return self.world.trigger_state(state)
 
     def start(self) -> MockFleet:
         """Run the loop in a daemon thread."""
@@ -226,18 +227,18 @@ class MockFleet:
         if self.payload_link is not None:
             fds.append(self.payload_link.link.fileno())
         dt = self.physics.dt_s
-        wall0, sim0 = time.monotonic(), self._sim_s
+        wall0, sim0 = time.monotonic(), self.world.sim_s
         while not self._stop.is_set():
             with self._lock:
                 self._iterate(sim0 + time.monotonic() - wall0)
             if self._clock is not None:
-                self._clock.publish(self._sim_s)
-            ahead = wall0 + (self._sim_s + dt - sim0) - time.monotonic()
+                self._clock.publish(self.world.sim_s)
+            ahead = wall0 + (self.world.sim_s + dt - sim0) - time.monotonic()
             if ahead > 0:
                 select.select(fds, [], [], ahead)
             elif ahead < -MAX_BEHIND_S:
                 self.overruns += 1
-                wall0, sim0 = time.monotonic(), self._sim_s
+                wall0, sim0 = time.monotonic(), self.world.sim_s
 
     def _setup_signing(self, ap: Autopilot, link: MavlinkLink, msg, now: float) -> None:
         """PX4's SETUP_SIGNING: a new key (all zeros and timestamp 0: none), refused while
@@ -259,157 +260,53 @@ class MockFleet:
     def _iterate(self, wall_sim_s: float) -> None:
         """One round: the links at the simulated time, the physics on towards `wall_sim_s`
         (where the wall clock would have it), then telemetry at the new time."""
-        now = self._sim_s
-        self._apply_faults(self._last_now, now)
-        self._last_now = now
-        for ap, link in zip(self.autopilots, self.links, strict=True):
+        world = self.world
+        now = world.sim_s
+        world.apply_faults()
+        for i, (ap, link) in enumerate(zip(world.autopilots, self.links, strict=True)):
             for msg in link.receive(now):
                 if msg.get_type() == "SETUP_SIGNING":
                     self._setup_signing(ap, link, msg, now)
                     continue
-                try:
-                    replies = ap.handle(msg, now)
-                except Exception:  # a well-formed frame with absurd content: ignore it
-                    self.rejected += 1
-                    continue
-                for out in replies:
+                for out in world.handle(i, msg):
                     link.send(out, now)
         if self.payload_link is not None:
             self.payload_link.poll(now)
-        dt = self.physics.dt_s
-        n_steps = 0
-        while self._sim_s + dt <= wall_sim_s and n_steps < MAX_CATCHUP_STEPS:
-            self._step(dt)
-            n_steps += 1
-        now = self._sim_s
-        for i, (ap, link) in enumerate(zip(self.autopilots, self.links, strict=True)):
-            for out in ap.update(now, self.snapshot(i, now)):
+        world.step_until(wall_sim_s, MAX_CATCHUP_STEPS)
+        now = world.sim_s
+        for i, link in enumerate(self.links):
+            for out in world.telemetry(i):
                 link.send(out, now)
             link.flush(now)
         if self.payload_link is not None:
-            self.payload_link.update(now, self.physics.state.payload_x)
+            self.payload_link.update(now, world.physics.state.payload_x)
         wall = time.monotonic()
         wall_win, sim_win = self._rate_window
         if wall - wall_win >= 1.0:
             self.real_time_factor = (now - sim_win) / (wall - wall_win)
             self._rate_window = (wall, now)
 
-    def _step(self, dt: float) -> None:
-        cmds = [ap.command for ap in self.autopilots]
-        self.physics.step(cmds)
-        thrust = self.physics.thrust_magnitude_n()
-        for i, cmd in enumerate(cmds):
-            p = bat.electrical_power_w(float(thrust[i]), cmd.armed, self.rotor)
-            self.batteries[i] = bat.battery_step(self.batteries[i], p, dt, self.pack)
-        self._sim_s += dt
-        self.steps += 1
-
-    def snapshot(self, i: int, now: float) -> VehicleSnapshot:
-        s = self.physics.state
-        tension = float(s.tension_n[i]) if s.tension_n.size else 0.0
-        return VehicleSnapshot(
-            now,
-            tuple(s.veh_pos_ned_m[i]),
-            tuple(s.veh_vel_ned_mps[i]),
-            self.physics.vehicle_quaternion(i),
-            self.physics.on_ground(i),
-            self.batteries[i],
-            tension,
-        )
-
-    def _apply_faults(self, before: float, now: float) -> None:
-        active = self.faults.active(now)
-        for f in self.faults.started_between(before, now):
-            if f.kind == "battery-low":
-                for i, s in enumerate(self.sysids):
-                    if f.vehicle in (None, s):
-                        self.batteries[i] = bat.with_soc(self.batteries[i], f.value)
-        targets = [*zip(self.sysids, self.links, strict=True)]
-        if self.payload_link is not None:
-            targets.append((self.payload_link.sysid, self.payload_link.link))
-        for sysid, link in targets:
-            mine = [f for f in active if f.vehicle in (None, sysid)]
-            link.condition = LinkCondition(
-                down=any(f.kind == "link-loss" for f in mine),
-                loss_pct=max([f.value for f in mine if f.kind == "packet-loss"], default=0.0),
-                latency_ms=max([f.value for f in mine if f.kind == "latency"], default=0.0),
-            )
-        for sysid, ap in zip(self.sysids, self.autopilots, strict=True):
-            refuse = any(f.kind == "arm-refuse" and f.vehicle in (None, sysid) for f in active)
-            ap.arm_refusal = (
-                "Arming denied: Resolve system health failures first" if refuse else None
-            )
-        wind = np.zeros(3)
-        for f in active:
-            if f.kind == "gust":
-                a = math.radians(f.dir_deg)
-                wind += f.value * np.array([math.cos(a), math.sin(a), 0.0])
-        self.physics.wind_ned_mps = wind
-
     # ------------------------------------------------------------------ ground truth
 
     def truth(self) -> dict:
-        """Ground truth now, JSON-able (lists, floats, strings)."""
+        """Ground truth now, JSON-able (lists, floats, strings): the world's, with each
+        link's counters and the pacing."""
         with self._lock:
-            s = self.physics.state
-            now = self.now_s()
-            thrust = self.physics.thrust_magnitude_n()
-            vehicles = []
-            for i, ap in enumerate(self.autopilots):
-                b = self.batteries[i]
-                vehicles.append(
-                    {
-                        "sysid": ap.sysid,
-                        "armed": ap.armed,
-                        "mode": ap.mode,
-                        "failsafe": ap.failsafe,
-                        "last_setpoint_s": ap.last_setpoint_s,
-                        "disarm_reason": ap.disarm_reason,
-                        "in_air": ap.in_air,
-                        "pos_ned_m": s.veh_pos_ned_m[i].tolist(),
-                        "vel_ned_mps": s.veh_vel_ned_mps[i].tolist(),
-                        "thrust_n": float(thrust[i]),
-                        "tension_n": float(s.tension_n[i]) if s.tension_n.size else 0.0,
-                        "power_w": b.power_w,
-                        "voltage_v": b.voltage_v,
-                        "current_a": b.current_a,
-                        "soc": b.soc,
-                        "consumed_mah": b.consumed_mah,
-                        "energy_j": b.energy_j,
-                        "link_down": self.links[i].condition.down,
-                        "rx_datagrams": self.links[i].stats.rx_datagrams,
-                        "rx_bad": self.links[i].stats.rx_bad,
-                        "rx_refused": self.links[i].stats.rx_refused,
-                        "signing": self.links[i].signing_key is not None,
-                    }
-                )
-            x = s.payload_x
-            payload = (
-                None
-                if self.physics.payload is None
-                else {
-                    "sysid": self.payload_link.sysid,
-                    "pos_ned_m": x[0:3].tolist(),
-                    "euler_rad": x[3:6].tolist(),
-                    "vel_ned_mps": x[6:9].tolist(),
-                    "omega_body_radps": x[9:12].tolist(),
-                    "rx_datagrams": self.payload_link.link.stats.rx_datagrams,
-                    "rx_bad": self.payload_link.link.stats.rx_bad,
-                }
-            )
-            return {
-                "time_s": now,
-                "sim_time_s": self._sim_s,
-                "physics_steps": self.steps,
-                "steps_per_s": self.real_time_factor / self.physics.dt_s,
-                "real_time_factor": self.real_time_factor,
-                "overruns": self.overruns,
-                "wind_ned_mps": self.physics.wind_ned_mps.tolist(),
-                "faults_active": [f.describe() for f in self.faults.active(now)],
-                "faults_pending": self.faults.pending(),
-                "vehicles": vehicles,
-                "payload": payload,
-            }
+            t = self.world.truth()
+            for v, link in zip(t["vehicles"], self.links, strict=True):
+                stats = link.stats
+                v["rx_datagrams"] = stats.rx_datagrams
+                v["rx_bad"] = stats.rx_bad
+                v["rx_refused"] = stats.rx_refused
+                v["signing"] = link.signing_key is not None
+            if t["payload"] is not None:
+                stats = self.payload_link.link.stats
+                t["payload"]["rx_datagrams"] = stats.rx_datagrams
+                t["payload"]["rx_bad"] = stats.rx_bad
+            t["steps_per_s"] = self.real_time_factor / self.physics.dt_s
+            t["real_time_factor"] = self.real_time_factor
+            t["overruns"] = self.overruns
+            return t
 
     def status_line(self) -> str:
         """One line for the CLI: simulated time, real-time factor, each vehicle, the payload."""
