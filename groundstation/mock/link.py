@@ -25,6 +25,7 @@ import heapq
 import random
 import socket
 from dataclasses import dataclass
+from typing import Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -54,6 +55,21 @@ class LinkStats:
     tx_messages: int
     dropped: int
     rx_refused: int = 0  # frames refused by signing (unsigned, another key, replayed)
+
+
+class MessageLink(Protocol):
+    """What a mock system needs of its link, whatever carries it (UDP here, in-process in
+    :mod:`groundstation.simtime`): messages in and out at the caller's time, and faults."""
+
+    condition: LinkCondition
+
+    def receive(self, now_s: float) -> list[mavlink.MAVLink_message]: ...
+
+    def send(self, msg: mavlink.MAVLink_message, now_s: float) -> None: ...
+
+    def flush(self, now_s: float) -> None: ...
+
+    def close(self) -> None: ...
 
 
 class MavlinkLink:

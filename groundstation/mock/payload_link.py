@@ -23,7 +23,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from groundstation.geo import GeoOrigin
-from groundstation.mock.link import MavlinkLink
+from groundstation.mock.link import MavlinkLink, MessageLink
 from groundstation.mock.physics import rotation_to_quaternion
 from groundstation.mock.telemetry import euler_from_quaternion
 from groundstation.model import rotation_body_to_ned
@@ -70,7 +70,9 @@ def payload_state_from_odometry(msg) -> np.ndarray:
 
 
 class PayloadLink:
-    """The payload's MAVLink endpoint; call :meth:`poll` and :meth:`update` from one loop."""
+    """The payload's MAVLink endpoint; call :meth:`poll` and :meth:`update` from one loop.
+
+    It binds a UDP :class:`MavlinkLink` on the ports, unless given the `link` to talk on."""
 
     def __init__(
         self,
@@ -79,8 +81,9 @@ class PayloadLink:
         sysid: int = PAYLOAD_SYSID,
         rate_hz: float = 100.0,
         host: str = "127.0.0.1",
+        link: MessageLink | None = None,
     ) -> None:
-        self.link = MavlinkLink(sysid, PAYLOAD_COMPID, listen_port, send_port, host)
+        self.link = link or MavlinkLink(sysid, PAYLOAD_COMPID, listen_port, send_port, host)
         self.sysid = sysid
         self.geo_origin: GeoOrigin | None = None
         self.interval_s = 1.0 / rate_hz

@@ -1,0 +1,150 @@
+"""A fleet on the mock's world in simulated time: what the runner flies, in one process.
+
+:class:`SimFleet` satisfies :class:`~groundstation.fleet.protocol.FleetProtocol`. Behind it a
+:class:`~groundstation.mock.world.MockWorld` (the mock's autopilots, physics, batteries and
+faults) talks over one :class:`~groundstation.simtime.transport.InProcessLink` per vehicle
+and one for the payload (the mock's own :class:`~groundstation.mock.payload_link.PayloadLink`
+logic, ODOMETRY at `odometry_rate_hz`). A task on the :class:`~groundstation.simtime.loop.
+VirtualTimeLoop` steps the world in lockstep with the loop's clock: every physics step
+`dt`, one round as the networked mock's (faults, what arrived, telemetry, one physics step),
+then what reached the ground station goes to its links. The world's time is the loop's.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from groundstation.fleet.config import FleetConfig, LinkSigning
+from groundstation.fleet.errors import FleetError
+from groundstation.fleet.fleet import BATTERY_RATE_HZ, Fleet
+from groundstation.fleet.frames import FrameError, frame_offsets_ned_m
+from groundstation.fleet.snapshot import FleetSnapshot
+from groundstation.mock.payload_link import PayloadLink
+from groundstation.mock.world import MockWorld
+from groundstation.simtime.loop import VirtualClock
+from groundstation.simtime.transport import InProcessLink
+from groundstation.simtime.vehicle import SimPayloadLink, SimVehicleLink
+
+ODOMETRY_RATE_HZ = 100.0  # the networked mock's default
+
+
+class SimFleet:
+    """The fleet of `config` standing on `world`; :meth:`connect` builds and starts one."""
+
+    def __init__(
+        self,
+        config: FleetConfig,
+        world: MockWorld,
+        clock: VirtualClock,
+        seed: int = 0,
+        odometry_rate_hz: float = ODOMETRY_RATE_HZ,
+    ) -> None:
+        if [v.system_id for v in config.vehicles] != world.sysids or not world.has_payload:
+            raise FleetError(f"{config.source}: the world's systems {world.sysids} (payload "
+                             f"{world.has_payload}) are not the fleet's")  # fmt: skip
+        self.config = config
+        self.clock = clock
+        self.world = world
+        n = len(config.vehicles)
+        self._links = [InProcessLink(seed * 1000 + i) for i in range(n)]
+        self._payload_transport = InProcessLink(seed * 1000 + n)
+        world.attach_links(self._links, self._payload_transport)
+        self.vehicles = tuple(
+            SimVehicleLink(slot, link, clock)
+            for slot, link in zip(config.vehicles, self._links, strict=True)
+        )
+        self.payload = SimPayloadLink(config.payload, self._payload_transport, clock)
+        self._payload_system = PayloadLink(
+            0, 0, config.payload.system_id, odometry_rate_hz, link=self._payload_transport
+        )
+        self._payload_system.geo_origin = world.autopilots[0].origin
+        self._driver: asyncio.Task | None = None
+
+    @classmethod
+    async def connect(cls, config: FleetConfig, world: MockWorld, clock: VirtualClock,
+                      seed: int = 0) -> SimFleet:  # fmt: skip
+        """Start the world's stepping, reconcile the frames as :meth:`Fleet.connect` does
+        and ask every vehicle for BATTERY_STATUS at the fleet's rate."""
+        fleet = cls(config, world, clock, seed)
+        fleet.start()
+        try:
+            origins = await asyncio.gather(
+                *(v.gps_origin() for v in fleet.vehicles), fleet.payload.gps_origin()
+            )
+            offsets = frame_offsets_ned_m(config, list(origins[:-1]), origins[-1])
+        except FrameError as exc:
+            fleet.close()
+            raise FleetError(f"{exc}; refusing to fly") from exc
+        for vehicle, offset in zip(fleet.vehicles, offsets, strict=True):
+            vehicle.set_frame_offset(offset)
+        await asyncio.gather(*(
+            v.request_message_rate(mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, BATTERY_RATE_HZ)
+            for v in fleet.vehicles
+        ))  # fmt: skip
+        return fleet
+
+    # ------------------------------------------------------------------ the world's steps
+
+    def start(self) -> None:
+        """Step the world on the running loop from now on."""
+        self._driver = asyncio.get_running_loop().create_task(self._drive(), name="sim-world")
+
+    async def _drive(self) -> None:
+        dt = self.world.physics.dt_s
+        t0, k = self.clock.now_s() - self.world.sim_s, self.world.steps
+        while True:
+            self._round()
+            k += 1
+            await asyncio.sleep(t0 + k * dt - self.clock.now_s())
+
+    def _round(self) -> None:
+        """One round of the world at its time, then one physics step; deliveries to the
+        ground station at the loop's time."""
+        world = self.world
+        now = world.sim_s
+        world.apply_faults()
+        for i, link in enumerate(self._links):
+            for msg in link.receive(now):
+                for out in world.handle(i, msg):
+                    link.send(out, now)
+            for out in world.telemetry(i):
+                link.send(out, now)
+        self._payload_system.poll(now)
+        self._payload_system.update(now, world.physics.state.payload_x)
+        world.step()
+        ground_now = self.clock.now_s()
+        for vehicle, link in zip(self.vehicles, self._links, strict=True):
+            for msg in link.deliver(ground_now):
+                vehicle.on_message(msg, ground_now)
+        for msg in self._payload_transport.deliver(ground_now):
+            self.payload.on_message(msg, ground_now)
+
+    # ------------------------------------------------------------------ the fleet
+
+    def signatures(self) -> dict[str, tuple[LinkSigning, tuple[int, int, int]]]:
+        """In-process links are not signed: none to check."""
+        return {}
+
+    def snapshot(self, now_s: float | None = None) -> FleetSnapshot:
+        now = self.clock.now_s() if now_s is None else now_s
+        timeout = self.config.limits.link_timeout_s
+        return FleetSnapshot(
+            t_mono_s=now,
+            t_utc_ns=self.clock.utc_ns(now),
+            vehicles=tuple(v.telemetry(now, timeout) for v in self.vehicles),
+            payload=self.payload.estimate(now),
+        )
+
+    # the real fleet's own, as they read only the fleet protocol
+    wait_for_telemetry = Fleet.wait_for_telemetry
+    frame_offsets_ned_m = Fleet.frame_offsets_ned_m
+
+    def close(self) -> None:
+        """Stop stepping the world and close the links."""
+        if self._driver is not None:
+            self._driver.cancel()
+        for v in self.vehicles:
+            v.close()
+        self.payload.close()

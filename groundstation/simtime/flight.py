@@ -1,0 +1,135 @@
+"""One whole flight in simulated time: the real runner and script on the mock's world.
+
+:func:`fly_simulated` builds a :class:`~groundstation.mock.world.MockWorld` standing in for
+the fleet file (its system IDs and payload model, each vehicle's own local origin, as
+`fly --mock` flies), connects a :class:`~groundstation.simtime.fleet.SimFleet`, writes the
+firmware parameter files to it as `fly --mock` does, and flies the script with
+:func:`groundstation.mission.flight.fly` on a :class:`~groundstation.simtime.loop.
+VirtualTimeLoop`. The mission's transitions arm the world's `at=STATE+s` faults. After the
+flight the world runs on until every vehicle is disarmed and still (a lost one lands by
+PX4's own failsafe), at most `settle_s`, and its ground truth is taken.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from groundstation.fleet.config import FleetConfig, Frames
+from groundstation.fleet.params import apply_fleet
+from groundstation.mission.flight import fly
+from groundstation.mission.records import EventKind, Listener, MissionEvent
+from groundstation.mission.runner import FlightResult, RunnerConfig
+from groundstation.mission.script import ScriptStep
+from groundstation.mock.faults import parse_fault
+from groundstation.mock.world import MockWorld, WorldConfig
+from groundstation.planning.planfile import Plan
+from groundstation.simtime.fleet import SimFleet
+from groundstation.simtime.loop import VirtualClock, VirtualTimeLoop
+
+SETTLE_S = 20.0
+STILL_MPS = 0.05
+
+
+@dataclass(frozen=True)
+class SimFlight:
+    """How the flight ended, everything the runner published, the world's truth after it,
+    and the simulated and wall seconds it took (the flight and the settling after it)."""
+
+    result: FlightResult
+    records: list
+    truth: dict
+    sim_s: float
+    wall_s: float
+
+
+def world_for(config: FleetConfig, faults: Iterable[str] = (), physics_rate_hz: float = 500.0,
+              params: dict | None = None) -> MockWorld:  # fmt: skip
+    """The mock's world standing in for `config`'s fleet, with `faults` (mock syntax)."""
+    return MockWorld(
+        WorldConfig(
+            tuple(v.system_id for v in config.vehicles),
+            config.model,
+            config.payload.system_id,
+            physics_rate_hz,
+            tuple(parse_fault(f) for f in faults),
+            params or {},
+            own_origins=True,
+        )
+    )
+
+
+def _trigger_faults(world: MockWorld) -> Listener:
+    """Arm the world's `at=STATE+s` faults when the mission enters STATE (on the loop)."""
+
+    def listener(record) -> None:
+        if isinstance(record, MissionEvent) and record.kind is EventKind.TRANSITION:
+            world.trigger_state(record.outcome.after.value)
+
+    return listener
+
+
+def _settled(world: MockWorld) -> bool:
+    return all(
+        not ap.armed and float(np.linalg.norm(world.physics.state.veh_vel_ned_mps[i])) < STILL_MPS
+        for i, ap in enumerate(world.autopilots)
+    )
+
+
+async def _fly(config, plan, steps, runner_config, listeners, world, seed, recorder, settle_s):
+    clock = VirtualClock(asyncio.get_running_loop())
+    fleet = await SimFleet.connect(replace(config, frames=Frames("gps")), world, clock, seed)
+    try:
+        await apply_fleet(fleet)
+        await fleet.wait_for_telemetry()
+        records: list = []
+        listeners = [_trigger_faults(world), records.append, *listeners]
+        result = await fly(fleet, plan, steps, runner_config, listeners, recorder)
+        deadline = clock.now_s() + settle_s
+        while not _settled(world) and clock.now_s() < deadline:
+            await clock.sleep(0.25)
+        return result, records, world.truth()
+    finally:
+        fleet.close()
+
+
+def fly_simulated(
+    config: FleetConfig,
+    plan: Plan,
+    steps: tuple[ScriptStep, ...],
+    runner_config: RunnerConfig | None = None,
+    faults: Iterable[str] = (),
+    listeners: Iterable[Listener] = (),
+    seed: int = 0,
+    recorder=None,
+    physics_rate_hz: float = 500.0,
+    settle_s: float = SETTLE_S,
+    params: dict | None = None,
+) -> SimFlight:
+    """Fly `steps` of `plan` on `config`'s fleet in simulated time; see the module docstring.
+    `seed` seeds every random draw of the links (packet loss); `params` overrides PX4
+    parameters of the world's vehicles before the fleet's files are written."""
+    world = world_for(config, faults, physics_rate_hz, params)
+    wall0 = time.perf_counter()
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        result, records, truth = runner.run(
+            _fly(
+                config, plan, steps, runner_config, list(listeners), world, seed, recorder, settle_s
+            )
+        )
+        sim_s = runner.get_loop().time()
+    return SimFlight(result, records, truth, sim_s, time.perf_counter() - wall0)
+
+
+def load_inputs(fleet_path: Path, plan_path: Path) -> tuple[FleetConfig, Plan]:
+    """The fleet file and the plan made for its model."""
+    from groundstation.fleet.config import load_fleet
+    from groundstation.planning.planfile import load_plan
+
+    config = load_fleet(fleet_path)
+    return config, load_plan(plan_path, config.model)
