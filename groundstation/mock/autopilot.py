@@ -126,6 +126,7 @@ class Autopilot:
         self.failsafe: str | None = None
         self.disarm_reason = ""  # the STATUSTEXT of the last disarm (ground truth for tests)
         self.arm_refusal: str | None = None  # set by the arm-refuse fault
+        self.disarm_refusal: str | None = None  # set by the disarm-refuse fault
         self.in_air = False
         self._outbox: list = []
         self._snap: tm.VehicleSnapshot | None = None
@@ -319,8 +320,8 @@ class Autopilot:
         if math.isfinite(p[1]) and round(p[1]) == KILL_MAGIC:
             self._disarm("Disarmed by external command (kill)")
             return ACCEPTED
-        if self.in_air:
-            self._text(SEV_CRITICAL, "Disarming denied: not landed")
+        if self.in_air or self.disarm_refusal is not None:
+            self._text(SEV_CRITICAL, self.disarm_refusal or "Disarming denied: not landed")
             return DENIED
         self._disarm("Disarmed by external command")
         return ACCEPTED

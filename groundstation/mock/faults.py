@@ -7,6 +7,8 @@ Kinds (value meaning, allowed range, default):
 - `latency`     – added one-way delay in both directions, value ms in [0, 10000] (required);
 - `battery-low` – the battery's charge set to value (fraction in [0, 1], default 0.12);
 - `arm-refuse`  – arming denied with a STATUSTEXT reason (no value);
+- `disarm-refuse` – disarming denied with a STATUSTEXT reason, as PX4 denies it in the air
+  (no value; the kill still disarms);
 - `gust`        – wind of value m/s in [0, 30] (required) blowing toward `dir` degrees
   (0 = north, 90 = east; default 0), on every vehicle and the payload.
 
@@ -23,7 +25,9 @@ import re
 from collections.abc import Collection
 from dataclasses import dataclass
 
-KINDS = ("link-loss", "packet-loss", "latency", "battery-low", "arm-refuse", "gust")
+KINDS = (
+    "link-loss", "packet-loss", "latency", "battery-low", "arm-refuse", "disarm-refuse", "gust",
+)  # fmt: skip
 _VALUE_RANGE = {
     "packet-loss": (0.0, 100.0, None),
     "latency": (0.0, 10000.0, None),

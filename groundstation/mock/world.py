@@ -33,6 +33,7 @@ from groundstation.mock.telemetry import VehicleSnapshot
 from groundstation.model import PayloadParams
 
 ARM_REFUSAL_TEXT = "Arming denied: Resolve system health failures first"
+DISARM_REFUSAL_TEXT = "Disarming denied: Resolve system health failures first"
 
 
 class FaultableLink(Protocol):
@@ -136,6 +137,8 @@ class MockWorld:
         for sysid, ap in zip(self.sysids, self.autopilots, strict=True):
             refuse = any(f.kind == "arm-refuse" and f.vehicle in (None, sysid) for f in active)
             ap.arm_refusal = ARM_REFUSAL_TEXT if refuse else None
+            keep = any(f.kind == "disarm-refuse" and f.vehicle in (None, sysid) for f in active)
+            ap.disarm_refusal = DISARM_REFUSAL_TEXT if keep else None
         wind = np.zeros(3)
         for f in active:
             if f.kind == "gust":

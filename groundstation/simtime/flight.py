@@ -3,11 +3,14 @@
 :func:`fly_simulated` builds a :class:`~groundstation.mock.world.MockWorld` standing in for
 the fleet file (its system IDs and payload model, each vehicle's own local origin, as
 `fly --mock` flies), connects a :class:`~groundstation.simtime.fleet.SimFleet`, writes the
-firmware parameter files to it as `fly --mock` does, and flies the script with
-:func:`groundstation.mission.flight.fly` on a :class:`~groundstation.simtime.loop.
-VirtualTimeLoop`. The mission's transitions arm the world's `at=STATE+s` faults. After the
-flight the world runs on until every vehicle is disarmed and still (a lost one lands by
-PX4's own failsafe), at most `settle_s`, and its ground truth is taken.
+firmware parameter files to it as `fly --mock` does, and flies the script on a
+:class:`~groundstation.simtime.loop.VirtualTimeLoop` through the runner's public API, by the
+rules of :func:`groundstation.mission.flight.fly`: a script that ends in the air is SAFETY,
+then the flight is waited for, and a second more for the last actions. External events
+(GAMEPAD_LOST from the gamepad's reader) are submitted `after_s` into a state. The
+mission's transitions arm the world's `at=STATE+s` faults. After the flight the world runs
+on until every vehicle is disarmed and still (a lost one lands by PX4's own failsafe), at
+most `settle_s`, and its ground truth is taken.
 """
 
 from __future__ import annotations
@@ -22,10 +25,10 @@ import numpy as np
 
 from groundstation.fleet.config import FleetConfig, Frames
 from groundstation.fleet.params import apply_fleet
-from groundstation.mission.flight import fly
+from groundstation.mission.machine import Event, State
 from groundstation.mission.records import EventKind, Listener, MissionEvent
-from groundstation.mission.runner import FlightResult, RunnerConfig
-from groundstation.mission.script import ScriptStep
+from groundstation.mission.runner import FlightResult, MissionRunner, RunnerConfig
+from groundstation.mission.script import ScriptStep, play
 from groundstation.mock.faults import parse_fault
 from groundstation.mock.world import MockWorld, WorldConfig
 from groundstation.planning.planfile import Plan
@@ -34,6 +37,17 @@ from groundstation.simtime.loop import VirtualClock, VirtualTimeLoop
 
 SETTLE_S = 20.0
 STILL_MPS = 0.05
+ACTIONS_S = 1.0  # after the flight, for the last actions (disarm retries, kill) to land
+
+
+@dataclass(frozen=True)
+class ExternalEvent:
+    """`event` from `source` submitted `after_s` seconds after the mission enters `state`."""
+
+    state: State
+    after_s: float
+    event: Event
+    source: str
 
 
 @dataclass(frozen=True)
@@ -49,19 +63,66 @@ class SimFlight:
 
 
 def world_for(config: FleetConfig, faults: Iterable[str] = (), physics_rate_hz: float = 500.0,
-              params: dict | None = None) -> MockWorld:  # fmt: skip
-    """The mock's world standing in for `config`'s fleet, with `faults` (mock syntax)."""
-    return MockWorld(
+              vehicle_params: dict[int, dict] | None = None) -> MockWorld:  # fmt: skip
+    """The mock's world standing in for `config`'s fleet, with `faults` (mock syntax) and
+    PX4 parameters set per system ID (`vehicle_params`)."""
+    world = MockWorld(
         WorldConfig(
             tuple(v.system_id for v in config.vehicles),
             config.model,
             config.payload.system_id,
             physics_rate_hz,
             tuple(parse_fault(f) for f in faults),
-            params or {},
             own_origins=True,
         )
     )
+    for sysid, params in (vehicle_params or {}).items():
+        store = world.param_stores[world.sysids.index(sysid)]
+        for name, value in params.items():
+            store.set(name, value)
+    return world
+
+
+def _submit_external(runner: MissionRunner, externals: Iterable[ExternalEvent]) -> Listener:
+    """Submit each external event `after_s` into its state (once), on the loop."""
+    pending = list(externals)
+
+    def listener(record) -> None:
+        if not (isinstance(record, MissionEvent) and record.kind is EventKind.TRANSITION):
+            return
+        loop = asyncio.get_running_loop()
+        for e in [e for e in pending if e.state is record.outcome.after]:
+            pending.remove(e)
+            loop.call_later(e.after_s, runner.submit, e.event, e.source)
+
+    return listener
+
+
+async def _fly_runner(fleet, plan, steps, config, listeners, recorder, externals):
+    """Fly `steps` with a new runner by :func:`groundstation.mission.flight.fly`'s rules."""
+    runner = MissionRunner(fleet, plan, config)
+    for listener in [*listeners, _submit_external(runner, externals)]:
+        runner.add_listener(listener)
+    if recorder is not None:
+        runner.watch_recorder(recorder)
+    run_task = asyncio.create_task(runner.run())
+    try:
+        await runner.started.wait()
+        await play(runner, steps)
+        await runner.next_tick()
+        if runner.state in (State.TAKE_OFF, State.HOVER, State.FOLLOW_TRAJ):
+            runner.submit(Event.SAFETY, "script")
+            await runner.next_tick()
+        if runner.state is not State.GROUND:
+            over = asyncio.create_task(runner.flight_over.wait())
+            await asyncio.wait({over, run_task}, return_when="FIRST_COMPLETED")
+            over.cancel()
+        if runner.flight_over.is_set():
+            await asyncio.sleep(ACTIONS_S)
+    finally:
+        runner.stop()
+        result = await run_task
+    return result
 
 
 def _trigger_faults(world: MockWorld) -> Listener:
@@ -81,7 +142,8 @@ def _settled(world: MockWorld) -> bool:
     )
 
 
-async def _fly(config, plan, steps, runner_config, listeners, world, seed, recorder, settle_s):
+async def _fly(config, plan, steps, runner_config, listeners, world, seed, recorder, settle_s,
+               externals):  # fmt: skip
     clock = VirtualClock(asyncio.get_running_loop())
     fleet = await SimFleet.connect(replace(config, frames=Frames("gps")), world, clock, seed)
     try:
@@ -89,7 +151,8 @@ async def _fly(config, plan, steps, runner_config, listeners, world, seed, recor
         await fleet.wait_for_telemetry()
         records: list = []
         listeners = [_trigger_faults(world), records.append, *listeners]
-        result = await fly(fleet, plan, steps, runner_config, listeners, recorder)
+        result = await _fly_runner(fleet, plan, steps, runner_config, listeners, recorder,
+                                   externals)  # fmt: skip
         deadline = clock.now_s() + settle_s
         while not _settled(world) and clock.now_s() < deadline:
             await clock.sleep(0.25)
@@ -109,19 +172,18 @@ def fly_simulated(
     recorder=None,
     physics_rate_hz: float = 500.0,
     settle_s: float = SETTLE_S,
-    params: dict | None = None,
+    vehicle_params: dict[int, dict] | None = None,
+    externals: Iterable[ExternalEvent] = (),
 ) -> SimFlight:
     """Fly `steps` of `plan` on `config`'s fleet in simulated time; see the module docstring.
-    `seed` seeds every random draw of the links (packet loss); `params` overrides PX4
-    parameters of the world's vehicles before the fleet's files are written."""
-    world = world_for(config, faults, physics_rate_hz, params)
+    `seed` seeds every random draw of the links (packet loss); `vehicle_params` sets PX4
+    parameters of the world's vehicles (by system ID) before the fleet's files are written."""
+    world = world_for(config, faults, physics_rate_hz, vehicle_params)
     wall0 = time.perf_counter()
     with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
-        result, records, truth = runner.run(
-            _fly(
-                config, plan, steps, runner_config, list(listeners), world, seed, recorder, settle_s
-            )
-        )
+        flight = _fly(config, plan, steps, runner_config, list(listeners), world, seed,
+                      recorder, settle_s, tuple(externals))  # fmt: skip
+        result, records, truth = runner.run(flight)
         sim_s = runner.get_loop().time()
     return SimFlight(result, records, truth, sim_s, time.perf_counter() - wall0)
 
