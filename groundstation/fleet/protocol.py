@@ -9,7 +9,7 @@ positions the fleet's NED frame in metres.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -20,6 +20,7 @@ from groundstation.geo import GeoOrigin
 from groundstation.paramfile import ParamEntry
 
 
+@runtime_checkable
 class VehicleProtocol(Protocol):
     """One vehicle: telemetry, setpoints, commands (CommandError on a refusal or silence),
     parameters, its local frame's place in the fleet's."""
@@ -57,6 +58,7 @@ class VehicleProtocol(Protocol):
     def close(self) -> None: ...
 
 
+@runtime_checkable
 class PayloadProtocol(Protocol):
     """The payload's state source."""
 
@@ -67,6 +69,7 @@ class PayloadProtocol(Protocol):
     def close(self) -> None: ...
 
 
+@runtime_checkable
 class FleetProtocol(Protocol):
     """The vehicles in cable order, the payload source, the flight's clock."""
 
