@@ -23,6 +23,9 @@ from tests.simtime_support import (
     transitions,
 )
 
+# CPU-bound for tens of seconds: beside a real-time flight it starves it
+pytestmark = pytest.mark.alone
+
 PREARM_STREAM_S = 1.2  # RunnerConfig.prearm_stream_s
 ACK_MAX_S = 0.05  # four commands at once through the in-process links and MAVSDK's rules
 
