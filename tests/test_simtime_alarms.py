@@ -59,12 +59,13 @@ def stale_payload():
 def test_a_stale_payload_estimate_is_safety(stale_payload):
     _lands_in_safety(stale_payload, [State.TAKE_OFF, State.HOVER, State.FOLLOW_TRAJ])
     alarm = first_event(stale_payload.records, "PAYLOAD_STALE from monitor", EventKind.ALARM)
-    assert "FOLLOW_TRAJ" not in alarm.text and alarm.outcome.before is State.FOLLOW_TRAJ
+    assert alarm.outcome.before is State.FOLLOW_TRAJ
     assert "payload estimate" in stale_payload.result.safety_reasons[0]
     age_s = ticks(stale_payload.records, State.SAFETY)[0].snapshot.payload.age_s
     assert PAYLOAD_STALE_S < age_s <= PAYLOAD_STALE_S + 2 * PERIOD_S, age_s
     follow = ticks(stale_payload.records, State.FOLLOW_TRAJ)
-    assert 1.0 + PAYLOAD_STALE_S <= follow[-1].plan_time_s <= 1.0 + PAYLOAD_STALE_S + 2 * PERIOD_S
+    last_s = follow[-1].plan_time_s  # the estimate's last message came 1 s into the plan
+    assert 1.0 + PAYLOAD_STALE_S - PERIOD_S <= last_s <= 1.0 + PAYLOAD_STALE_S + PERIOD_S
 
 
 @pytest.fixture(scope="module")

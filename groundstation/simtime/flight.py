@@ -174,11 +174,13 @@ def fly_simulated(
     settle_s: float = SETTLE_S,
     vehicle_params: dict[int, dict] | None = None,
     externals: Iterable[ExternalEvent] = (),
+    world: MockWorld | None = None,
 ) -> SimFlight:
     """Fly `steps` of `plan` on `config`'s fleet in simulated time; see the module docstring.
     `seed` seeds every random draw of the links (packet loss); `vehicle_params` sets PX4
-    parameters of the world's vehicles (by system ID) before the fleet's files are written."""
-    world = world_for(config, faults, physics_rate_hz, vehicle_params)
+    parameters of the world's vehicles (by system ID) before the fleet's files are written.
+    A `world` given (from :func:`world_for`) is flown instead of a new one."""
+    world = world or world_for(config, faults, physics_rate_hz, vehicle_params)
     wall0 = time.perf_counter()
     with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
         flight = _fly(config, plan, steps, runner_config, list(listeners), world, seed,
