@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.fleet.config import FleetConfig, Frames
+from groundstation.fleet.config import FleetConfig, Frames, load_fleet
 from groundstation.fleet.params import apply_fleet
 from groundstation.mission.machine import Event, State
 from groundstation.mission.records import EventKind, Listener, MissionEvent
@@ -31,7 +31,7 @@ from groundstation.mission.runner import FlightResult, MissionRunner, RunnerConf
 from groundstation.mission.script import ScriptStep, play
 from groundstation.mock.faults import parse_fault
 from groundstation.mock.world import MockWorld, WorldConfig
-from groundstation.planning.planfile import Plan
+from groundstation.planning.planfile import Plan, load_plan
 from groundstation.simtime.fleet import SimFleet
 from groundstation.simtime.loop import VirtualClock, VirtualTimeLoop
 
@@ -192,8 +192,5 @@ def fly_simulated(
 
 def load_inputs(fleet_path: Path, plan_path: Path) -> tuple[FleetConfig, Plan]:
     """The fleet file and the plan made for its model."""
-    from groundstation.fleet.config import load_fleet
-    from groundstation.planning.planfile import load_plan
-
     config = load_fleet(fleet_path)
     return config, load_plan(plan_path, config.model)
