@@ -8,7 +8,8 @@ the virtual time to the next timer instead of waiting for it, so every `asyncio.
 Work handed to threads (`run_in_executor`, hence `asyncio.to_thread`) holds the virtual time
 still until it completes: while any is in flight the selector waits for real on its
 completion (the loop's self-pipe wakes it) instead of jumping ahead. Callbacks already due
-still run meanwhile, at the frozen time.
+still run meanwhile, at the frozen time. A thread whose future is cancelled stops holding
+the time though it still runs.
 
 Limits: a thread that waits on the loop while the loop needs time to pass (a coroutine
 sleeping on its behalf) deadlocks, as nothing moves the clock; sockets are polled without
