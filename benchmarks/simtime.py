@@ -5,7 +5,8 @@
 Flies the default script of the hardware mission (take-off, hover, the plan, hover, land),
 as `tests/test_simtime_mission.py` does, on the mock's world in simulated time
 (:func:`groundstation.simtime.flight.fly_simulated`), and prints the simulated seconds, the
-wall seconds and CPU seconds of the same run, their ratio, and the wall time spent in the
+wall seconds and CPU seconds of the same run, their ratios (on a shared machine the CPU's
+is the harness's own), and the wall time spent in the
 world's physics steps, in its autopilots' rounds (telemetry and failsafes) and everywhere
 else (the runner, its preflight and controllers' build, the links, the loop), each timed
 around the call in this run.
@@ -56,8 +57,9 @@ def main() -> None:
     rest = flight.wall_s - totals["physics"] - totals["autopilots"]
     print(f"plan {plan.mission_name}, physics {args.physics_rate:g} Hz, "
           f"{world.steps} steps, result: {flight.result.reason}")  # fmt: skip
+    ratio, cpu_ratio = flight.sim_s / flight.wall_s, flight.sim_s / cpu_s
     print(f"simulated {flight.sim_s:.2f} s in {flight.wall_s:.2f} s wall ({cpu_s:.2f} s CPU): "
-          f"sim/wall = {flight.sim_s / flight.wall_s:.2f}")  # fmt: skip
+          f"sim/wall = {ratio:.2f}, sim/CPU = {cpu_ratio:.2f}")  # fmt: skip
     for name, s in (*totals.items(), ("everything else", rest)):
         print(f"  {name:16s} {s:7.2f} s wall  {100 * s / flight.wall_s:5.1f} %  "
               f"{1e6 * s / world.steps:7.1f} µs per physics step")  # fmt: skip
