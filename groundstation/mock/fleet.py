@@ -170,14 +170,6 @@ class MockFleet:
     def physics(self) -> MultiliftPhysics:
         return self.world.physics
 
-    @property
-    def steps(self) -> int:
-        return self.world.steps
-
-    @property
-    def rejected(self) -> int:
-        return self.world.rejected
-
     # ------------------------------------------------------------------ control
 
     def now_s(self) -> float:
