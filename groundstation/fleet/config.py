@@ -12,6 +12,7 @@ import re
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
+from groundstation import px4
 from groundstation.model import PayloadParams
 from groundstation.tomlfile import is_finite_number, read_toml
 
@@ -114,7 +115,7 @@ class Limits:
     sector_margin_deg: float = 10.0
     gamepad_timeout_s: float = 0.5
     stall_timeout_s: float = 0.5
-    offboard_loss_timeout_s: float = 1.0
+    offboard_loss_timeout_s: float = px4.COM_OF_LOSS_T_S
     descent_speed_mps: float = 0.5
     lift_height_m: float = 0.5
     climb_speed_mps: float = 0.5

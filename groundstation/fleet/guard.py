@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation import px4
 from groundstation.fleet.errors import FleetError
 from groundstation.fleet.holders import describe_udp_holders
 from groundstation.fleet.signing import FrameSigner, SignatureCheck
@@ -80,13 +81,13 @@ def bind_exclusive(address: Address, what: str) -> socket.socket:
 
 def heartbeat_senders(data: bytes, autopilots_only: bool) -> set[int]:
     """System IDs of the HEARTBEATs in one datagram: autopilots only (a vehicle's slot), or
-    any sender but a ground station (the payload's). A PX4 link forwards what it hears, so
-    a simulator or companion (autopilot MAV_AUTOPILOT_INVALID) is not a second vehicle."""
+    any sender but a ground station (the payload's): a PX4 link forwards what it hears
+    (:func:`groundstation.px4.heartbeat_is_vehicle`)."""
     ids = set()
     for msg in _parse(data):
         if msg.get_type() != "HEARTBEAT" or msg.type == mavlink.MAV_TYPE_GCS:
             continue
-        if not autopilots_only or msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
+        if not autopilots_only or px4.heartbeat_is_vehicle(msg.type, msg.autopilot):
             ids.add(msg.get_srcSystem())
     return ids
 

@@ -27,15 +27,6 @@ from pymavlink.dialects.v20 import common as mavlink
 KEY_BYTES = 32
 MAVLINK_EPOCH_UTC_S = 1420070400  # 2015-01-01T00:00:00Z
 TICKS_PER_S = 100_000  # the signing timestamp counts 10 µs
-# With a key loaded, PX4 takes these unsigned too (docs/en/mavlink/message_signing.md)
-UNSIGNED_ACCEPTED = frozenset(
-    {
-        mavlink.MAVLINK_MSG_ID_HEARTBEAT,
-        mavlink.MAVLINK_MSG_ID_RADIO_STATUS,
-        mavlink.MAVLINK_MSG_ID_ADSB_VEHICLE,
-        mavlink.MAVLINK_MSG_ID_COLLISION,
-    }
-)
 TIMESTAMP_SAVE_TICKS = 60 * TICKS_PER_S  # the `.timestamp` file is kept this far ahead
 _HEADER_BYTES = 10  # MAVLink 2: magic, length, flags ×2, sequence, system, component, ID ×3
 _CRC_BYTES = 2

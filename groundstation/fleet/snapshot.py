@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from groundstation import px4
+
 Vec3 = tuple[float, float, float]
 NAN3: Vec3 = (math.nan, math.nan, math.nan)
 Address = tuple[str, int]  # a UDP source: host, port
@@ -62,9 +64,9 @@ class VehicleTelemetry:
 
     @property
     def current_measured(self) -> bool:
-        """Whether the battery current is a measurement: PX4 reports −1 A for a vehicle
-        without a current sensor (SIH does), never a current flowing back."""
-        return math.isfinite(self.battery_current_a) and self.battery_current_a >= 0.0
+        """Whether the battery current is a measurement
+        (:func:`groundstation.px4.battery_current_measured`)."""
+        return px4.battery_current_measured(self.battery_current_a)
 
     @property
     def battery_power_w(self) -> float:

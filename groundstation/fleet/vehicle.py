@@ -25,6 +25,7 @@ from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, Mav
 from mavsdk.plugins.param import Param, ParamError
 from mavsdk.plugins.telemetry import LandedState, Telemetry, TelemetryError
 
+from groundstation import px4
 from groundstation.clock import WALL, Clock
 from groundstation.fleet.config import PayloadSource, VehicleSlot
 from groundstation.fleet.snapshot import NAN3, PayloadEstimate, Setpoint, VehicleTelemetry
@@ -34,8 +35,6 @@ from groundstation.paramfile import ParamEntry
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_REQUEST_MESSAGE = 512
 MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN = 49
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-PX4_MAIN_MODE_OFFBOARD = 6
 MAV_FRAME_LOCAL_NED = 1
 # Position, velocity and acceleration; yaw and yaw rate ignored (PX4 keeps the heading).
 TYPE_MASK_POS_VEL_ACC = 1024 | 2048
@@ -296,7 +295,7 @@ class VehicleLink:
     async def start_offboard(self) -> None:
         """DO_SET_MODE to PX4 OFFBOARD; the setpoint stream must already be running."""
         cmd = command_long(self.slot.system_id, 1, MAV_CMD_DO_SET_MODE,
-                           MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_MODE_OFFBOARD)  # fmt: skip
+                           *px4.set_mode_params("OFFBOARD"))  # fmt: skip
         ack = await self._call("set mode OFFBOARD", self._direct.send_command, cmd)
         result = json.loads(ack.fields_json or "{}").get("result")
         if result != 0:

@@ -3,7 +3,8 @@
 :class:`Autopilot` takes parsed MAVLink messages (:meth:`Autopilot.handle`) and the
 vehicle's ground truth (:meth:`Autopilot.update`), both with the caller's monotonic time in
 seconds, and returns the MAVLink messages to send; :attr:`Autopilot.command` is what the
-vehicle's position controller follows. What it imitates of PX4 (v1.14):
+vehicle's position controller follows. What it imitates of PX4 (v1.14), by the rules of
+:mod:`groundstation.px4`:
 
 - modes POSCTL, AUTO.TAKEOFF / LOITER (Hold) / LAND / RTL and OFFBOARD, reported in the
   HEARTBEAT's custom_mode = main << 16 | sub << 24, base_mode 29 / 157 (armed);
@@ -32,6 +33,7 @@ from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation import px4
 from groundstation.geo import GeoOrigin
 from groundstation.mock import telemetry as tm
 from groundstation.mock.physics import VehicleCommand
@@ -42,20 +44,13 @@ from groundstation.mock.px4_params import (
     encode_param_value,
 )
 
-KILL_MAGIC = 21196
-LAND_HYSTERESIS_FACTOR = 3.0
 SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 DENIED = mavlink.MAV_RESULT_DENIED
 TEMP_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
 UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 
-# PX4 main/sub modes.
-MODES: dict[str, tuple[int, int]] = {
-    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "TAKEOFF": (4, 2), "HOLD": (4, 3),
-    "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6), "OFFBOARD": (6, 0),
-}  # fmt: skip
-_MODE_BY_CODE = {v: k for k, v in MODES.items()}
+_MODE_BY_CODE = {v: k for k, v in px4.MODES.items()}
 _FLYABLE = {"POSCTL", "TAKEOFF", "HOLD", "RTL", "LAND", "OFFBOARD"}
 
 # type_mask bits of SET_POSITION_TARGET_LOCAL_NED.
@@ -133,7 +128,7 @@ class Autopilot:
         self._yaw_sp = 0.0
         self._mode_t0 = 0.0
         self._mode_start: tuple[float, float, float] = self.home_ned_m
-        self._takeoff_z = self.home_ned_m[2] - 2.5
+        self._takeoff_z = self.home_ned_m[2] - px4.MIS_TAKEOFF_ALT_M
         self._sp: OffboardSetpoint | None = None
         self._sp_times: deque[float] = deque(maxlen=64)
         self._armed_t = 0.0
@@ -167,7 +162,7 @@ class Autopilot:
         return self._arm_denial() is None
 
     def mode_report(self) -> tm.ModeReport:
-        main, sub = MODES[self.mode]
+        main, sub = px4.MODES[self.mode]
         if self.failsafe is not None:
             status = mavlink.MAV_STATE_CRITICAL
         elif self.armed:
@@ -253,7 +248,9 @@ class Autopilot:
     def _arm_denial(self) -> str | None:
         if self.arm_refusal is not None:
             return self.arm_refusal
-        if self._snap is not None and self._snap.battery.soc < self.params["BAT_CRIT_THR"]:
+        if self._snap is not None and px4.battery_below(
+            self._snap.battery.soc, self.params["BAT_CRIT_THR"]
+        ):
             return "Arming denied: battery critically low"
         return None
 
@@ -316,7 +313,7 @@ class Autopilot:
             return ACCEPTED
         if not self.armed:
             return ACCEPTED
-        if math.isfinite(p[1]) and round(p[1]) == KILL_MAGIC:
+        if math.isfinite(p[1]) and round(p[1]) == px4.FORCE_DISARM_MAGIC:
             self._disarm("Disarmed by external command (kill)")
             return ACCEPTED
         if self.in_air:
@@ -412,10 +409,9 @@ class Autopilot:
         return self._sp_times[-1] if self._sp_times else None
 
     def _stream_ok(self, now_s: float) -> bool:
-        """PX4's rule (commander's offboard check): the offboard signal is alive while the
-        last setpoint is younger than COM_OF_LOSS_T."""
-        return bool(self._sp_times) and now_s - self._sp_times[-1] < float(
-            self.params["COM_OF_LOSS_T"]
+        """The offboard signal is alive (:func:`groundstation.px4.offboard_signal_lost`)."""
+        return bool(self._sp_times) and not px4.offboard_signal_lost(
+            now_s - self._sp_times[-1], float(self.params["COM_OF_LOSS_T"])
         )
 
     # ------------------------------------------------------------------ modes over time
@@ -436,8 +432,8 @@ class Autopilot:
             self._text(SEV_INFO, "Takeoff detected")
         elif self.in_air and self._ground_since is not None and self._descent_commanded():
             self._contact_s = now_s if self._contact_s is None else self._contact_s
-            if now_s - self._contact_s > LAND_HYSTERESIS_FACTOR * float(
-                self.params["LNDMC_TRIG_TIME"]
+            if now_s - self._contact_s > px4.landing_detected_after_s(
+                float(self.params["LNDMC_TRIG_TIME"])
             ):
                 self.in_air = False
                 self._landed_t = now_s
@@ -448,26 +444,24 @@ class Autopilot:
             self.in_air = not snap.on_ground
             return
         prflt = float(self.params["COM_DISARM_PRFLT"])
-        if not self._taken_off and prflt > 0 and now_s - self._armed_t > prflt:
+        if not self._taken_off and px4.auto_disarm_due(now_s - self._armed_t, prflt):
             self._disarm("Disarmed by auto preflight disarming")
         land_t = float(self.params["COM_DISARM_LAND"])
         if (
             self._landed_t is not None
-            and land_t > 0
             and not self.in_air
-            and now_s - self._landed_t > land_t
+            and px4.auto_disarm_due(now_s - self._landed_t, land_t)
         ):
             self._landed_t = None
             self._disarm("Disarmed by landing")
 
     def _descent_commanded(self) -> bool:
-        """PX4's land detector takes ground contact only while a descent is commanded: its
-        own Land, or an offboard velocity setpoint down faster than 1.1 × LNDMC_Z_VEL_MAX."""
+        """Its own Land, or an offboard descent :func:`groundstation.px4.descent_commanded`."""
         if self.mode == "LAND":
             return True
         if self.mode != "OFFBOARD" or self._sp is None or self._sp.vel_ned_mps is None:
             return False
-        return self._sp.vel_ned_mps[2] >= 1.1 * float(self.params["LNDMC_Z_VEL_MAX"])
+        return px4.descent_commanded(self._sp.vel_ned_mps[2], float(self.params["LNDMC_Z_VEL_MAX"]))
 
     def _run_mode(self, now_s: float, snap: tm.VehicleSnapshot) -> None:
         if self.mode == "OFFBOARD" and self._sp is not None and self._sp.yaw_rad is not None:
@@ -498,13 +492,13 @@ class Autopilot:
     def _check_failsafes(self, now_s: float, snap: tm.VehicleSnapshot) -> None:
         if self.mode == "OFFBOARD":
             last = self._sp_times[-1] if self._sp_times else -math.inf
-            if now_s - last > float(self.params["COM_OF_LOSS_T"]):
+            if px4.offboard_signal_lost(now_s - last, float(self.params["COM_OF_LOSS_T"])):
                 if self.armed:
                     self._failsafe(
                         "offboard",
                         int(self.params["COM_OBL_RC_ACT"]),
                         now_s,
-                        {0: "POSCTL", 1: "POSCTL", 2: "POSCTL", 3: "RTL", 4: "LAND", 5: "HOLD"},
+                        px4.OFFBOARD_LOSS_MODES,
                     )
                 else:
                     self._set_mode("HOLD", now_s)
@@ -516,13 +510,13 @@ class Autopilot:
             and self._last_gcs_s is not None
             and now_s - self._last_gcs_s > float(self.params["COM_DL_LOSS_T"])
         ):
-            self._failsafe("datalink", dll, now_s, {1: "HOLD", 2: "RTL", 3: "LAND"})
+            self._failsafe("datalink", dll, now_s, px4.DATALINK_LOSS_MODES)
         self._check_battery(now_s, snap)
 
     def _failsafe(self, reason: str, action: int, now_s: float, modes: dict[int, str]) -> None:
         self.failsafe = reason
         self._text(SEV_CRITICAL, "Failsafe activated")
-        if action in (6, 7):
+        if action in px4.FAILSAFE_DISARM_ACTIONS:
             self._disarm("Disarmed by failsafe")
         else:
             self._set_mode(modes.get(action, "HOLD"), now_s)
@@ -531,7 +525,7 @@ class Autopilot:
     def _check_battery(self, now_s: float, snap: tm.VehicleSnapshot) -> None:
         soc, p = snap.battery.soc, self.params
         thresholds = (p["BAT_LOW_THR"], p["BAT_CRIT_THR"], p["BAT_EMERGEN_THR"])
-        level = sum(1 for thr in thresholds if soc < thr)
+        level = sum(1 for thr in thresholds if px4.battery_below(soc, thr))
         if level <= self._battery_level:
             return
         self._battery_level = level
@@ -541,10 +535,9 @@ class Autopilot:
             3: "Emergency battery level! Landing immediately",
         }
         self._text(SEV_WARNING if level == 1 else SEV_CRITICAL, texts[level])
-        action = int(p["COM_LOW_BAT_ACT"])
-        if not (self.armed and self.in_air) or action == 0 or level == 1:
+        mode = px4.low_battery_mode(int(p["COM_LOW_BAT_ACT"]), level)
+        if not (self.armed and self.in_air) or mode is None:
             return
-        mode = "RTL" if action == 1 or (action == 3 and level == 2) else "LAND"
         self._failsafe("battery", 0, now_s, {0: mode})
 
     # ------------------------------------------------------------------ parameters

@@ -16,6 +16,7 @@ import sys
 import threading
 from pathlib import Path
 
+from groundstation import px4
 from groundstation.flagtypes import integer_in, integers_in, number_in
 from groundstation.fleet.holders import udp_port_holders
 from groundstation.fleet.signing import SigningError, load_key
@@ -49,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--base-port",
         type=PORT,
-        default=14540,
+        default=px4.SITL_API_SEND_PORT,
         help="PX4 SITL ports: vehicle i sends B+i, listens B+40+i (14540)",
     )
     parser.add_argument(

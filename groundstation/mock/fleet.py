@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation import px4
 from groundstation.clock import ClockWriter
 from groundstation.mock import battery as bat
 from groundstation.mock import telemetry as tm
@@ -57,13 +58,14 @@ class MockPorts:
     host: str = "127.0.0.1"
 
     @classmethod
-    def px4_sitl(cls, n_vehicles: int = 4, base_port: int = 14540) -> MockPorts:
+    def px4_sitl(cls, n_vehicles: int = 4, base_port: int = px4.SITL_API_SEND_PORT) -> MockPorts:
         """PX4 SITL: send B+i, listen B+40+i; payload sends B+N, listens B+40+N."""
+        listen = base_port + px4.SITL_API_LISTEN_PORT - px4.SITL_API_SEND_PORT
         return cls(
             tuple(base_port + i for i in range(n_vehicles)),
-            tuple(base_port + 40 + i for i in range(n_vehicles)),
+            tuple(listen + i for i in range(n_vehicles)),
             base_port + n_vehicles,
-            base_port + 40 + n_vehicles,
+            listen + n_vehicles,
         )
 
     @classmethod
@@ -139,7 +141,12 @@ class MockFleet:
         ports = config.ports
         self.links = [
             MavlinkLink(
-                s, 1, ports.listen_ports[i], ports.send_ports[i], ports.host, forwarding=True
+                s,
+                1,
+                ports.listen_ports[i],
+                ports.send_ports[i],
+                ports.host,
+                forwarding=px4.LINKS_FORWARD,
             )
             for i, s in enumerate(self.sysids)
         ]

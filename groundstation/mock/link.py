@@ -28,7 +28,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from groundstation.fleet.signing import UNSIGNED_ACCEPTED, timestamp_now
+from groundstation import px4
+from groundstation.fleet.signing import timestamp_now
 
 PEER_TIMEOUT_S = 10.0
 MAX_PEERS = 8
@@ -222,7 +223,7 @@ class MavlinkLink:
 
 def _px4_unsigned(_mav, msg_id: int) -> bool:
     """What PX4 takes unsigned once a key is set."""
-    return msg_id in UNSIGNED_ACCEPTED
+    return msg_id in px4.UNSIGNED_ACCEPTED
 
 
 #: Where free ports are drawn from: below Linux's default ephemeral range (32768–60999), so a

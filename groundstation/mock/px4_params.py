@@ -1,7 +1,9 @@
 """PX4 parameters the mock autopilot knows: names, MAVLink types and PX4's defaults.
 
 Values follow PX4 v1.14 (`commander_params.yaml`, `mc_pos_control_params.c`,
-`battery_params.yaml`, `navigator`); `BAT1_N_CELLS` is the IRIS airframe's 3 cells.
+`battery_params.yaml`, `navigator`); `BAT1_N_CELLS` is the IRIS airframe's 3 cells. The
+defaults PX4's rules turn on are :mod:`groundstation.px4`'s, so the mock and the ground
+station read one number.
 INT32 parameters travel in PARAM_VALUE/PARAM_SET bytewise-encoded in the float field, as
 PX4 and MAVSDK do (see :func:`encode_param_value`).
 """
@@ -12,6 +14,7 @@ import math
 import struct
 from dataclasses import dataclass
 
+from groundstation import px4
 from groundstation.paramfile import PARAM_TYPE_INT32, PARAM_TYPE_REAL32
 
 
@@ -37,20 +40,24 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
     _i("MAV_SYS_ID", 1, "MAVLink system ID"),
     _i("MAV_TYPE", 2, "MAV_TYPE (2 = quadrotor)"),
     _i("SYS_AUTOSTART", 10016, "airframe (10016 = IRIS SITL)"),
-    _f("COM_OF_LOSS_T", 1.0, "offboard loss timeout, s"),
+    _f("COM_OF_LOSS_T", px4.COM_OF_LOSS_T_S, "offboard loss timeout, s"),
     _i("COM_OBL_RC_ACT", 0, "offboard loss action (0 position, 3 RTL, 4 land, 5 hold, 7 disarm)"),
     _i("COM_RC_IN_MODE", 3, "manual control input source"),
     _i("NAV_DLL_ACT", 0, "GCS link loss action (0 disabled, 1 hold, 2 RTL, 3 land)"),
     _i("NAV_RCL_ACT", 2, "RC loss action"),
     _i("COM_RCL_EXCEPT", 0, "RC loss exceptions bitmask"),
-    _f("COM_DISARM_PRFLT", 10.0, "auto-disarm if armed but not taken off, s (≤ 0 disables)"),
-    _f("COM_DISARM_LAND", 2.0, "auto-disarm after landing, s (≤ 0 disables)"),
+    _f(
+        "COM_DISARM_PRFLT",
+        px4.COM_DISARM_PRFLT_S,
+        "auto-disarm if armed but not taken off, s (≤ 0 disables)",
+    ),
+    _f("COM_DISARM_LAND", px4.COM_DISARM_LAND_S, "auto-disarm after landing, s (≤ 0 disables)"),
     _i("COM_DL_LOSS_T", 10, "GCS link loss timeout, s"),
-    _f("MIS_TAKEOFF_ALT", 2.5, "take-off altitude above home, m"),
+    _f("MIS_TAKEOFF_ALT", px4.MIS_TAKEOFF_ALT_M, "take-off altitude above home, m"),
     _f("MPC_XY_VEL_MAX", 12.0, "horizontal speed limit, m/s"),
     _f("MPC_Z_VEL_MAX_UP", 3.0, "climb speed limit, m/s"),
     _f("MPC_Z_VEL_MAX_DN", 1.5, "descent speed limit, m/s"),
-    _f("MPC_ACC_HOR_MAX", 3.0, "horizontal acceleration limit, m/s²"),
+    _f("MPC_ACC_HOR_MAX", px4.MPC_ACC_HOR_MAX_MPS2, "horizontal acceleration limit, m/s²"),
     _f("MPC_ACC_UP_MAX", 4.0, "upward acceleration limit, m/s²"),
     _f("MPC_ACC_DOWN_MAX", 3.0, "downward acceleration limit, m/s²"),
     _f("MPC_TILTMAX_AIR", 45.0, "tilt limit in the air, deg"),
@@ -63,8 +70,8 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
     _f("MPC_Z_VEL_I_ACC", 2.0, "vertical velocity I gain, 1/s²"),
     _f("MPC_TKO_SPEED", 1.5, "take-off climb speed, m/s"),
     _f("MPC_LAND_SPEED", 0.7, "landing descent speed, m/s"),
-    _f("LNDMC_Z_VEL_MAX", 0.25, "land detector: vertical speed threshold, m/s"),
-    _f("LNDMC_TRIG_TIME", 1.0, "land detector: time through its three stages, s"),
+    _f("LNDMC_Z_VEL_MAX", px4.LNDMC_Z_VEL_MAX_MPS, "land detector: vertical speed threshold, m/s"),
+    _f("LNDMC_TRIG_TIME", px4.LNDMC_TRIG_TIME_S, "land detector: time through its three stages, s"),
     _f("MPC_XY_CRUISE", 5.0, "cruise speed in auto modes, m/s"),
     _f("BAT_LOW_THR", 0.15, "low battery threshold, fraction"),
     _f("BAT_CRIT_THR", 0.07, "critical battery threshold, fraction"),

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation import px4
 from groundstation.geo import GeoOrigin
 from groundstation.mock.battery import BatteryState
 
@@ -70,7 +71,7 @@ def euler_from_quaternion(q) -> tuple[float, float, float]:
 
 def heartbeat(mode: ModeReport) -> mavlink.MAVLink_message:
     base = (
-        mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        px4.BASE_MODE_CUSTOM_MODE_ENABLED
         | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
         | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
         | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
@@ -81,7 +82,7 @@ def heartbeat(mode: ModeReport) -> mavlink.MAVLink_message:
         mavlink.MAV_TYPE_QUADROTOR,
         mavlink.MAV_AUTOPILOT_PX4,
         base,
-        (mode.main_mode << 16) | (mode.sub_mode << 24),
+        px4.custom_mode(mode.main_mode, mode.sub_mode),
         mode.system_status,
         3,
     )
