@@ -25,8 +25,8 @@ import pytest
 from groundstation.flightlog.ulog import read_ulog_battery
 from groundstation.mission.machine import State
 from groundstation.mission.records import EventKind
+from groundstation.px4 import NAVIGATION_PARAMS, SIMULATOR_PARAMS
 from groundstation.sitl.fleet import spawn_points_ned_m
-from groundstation.sitl.px4 import NAVIGATION_PARAMS, SIMULATOR_PARAMS
 
 from .links_held import WatchedFlight, all_at_once, hover_script, summary_figures
 from .px4_flights import PLAN, ROOT, figures, fly_sitl, last_disarm

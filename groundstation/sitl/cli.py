@@ -17,8 +17,9 @@ from pathlib import Path
 
 from groundstation.fleet.config import FleetConfigError, load_fleet
 from groundstation.fleet.fleet import FleetError, check_ports_free
+from groundstation.px4 import NAVIGATION_PARAMS
 from groundstation.sitl.fleet import SPAWNS, SitlFleet
-from groundstation.sitl.px4 import ENV_PX4, NAVIGATION_PARAMS, PHYSICS, Px4Build, Px4Error
+from groundstation.sitl.px4 import ENV_PX4, PHYSICS, Px4Build, Px4Error
 
 DEFAULT_FLEET = Path(__file__).resolve().parents[2] / "missions" / "fleet.toml"
 

@@ -18,9 +18,10 @@ shows up on the links the fleet connects to), and writes `RUN/fleet.toml`::
         sitl.cut_link(3)       # with radios=True: cable 3's radio dies (its PX4 flies on)
         sitl.silence_payload() # the payload estimate goes silent
 
-Each PX4 instance sets MAV_SYS_ID = instance + 1 at every boot, so vehicle k's copy of its
-parameter file (`RUN/params/vehicle{k}.params`) carries that ID, and the fleet file expects
-it; every other value is the file's own. Frames: each vehicle's EKF origin is its own first
+Each PX4 instance sets its MAV_SYS_ID at every boot
+(:func:`groundstation.px4.sitl_system_id`), so vehicle k's copy of its parameter file
+(`RUN/params/vehicle{k}.params`) carries that ID, and the fleet file expects it; every other
+value is the file's own. Frames: each vehicle's EKF origin is its own first
 fix, so the fleet file says `frames.origins = "gps"`; the payload is `virtual` (the vehicles
 feel no cables); the airframe is SIH's (`SIH_MASS`, linear drag `SIH_KDV`); the tracking
 bound is that of GPS navigation (:data:`GPS_TRACKING_ERROR_MAX_M`).
@@ -45,9 +46,9 @@ from groundstation.mock.link import free_udp_ports
 from groundstation.mock.physics import hover_formation_ned
 from groundstation.mock.process import MockChild, VirtualPayloadProcess
 from groundstation.paramfile import read_params_file, write_params_file
+from groundstation.px4 import NAVIGATION_PARAMS, sitl_system_id
 from groundstation.sitl.px4 import (
     LOGGER_TOPICS_FILE,
-    NAVIGATION_PARAMS,
     PHYSICS,
     Px4Build,
     Px4Error,
@@ -151,7 +152,7 @@ class SitlFleet:
         slots = []
         for slot, lock, (n, e) in zip(self.template.vehicles, locks, self.spawn_points,
                                       strict=True):  # fmt: skip
-            sysid = lock.instance + 1
+            sysid = sitl_system_id(lock.instance)
             entries = read_params_file(slot.params_path) if slot.params_path else []
             entries = [
                 replace(p, vehicle_id=sysid, value=sysid if p.name == "MAV_SYS_ID" else p.value)

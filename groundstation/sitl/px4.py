@@ -5,12 +5,12 @@ packaged SITL (`DIR/bin/px4`, `DIR/etc/init.d-posix/rcS`) or a PX4 source tree's
 (`DIR/build/px4_sitl_*/bin/px4`, `…/etc`). `GROUNDSTATION_PX4` names it for the `sitl`
 command, `fly --sitl` and the tests.
 
-Instance i is fixed by PX4's startup scripts: MAV_SYS_ID = i + 1; the API link listens on
-UDP 14580 + i and sends to 14540 + i; the GCS link listens on 18570 + i and sends to 14550;
-SIH's display link listens on 19450 + i and sends to 19410 + i (it does not forward other
-systems' messages); PX4 holds `/tmp/px4_lock-i` and `/tmp/px4-sock-i`. An instance is taken
-here only if its ports are free and a lock of this project's own (`/tmp/groundstation-px4-i
-.lock`, flock) is ours, so test runs side by side never share one. Instances stop at 9:
+Instance i is fixed by PX4's startup scripts (its system ID, API and GCS ports:
+:mod:`groundstation.px4`); SIH's display link listens on 19450 + i and sends to 19410 + i
+(it does not forward other systems' messages); PX4 holds `/tmp/px4_lock-i` and
+`/tmp/px4-sock-i`. An instance is taken here only if its ports are free and a lock of this
+project's own (`/tmp/groundstation-px4-i.lock`, flock) is ours, so test runs side by side
+never share one. Instances stop at 9:
 from 10 on, PX4's API link would send to 14550, where every GCS link sends.
 """
 
@@ -27,39 +27,21 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from groundstation import px4
+from groundstation.px4 import (
+    MULTILIFT_GPS_PARAMS,
+    MULTILIFT_MOCAP_PARAMS,
+    MULTILIFT_PARAMS,
+    NAVIGATION_PARAMS,
+    SIMULATOR_PARAMS,
+)
+
 ENV_PX4 = "GROUNDSTATION_PX4"
-MAX_INSTANCE = 9
+MAX_INSTANCE = px4.SITL_GCS_SEND_PORT - px4.SITL_API_SEND_PORT - 1  # 9
 # Seen in PX4's output once it is up: the startup script is done, and the EKF has a global
 # position (home set). "Ready for takeoff!" comes only once a GCS is heard when the
 # data-link-loss failsafe is on (NAV_DLL_ACT ≠ 0, as in firmware_params/).
 READY_TEXTS = ("Startup script returned successfully", "home set")
-# Settings of the simulator itself (not of a vehicle: no firmware file holds them), set at
-# boot: SIH's battery drains to SIM_BAT_MIN_PCT within a minute, and PX4's default 50 %
-# would sit exactly on the preflight's battery reserve.
-SIMULATOR_PARAMS = {"SIM_BAT_MIN_PCT": 80}
-# How a SITL vehicle knows where it is, set at boot. `mocap`: EKF2 fuses the vision poses the
-# virtual payload sends (position, height, yaw; no GPS, no magnetometer), so every vehicle's
-# local frame is the payload's, as under the hardware fleet's motion capture, tuned as a
-# motion-capture setup is: the poses are SIH's truth to 1e-7° (about 1 cm), so 2 cm and 0.02
-# rad of noise instead of PX4's 10 cm and 0.1 rad, and they arrive about 20 ms old (SIH's
-# 50 Hz display stream, then the relay). On PX4's defaults the estimates lagged the truth by
-# up to 0.3 m in a move (0.11–0.14 m rms east), and the vehicles, which hold their estimates,
-# carried that error into the payload. `gps`: PX4's own GPS, baro and magnetometer, each EKF
-# starting its frame at its first fix.
-NAVIGATION_PARAMS: dict[str, dict[str, float | int]] = {
-    "mocap": {
-        "EKF2_EV_CTRL": 15,
-        "EKF2_HGT_REF": 3,
-        "EKF2_GPS_CTRL": 0,
-        "EKF2_MAG_TYPE": 5,
-        "EKF2_BARO_CTRL": 0,
-        "EKF2_RNG_CTRL": 0,
-        "EKF2_EVP_NOISE": 0.02,
-        "EKF2_EVA_NOISE": 0.02,
-        "EKF2_EV_DELAY": 20,
-    },
-    "gps": {},
-}
 PHYSICS = ("sih", "multilift")
 # How PX4 is started for each physics: SIH (PX4's own), or an airframe made for an external
 # simulator (10016, the quad-X IRIS) whose simulator_mavlink connects to the project's
@@ -68,20 +50,6 @@ PHYSICS_ENV = {
     "sih": {"PX4_SIM_MODEL": "sihsim_quadx", "PX4_SIMULATOR": "sihsim"},
     "multilift": {"PX4_SYS_AUTOSTART": "10016", "PX4_SIM_MODEL": "none_iris"},
 }
-# Boot settings of the multilift physics: no battery simulator (the simulator's battery
-# model reports through BATTERY_STATUS, as a power module would); no low-flight-time action:
-# PX4's MAVLink receiver drops BATTERY_STATUS.time_remaining, so an external battery reads
-# 0 s left and PX4 would Return right after take-off (observed: "Failsafe activated", RTL);
-# and motion-capture poses that arrive in lockstep with the IMU (PX4 stamps them on
-# arrival): no delay.
-MULTILIFT_PARAMS: dict[str, float | int] = {"SIM_BAT_ENABLE": 0, "COM_FLTT_LOW_ACT": 0}
-MULTILIFT_MOCAP_PARAMS: dict[str, float | int] = {"EKF2_EV_DELAY": 0}
-# GPS on the multilift physics: heights from the barometer alone (EKF2_GPS_CTRL 5: GPS
-# latitude/longitude and velocity, no GPS altitude), as the fleet takes them from the ground
-# (`frames.heights = "ground"`). Fusing the simulated receiver's altitude, whose error wanders
-# by 0.3–0.5 m in half a minute, took the four EKFs' heights 0.05–0.49 m (mean) off the
-# truth in the hardware mission: the payload lifted 0.06 m of the 0.5 m asked.
-MULTILIFT_GPS_PARAMS: dict[str, float | int] = {"EKF2_GPS_CTRL": 5}
 # The startup script runs `. px4-rc.mavlink` from PATH ("user defined mavlink streams for
 # instances can be in PATH"); the run's bin/ comes first, so this one runs: PX4's own links,
 # then a side link for the simulator without forwarding (never seen on the fleet's links).
@@ -169,15 +137,15 @@ class InstancePorts:
     @property
     def api_send(self) -> int:
         """Where the API/offboard link sends: the ground station listens here."""
-        return 14540 + self.instance
+        return px4.SITL_API_SEND_PORT + self.instance
 
     @property
     def api_listen(self) -> int:
-        return 14580 + self.instance
+        return px4.SITL_API_LISTEN_PORT + self.instance
 
     @property
     def gcs_listen(self) -> int:
-        return 18570 + self.instance
+        return px4.SITL_GCS_LISTEN_PORT + self.instance
 
     @property
     def display_send(self) -> int:
