@@ -1,10 +1,13 @@
-"""What flying PX4 needs of the flight software, unit by unit: frames from GPS origins, fleet
-files the SITL launcher writes, the descent's commanded speed, drag and trim, the mock's land
-detector and link forwarding, MAVSDK's repeated log lines, power without battery current."""
+"""PX4's rules (`groundstation/px4.py`) and what flying PX4 needs of the flight software, unit
+by unit: modes and commands, the offboard signal, auto-disarm, the land detector and the
+descent it needs, failsafe and battery actions, forwarded heartbeats, SITL ports; the mock
+following the same rules; frames from GPS origins, fleet files the SITL launcher writes, drag
+and trim, MAVSDK's repeated log lines, power without battery current."""
 
 from __future__ import annotations
 
 import logging
+import math
 import socket
 import time
 import tomllib
@@ -17,27 +20,151 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation import px4
 from groundstation.control import VehicleSetpoints
 from groundstation.fleet.config import (
     FleetConfigError,
     Frames,
+    Limits,
     dump_fleet,
     load_fleet,
     parse_fleet,
 )
 from groundstation.fleet.fleet import MavsdkLogRouter
 from groundstation.fleet.frames import FrameError, frame_offsets_ned_m
+from groundstation.fleet.guard import heartbeat_senders
+from groundstation.fleet.snapshot import VehicleTelemetry
 from groundstation.geo import GeoOrigin
+from groundstation.mission import phases, runner
 from groundstation.mission.phases import PayloadTrim, SetpointShaper
-from groundstation.mission.profiles import GROUND_PUSH_M, DescentProfile
+from groundstation.mission.profiles import DescentProfile
 from groundstation.mock.autopilot import Autopilot
+from groundstation.mock.fleet import MockPorts
 from groundstation.mock.link import MavlinkLink, free_udp_ports
-from groundstation.sitl.px4 import InstancePorts, Px4Build, Px4Error
+from groundstation.mock.px4_params import ParamStore
+from groundstation.paramfile import read_params_file
+from groundstation.sitl.px4 import MAX_INSTANCE, InstancePorts, Px4Build, Px4Error
 
 from .test_mock_units import _cmd, _snap
 
+
+def _setpoint(ap: Autopilot, t: float, vz: float) -> None:
+    """An offboard setpoint (position, velocity and acceleration, as the fleet sends) down at
+    `vz` m/s."""
+    ap.handle(mavlink.MAVLink_set_position_target_local_ned_message(
+        0, 1, 1, 1, 3072, 0, 0, 0.5, 0, 0, vz, 0, 0, 0, 0, 0), t)  # fmt: skip
+
+
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = ROOT / "missions" / "fleet.toml"
+GROUND_PUSH_M = px4.GROUND_PUSH_M
+
+
+def test_modes_and_commands_are_px4s_numbers_and_the_mock_reports_them():
+    assert px4.custom_mode(*px4.MODES["HOLD"]) == 0x03040000
+    assert px4.custom_mode(*px4.MODES["OFFBOARD"]) == 6 << 16
+    assert px4.set_mode_params("OFFBOARD") == (1, 6, 0)  # what the fleet sends
+    ap = Autopilot(1, (0.0, 0.0, 0.0))
+    beat = next(m for m in ap.update(0.0, _snap(0.0)) if m.get_type() == "HEARTBEAT")
+    assert beat.custom_mode == 0x03040000 and beat.base_mode == 29
+    assert beat.autopilot == mavlink.MAV_AUTOPILOT_PX4
+    assert _cmd(ap, 0.1, 400, 1) == mavlink.MAV_RESULT_ACCEPTED
+    beat = next(m for m in ap.update(1.1, _snap(1.1)) if m.get_type() == "HEARTBEAT")
+    assert beat.base_mode == 157  # armed
+    assert _cmd(ap, 1.2, 176, *px4.set_mode_params("OFFBOARD")) != mavlink.MAV_RESULT_ACCEPTED
+    assert _cmd(ap, 1.3, 400, 0, px4.FORCE_DISARM_MAGIC) == mavlink.MAV_RESULT_ACCEPTED
+    assert not ap.armed
+
+
+def test_the_offboard_signal_is_lost_after_com_of_loss_t_for_the_ground_station_and_the_mock():
+    assert not px4.offboard_signal_lost(px4.COM_OF_LOSS_T_S)
+    assert px4.offboard_signal_lost(px4.COM_OF_LOSS_T_S + 1e-6)
+    assert px4.offboard_signal_lost(0.6, com_of_loss_t_s=0.5)
+    assert px4.offboard_loss_starts_s(10.0) == 10.0 + px4.COM_OF_LOSS_T_S
+    assert Limits().offboard_loss_timeout_s == px4.COM_OF_LOSS_T_S  # the fleet's default
+    assert ParamStore()["COM_OF_LOSS_T"] == px4.COM_OF_LOSS_T_S  # the mock's
+    ap = Autopilot(1, (0.0, 0.0, 0.0))
+    ap.params.set("COM_OBL_RC_ACT", 4)  # the fleet's: Land
+    ap.update(0.0, _snap(0.0))
+    _cmd(ap, 0.1, 400, 1)
+    _setpoint(ap, 0.2, 0.0)
+    assert _cmd(ap, 0.3, 176, *px4.set_mode_params("OFFBOARD")) == mavlink.MAV_RESULT_ACCEPTED
+    ap.update(0.2 + px4.COM_OF_LOSS_T_S - 0.05, _snap(1.0, z=-1.0))
+    assert ap.mode == "OFFBOARD"
+    ap.update(0.2 + px4.COM_OF_LOSS_T_S + 0.05, _snap(1.3, z=-1.0))
+    assert ap.mode == px4.OFFBOARD_LOSS_MODES[4] == "LAND" and ap.failsafe == "offboard"
+
+
+def test_failsafe_and_battery_actions_map_to_px4s_modes():
+    assert [px4.OFFBOARD_LOSS_MODES[a] for a in (0, 3, 4, 5)] == ["POSCTL", "RTL", "LAND", "HOLD"]
+    assert px4.DATALINK_LOSS_MODES[3] == "LAND" and 0 not in px4.DATALINK_LOSS_MODES
+    assert set(px4.FAILSAFE_DISARM_ACTIONS).isdisjoint(px4.OFFBOARD_LOSS_MODES)
+    assert px4.low_battery_mode(0, 3) is None  # the fleet's COM_LOW_BAT_ACT: warn only
+    assert px4.low_battery_mode(2, 1) is None  # low: a warning
+    assert [px4.low_battery_mode(a, 2) for a in (1, 2, 3)] == ["RTL", "LAND", "RTL"]
+    assert px4.low_battery_mode(3, 3) == "LAND"
+    assert px4.battery_below(0.149, 0.15) and not px4.battery_below(0.15, 0.15)
+    ap = Autopilot(1, (0.0, 0.0, 0.0))
+    ap.update(0.0, _snap(0.0, soc=ap.params["BAT_CRIT_THR"] - 0.01))
+    assert _cmd(ap, 0.1, 400, 1) == mavlink.MAV_RESULT_DENIED  # PX4 arms not below BAT_CRIT_THR
+
+
+def test_auto_disarm_follows_com_disarm_prflt_on_the_mock():
+    assert px4.auto_disarm_due(10.1, px4.COM_DISARM_PRFLT_S)
+    assert not px4.auto_disarm_due(9.9, px4.COM_DISARM_PRFLT_S)
+    assert not px4.auto_disarm_due(1e6, 0.0)  # ≤ 0: never
+    ap = Autopilot(1, (0.0, 0.0, 0.0))
+    ap.update(0.0, _snap(0.0))
+    _cmd(ap, 0.1, 400, 1)
+    ap.update(0.1 + px4.COM_DISARM_PRFLT_S - 0.05, _snap(10.0))
+    assert ap.armed
+    ap.update(0.1 + px4.COM_DISARM_PRFLT_S + 0.05, _snap(10.2))
+    assert not ap.armed and ap.disarm_reason == "Disarmed by auto preflight disarming"
+
+
+def test_the_land_detector_needs_a_descent_of_1_1_times_lndmc_z_vel_max():
+    threshold = px4.LAND_DESCENT_FACTOR * px4.LNDMC_Z_VEL_MAX_MPS
+    assert threshold == pytest.approx(0.275)
+    assert px4.descent_commanded(threshold) and not px4.descent_commanded(threshold - 0.01)
+    assert not px4.descent_commanded(0.0)
+    assert px4.descent_commanded(0.5)  # the fleet's descent speed
+    assert px4.landing_detected_after_s() == pytest.approx(3.0)
+    store = ParamStore()
+    assert (store["LNDMC_Z_VEL_MAX"], store["LNDMC_TRIG_TIME"]) == (
+        px4.LNDMC_Z_VEL_MAX_MPS, px4.LNDMC_TRIG_TIME_S,
+    )  # fmt: skip
+
+
+def test_the_rules_runner_and_phases_still_hold_agree_with_px4s():
+    """Until mission/runner.py and mission/phases.py read groundstation.px4 themselves."""
+    assert runner.FORMATION_HEIGHT_REACHED_M == px4.TAKEOFF_HEIGHT_REACHED_M
+    assert runner.RunnerConfig().prearm_stream_s == px4.OFFBOARD_PRESTREAM_S
+    assert phases.ACC_FEEDFORWARD_MAX_MPS2 == px4.MPC_ACC_HOR_MAX_MPS2
+    entries = {e.name: e for e in read_params_file(ROOT / "firmware_params" / "vehicle1.params")}
+    assert entries["MPC_ACC_HOR_MAX"].matches(px4.MPC_ACC_HOR_MAX_MPS2)
+    assert entries["COM_OF_LOSS_T"].matches(px4.COM_OF_LOSS_T_S)
+    assert ParamStore()["MPC_ACC_HOR_MAX"] == px4.MPC_ACC_HOR_MAX_MPS2
+
+
+def test_forwarded_heartbeats_of_non_vehicles_are_not_vehicles():
+    assert px4.heartbeat_is_vehicle(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4)
+    assert not px4.heartbeat_is_vehicle(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID)
+    assert not px4.heartbeat_is_vehicle(18, mavlink.MAV_AUTOPILOT_INVALID)  # a companion
+    enc = mavlink.MAVLink(None, srcSystem=252, srcComponent=191)
+    simulator = mavlink.MAVLink_heartbeat_message(18, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+    datagram = simulator.pack(enc)
+    assert heartbeat_senders(datagram, autopilots_only=True) == set()  # a vehicle's slot
+    assert heartbeat_senders(datagram, autopilots_only=False) == {252}  # the payload's
+
+
+def test_no_current_sensor_is_not_a_measured_current():
+    assert not px4.battery_current_measured(px4.NO_CURRENT_SENSOR_A)
+    assert not px4.battery_current_measured(math.nan)
+    assert px4.battery_current_measured(0.0) and px4.battery_current_measured(12.5)
+    none_a = px4.NO_CURRENT_SENSOR_A
+    v = VehicleTelemetry(1, 1, True, 0.0, False, "HOLD", False, True, (0.0, 0.0, 0.0),
+                         (0.0, 0.0, 0.0), 0.0, 12.0, none_a, 0.9, "", 0.0)  # fmt: skip
+    assert not v.current_measured and math.isnan(v.battery_power_w)
 
 
 def test_gps_frames_carry_each_vehicle_by_its_origin_and_shared_ones_must_agree():
@@ -144,8 +271,7 @@ def test_the_mock_lands_only_while_a_descent_is_commanded():
     assert _cmd(ap, 0.1, 400, 1) == mavlink.MAV_RESULT_ACCEPTED
 
     def setpoint(t, vz):
-        ap.handle(mavlink.MAVLink_set_position_target_local_ned_message(
-            0, 1, 1, 1, 3072, 0, 0, 0.5, 0, 0, vz, 0, 0, 0, 0, 0), t)  # fmt: skip
+        _setpoint(ap, t, vz)
 
     setpoint(0.2, 0.0)
     assert _cmd(ap, 0.3, 176, 1, 6, 0) == mavlink.MAV_RESULT_ACCEPTED
@@ -164,7 +290,7 @@ def test_the_mock_lands_only_while_a_descent_is_commanded():
         out = ap.update(t, _snap(t))
         if not ap.in_air:
             break
-    assert not ap.in_air and 3.0 <= t - 11.5 <= 3.3
+    assert not ap.in_air and px4.landing_detected_after_s() <= t - 11.5 <= 3.3
     assert any(m.get_type() == "STATUSTEXT" and m.text == "Landing detected" for m in out)
 
 
@@ -215,13 +341,18 @@ def test_a_px4_build_is_found_or_named_and_instance_ports_do_not_overlap(tmp_pat
         Px4Build.find(tmp_path)
     (tmp_path / "bin").mkdir()
     (tmp_path / "etc" / "init.d-posix").mkdir(parents=True)
-    px4 = tmp_path / "bin" / "px4"
-    px4.write_text("#!/bin/sh\n")
-    px4.chmod(0o755)
+    binary = tmp_path / "bin" / "px4"
+    binary.write_text("#!/bin/sh\n")
+    binary.chmod(0o755)
     (tmp_path / "bin" / "px4-commander").write_text("px4")  # a link copied as a plain file
     build = Px4Build.find(tmp_path)
     made = build.make_bin(tmp_path / "run" / "bin")
-    assert (made / "px4-commander").resolve() == px4.resolve()
-    ports = [set(InstancePorts(i).all()) for i in range(10)]
+    assert (made / "px4-commander").resolve() == binary.resolve()
+    ports = [set(InstancePorts(i).all()) for i in range(MAX_INSTANCE + 1)]
     assert all(not (a & b) for i, a in enumerate(ports) for b in ports[i + 1 :])
-    assert all(14550 not in p for p in ports)  # where every GCS link sends
+    assert all(px4.SITL_GCS_SEND_PORT not in p for p in ports)  # where every GCS link sends
+    assert MAX_INSTANCE == 9 and px4.sitl_system_id(0) == 1
+    assert InstancePorts(1).api_send == 14541 and InstancePorts(1).api_listen == 14581
+    mock = MockPorts.px4_sitl(4)  # the mock on PX4 SITL's ports
+    assert mock.send_ports == tuple(InstancePorts(i).api_send for i in range(4))
+    assert mock.listen_ports == tuple(InstancePorts(i).api_listen for i in range(4))

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from groundstation import px4
 from groundstation.control.command import Command
 from groundstation.fleet.config import Limits
 from groundstation.fleet.snapshot import FleetSnapshot
@@ -74,7 +75,7 @@ def battery_alarms(snap: FleetSnapshot, limits: Limits) -> list[Alarm]:
             f"< {100 * limits.battery_critical_frac:.0f} %",
         )
         for v in snap.vehicles
-        if v.battery_remaining_frac < limits.battery_critical_frac
+        if px4.battery_below(v.battery_remaining_frac, limits.battery_critical_frac)
     ]
 
 

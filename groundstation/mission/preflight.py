@@ -1,9 +1,9 @@
 """Preflight: everything that must hold before anything arms, checked in a fixed order.
 
 The first failing check is the reason the take-off is refused; all results are reported.
-The live checks are taken from snapshots for up to `LIVE_SETTLE_S`, passing at the first one
-in which all hold: PX4 with a data-link-loss failsafe (NAV_DLL_ACT ≠ 0) says "not armable"
-until it has heard the ground station, a second or two after the link comes up.
+The live checks are taken from snapshots for up to
+:data:`~groundstation.px4.ARMABLE_SETTLE_S`, passing at the first one in which all hold (PX4
+with a data-link-loss failsafe says "not armable" until it has heard the ground station).
 
 A recorded flight also needs room for its log: the log directory's filesystem must have
 `LOG_BYTES_PER_TICK` × the control rate × (the plan's duration + `FLIGHT_ALLOWANCE_S`) ×
@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from groundstation import px4
 from groundstation.fleet.config import FleetConfig
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import compare_fleet
@@ -26,7 +27,6 @@ from groundstation.fleet.snapshot import FleetSnapshot
 from groundstation.flightlog.recorder import FlightRecorder
 from groundstation.planning.planfile import Plan, PlanError
 
-LIVE_SETTLE_S = 3.0
 # The largest log bytes per control tick of mock flights of the default script at 50 and
 # 100 Hz, four vehicles, with the 3D scene: `benchmarks/log_rate.py LOG...` (the flights'
 # commands are in its docstring).
@@ -175,7 +175,7 @@ async def run_preflight(
     )
     if signatures := fleet.signatures():  # a fleet file that signs no link checks nothing
         checks.append(check_signing(signatures))
-    deadline = fleet.clock.now_s() + LIVE_SETTLE_S
+    deadline = fleet.clock.now_s() + px4.ARMABLE_SETTLE_S
     while True:
         snap = fleet.snapshot()
         live = check_snapshot(snap, fleet.config)

@@ -11,11 +11,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from groundstation import px4
 from groundstation.control.kinematics import CableGeometry, VehicleSetpoints, vehicle_setpoints
 from groundstation.model import STATE_SIZE, PayloadParams, model_for, rotation_body_to_ned
 
 MIN_JERK_PEAK_SPEED = 1.875  # peak of ds/dτ for s(τ) = 10τ³ − 15τ⁴ + 6τ⁵
-GROUND_PUSH_M = 0.5  # descent position setpoints end this far below each vehicle's ground
 
 
 def min_jerk(t_s: float, duration_s: float) -> tuple[float, float, float]:
@@ -117,16 +117,11 @@ class TakeoffProfile:
 @dataclass(frozen=True, eq=False)
 class DescentProfile:
     """Hold `start_ned_m` until `hold_until_s`, then descend all together at `speed_mps`
-    down to `GROUND_PUSH_M` below each vehicle's own measured ground height, and go on
-    commanding the descent speed there until the vehicle is disarmed.
-
-    PX4's land detector accepts ground contact only while a descent is commanded (a
-    trajectory setpoint with vz above about 1.1 × LNDMC_Z_VEL_MAX) and the thrust is low; a
-    vehicle told to hold a point below the ground at vz = 0 sits there armed, never
-    reported landed. Once down, a vehicle whose own height estimate sinks below its floor
-    (PX4 SIH's does, 0.5–0.9 m, while the thrust is low on the ground) is still told to go
-    `GROUND_PUSH_M` lower than it thinks it is: a floor above the estimate would make PX4
-    climb back toward it, and the thrust never gets low enough to land."""
+    down to :data:`~groundstation.px4.GROUND_PUSH_M` below each vehicle's own measured ground
+    height, and go on commanding the descent speed there until the vehicle is disarmed: PX4
+    lands only while a descent is commanded (:func:`groundstation.px4.descent_commanded`).
+    Once down, a vehicle whose own height estimate sinks below its floor is still told to go
+    `GROUND_PUSH_M` lower than it thinks it is."""
 
     start_ned_m: np.ndarray
     ground_down_m: np.ndarray
@@ -135,7 +130,7 @@ class DescentProfile:
 
     @property
     def floor_down_m(self) -> np.ndarray:
-        return self.ground_down_m + GROUND_PUSH_M
+        return self.ground_down_m + px4.GROUND_PUSH_M
 
     @property
     def end_s(self) -> float:
@@ -151,7 +146,7 @@ class DescentProfile:
         dt = max(0.0, t_s - self.hold_until_s)
         down = np.minimum(self.start_ned_m[:, 2] + self.speed_mps * dt, self.floor_down_m)
         if measured_ned_m is not None:
-            below = np.asarray(measured_ned_m, dtype=float)[:, 2] + GROUND_PUSH_M
+            below = np.asarray(measured_ned_m, dtype=float)[:, 2] + px4.GROUND_PUSH_M
             at_floor = (down >= self.floor_down_m) & np.isfinite(below)
             down = np.where(at_floor, np.maximum(down, below), down)
         pos[:, 2] = down
