@@ -85,9 +85,10 @@ ground-hold setpoints this long first (`RunnerConfig.prearm_stream_s`)."""
 OFFBOARD_LOSS_MODES: dict[int, str] = {
     0: "POSCTL", 1: "POSCTL", 2: "POSCTL", 3: "RTL", 4: "LAND", 5: "HOLD",
 }  # fmt: skip
-"""COM_OBL_RC_ACT → the mode the offboard-loss failsafe switches to (0–2 Position without RC
-in SITL; 6 terminate and 7 disarm: :data:`FAILSAFE_DISARM_ACTIONS`). The fleet sets 4, Land,
-so a vehicle the ground station lost descends in step with SAFETY."""
+"""COM_OBL_RC_ACT → the mode the offboard-loss failsafe switches to: 0 Position (seen on
+SITL), 3 RTL, 4 Land, 5 Hold; 1 Altitude and 2 Manual the mock flies as Position; 6 terminate
+and 7 disarm stop the motors (:data:`FAILSAFE_DISARM_ACTIONS`). The fleet sets 4, Land, so a
+vehicle the ground station lost descends in step with SAFETY."""
 
 DATALINK_LOSS_MODES: dict[int, str] = {1: "HOLD", 2: "RTL", 3: "LAND"}
 """NAV_DLL_ACT → the mode the data-link-loss failsafe switches to after COM_DL_LOSS_T without a
@@ -130,8 +131,8 @@ and a gate on the whole position waited 12–16 s for that."""
 # ---------------------------------------------------------------------- position control
 
 MPC_ACC_HOR_MAX_MPS2 = 3.0
-"""MPC_ACC_HOR_MAX (`src/modules/mc_pos_control/multicopter_position_control_params.c`),
-PX4's default and the fleet's: the kinematic acceleration feed-forward sent is clipped to it."""
+"""MPC_ACC_HOR_MAX (`src/modules/mc_pos_control/`), PX4's default and the fleet's: the
+kinematic acceleration feed-forward sent is clipped to it."""
 
 # ---------------------------------------------------------------------- landing
 
