@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from groundstation import px4
 from groundstation.control.response import SectorResponse, design_response, design_weights
 from groundstation.control.sweep import Weights
 
@@ -28,7 +29,7 @@ class RunnerConfig:
     controller: str = "ldp"
     design: str = "paper"  # the model the controller is swept on (control/response.py)
     weights: str | None = None  # None: the design's own set ("paper", or "vehicles")
-    prearm_stream_s: float = 1.2
+    prearm_stream_s: float = px4.OFFBOARD_PRESTREAM_S
     disarm_retry_s: float = 1.0
     land_escalation_s: float = 10.0  # after the descent's end: PX4's Land for who is still up
     replan: bool = False  # start the re-planner worker: GOTO in HOVER

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from groundstation import px4
 from groundstation.fleet.snapshot import FleetSnapshot
 from groundstation.fleet.vehicle import CommandError
 from groundstation.mission.actions import px4_land
@@ -29,8 +30,8 @@ def safety_hold_until(ctx: PhaseContext, now_s: float, snap: FleetSnapshot) -> f
         link for link, v in zip(ctx.fleet.vehicles, snap.vehicles, strict=True) if not v.link_alive
     ]
     if lost:
-        return max(now_s, max(link.heard_s for link in lost) + t_loss)
-    return now_s + t_loss
+        return max(now_s, px4.offboard_loss_starts_s(max(link.heard_s for link in lost), t_loss))
+    return px4.offboard_loss_starts_s(now_s, t_loss)
 
 
 class Descent(Phase):
@@ -131,16 +132,19 @@ class Disarming:
 
     def _reachable(self, snap: FleetSnapshot) -> list:
         """The (link, telemetry) pairs still heard; those silent past COM_OF_LOSS_T given up."""
-        given_up_s = self.ctx.limits.offboard_loss_timeout_s
+        t_loss = self.ctx.limits.offboard_loss_timeout_s
         self.ctx.memory.unreachable |= {
-            f"vehicle{v.cable}" for v in snap.vehicles if v.heard_age_s > given_up_s
+            f"vehicle{v.cable}"
+            for v in snap.vehicles
+            if px4.offboard_signal_lost(v.heard_age_s, t_loss)
         }
         pairs = zip(self.ctx.fleet.vehicles, snap.vehicles, strict=True)
         return [(link, v) for link, v in pairs if v.link_alive]
 
     def _all_down(self, snap: FleetSnapshot, reachable: list) -> bool:
-        given_up_s = self.ctx.limits.offboard_loss_timeout_s
-        if any(not v.link_alive and v.heard_age_s <= given_up_s for v in snap.vehicles):
+        t_loss = self.ctx.limits.offboard_loss_timeout_s
+        silent = [v for v in snap.vehicles if not v.link_alive]
+        if any(not px4.offboard_signal_lost(v.heard_age_s, t_loss) for v in silent):
             return False  # silent, but not yet given up: waited for
         armed_by_us = self.ctx.memory.arming is not None
         return all(not v.armed for _, v in reachable) and (

@@ -13,10 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from groundstation import px4
 from groundstation.control import CableGeometry, Command, VehicleSetpoints, vehicle_setpoints
 from groundstation.model import PayloadParams, model_for, rotation_body_to_ned
-
-ACC_FEEDFORWARD_MAX_MPS2 = 3.0  # = MPC_ACC_HOR_MAX: no kinematic feed-forward beyond it
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,7 +87,8 @@ class SetpointShaper:
     def shape(self, demand: Demand) -> VehicleSetpoints:
         """The setpoints sent for `demand`: capped, pulled, trimmed, drag fed forward."""
         sp = demand.setpoints
-        acc = np.clip(sp.acc_ned_mps2, -ACC_FEEDFORWARD_MAX_MPS2, ACC_FEEDFORWARD_MAX_MPS2)
+        cap = px4.MPC_ACC_HOR_MAX_MPS2
+        acc = np.clip(sp.acc_ned_mps2, -cap, cap)
         if self.cable_pull and demand.pull_u is not None:
             forces = cable_forces_ned(self.params, demand.pull_u, demand.pull_euler_rad)
             acc = acc + forces / self.vehicle_mass_kg

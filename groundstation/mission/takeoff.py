@@ -7,6 +7,7 @@ import asyncio
 
 import numpy as np
 
+from groundstation import px4
 from groundstation.fleet.snapshot import FleetSnapshot
 from groundstation.mission.actions import arm_all
 from groundstation.mission.machine import Event
@@ -17,12 +18,6 @@ from groundstation.mission.shaping import Demand
 
 SETTLED_SPEED_MPS = 0.3  # a lifted payload slower than this (and near its hold point) has settled
 SETTLED_DWELL_S = 1.0  # … for this long
-# The lift starts once every vehicle is this close to its take-off formation height: PX4 leaves
-# the ground only after its spool-up and take-off ramp (MPC_SPOOLUP_TIME, MPC_TKO_RAMP_T), so
-# a vehicle can be seconds behind the climb's profile (7 s behind on a loaded SITL machine).
-# Height only: across, a taut cable holds a vehicle whose estimate is off (GPS: 0.4 m per
-# axis) short of its point, and a gate on the whole position waited 12–16 s for that.
-FORMATION_HEIGHT_REACHED_M = 0.25
 
 
 class TakeOff(Phase):
@@ -94,9 +89,9 @@ class TakeOff(Phase):
     async def _formation_reached(
         self, formation_down_m: np.ndarray, timeout_s: float
     ) -> tuple[float | None, str]:
-        """Seconds until every vehicle is within FORMATION_HEIGHT_REACHED_M of its take-off
-        formation height (None if not within `timeout_s`), and the farthest vehicle's
-        distance."""
+        """Seconds until every vehicle is within PX4's take-off lag
+        (:data:`~groundstation.px4.TAKEOFF_HEIGHT_REACHED_M`) of its take-off formation
+        height (None if not within `timeout_s`), and the farthest vehicle's distance."""
         clock = self.ctx.clock
         t0 = clock.now_s()
         while True:
@@ -105,7 +100,7 @@ class TakeOff(Phase):
             k = int(np.argmax(off_m))
             worst = f"vehicle{snap.vehicles[k].cable} {off_m[k]:.2f} m off its formation height"
             now = clock.now_s()
-            if off_m[k] <= FORMATION_HEIGHT_REACHED_M:
+            if off_m[k] <= px4.TAKEOFF_HEIGHT_REACHED_M:
                 return now - t0, worst
             if now - t0 >= timeout_s:
                 return None, worst

@@ -25,9 +25,11 @@ import numpy as np
 
 from groundstation.fleet.config import FleetConfig, Frames, load_fleet
 from groundstation.fleet.params import apply_fleet
+from groundstation.mission.config import RunnerConfig
 from groundstation.mission.machine import Event, State
 from groundstation.mission.records import EventKind, Listener, MissionEvent
-from groundstation.mission.runner import FlightResult, MissionRunner, RunnerConfig
+from groundstation.mission.result import FlightResult
+from groundstation.mission.runner import MissionRunner
 from groundstation.mission.script import ScriptStep, play
 from groundstation.mock.faults import parse_fault
 from groundstation.mock.world import MockWorld, WorldConfig
