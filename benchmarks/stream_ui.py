@@ -3,7 +3,7 @@
 Two rows per rate and repeat, measured in one run at the same receiver (the stand-in vehicles
 of stream.py): the runner headless in this process (stream.py's own figure), and the runner
 in a child process as `groundstation fly` runs it, sending its records in batches over a pipe
-(groundstation.tui.wire) to the Textual app drawing them here (Textual's headless driver,
+(groundstation.fly.wire) to the Textual app drawing them here (Textual's headless driver,
 150×50: all rendering, no terminal writes). The aim: the UI costs the stream's p99
 inter-arrival no more than 1 ms.
 
@@ -37,13 +37,12 @@ from machine_pauses import PauseProbe
 from stream import HEADER, ROOT, StreamFigures, _stream, row, warn_unless_realtime
 
 from groundstation.fleet.config import load_fleet
+from groundstation.fly.plans import list_plans
+from groundstation.fly.wire import BatchSender, LogLine, SideStatus, receive_batches
 from groundstation.mission.machine import State
 from groundstation.mission.records import TickRecord
 from groundstation.operator.gamepad import GamepadStatus
 from groundstation.tui.app import GroundStationApp
-from groundstation.tui.plans import list_plans
-from groundstation.tui.view import LogLine
-from groundstation.tui.wire import BatchSender, SideStatus, receive_batches
 
 
 class BenchLink:

@@ -19,7 +19,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "sitl": ("groundstation.sitl.cli", "run PX4 SITL vehicles with the virtual payload"),
     "params": ("groundstation.fleet.cli", "check, diff or apply the fleet's PX4 parameter files"),
     "keys": ("groundstation.fleet.keys", "make, provision or check the links' signing keys"),
-    "fly": ("groundstation.mission.cli", "fly a plan with the fleet's vehicles (or the mock)"),
+    "fly": ("groundstation.tui.cli", "fly a plan with the fleet's vehicles (or the mock)"),
     "demo": ("groundstation.demo", "fly the hardware mission in the mock with both controllers"),
 }
 

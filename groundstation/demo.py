@@ -16,8 +16,9 @@ from dataclasses import replace
 from pathlib import Path
 
 from groundstation.fleet.config import load_fleet
-from groundstation.mission.cli import DEFAULT_FLEET, close_log, event_printer, flight_summary
-from groundstation.mission.flight import fly_mock
+from groundstation.fly.assembly import fly_mock
+from groundstation.fly.flags import DEFAULT_FLEET
+from groundstation.fly.headless import close_log, event_printer, flight_summary
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.runner import FlightResult, RunnerConfig
 from groundstation.mission.script import load_script

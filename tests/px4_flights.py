@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from groundstation.fleet.config import FleetConfig, load_fleet
-from groundstation.mission.flight import fly_fleet
+from groundstation.fly.assembly import fly_fleet
 from groundstation.mission.machine import State
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import EventKind, MissionEvent

@@ -13,7 +13,7 @@ from groundstation.fleet.config import load_fleet, with_urls
 from groundstation.fleet.fleet import Fleet, FleetError
 from groundstation.fleet.params import apply_fleet, compare_fleet
 from groundstation.fleet.snapshot import Setpoint
-from groundstation.mission.flight import fleet_on_mock
+from groundstation.fly.target import fleet_on_mock
 from groundstation.mock.link import free_udp_ports
 from groundstation.mock.process import MockProcess
 

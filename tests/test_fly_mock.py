@@ -25,7 +25,7 @@ from mcap.reader import make_reader
 from groundstation.cli import main as groundstation_main
 from groundstation.fleet.config import load_fleet
 from groundstation.flightlog import read_flight
-from groundstation.mission.flight import fly_mock
+from groundstation.fly.assembly import fly_mock
 from groundstation.mission.machine import State
 from groundstation.mission.phases import SetpointShaper
 from groundstation.mission.recording import open_flight_log

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from groundstation.fleet.config import load_fleet
-from groundstation.mission.flight import fly_mock
+from groundstation.fly.assembly import fly_mock
 from groundstation.mission.machine import State
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
 from groundstation.mission.runner import RunnerConfig

@@ -19,7 +19,7 @@ from groundstation.fleet.config import dump_fleet, load_fleet
 from groundstation.fleet.guard import LinkGuard, PortHeldError, heartbeat_senders, udpin_address
 from groundstation.fleet.holders import udp_port_holders
 from groundstation.flightlog import read_flight
-from groundstation.mission.flight import fleet_on_mock
+from groundstation.fly.target import fleet_on_mock
 from groundstation.mock.process import MockProcess
 
 from .links_held import (

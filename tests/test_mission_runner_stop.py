@@ -17,8 +17,9 @@ import pytest
 
 from groundstation.fleet.config import load_fleet
 from groundstation.fleet.fleet import Fleet
+from groundstation.fly.target import fleet_on_mock
 from groundstation.mission import runner as runner_module
-from groundstation.mission.flight import fleet_on_mock, fly
+from groundstation.mission.flight import fly
 from groundstation.mission.machine import Event, State
 from groundstation.mission.preflight import PreflightResult
 from groundstation.mission.records import EventKind, MissionEvent

@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from groundstation.fleet.config import load_fleet
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import compare_fleet
-from groundstation.mission.flight import fleet_on_mock
+from groundstation.fly.target import fleet_on_mock
 from groundstation.mock.process import MockProcess
 
 pytestmark = pytest.mark.timeout(900)

@@ -18,8 +18,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from groundstation.cli import main
+from groundstation.fly.plans import list_plans
 from groundstation.planning.planfile import CONTENT_HASH_KEY, PlanError, content_hash, load_plan
-from groundstation.tui.plans import list_plans
 
 ROOT = Path(__file__).resolve().parents[1]
 PLANS = ROOT / "missions" / "plans"

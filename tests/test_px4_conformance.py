@@ -22,7 +22,7 @@ from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.guard import LinkGuard
 from groundstation.fleet.snapshot import Setpoint
 from groundstation.fleet.vehicle import CommandError
-from groundstation.mission.flight import fleet_on_mock
+from groundstation.fly.target import fleet_on_mock
 from groundstation.mission.profiles import DescentProfile
 from groundstation.mock.process import MockProcess
 from groundstation.sitl.fleet import SitlFleet

@@ -12,7 +12,9 @@ import pytest
 
 from groundstation.fleet.config import load_fleet, parse_fleet
 from groundstation.fleet.signing import create_key_file
-from groundstation.mission.flight import fly_mock
+from groundstation.fly.assembly import FlightSpec, fly_mock
+from groundstation.fly.plans import list_plans
+from groundstation.fly.target import MockTarget
 from groundstation.mission.machine import State
 from groundstation.mission.runner import RunnerConfig
 from groundstation.mission.script import load_script
@@ -20,9 +22,7 @@ from groundstation.mock.process import MockProcess
 from groundstation.operator.commands import Command
 from groundstation.planning.planfile import load_plan
 from groundstation.tomlfile import read_toml
-from groundstation.tui.flight_side import MockTarget
 from groundstation.tui.link import FlightLink
-from groundstation.tui.plans import list_plans
 
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = ROOT / "missions" / "fleet.toml"
@@ -54,9 +54,8 @@ def test_the_tui_flight_path_flies_the_hardware_mission_on_signed_links(tmp_path
     hardware = next(i for i, c in enumerate(plans) if c.mission == "hardware")
     log_dir = tmp_path / "logs"
     with MockProcess.for_fleet(fleet) as mock:
-        link = FlightLink(fleet, plans, hardware, RunnerConfig(replan=False),
-                          mock=MockTarget.of(mock), log_dir=log_dir,
-                          output_path=log_dir / "flight_side.out")  # fmt: skip
+        spec = FlightSpec(fleet, MockTarget.of(mock), RunnerConfig(replan=False), str(log_dir))
+        link = FlightLink(spec, plans, hardware, output_path=log_dir / "flight_side.out")
         link.start()
         try:
             assert link.ready.wait(60) and link.runner_started, link.error

@@ -12,14 +12,15 @@ import pytest
 
 from groundstation.fleet.config import load_fleet
 from groundstation.flightlog import read_flight
+from groundstation.fly.assembly import FlightSpec
+from groundstation.fly.logcapture import captured_logs
+from groundstation.fly.plans import list_plans
+from groundstation.fly.target import MockTarget
 from groundstation.mission.machine import State
 from groundstation.mission.runner import RunnerConfig
 from groundstation.mock.process import MockProcess
 from groundstation.tui.app import GroundStationApp
-from groundstation.tui.flight_side import MockTarget
 from groundstation.tui.link import FlightLink
-from groundstation.tui.logcapture import captured_logs
-from groundstation.tui.plans import list_plans
 
 from .tui_support import log_texts, panel, screen_text, wait_for, wait_state, wait_thread
 
@@ -35,8 +36,8 @@ async def test_keys_fly_every_state_and_the_screen_shows_it(tmp_path):
     with MockProcess() as mock:
         # GOTO's answer is what the screen must show, however long a loaded machine takes
         config = RunnerConfig(replan=True, replan_deadline_s=30.0)
-        session = FlightLink(load_fleet(FLEET), plans, hardware, config,
-                             mock=MockTarget.of(mock), log_dir=tmp_path)  # fmt: skip
+        spec = FlightSpec(load_fleet(FLEET), MockTarget.of(mock), config, str(tmp_path))
+        session = FlightLink(spec, plans, hardware)
         with captured_logs(session.feed, session.flight_utc_ns):
             session.start()
             app = GroundStationApp(session)

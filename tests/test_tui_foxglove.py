@@ -14,13 +14,14 @@ from mcap.reader import make_reader
 
 from groundstation.fleet.config import load_fleet
 from groundstation.flightlog.live import LiveAddress
+from groundstation.fly.assembly import FlightSpec
+from groundstation.fly.plans import list_plans
+from groundstation.fly.target import MockTarget
+from groundstation.fly.wire import LogLine
 from groundstation.mission.machine import State
 from groundstation.mock.process import MockProcess
 from groundstation.operator.commands import Command
-from groundstation.tui.flight_side import MockTarget
 from groundstation.tui.link import FlightLink
-from groundstation.tui.plans import list_plans
-from groundstation.tui.view import LogLine
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from foxglove_client import LiveClient
@@ -50,9 +51,9 @@ def test_the_flight_side_serves_the_live_view(tmp_path):
 
     client = None
     with MockProcess() as mock:
-        link = FlightLink(load_fleet(ROOT / "missions" / "fleet.toml"), plans, hardware,
-                          mock=MockTarget.of(mock), log_dir=tmp_path,
-                          foxglove=LiveAddress("127.0.0.1", 0))  # fmt: skip
+        spec = FlightSpec(load_fleet(ROOT / "missions" / "fleet.toml"), MockTarget.of(mock),
+                          log_dir=str(tmp_path), foxglove=LiveAddress("127.0.0.1", 0))  # fmt: skip
+        link = FlightLink(spec, plans, hardware)
         link.start()
         try:
             assert link.ready.wait(90) and link.runner_started, link.error

@@ -15,17 +15,18 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
 from groundstation.fleet.config import load_fleet
+from groundstation.fly.assembly import FlightSpec
+from groundstation.fly.logcapture import captured_logs
+from groundstation.fly.plans import list_plans
+from groundstation.fly.target import MockTarget
 from groundstation.mission.machine import Event, State
 from groundstation.mission.records import EventKind
 from groundstation.mock.process import MockProcess
 from groundstation.operator.commands import Command
 from groundstation.operator.mapping import load_mapping
 from groundstation.tui.app import GroundStationApp
-from groundstation.tui.flight_side import MockTarget
 from groundstation.tui.gamepad_link import start_gamepad
 from groundstation.tui.link import FlightLink
-from groundstation.tui.logcapture import captured_logs
-from groundstation.tui.plans import list_plans
 
 from .tui_support import (
     TappedFeed,
@@ -47,8 +48,9 @@ async def test_gamepad_flies_loss_is_safety_and_reconnect_resumes_nothing(tmp_pa
     plans = list_plans(ROOT / "missions" / "plans")
     hardware = next(i for i, c in enumerate(plans) if c.mission == "hardware")
     with MockProcess() as mock:
-        session = FlightLink(load_fleet(ROOT / "missions" / "fleet.toml"), plans, hardware,
-                             mock=MockTarget.of(mock), log_dir=tmp_path)  # fmt: skip
+        spec = FlightSpec(load_fleet(ROOT / "missions" / "fleet.toml"), MockTarget.of(mock),
+                          log_dir=str(tmp_path))  # fmt: skip
+        session = FlightLink(spec, plans, hardware)
         session.feed = feed = TappedFeed()
         with captured_logs(session.feed, session.flight_utc_ns):
             session.start()

@@ -11,17 +11,18 @@ from dataclasses import replace
 from pathlib import Path
 
 from groundstation.fleet.config import all_of, load_fleet
+from groundstation.fly.assembly import FlightSpec
+from groundstation.fly.logcapture import captured_logs
+from groundstation.fly.plans import list_plans
+from groundstation.fly.wire import SideStatus
 from groundstation.mission.machine import Event, State
 from groundstation.mission.records import MissionEvent
 from groundstation.operator.commands import Command
 from groundstation.tui.app import ConfirmKill, GroundStationApp
 from groundstation.tui.link import FlightLink
-from groundstation.tui.logcapture import captured_logs
-from groundstation.tui.plans import list_plans
 from groundstation.tui.render import allowed_now, banner
 from groundstation.tui.sparkline import sparkline
 from groundstation.tui.view import FlightView
-from groundstation.tui.wire import SideStatus
 
 from .tui_recorded import RecordedLink, recorded
 from .tui_support import panel
@@ -154,7 +155,9 @@ def test_lines_are_stamped_in_the_flights_time_not_this_processs():
     assert [line.t_utc_ns for line in feed] == [7]
 
     plans = list_plans(ROOT / "missions" / "plans")
-    link = FlightLink(load_fleet(ROOT / "missions" / "fleet.toml"), plans, 0, log_dir="/tmp")
+    link = FlightLink(
+        FlightSpec(load_fleet(ROOT / "missions" / "fleet.toml"), log_dir="/tmp"), plans
+    )
     wall_before = time.time_ns()
     assert wall_before <= link.flight_utc_ns() <= time.time_ns()  # no record yet: the wall
     event = next(r for r in recorded(State.HOVER) if isinstance(r, MissionEvent))

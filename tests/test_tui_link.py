@@ -15,12 +15,14 @@ import pytest
 
 from groundstation.fleet.config import load_fleet, with_urls
 from groundstation.flightlog import read_flight
+from groundstation.fly.assembly import FlightSpec
+from groundstation.fly.plans import list_plans
+from groundstation.fly.side import LINK_SOURCE
+from groundstation.fly.target import MockTarget
 from groundstation.mock.link import free_udp_ports
 from groundstation.mock.process import MockProcess
 from groundstation.tui.app import GroundStationApp
-from groundstation.tui.flight_side import LINK_SOURCE, MockTarget
 from groundstation.tui.link import FlightLink
-from groundstation.tui.plans import list_plans
 
 from .procfs import alive
 from .tui_support import screen_text, wait_for
@@ -78,7 +80,8 @@ async def test_a_dead_flight_side_is_an_alarm_on_screen(tmp_path):
     ports = free_udp_ports(5)  # nobody there: the flight side waits for the fleet
     urls = [f"udpin://127.0.0.1:{p}" for p in ports]
     config = with_urls(load_fleet(FLEET), urls[:4], urls[4])
-    link = FlightLink(config, list_plans(ROOT / "missions" / "plans"), log_dir=tmp_path)
+    spec = FlightSpec(config, log_dir=str(tmp_path))
+    link = FlightLink(spec, list_plans(ROOT / "missions" / "plans"))
     link.start()
     app = GroundStationApp(link)
     try:

@@ -11,12 +11,13 @@ import time
 from pathlib import Path
 
 from groundstation.fleet.config import load_fleet
+from groundstation.fly.assembly import FlightSpec
+from groundstation.fly.plans import list_plans
+from groundstation.fly.target import MockTarget
 from groundstation.mission.machine import State
 from groundstation.mission.records import TickRecord
 from groundstation.operator.commands import Command
-from groundstation.tui.flight_side import MockTarget
 from groundstation.tui.link import FlightLink
-from groundstation.tui.plans import list_plans
 
 ROOT = Path(__file__).resolve().parents[1]
 CLIMBED_M = 0.3
@@ -28,8 +29,8 @@ def main(argv: list[str]) -> int:
     plans = list_plans(ROOT / "missions" / "plans")
     hardware = next(i for i, c in enumerate(plans) if c.mission == "hardware")
     target = MockTarget(urls, control_port, clock_path=clock_path)
-    link = FlightLink(load_fleet(ROOT / "missions" / "fleet.toml"), plans, hardware,
-                      mock=target, log_dir=log_dir)  # fmt: skip
+    spec = FlightSpec(load_fleet(ROOT / "missions" / "fleet.toml"), target, log_dir=str(log_dir))
+    link = FlightLink(spec, plans, hardware)
     link.start()
     print(f"flight side {link.process.pid}", flush=True)
     if not link.ready.wait(90) or not link.runner_started:

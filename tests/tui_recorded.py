@@ -14,13 +14,13 @@ import numpy as np
 from groundstation.control.command import Command
 from groundstation.fleet.config import load_fleet
 from groundstation.fleet.snapshot import FleetSnapshot, PayloadEstimate, VehicleTelemetry
+from groundstation.fly.plans import list_plans
+from groundstation.fly.wire import LogLine
 from groundstation.mission.machine import Action, Event, Outcome, State, Verdict
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
 from groundstation.operator.commands import Command as OperatorCommand
 from groundstation.operator.gamepad import GamepadStatus
 from groundstation.planning.planfile import load_plan
-from groundstation.tui.plans import list_plans
-from groundstation.tui.view import LogLine
 
 ROOT = Path(__file__).resolve().parents[1]
 T0_MONO_S = 1000.0

@@ -1,11 +1,7 @@
-"""One whole flight, the way `groundstation fly --headless` runs it (and tests call it).
-
-:func:`fly` runs the runner and a script side by side until the flight is over;
-:func:`connected` connects a fleet first (to a running mock: on its ports and in its frames,
-writing the firmware parameter files to it, as a fresh mock has PX4's defaults like a freshly
-flashed vehicle) and disconnects at the end. :func:`fly_mock` does both, letting the mock's
-`at=STATE+s` faults follow the mission's transitions; :func:`fly_fleet` does both for a
-fleet file's vehicles.
+"""One whole flight on a connected fleet: :func:`fly` runs a new runner and a script side by
+side until the flight is over, and turns Ctrl-C, SIGTERM and SIGHUP into SAFETY
+(:class:`SignalRule`). Connecting the fleet, and starting the vehicles behind it, is
+:mod:`groundstation.fly`'s.
 """
 
 from __future__ import annotations
@@ -18,21 +14,16 @@ import threading
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
-from groundstation.clock import clock_at
-from groundstation.fleet.config import FleetConfig, Frames, with_urls
 from groundstation.fleet.fleet import Fleet
-from groundstation.fleet.guard import LinkGuard
-from groundstation.fleet.params import apply_fleet
 from groundstation.flightlog.recorder import FlightRecorder
 from groundstation.mission.machine import Event, State
-from groundstation.mission.records import EventKind, Listener, MissionEvent
+from groundstation.mission.records import Listener
 from groundstation.mission.runner import FlightResult, MissionRunner, RunnerConfig
 from groundstation.mission.script import ScriptStep, ScriptTimeout, play
 from groundstation.planning.planfile import Plan
 
-SETTLE_S = 5.0
+FLIGHT_OVER_SETTLE_S = 1.0  # once the flight is over: its last disarm or kill reaches PX4
 
 
 async def fly(
@@ -70,7 +61,7 @@ async def fly(
                 task.cancel()
             if runner.flight_over.is_set():
                 # Let the last actions (disarm after a refusal, kill) reach the vehicles.
-                await asyncio.sleep(min(SETTLE_S, 1.0))
+                await asyncio.sleep(FLIGHT_OVER_SETTLE_S)
             # Otherwise it ended on the ground: stopping now calls off a preflight.
         finally:
             runner.stop()
@@ -183,84 +174,3 @@ def _signals_are_safety(runner: MissionRunner):
 async def _after_ready(runner: MissionRunner, steps: tuple[ScriptStep, ...]) -> None:
     await runner.started.wait()
     await play(runner, steps)
-
-
-def mock_trigger_listener(mock) -> Listener:
-    """Arm the mock's `at=STATE+s` faults when the mission enters STATE (off the loop)."""
-
-    def listener(record) -> None:
-        if isinstance(record, MissionEvent) and record.kind is EventKind.TRANSITION:
-            state = record.outcome.after.value
-            loop = asyncio.get_running_loop()
-            loop.run_in_executor(None, mock.trigger_state, state)
-
-    return listener
-
-
-@contextlib.asynccontextmanager
-async def connected(
-    fleet_config: FleetConfig,
-    guard: LinkGuard | None = None,
-    mock=None,
-    apply_params=True,
-    clock_path: Path | str | None = None,
-):
-    """The fleet of `fleet_config` connected and telemetry flowing (on the ports `guard`
-    already holds, if given; with `mock`, on that running mock's ports, in its frames and
-    its simulated time, its firmware parameter files written to it unless not
-    `apply_params`), closed on the way out. `clock_path`: a simulator's published time to
-    fly by (:mod:`groundstation.clock`; the mock's own by default)."""
-    if mock is not None:
-        origins = mock.ready.get("local_origins", "own")
-        fleet_config = fleet_on_mock(fleet_config, mock.ports.urls(), origins)
-        clock_path = clock_path or mock.clock_path
-    fleet = await Fleet.connect(fleet_config, guard=guard, clock=clock_at(clock_path))
-    try:
-        if mock is not None and apply_params:
-            await apply_fleet(fleet)
-        await fleet.wait_for_telemetry()
-        yield fleet
-    finally:
-        with contextlib.suppress(Exception):
-            fleet.close()
-
-
-async def fly_fleet(
-    fleet_config: FleetConfig,
-    plan: Plan,
-    steps: tuple[ScriptStep, ...],
-    config: RunnerConfig | None = None,
-    listeners: Iterable[Listener] = (),
-    recorder: FlightRecorder | None = None,
-    clock_path: Path | str | None = None,
-) -> FlightResult:
-    """Connect to the fleet of `fleet_config`, fly `steps` (see :func:`fly`) by the clock a
-    simulator publishes at `clock_path` (default: the wall clock), disconnect."""
-    async with connected(fleet_config, clock_path=clock_path) as fleet:
-        return await fly(fleet, plan, steps, config, listeners, recorder)
-
-
-def fleet_on_mock(fleet_config: FleetConfig, urls: list[str], local_origins: str) -> FleetConfig:
-    """`fleet_config`'s vehicles as a running mock stands in for them: on its `urls`
-    (vehicles, then the payload), in its frames (`local_origins` "own": each vehicle's own
-    origin, as on PX4 with GPS; "shared": one frame, as with motion capture)."""
-    config = with_urls(fleet_config, list(urls[:-1]), urls[-1])
-    return replace(config, frames=Frames("gps" if local_origins == "own" else "shared"))
-
-
-async def fly_mock(
-    mock,
-    fleet_config: FleetConfig,
-    plan: Plan,
-    steps: tuple[ScriptStep, ...],
-    config: RunnerConfig | None = None,
-    listeners: Iterable[Listener] = (),
-    apply_params: bool = True,
-    recorder: FlightRecorder | None = None,
-) -> FlightResult:
-    """Fly against a running :class:`~groundstation.mock.process.MockProcess`: the fleet of
-    `fleet_config` on the mock's ports, in the mock's frames (each vehicle's own origin, as
-    on PX4 with GPS, unless the mock was started with shared local origins)."""
-    async with connected(fleet_config, mock=mock, apply_params=apply_params) as fleet:
-        listeners = [mock_trigger_listener(mock), *listeners]
-        return await fly(fleet, plan, steps, config, listeners, recorder)

@@ -22,6 +22,7 @@ from textual.widget import Widget
 from textual.widgets import Footer, Static
 
 from groundstation.fleet.config import FleetConfig, all_of
+from groundstation.fly.plans import PlanChoice
 from groundstation.mission.machine import AIRBORNE, KILL_CONFIRM_WINDOW_S, State
 from groundstation.operator.commands import Command
 from groundstation.operator.gamepad import GamepadStatus
@@ -29,7 +30,6 @@ from groundstation.planning.planfile import Plan
 from groundstation.tui import render
 from groundstation.tui.keys import KEYS
 from groundstation.tui.layout import COMPACT_CHROME, DETAILS, Layout, plan_layout
-from groundstation.tui.plans import PlanChoice
 from groundstation.tui.view import FlightView
 
 REFRESH_HZ = 20.0

@@ -1,14 +1,14 @@
-"""`groundstation fly` without `--headless`: the same flight with the operator's UI.
+"""`groundstation fly`: with `--headless` a script flies (:mod:`groundstation.fly.headless`);
+without it, the same flight with the operator's UI.
 
-The fly command (groundstation.mission.cli) parses the shared options (plan, fleet or mock,
-controller, rate, mock faults) and calls :func:`run_ui`; this module is imported only then,
-so the headless path never loads Textual or pygame. The UI runs here, the fleet and the
-runner in a child process (:mod:`groundstation.tui.link`). With `--mock` (or `--sitl`) that
-child also starts and owns the mock (or the PX4 SITL vehicles), so a UI that dies still
-leaves those vehicles landed by SAFETY. Every flight writes its MCAP log to `--log-dir` (the
-child's own output goes to `flight_side.out` there). Exit status: 0 if every flight flown in
-the session landed through LANDING (or none was flown), 1 otherwise (or the flight side
-failed), 2 bad input.
+The flight's flags are :mod:`groundstation.fly.flags`' and the UI's own
+:mod:`groundstation.tui.options`'; Textual and pygame are imported only once the UI starts,
+so the headless path never loads them. The UI runs here, the fleet and the runner in a child
+process (:mod:`groundstation.tui.link`). With `--mock` (or `--sitl`) that child also starts
+and owns the mock (or the PX4 SITL vehicles), so a UI that dies still leaves those vehicles
+landed by SAFETY. Every flight writes its MCAP log to `--log-dir` (the child's own output
+goes to `flight_side.out` there). Exit status: 0 if every flight flown in the session landed
+through LANDING (or none was flown), 1 otherwise (or the flight side failed), 2 bad input.
 """
 
 from __future__ import annotations
@@ -20,16 +20,26 @@ from pathlib import Path
 
 from groundstation.fleet.config import FleetConfigError, load_fleet
 from groundstation.fleet.fleet import FleetError, check_ports_free
-from groundstation.mission.cli import check_inputs
-from groundstation.mission.runner import RunnerConfig
+from groundstation.fly import flags, headless
+from groundstation.fly.logcapture import captured_logs
+from groundstation.fly.plans import list_plans
 from groundstation.operator.mapping import load_mapping
 from groundstation.planning.planfile import load_plan
-from groundstation.tui.app import GroundStationApp
-from groundstation.tui.flight_side import MockRequest, SitlRequest
-from groundstation.tui.gamepad_link import start_gamepad
-from groundstation.tui.link import FlightLink
-from groundstation.tui.logcapture import captured_logs
-from groundstation.tui.plans import list_plans
+from groundstation.tui.options import add_ui_arguments
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--headless",
+        action="store_true",
+        help="no TUI: run the script and print events (without it: the operator's UI)",
+    )
+    flags.add_arguments(parser)
+    add_ui_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    return headless.run(args) if args.headless else run_ui(args)
 
 
 def run_ui(args: argparse.Namespace) -> int:
@@ -37,10 +47,10 @@ def run_ui(args: argparse.Namespace) -> int:
         print("groundstation fly: --script needs --headless; nothing armed", file=sys.stderr)
         return 2
     try:
-        fleet_config = load_fleet(args.fleet if args.fleet is not None else args.mock_fleet)
+        fleet_config = load_fleet(flags.fleet_path(args))
         mapping = None if args.no_gamepad else load_mapping(args.gamepad_mapping)
         load_plan(args.plan, fleet_config.model)  # the plan asked for must pass its re-check
-        check_inputs(args, fleet_config)
+        flags.check_inputs(args, fleet_config)
         plan_path = Path(args.plan).resolve()
         plans = list_plans(plan_path.parent)
         paths = [c.path.resolve() for c in plans]
@@ -55,18 +65,13 @@ def run_ui(args: argparse.Namespace) -> int:
         except FleetError as exc:
             print(f"groundstation fly: {exc}; nothing armed", file=sys.stderr)
             return 1
-    runner_config = RunnerConfig(
-        rate_hz=args.rate, controller=args.controller, design=args.design,
-        replan=not args.no_replan,
-    )  # fmt: skip
+    from groundstation.tui.app import GroundStationApp  # Textual
+    from groundstation.tui.gamepad_link import start_gamepad  # pygame
+    from groundstation.tui.link import FlightLink
+
     with contextlib.ExitStack() as stack:
-        mock = MockRequest(tuple(args.mock_fault or ())) if args.mock else None
-        if args.sitl is not None:
-            mock = SitlRequest(args.sitl, args.sitl_spawn, args.sitl_navigation,
-                               args.sitl_physics)  # fmt: skip
-        link = FlightLink(fleet_config, plans, paths.index(plan_path), runner_config, mock,
-                          args.log_dir, Path(args.log_dir) / "flight_side.out",
-                          foxglove=args.foxglove)  # fmt: skip
+        link = FlightLink(flags.flight_spec(args, fleet_config), plans, paths.index(plan_path),
+                          Path(args.log_dir) / "flight_side.out")  # fmt: skip
         stack.enter_context(captured_logs(link.feed, link.flight_utc_ns))
         link.start()
         stack.callback(link.stop)

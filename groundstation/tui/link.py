@@ -1,4 +1,4 @@
-"""The UI's end of the flight: the flight side (:mod:`groundstation.tui.flight_side`) in a
+"""The UI's end of the flight: the flight side (:mod:`groundstation.fly.side`) in a
 child process, mirrored here as the app's :class:`~groundstation.tui.app.OperatorLink`.
 
 A receiver thread puts the child's batches of records on :attr:`FlightLink.feed` (for the
@@ -16,50 +16,38 @@ from collections import deque
 from dataclasses import replace
 from pathlib import Path
 
-from groundstation.fleet.config import FleetConfig
-from groundstation.flightlog.live import LiveAddress
+from groundstation.fly.assembly import FlightSpec
+from groundstation.fly.plans import PlanChoice
+from groundstation.fly.side import SideSpec, side_main
+from groundstation.fly.wire import FlightOver, LogLine, SideStatus, ToSide, receive_batches
 from groundstation.mission.machine import State
 from groundstation.mission.records import MissionEvent, TickRecord
-from groundstation.mission.runner import FlightResult, RunnerConfig
+from groundstation.mission.runner import FlightResult
 from groundstation.operator.commands import Command
 from groundstation.operator.gamepad import GamepadStatus, GamepadThread
 from groundstation.planning.planfile import Plan, PlanError, load_plan
-from groundstation.tui.flight_side import (
-    MockRequest,
-    MockTarget,
-    SideSpec,
-    SitlRequest,
-    side_main,
-)
-from groundstation.tui.plans import PlanChoice
-from groundstation.tui.view import LogLine, SideDown
-from groundstation.tui.wire import FlightOver, SideStatus, ToSide, receive_batches
+from groundstation.tui.view import SideDown
 
 
 class FlightLink:
     """Starts and mirrors the flight side; see the module docstring.
 
-    `mock` is a running mock to fly against, or a :class:`MockRequest` (:class:`SitlRequest`)
-    for the flight side to start its own mock (PX4 SITL vehicles); None: the fleet file's
-    vehicles. Every flight's MCAP log goes to `log_dir`; `output_path` takes the child's
-    stdout and stderr (where the UI owns the terminal); `foxglove` is where the flight side
-    serves the live view.
+    The flight side assembles `flight` (its target: a running mock, or a mock or PX4 SITL
+    vehicles it starts and owns, or the fleet file's vehicles) and flies the `plans`, the
+    `selected` one first; `output_path` takes the child's stdout and stderr (where the UI
+    owns the terminal).
     """
 
     def __init__(
         self,
-        fleet_config: FleetConfig,
+        flight: FlightSpec,
         plans: tuple[PlanChoice, ...],
         selected: int = 0,
-        runner_config: RunnerConfig | None = None,
-        mock: MockTarget | MockRequest | SitlRequest | None = None,
-        log_dir: str | Path = "logs",
         output_path: str | Path | None = None,
-        foxglove: LiveAddress | None = None,
     ) -> None:
         if not plans:
             raise ValueError("no plans to fly")
-        self.fleet_config = fleet_config
+        self.fleet_config = flight.fleet_config
         self.plans = plans
         self.selected = selected
         self.loaded: PlanChoice | None = None
@@ -71,11 +59,8 @@ class FlightLink:
         self.feed: deque = deque()
         self.gamepad: GamepadThread | None = None
         self.ready = threading.Event()  # the first runner is ticking (or the side failed)
-        self._spec = SideSpec(
-            fleet_config, tuple(plans), selected, runner_config or RunnerConfig(),
-            str(log_dir), mock, str(output_path) if output_path is not None else None,
-            foxglove,
-        )  # fmt: skip
+        output = str(output_path) if output_path is not None else None
+        self._spec = SideSpec(flight, tuple(plans), selected, output)
         self._plan_cache: tuple[PlanChoice, Plan | None] | None = None
         # the latest record's time: (flight s, flight UTC ns, monotonic s when it came)
         self._flight_time: tuple[float, int, float] | None = None

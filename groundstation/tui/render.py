@@ -14,6 +14,7 @@ from rich.text import Text
 
 from groundstation.fleet.config import FleetConfig, all_of
 from groundstation.fleet.snapshot import VehicleTelemetry
+from groundstation.fly.plans import PlanChoice
 from groundstation.mission.machine import (
     COMMANDS,
     KILL_CONFIRM_WINDOW_S,
@@ -28,7 +29,6 @@ from groundstation.operator.commands import Command, mission_event
 from groundstation.operator.gamepad import GamepadStatus
 from groundstation.planning.planfile import Plan
 from groundstation.tui.keys import key_for
-from groundstation.tui.plans import PlanChoice
 from groundstation.tui.sparkline import sparkline
 from groundstation.tui.table import (
     Column,

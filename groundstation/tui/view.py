@@ -13,6 +13,7 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
+from groundstation.fly.wire import LogLine
 from groundstation.mission.machine import Event, State, Verdict
 from groundstation.mission.preflight import Check
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
@@ -20,16 +21,6 @@ from groundstation.mission.records import EventKind, MissionEvent, TickRecord
 HISTORY_TICKS = 1000  # 20 s at 50 Hz
 LOG_LINES = 300
 ALARM_SHOWN_S = 10.0  # an alarm stays on the banner this long after it fired
-
-
-@dataclass(frozen=True)
-class LogLine:
-    """One line of the event log: a runner event, a captured library log line, a UI note."""
-
-    t_utc_ns: int
-    kind: str
-    text: str
-    ok: bool = True
 
 
 @dataclass(frozen=True)

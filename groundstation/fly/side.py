@@ -3,8 +3,10 @@
 
 The UI (Textual, the gamepad) runs in the parent process (:mod:`groundstation.tui.link`), so
 drawing the screen never holds the GIL the control loop needs. Records go to the UI in
-batches (:mod:`groundstation.tui.wire`); commands come back. Picking another plan on the
-ground, or landing, starts a fresh runner for the next flight on the same fleet.
+batches (:mod:`groundstation.fly.wire`); commands come back. Picking another plan on the
+ground, or landing, starts a fresh runner for the next flight on the same fleet. The
+vehicles, the fleet, the live view and the logs are the session's
+:class:`~groundstation.fly.assembly.Flight`, assembled as `fly --headless` assembles its own.
 
 The operator must never be lost silently: if the UI's pipe closes (the parent died) or the
 UI asks to stop, the flight side ends the session — on the ground at once, in the air by
@@ -26,97 +28,34 @@ from datetime import datetime
 from multiprocessing.connection import Connection
 from pathlib import Path
 
-from groundstation.clock import WALL, Clock, clock_at
-from groundstation.fleet.config import FleetConfig
 from groundstation.fleet.fleet import Fleet
-from groundstation.fleet.params import apply_fleet
-from groundstation.flightlog.live import LiveAddress, LiveServer
-from groundstation.flightlog.recorder import RecorderError, flight_channels
-from groundstation.mission.flight import SETTLE_S, fleet_on_mock, mock_trigger_listener
+from groundstation.flightlog.recorder import RecorderError
+from groundstation.fly.assembly import Flight, FlightSpec
+from groundstation.fly.logcapture import captured_logs
+from groundstation.fly.plans import PlanChoice
+from groundstation.fly.target import SitlRequest
+from groundstation.fly.wire import BatchSender, FlightOver, LogLine, SideStatus, ToSide
+from groundstation.mission.flight import FLIGHT_OVER_SETTLE_S
 from groundstation.mission.machine import AIRBORNE, Event, State
-from groundstation.mission.recording import FlightLogListener, open_flight_log
+from groundstation.mission.recording import FlightLogListener
 from groundstation.mission.records import EventKind, MissionEvent
-from groundstation.mission.runner import MissionRunner, RunnerConfig
-from groundstation.mock.control import ControlClient
+from groundstation.mission.runner import MissionRunner
 from groundstation.operator.commands import Command, mission_event
 from groundstation.planning.planfile import PlanError, load_plan
-from groundstation.tui.logcapture import captured_logs
-from groundstation.tui.plans import PlanChoice
-from groundstation.tui.view import LogLine
-from groundstation.tui.wire import BatchSender, FlightOver, SideStatus, ToSide
 
-FLIGHT_OVER_SETTLE_S = min(SETTLE_S, 1.0)  # let the last disarm or kill reach the vehicles
 LINK_SOURCE = "ui-link"  # the source of the SAFETY sent when the operator's UI is gone
 
 
 @dataclass(frozen=True)
-class MockTarget:
-    """A running mock, as the flight side reaches it: its MAVLink URLs (vehicles, then the
-    payload), its control port (for `at=STATE+s` faults) and its vehicles' local origins
-    (`own` or `shared`, see `groundstation mock --local-origins`)."""
-
-    urls: tuple[str, ...]
-    control_port: int
-    local_origins: str = "own"
-    clock_path: str = ""  # its published simulated time ("": the wall clock)
-
-    @classmethod
-    def of(cls, mock) -> MockTarget:
-        """From a started :class:`~groundstation.mock.process.MockProcess`."""
-        return cls(
-            tuple(mock.ports.urls()),
-            int(mock.ready["control_port"]),
-            str(mock.ready.get("local_origins", "own")),
-            str(mock.clock_path),
-        )
-
-
-@dataclass(frozen=True)
-class MockRequest:
-    """A mock for the flight side to start, own and stop (`groundstation fly --mock`): it
-    lives as long as the flight side, so a dead UI still leaves its vehicles landed."""
-
-    faults: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class SitlRequest:
-    """PX4 SITL vehicles for the flight side to start, own and stop (`groundstation fly
-    --sitl`), standing in for the fleet file's vehicles: `px4_dir` ("" = $GROUNDSTATION_PX4),
-    where they spawn (`formation` or `same`), how they navigate (`mocap` or `gps`) and on
-    what physics (`sih` or `multilift`)."""
-
-    px4_dir: str = ""
-    spawn: str = "formation"
-    navigation: str = "mocap"
-    physics: str = "sih"
-
-
-class _MockControl:
-    """The mock's control channel from this process (`trigger_state` only)."""
-
-    def __init__(self, target: MockTarget) -> None:
-        self._client = ControlClient("127.0.0.1", target.control_port)
-
-    def trigger_state(self, state: str) -> int:
-        return int(self._client.request(cmd="trigger_state", state=state)["armed"])
-
-    def close(self) -> None:
-        self._client.close()
-
-
-@dataclass(frozen=True)
 class SideSpec:
-    """Everything the child needs (pickled to it at spawn)."""
+    """Everything the child needs (pickled to it at spawn): the flight to assemble, the
+    plans the operator can pick and the one picked, and where the child's stdout and stderr
+    go (the UI owns the terminal)."""
 
-    fleet_config: FleetConfig
+    flight: FlightSpec
     plans: tuple[PlanChoice, ...]
-    selected: int
-    runner_config: RunnerConfig
-    log_dir: str
-    mock: MockTarget | MockRequest | SitlRequest | None = None
-    output_path: str | None = None  # the child's stdout/stderr (the UI owns the terminal)
-    foxglove: LiveAddress | None = None  # serve the live view there (`fly --foxglove`)
+    selected: int = 0
+    output_path: str | None = None
 
 
 def side_main(spec: SideSpec, commands: Connection, records: Connection) -> None:
@@ -155,18 +94,15 @@ class FlightSide:
         self.sender = BatchSender(records, self._status, self._pipe_broken)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop = asyncio.Event()
-        self._replan = asyncio.Event()
+        self._plan_picked = asyncio.Event()  # another plan was picked: a runner for it
         self._ending = False  # the operator is gone or asked to stop: no new runner
         self._takeoff_sent = False
         self._goto_pick = 0  # index into the runner's GOTO waypoints
         self._log: FlightLogListener | None = None
         self._log_close = None
         self._log_path: str | None = None
-        self._mock: MockTarget | None = spec.mock if isinstance(spec.mock, MockTarget) else None
-        self._fleet_config = spec.fleet_config  # the SITL's own, once it runs
-        # the flight's clock (a simulator's, once it runs): the fleet's, and every line's stamp
-        self.clock: Clock = clock_at(self._mock.clock_path) if self._mock is not None else WALL
-        self._live: LiveServer | None = None
+        # the vehicles, the fleet, the live view and the logs; its clock stamps every line
+        self.flight = Flight(spec.flight, self)
 
     # ------------------------------------------------------------------ any thread
 
@@ -185,7 +121,17 @@ class FlightSide:
 
     def utc_ns(self) -> int:
         """Now, as the flight's UTC (any thread)."""
-        return self.clock.utc_ns()
+        return self.flight.clock.utc_ns()
+
+    def mock_starting(self, faults: tuple[str, ...]) -> None:
+        with_faults = f" with faults {', '.join(faults)}" if faults else ""
+        self.note("ui", f"starting the SITL mock{with_faults}")
+
+    def sitl_starting(self, vehicles: int, spawn: str, run_dir: Path) -> None:
+        self.note("ui", f"starting {vehicles} PX4 SITL vehicles ({spawn}) in {run_dir}")
+
+    def sitl_up(self, fleet_path: Path) -> None:
+        self.note("ui", f"PX4 SITL up: fleet file {fleet_path}")
 
     def _pipe_broken(self) -> None:
         if self._loop is not None:
@@ -274,7 +220,7 @@ class FlightSide:
             return
         self.selected = (self.selected + step) % len(self.spec.plans)
         self.note(source, f"plan: {self.spec.plans[self.selected].mission} selected")
-        self._replan.set()
+        self._plan_picked.set()
 
     def _on_gamepad_lost(self, name: str) -> None:
         self.note("gamepad", f"gamepad {name or '?'} lost", ok=False)
@@ -283,12 +229,9 @@ class FlightSide:
             runner.submit(Event.GAMEPAD_LOST, "gamepad")
 
     def _open_log(self, runner: MissionRunner) -> None:
-        spec, choice = self.spec, self.spec.plans[self.loaded]
+        choice = self.spec.plans[self.loaded]
         try:
-            recorder, self._log = open_flight_log(
-                spec.log_dir, runner.plan, choice.path, spec.runner_config.controller,
-                runner.fleet.config, spec.runner_config.rate_hz, self._live,
-            )  # fmt: skip
+            recorder, self._log = self.flight.open_log(runner.plan, choice.path, runner.fleet)
         except OSError as exc:
             self.note("error", f"flight log: {exc}: this flight is NOT recorded", ok=False)
             return
@@ -319,33 +262,22 @@ class FlightSide:
         self.sender.start()
         threading.Thread(target=self._read_commands, args=(commands,), name="commands",
                          daemon=True).start()  # fmt: skip
-        with captured_logs(self.sender, self.utc_ns), contextlib.ExitStack() as owned:
-            if isinstance(self.spec.mock, MockRequest):
-                try:
-                    self._mock = await asyncio.to_thread(self._start_mock, owned, self.spec.mock)
-                    self.clock = clock_at(self._mock.clock_path)
-                except (RuntimeError, OSError) as exc:
-                    self.error = f"mock: {exc}"
-                    self.note("error", self.error, ok=False)
-                    return
-            elif isinstance(self.spec.mock, SitlRequest):
-                try:
-                    self._fleet_config = await asyncio.to_thread(
-                        self._start_sitl, owned, self.spec.mock
-                    )
-                except (RuntimeError, OSError) as exc:
-                    self.error = f"PX4 SITL: {exc}"
-                    self.note("error", self.error, ok=False)
-                    return
-            if self.spec.foxglove is not None:
-                try:
-                    channels = flight_channels(len(self._fleet_config.vehicles))
-                    self._live = owned.enter_context(LiveServer(self.spec.foxglove, channels))
-                except OSError as exc:
-                    self.error = str(exc)
-                    self.note("error", self.error, ok=False)
-                    return
-                self.note("ui", f"Foxglove live view: {self._live.url} (while a flight records)")
+        with captured_logs(self.sender, self.utc_ns), self.flight:
+            try:
+                await asyncio.to_thread(self.flight.start_vehicles)
+            except (RuntimeError, OSError) as exc:
+                what = "PX4 SITL" if isinstance(self.spec.flight.target, SitlRequest) else "mock"
+                self.error = f"{what}: {exc}"
+                self.note("error", self.error, ok=False)
+                return
+            try:
+                live = self.flight.serve_live()
+            except OSError as exc:
+                self.error = str(exc)
+                self.note("error", self.error, ok=False)
+                return
+            if live is not None:
+                self.note("ui", f"Foxglove live view: {live.url} (while a flight records)")
             connecting = asyncio.create_task(self._connect())
             await _first(connecting, self._stop.wait())
             if not connecting.done():  # the session ended before the fleet answered
@@ -359,59 +291,21 @@ class FlightSide:
                 self.error = f"fleet: {exc}"
                 self.note("error", self.error, ok=False)
                 return
-            mock = _MockControl(self._mock) if self._mock is not None else None
             try:
                 while not self._stop.is_set() and not self._ending:
-                    await self._one_runner(fleet, mock)
+                    await self._one_runner(fleet)
             finally:
                 _trace("runners done; closing the fleet")
-                with contextlib.suppress(Exception):
-                    fleet.close()
-                if mock is not None:
-                    mock.close()
+                self.flight.close_fleet()
                 _trace("fleet closed")
         _trace("done (a mock this side started is stopped)")
 
-    def _start_mock(self, owned: contextlib.ExitStack, request: MockRequest) -> MockTarget:
-        """Start the requested mock (a second or two, off the loop, before anything
-        connects); it stops when `owned` closes, or when this process dies."""
-        from groundstation.mock.process import MockProcess
-
-        faults = f" with faults {', '.join(request.faults)}" if request.faults else ""
-        self.note("ui", f"starting the SITL mock{faults}")
-        return MockTarget.of(
-            owned.enter_context(MockProcess.for_fleet(self.spec.fleet_config, list(request.faults)))
-        )
-
-    def _start_sitl(self, owned: contextlib.ExitStack, request: SitlRequest) -> FleetConfig:
-        """Start PX4 SITL vehicles and the virtual payload (their parameter files applied);
-        they stop when `owned` closes. Returns their fleet."""
-        from groundstation.sitl.fleet import SitlFleet
-        from groundstation.sitl.px4 import Px4Build
-
-        sitl = SitlFleet(Px4Build.find(request.px4_dir or None), self.spec.fleet_config,
-                         request.spawn, navigation=request.navigation,
-                         physics=request.physics)  # fmt: skip
-        self.note("ui", f"starting {len(self.spec.fleet_config.vehicles)} PX4 SITL vehicles "
-                        f"({request.spawn}) in {sitl.run_dir}")  # fmt: skip
-        owned.callback(sitl.stop)
-        sitl.start()
-        self.note("ui", f"PX4 SITL up: fleet file {sitl.fleet_path}")
-        self.clock = clock_at(sitl.clock_path)
-        return sitl.config
-
     async def _connect(self) -> Fleet:
-        config = self._fleet_config
-        if self._mock is not None:
-            config = fleet_on_mock(config, list(self._mock.urls), self._mock.local_origins)
-        self.note("ui", f"connecting to {len(config.vehicles)} vehicles and the payload")
-        fleet = await Fleet.connect(config, clock=self.clock)
-        if self._mock is not None:
-            await apply_fleet(fleet)
-        await fleet.wait_for_telemetry()
-        return fleet
+        vehicles = self.flight.vehicles.config.vehicles
+        self.note("ui", f"connecting to {len(vehicles)} vehicles and the payload")
+        return await self.flight.connect()
 
-    async def _one_runner(self, fleet: Fleet, mock: _MockControl | None) -> None:
+    async def _one_runner(self, fleet: Fleet) -> None:
         """Run one runner until the flight is over, a plan is picked, or the session ends."""
         index = self.selected
         choice = self.spec.plans[index]
@@ -419,21 +313,21 @@ class FlightSide:
             plan = load_plan(choice.path)
         except PlanError as exc:
             self.note("error", str(exc), ok=False)
-            self._replan.clear()
-            await _first(self._stop.wait(), self._replan.wait())
+            self._plan_picked.clear()
+            await _first(self._stop.wait(), self._plan_picked.wait())
             return
         runner = MissionRunner(fleet, plan, self.spec.runner_config)
         runner.add_listener(self.sender.append)
         runner.add_listener(self._record)
-        if mock is not None:
-            runner.add_listener(mock_trigger_listener(mock))
-        self._replan.clear()
+        for listener in self.flight.listeners():
+            runner.add_listener(listener)
+        self._plan_picked.clear()
         self._takeoff_sent = False
         self.runner, self.loaded = runner, index
         self.note("ui", f"plan {choice.mission}: {choice.describe()}")
         run = asyncio.create_task(runner.run())
         await _first(runner.started.wait(), run)
-        await _first(self._stop.wait(), self._replan.wait(), runner.flight_over.wait(), run)
+        await _first(self._stop.wait(), self._plan_picked.wait(), runner.flight_over.wait(), run)
         took_off = runner.state in AIRBORNE or runner.state is State.SAFETY
         if self._ending and took_off and not runner.flight_over.is_set() and not run.done():
             self._safety(runner, "the session ended during the take-off")  # raced the end

@@ -1,4 +1,4 @@
-"""The pipe between the UI process and the flight side (:mod:`groundstation.tui.flight_side`).
+"""The pipe between the UI process and the flight side (:mod:`groundstation.fly.side`).
 
 Flight side → UI: one pickled ``(SideStatus, [records…])`` message every BATCH_S with
 everything published since the last one (TickRecord, MissionEvent, LogLine, FlightOver), so
@@ -21,6 +21,16 @@ from groundstation.mission.runner import FlightResult
 
 BATCH_S = 0.03  # ≈ 33 batches/s: the UI (20 Hz) never waits for one more than a frame
 MAX_TICKS_PER_BATCH = 500  # a UI that stopped reading costs older ticks, never events
+
+
+@dataclass(frozen=True)
+class LogLine:
+    """One line of the event log: a runner event, a captured library log line, a UI note."""
+
+    t_utc_ns: int
+    kind: str
+    text: str
+    ok: bool = True
 
 
 class ToSide:

@@ -15,17 +15,17 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING
 
-from groundstation.tui.view import LogLine
+from groundstation.fly.wire import LogLine
 
 if TYPE_CHECKING:
-    from groundstation.tui.wire import BatchSender
+    from groundstation.fly.wire import BatchSender
 
 CAPTURED: dict[str, int] = {"mavsdk": logging.INFO, "groundstation": logging.WARNING}
 
 
 class FeedHandler(logging.Handler):
     """Appends each record as a LogLine to `feed` (a deque, or the flight side's
-    :class:`~groundstation.tui.wire.BatchSender`: appends are thread-safe, and MAVSDK logs
+    :class:`~groundstation.fly.wire.BatchSender`: appends are thread-safe, and MAVSDK logs
     from its own threads), stamped with `utc_ns()` when it comes: the flight's UTC, so the
     lines fall in order among the runner's events when the flight runs on a simulator's
     clock."""
