@@ -316,7 +316,7 @@ class FlightSide:
             self._plan_picked.clear()
             await _first(self._stop.wait(), self._plan_picked.wait())
             return
-        runner = MissionRunner(fleet, plan, self.spec.runner_config)
+        runner = MissionRunner(fleet, plan, self.spec.flight.runner_config)
         runner.add_listener(self.sender.append)
         runner.add_listener(self._record)
         for listener in self.flight.listeners():
