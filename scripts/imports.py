@@ -33,7 +33,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 
 
 def package_of(module: str) -> str | None:
-    """`groundstation.mission.cli` → `mission`; None outside the ground station."""
+    """`groundstation.fly.side` → `fly`; None outside the ground station."""
     parts = module.split(".")
     if parts[0] != "groundstation" or len(parts) < 2:
         return None
