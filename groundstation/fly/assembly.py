@@ -104,7 +104,7 @@ class Flight:
         """The started vehicles' fleet connected, telemetry flowing (a mock's parameter
         files written to it first); closed with the flight."""
         vehicles = self.vehicles
-        self.fleet = await connect_fleet(vehicles.config, self.guard, self.clock,
+        self.fleet = await _connect_fleet(vehicles.config, self.guard, self.clock,
                                          apply_params=vehicles.mock is not None)  # fmt: skip
         self._stack.callback(self.close_fleet)
         return self.fleet
@@ -139,7 +139,7 @@ def _close_quietly(thing: Fleet | FlightRecorder) -> None:
         thing.close()
 
 
-async def connect_fleet(
+async def _connect_fleet(
     config: FleetConfig, guard: LinkGuard | None, clock: Clock, apply_params: bool
 ) -> Fleet:
     """The fleet of `config` connected (on the ports `guard` holds, if given) and its
@@ -165,7 +165,7 @@ async def _fly_vehicles(
     listeners: Iterable[Listener],
     recorder: FlightRecorder | None,
 ) -> FlightResult:
-    fleet = await connect_fleet(vehicles.config, None, clock_at(vehicles.clock_path),
+    fleet = await _connect_fleet(vehicles.config, None, clock_at(vehicles.clock_path),
                                 apply_params)  # fmt: skip
     try:
         if vehicles.mock is not None:
