@@ -25,8 +25,8 @@ from mcap.reader import make_reader
 from groundstation.cli import main as groundstation_main
 from groundstation.fleet.config import load_fleet
 from groundstation.flightlog import read_flight
+from groundstation.fly.assembly import fly_mock
 from groundstation.mission.config import RunnerConfig
-from groundstation.mission.flight import fly_mock
 from groundstation.mission.machine import State
 from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
