@@ -73,18 +73,28 @@ def main() -> None:
         n, rate = args.count, args.rate
         print(f"{n} datagrams of {PAYLOAD_BYTES} B at {rate:g}/s, one-way latency (µs)")
         print(f"{'case':<28} {'p50':>8} {'p99':>8} {'max':>9} {'CPU µs/dg':>10}")
-        direct_in = _row("direct, vehicle → MAVSDK", *_exchange(vehicle, mavsdk.getsockname(),
-                                                               mavsdk, n, rate), n)  # fmt: skip
-        guard_in = _row("guard, vehicle → MAVSDK", *_exchange(vehicle, ("127.0.0.1", port),
-                                                             mavsdk, n, rate), n)  # fmt: skip
-        direct_out = _row("direct, MAVSDK → vehicle", *_exchange(mavsdk, vehicle.getsockname(),
-                                                                vehicle, n, rate), n)  # fmt: skip
-        guard_out = _row("guard, MAVSDK → vehicle", *_exchange(mavsdk, inner, vehicle, n, rate),
-                         n)  # fmt: skip
-        for name, (g, d) in (("vehicle → MAVSDK", (guard_in, direct_in)),
-                             ("MAVSDK → vehicle", (guard_out, direct_out))):  # fmt: skip
-            print(f"guard / direct, {name}: latency p50 ×{g[0] / d[0]:.2f}, "
-                  f"CPU ×{g[1] / d[1]:.2f} (+{g[1] - d[1]:.1f} µs per datagram)")  # fmt: skip
+        direct_in = _row(
+            "direct, vehicle → MAVSDK",
+            *_exchange(vehicle, mavsdk.getsockname(), mavsdk, n, rate),
+            n,
+        )
+        guard_in = _row(
+            "guard, vehicle → MAVSDK", *_exchange(vehicle, ("127.0.0.1", port), mavsdk, n, rate), n
+        )
+        direct_out = _row(
+            "direct, MAVSDK → vehicle",
+            *_exchange(mavsdk, vehicle.getsockname(), vehicle, n, rate),
+            n,
+        )
+        guard_out = _row("guard, MAVSDK → vehicle", *_exchange(mavsdk, inner, vehicle, n, rate), n)
+        for name, (g, d) in (
+            ("vehicle → MAVSDK", (guard_in, direct_in)),
+            ("MAVSDK → vehicle", (guard_out, direct_out)),
+        ):
+            print(
+                f"guard / direct, {name}: latency p50 ×{g[0] / d[0]:.2f}, "
+                f"CPU ×{g[1] / d[1]:.2f} (+{g[1] - d[1]:.1f} µs per datagram)"
+            )
         print(f"foreign sources seen: {len(guard.foreign_sources())}")
     finally:
         guard.close()

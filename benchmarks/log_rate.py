@@ -30,8 +30,10 @@ def main() -> None:
         span_s = (log.end_utc_ns - log.start_utc_ns) / 1e9
         per_tick = size / ticks
         worst = max(worst, per_tick)
-        print(f"{path.name:<48} {size:>10} {ticks:>6} {span_s:>7.1f} {per_tick:>7.0f} "
-              f"{size / span_s:>8.0f}")  # fmt: skip
+        print(
+            f"{path.name:<48} {size:>10} {ticks:>6} {span_s:>7.1f} {per_tick:>7.0f} "
+            f"{size / span_s:>8.0f}"
+        )
     print(f"largest: {worst:.0f} bytes per control tick")
 
 

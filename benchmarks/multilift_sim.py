@@ -66,8 +66,9 @@ def world_alone(n: int, steps: int = 2000) -> dict[str, float]:
         t4 = time.perf_counter()
         rot = quaternion_to_rotation(s.quat_wxyz)
         for i in range(n):
-            sensors.hil_sensor(1, rot[i], s.acc_ned_mps2[i], s.omega_body_radps[i],
-                               s.pos_ned_m[i], True).pack(mav)  # fmt: skip
+            sensors.hil_sensor(
+                1, rot[i], s.acc_ned_mps2[i], s.omega_body_radps[i], s.pos_ned_m[i], True
+            ).pack(mav)
         t5 = time.perf_counter()
         cost["cable pull"] += t1 - t0
         cost["payload"] += t2 - t1
@@ -82,18 +83,29 @@ def with_px4(build: Px4Build, n: int, seconds: float, speed: float) -> dict:
     locks = take_instances(n)
     run = Path(tempfile.mkdtemp(prefix="multilift-bench-"))
     bin_dir = build.make_bin(run / "bin", "multilift")
-    args = [sys.executable, "-m", "groundstation.sitl.hil",
-            "--instances", ",".join(str(lock.instance) for lock in locks),
-            "--spawn-ned", json.dumps([p[:2] for p in spawn(n)]), "--speed", str(speed),
-            "--status-interval", "0", "--exit-with-parent"]  # fmt: skip
+    args = [
+        sys.executable,
+        "-m",
+        "groundstation.sitl.hil",
+        "--instances",
+        ",".join(str(lock.instance) for lock in locks),
+        "--spawn-ned",
+        json.dumps([p[:2] for p in spawn(n)]),
+        "--speed",
+        str(speed),
+        "--status-interval",
+        "0",
+        "--exit-with-parent",
+    ]
     if n != PayloadParams().n_cables:
         args.append("--no-payload")
     sim = MockChild(args).start()
     px4s = []
     try:
         for lock in locks:
-            px4 = Px4Instance(build, lock, run / f"px4-{lock.instance}", bin_dir, None, "mocap",
-                              "multilift")  # fmt: skip
+            px4 = Px4Instance(
+                build, lock, run / f"px4-{lock.instance}", bin_dir, None, "mocap", "multilift"
+            )
             px4s.append(px4.start())
         for px4 in px4s:
             px4.wait_ready(120)
@@ -130,8 +142,11 @@ def main() -> None:
         for speed, label in ((1.0, "paced"), (0.0, "unpaced")):
             r = with_px4(build, n, args.seconds, speed)
             parts = ", ".join(f"{k} {v:.0f}" for k, v in r["part_us"].items())
-            print(f"  {n} PX4 {label:8s}: real-time factor {r['rtf']:.2f} "
-                  f"({r['steps_per_s']:.0f} steps/s); {parts}", flush=True)  # fmt: skip
+            print(
+                f"  {n} PX4 {label:8s}: real-time factor {r['rtf']:.2f} "
+                f"({r['steps_per_s']:.0f} steps/s); {parts}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

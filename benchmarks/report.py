@@ -117,8 +117,10 @@ def recorder_cpu_share(tmp: Path, seconds: float) -> None:
     for name, model in (("without the scene", None), ("with the scene", SCENE)):
         with FlightRecorder(tmp / f"paced-{len(rows)}.mcap", META, scene=model) as rec:
             rows.append((name, *paced_loop(seconds, rec)))
-    print(f"recorder at a real 50 Hz for {seconds:.0f} s (without a recorder: CPU {idle_cpu:.3f} s,"
-          f" wake-up lateness p99 {1e3 * np.percentile(idle_late, 99):.2f} ms)")  # fmt: skip
+    print(
+        f"recorder at a real 50 Hz for {seconds:.0f} s (without a recorder: CPU {idle_cpu:.3f} s,"
+        f" wake-up lateness p99 {1e3 * np.percentile(idle_late, 99):.2f} ms)"
+    )
     for name, cpu, in_calls, late in rows:
         share = (cpu - idle_cpu) / seconds
         print(

@@ -65,9 +65,16 @@ def main() -> None:
                 if (wait_s := t0 + k * period_s - time.perf_counter()) > 0:
                     time.sleep(wait_s)
                 frame = mav.set_position_target_local_ned_encode(
-                    i, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b100111111000, 1.0, 2.0, -3.0,
+                    i,
+                    1,
+                    1,
+                    mavlink.MAV_FRAME_LOCAL_NED,
+                    0b100111111000,
+                    1.0,
+                    2.0,
+                    -3.0,
                     *[0.0] * 8,
-                ).pack(mav)  # fmt: skip
+                ).pack(mav)
                 mav.seq = (mav.seq + 1) % 256
                 cpu0, sent = time.process_time(), time.perf_counter()
                 mavsdk.sendto(frame, guards[case][1])
@@ -78,8 +85,10 @@ def main() -> None:
         finally:
             for guard, _ in guards:
                 guard.close()
-    print(f"{args.count} SET_POSITION_TARGET_LOCAL_NED frames per case at {args.rate:g}/s, "
-          "MAVSDK → vehicle through the guard, one-way latency (µs)")  # fmt: skip
+    print(
+        f"{args.count} SET_POSITION_TARGET_LOCAL_NED frames per case at {args.rate:g}/s, "
+        "MAVSDK → vehicle through the guard, one-way latency (µs)"
+    )
     print(f"{'case':<10} {'p50':>8} {'p99':>8} {'max':>9} {'CPU µs/frame':>13}")
     rows = []
     for name, lat, cpu_s in zip(("unsigned", "signed"), latencies, cpu, strict=True):

@@ -42,8 +42,9 @@ async def _measure(width: int, height: int, seconds: float) -> tuple[float, floa
             while k < (now - t0) * RATE_HZ:
                 t = T_FOLLOW_S + 5.0 + k / RATE_HZ
                 plan_t = t - T_FOLLOW_S
-                tick = TickRecord(k, t, 0.0, State.FOLLOW_TRAJ, snapshot(t, True), None,
-                                  command(plan_t), plan_t)  # fmt: skip
+                tick = TickRecord(
+                    k, t, 0.0, State.FOLLOW_TRAJ, snapshot(t, True), None, command(plan_t), plan_t
+                )
                 link.feed.append(tick)
                 k += 1
             await asyncio.sleep(0.01)

@@ -71,8 +71,10 @@ def run(args: argparse.Namespace) -> int:
     flights = [asyncio.run(_fly(c, args.plan, args.log_dir)) for c in ("ldp", "baseline")]
     failed = [str(path) for result, path in flights if not result.ok]
     if failed:
-        print(f"groundstation demo: flight did not land normally: {', '.join(failed)}",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"groundstation demo: flight did not land normally: {', '.join(failed)}",
+            file=sys.stderr,
+        )
         return 1
     reports = [report_for(str(path), False, 0.02) for _, path in flights]
     out_dir = Path(args.log_dir) / f"{flights[0][1].stem}_vs_baseline_report"

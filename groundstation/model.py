@@ -29,11 +29,19 @@ from groundstation.tomlfile import is_finite_number
 GRAVITY_MPS2 = 9.81
 STATE_SIZE = 12
 STATE_NAMES = (
-    "north_m", "east_m", "down_m",
-    "roll_rad", "pitch_rad", "yaw_rad",
-    "v_north_mps", "v_east_mps", "v_down_mps",
-    "p_radps", "q_radps", "r_radps",
-)  # fmt: skip
+    "north_m",
+    "east_m",
+    "down_m",
+    "roll_rad",
+    "pitch_rad",
+    "yaw_rad",
+    "v_north_mps",
+    "v_east_mps",
+    "v_down_mps",
+    "p_radps",
+    "q_radps",
+    "r_radps",
+)
 
 # Table 2 of the paper: attachment points from the CM, body frame (FRD), metres.
 PAPER_ATTACHMENTS_BODY_M = (
@@ -129,22 +137,40 @@ class PayloadParams:
         g = self.attachments_body_m
         checks = [
             ("mass_kg", _within(self.mass_kg, 0, 1000), "(0, 1000] kg"),
-            ("inertia_kgm2", len(self.inertia_kgm2) == 3
-             and all(_within(v, 0, 1000) for v in self.inertia_kgm2), "three in (0, 1000] kg·m²"),
-            ("attachments_body_m", MIN_CABLES <= len(g) <= MAX_CABLES
-             and all(len(p) == 3 and all(_within(c, -10, 10, True) for c in p) for p in g),
-             f"{MIN_CABLES} to {MAX_CABLES} points of three numbers in [-10, 10] m"),
-            ("cone_angle_deg", _within(self.cone_angle_deg, 0, 80) and self.cone_angle_deg < 80,
-             "(0, 80)"),
+            (
+                "inertia_kgm2",
+                len(self.inertia_kgm2) == 3 and all(_within(v, 0, 1000) for v in self.inertia_kgm2),
+                "three in (0, 1000] kg·m²",
+            ),
+            (
+                "attachments_body_m",
+                MIN_CABLES <= len(g) <= MAX_CABLES
+                and all(len(p) == 3 and all(_within(c, -10, 10, True) for c in p) for p in g),
+                f"{MIN_CABLES} to {MAX_CABLES} points of three numbers in [-10, 10] m",
+            ),
+            (
+                "cone_angle_deg",
+                _within(self.cone_angle_deg, 0, 80) and self.cone_angle_deg < 80,
+                "(0, 80)",
+            ),
             ("cable_length_m", _within(self.cable_length_m, 0, 100), "(0, 100] m"),
             ("tension_max_n", _within(self.tension_max_n, 0, 10_000), "(0, 10000] N"),
-            ("sector_center_deg", self._per_cable_ok(self.sector_center_deg, 0, 90, True),
-             "[0, 90], one value or one per cable"),
-            ("sector_width_deg", self._per_cable_ok(self.sector_width_deg, 0, 90, False),
-             "(0, 90), one value or one per cable"),
-            ("size_m", len(self.size_m) == 3 and all(_within(v, 0, 100) for v in self.size_m),
-             "three in (0, 100] m"),
-        ]  # fmt: skip
+            (
+                "sector_center_deg",
+                self._per_cable_ok(self.sector_center_deg, 0, 90, True),
+                "[0, 90], one value or one per cable",
+            ),
+            (
+                "sector_width_deg",
+                self._per_cable_ok(self.sector_width_deg, 0, 90, False),
+                "(0, 90), one value or one per cable",
+            ),
+            (
+                "size_m",
+                len(self.size_m) == 3 and all(_within(v, 0, 100) for v in self.size_m),
+                "three in (0, 100] m",
+            ),
+        ]
         for name, ok, allowed in checks:
             if not ok:
                 value = getattr(self, name)
@@ -402,8 +428,9 @@ class PayloadModel:
         xdot = _rigid_body_rhs(p, x, ca.horzcat(*forces), ca.DM.zeros(3))
         # differentiated with the vehicles held where they were placed, then placed at x
         jac_x, jac_u = (ca.substitute(ca.jacobian(xdot, v), pose, x) for v in (x, u))
-        return ca.Function("payload_jacobians_placed", [x, u], [jac_x, jac_u], ["x", "u"],
-                           ["f_x", "f_u"])  # fmt: skip
+        return ca.Function(
+            "payload_jacobians_placed", [x, u], [jac_x, jac_u], ["x", "u"], ["f_x", "f_u"]
+        )
 
     @cached_property
     def jacobians_placed_pointwise(self) -> Pointwise:

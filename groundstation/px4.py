@@ -19,9 +19,16 @@ from pymavlink.dialects.v20 import common as mavlink
 # ---------------------------------------------------------------------- modes and commands
 
 MODES: dict[str, tuple[int, int]] = {
-    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "TAKEOFF": (4, 2), "HOLD": (4, 3),
-    "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6), "OFFBOARD": (6, 0),
-}  # fmt: skip
+    "MANUAL": (1, 0),
+    "ALTCTL": (2, 0),
+    "POSCTL": (3, 0),
+    "TAKEOFF": (4, 2),
+    "HOLD": (4, 3),
+    "MISSION": (4, 4),
+    "RTL": (4, 5),
+    "LAND": (4, 6),
+    "OFFBOARD": (6, 0),
+}
 """PX4's flight modes as (main, sub) custom-mode numbers (`src/modules/commander/
 px4_custom_mode.h`: PX4_CUSTOM_MAIN_MODE, PX4_CUSTOM_SUB_MODE_AUTO). The ground station
 enters OFFBOARD with DO_SET_MODE (:func:`set_mode_params`); the mock reports and takes the
@@ -83,8 +90,13 @@ more than 1 s before the switch (SITL accepts it after one setpoint); the runner
 ground-hold setpoints this long first (`RunnerConfig.prearm_stream_s`)."""
 
 OFFBOARD_LOSS_MODES: dict[int, str] = {
-    0: "POSCTL", 1: "POSCTL", 2: "POSCTL", 3: "RTL", 4: "LAND", 5: "HOLD",
-}  # fmt: skip
+    0: "POSCTL",
+    1: "POSCTL",
+    2: "POSCTL",
+    3: "RTL",
+    4: "LAND",
+    5: "HOLD",
+}
 """COM_OBL_RC_ACT → the mode the offboard-loss failsafe switches to: 0 Position (seen on
 SITL), 3 RTL, 4 Land, 5 Hold; 1 Altitude and 2 Manual the mock flies as Position; 6 terminate
 and 7 disarm stop the motors (:data:`FAILSAFE_DISARM_ACTIONS`). The fleet sets 4, Land, so a

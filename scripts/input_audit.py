@@ -90,10 +90,16 @@ def _three_vehicle_fleet(d: Path) -> None:
 
 def _corrupt_log(d: Path) -> None:
     subprocess.run(
-        [sys.executable, "-c", "import sys; from groundstation.flightlog.synthetic import "
-         "write_synthetic_flight as w; w(sys.argv[1], duration_s=4.0)", str(d / "f.mcap")],
-        check=True, cwd=ROOT,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-c",
+            "import sys; from groundstation.flightlog.synthetic import "
+            "write_synthetic_flight as w; w(sys.argv[1], duration_s=4.0)",
+            str(d / "f.mcap"),
+        ],
+        check=True,
+        cwd=ROOT,
+    )
     data = bytearray((d / "f.mcap").read_bytes())
     for i in range(400, len(data) // 2, 97):
         data[i] ^= 0x5A
@@ -282,9 +288,13 @@ def run_case(gs: Path, case: Case) -> dict:
         try:
             proc = subprocess.run(
                 ["bash", "-c", limit, "gs", str(gs), *case.argv],
-                cwd=work, env=env, capture_output=True, text=True, timeout=TIMEOUT_S,
+                cwd=work,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=TIMEOUT_S,
                 stdin=subprocess.DEVNULL,
-            )  # fmt: skip
+            )
             code, err, out = str(proc.returncode), proc.stderr, proc.stdout
         except subprocess.TimeoutExpired as exc:
             code = f"timeout {TIMEOUT_S}s"
@@ -318,8 +328,10 @@ def main() -> int:
         else:
             tb = "traceback" if row["traceback"] else "no traceback"
             files = ", ".join(row["touched"]) or "none"
-            print(f"{row['case']}: exit {row['exit']}, {tb}, files: {files}\n    {row['message']}",
-                  flush=True)  # fmt: skip
+            print(
+                f"{row['case']}: exit {row['exit']}, {tb}, files: {files}\n    {row['message']}",
+                flush=True,
+            )
     return 0
 
 

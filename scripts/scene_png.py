@@ -145,9 +145,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("log", type=Path)
     ap.add_argument("out", type=Path)
     ap.add_argument(
-        "--at", type=float, nargs=3, default=(-1.0, 5.2, 10.5), metavar="S",
+        "--at",
+        type=float,
+        nargs=3,
+        default=(-1.0, 5.2, 10.5),
+        metavar="S",
         help="three instants, seconds after FOLLOW_TRAJ starts (default -1 5.2 10.5)",
-    )  # fmt: skip
+    )
     args = ap.parse_args(argv)
     tf, scene, static, transitions = read_scene(args.log)
     follow = [t for t, m in transitions if m["to_state"] == "FOLLOW_TRAJ"]

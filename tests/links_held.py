@@ -22,8 +22,17 @@ DISARMED_BASE_MODE = 29  # PX4's base_mode when disarmed (custom mode enabled)
 def hover_script(hover_s: float) -> str:
     """Take off, follow the plan, hover `hover_s` (time for the commands refused beside the
     flight, and the forged vehicle), land."""
-    steps = ["TAKE_OFF", "wait HOVER", "sleep 2", "FOLLOW", "wait FOLLOW_TRAJ", "wait HOVER",
-             f"sleep {hover_s:g}", "LAND", "wait GROUND"]  # fmt: skip
+    steps = [
+        "TAKE_OFF",
+        "wait HOVER",
+        "sleep 2",
+        "FOLLOW",
+        "wait FOLLOW_TRAJ",
+        "wait HOVER",
+        f"sleep {hover_s:g}",
+        "LAND",
+        "wait GROUND",
+    ]
     return "\n".join(steps) + "\n"
 
 
@@ -37,9 +46,13 @@ class Spoofer:
         self.address = self._sock.getsockname()
         encoder = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
         self._beat = mavlink.MAVLink_heartbeat_message(
-            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, DISARMED_BASE_MODE,
-            PX4_AUTO_LAND, mavlink.MAV_STATE_STANDBY, 3,
-        ).pack(encoder)  # fmt: skip
+            mavlink.MAV_TYPE_QUADROTOR,
+            mavlink.MAV_AUTOPILOT_PX4,
+            DISARMED_BASE_MODE,
+            PX4_AUTO_LAND,
+            mavlink.MAV_STATE_STANDBY,
+            3,
+        ).pack(encoder)
         self._target = ("127.0.0.1", port)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -66,8 +79,11 @@ class WatchedFlight:
     def __init__(self, args: list[str]) -> None:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "groundstation", "fly", "--headless", *args],
-            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         self.lines: list[str] = []
         self._changed = threading.Condition()
         self._reader = threading.Thread(target=self._read, daemon=True)

@@ -89,8 +89,14 @@ def fly_sitl(
         steps = parse_script(script, "test script") if script else load_script(None)
         try:
             runner_config = RunnerConfig(controller=controller)
-            flight = fly_fleet(sitl.config, plan, steps, runner_config, [listen, log_listener],
-                               clock_path=sitl.clock_path)  # fmt: skip
+            flight = fly_fleet(
+                sitl.config,
+                plan,
+                steps,
+                runner_config,
+                [listen, log_listener],
+                clock_path=sitl.clock_path,
+            )
             result = asyncio.run(flight)
         finally:
             recorder.close()
@@ -116,11 +122,15 @@ def figures(flight: SitlFlight) -> dict:
     """What the closing note's table shows of a flight."""
     r, events = flight.result, flight.events
     lifted = [float(m.group(1)) for e in events if (m := _LIFTED.search(e.text))]
-    moves = [(e.t_mono_s, e.outcome.after) for e in events
-             if e.kind is EventKind.TRANSITION and e.outcome is not None]  # fmt: skip
+    moves = [
+        (e.t_mono_s, e.outcome.after)
+        for e in events
+        if e.kind is EventKind.TRANSITION and e.outcome is not None
+    ]
     down = next((t for t, s in moves if s in (State.LANDING, State.SAFETY)), None)
-    ground = next((t for t, s in moves if s is State.GROUND and down is not None and t > down),
-                  None)  # fmt: skip
+    ground = next(
+        (t for t, s in moves if s is State.GROUND and down is not None and t > down), None
+    )
     return {
         "ok": r.ok,
         "final": r.final_state.value,

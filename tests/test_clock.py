@@ -51,8 +51,9 @@ def test_reads_beside_a_busy_writer_are_never_torn_or_backwards(tmp_path):
     every read of the file is a value it wrote, and they only grow. struct.pack_into's zero
     fill was once read as 0 s (748 times in 200000 reads)."""
     path = tmp_path / "clock"
-    writer = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE,
-                              text=True)  # fmt: skip
+    writer = subprocess.Popen(
+        [sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True
+    )
     try:
         assert writer.stdout.readline().strip() == "ready"
         reader = SharedClock(path)

@@ -97,8 +97,11 @@ async def test_duplicate_system_id_is_refused_naming_both_slots():
     with MockProcess() as mock, MockProcess(n_vehicles=1, sysids=(2,)) as twin:
         urls = mock.ports.urls()
         vehicle_urls = [urls[0], urls[1], twin.ports.urls()[0], urls[3]]
-        with pytest.raises(FleetError, match=r"system ID 2 answers on 2 slots \(vehicle2, "
-                                             r"vehicle3\)"):  # fmt: skip
+        with pytest.raises(
+            FleetError,
+            match=r"system ID 2 answers on 2 slots \(vehicle2, "
+            r"vehicle3\)",
+        ):
             await Fleet.connect(_config(mock, vehicle_urls))
 
 
@@ -108,8 +111,11 @@ async def test_missing_vehicle_is_refused():
         urls = mock.ports.urls()
         # slot 4 points at a port nobody sends to
         vehicle_urls = [*urls[:3], f"udpin://127.0.0.1:{free_udp_ports(1)[0]}"]
-        with pytest.raises(FleetError, match=r"vehicle4 .*no heartbeat heard; expected "
-                                             r"system 4"):  # fmt: skip
+        with pytest.raises(
+            FleetError,
+            match=r"vehicle4 .*no heartbeat heard; expected "
+            r"system 4",
+        ):
             await Fleet.connect(fleet_on_mock(load_fleet(FLEET), [*vehicle_urls, urls[3]], "own"))
 
 

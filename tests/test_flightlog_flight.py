@@ -78,11 +78,29 @@ def every_state_flight(tmp_path_factory) -> Flight:
     script = tmp / "every_state.txt"
     script.write_text(EVERY_STATE_SCRIPT)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "groundstation", "fly", "--headless", "--mock", "--plan",
-         str(PLAN), "--log-dir", str(tmp / "logs"), "--script", str(script),
-         "--mock-fault", PAYLOAD_CUT_WHILE_LANDING, "--foxglove", "127.0.0.1:0"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "fly",
+            "--headless",
+            "--mock",
+            "--plan",
+            str(PLAN),
+            "--log-dir",
+            str(tmp / "logs"),
+            "--script",
+            str(script),
+            "--mock-fault",
+            PAYLOAD_CUT_WHILE_LANDING,
+            "--foxglove",
+            "127.0.0.1:0",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     out, client = [], None
     try:
         for line in proc.stdout:
@@ -141,8 +159,14 @@ def test_the_live_view_serves_the_logs_channels_and_bytes(every_state_flight):
     advertised = {c["topic"]: (c["schemaName"], c["encoding"]) for c in live.channels.values()}
     assert advertised == channels
     got = live.topics()
-    for topic in (sc.SCENE_TOPIC, sc.TF_TOPIC, sc.STATIC_TOPIC, "/vehicle/0/battery",
-                  "/vehicle/3/battery", s.PAYLOAD_STATE_TOPIC):  # fmt: skip
+    for topic in (
+        sc.SCENE_TOPIC,
+        sc.TF_TOPIC,
+        sc.STATIC_TOPIC,
+        "/vehicle/0/battery",
+        "/vehicle/3/battery",
+        s.PAYLOAD_STATE_TOPIC,
+    ):
         assert got.get(topic, 0) > 0, (topic, got)
     stray = [m for m in live.messages if m.data not in logged.get((m.topic, m.log_time_ns), ())]
     assert not stray, stray[:3]
@@ -165,8 +189,10 @@ def test_scene_draws_what_the_telemetry_says(every_state_flight):
     assert len(scenes) > 0.85 * FOLLOW_S * log.metadata.control_rate_hz
     payload = dict(zip(log.payload.utc_ns.tolist(), log.payload.state, strict=True))
     cable = dict(zip(log.cable.utc_ns.tolist(), log.cable.tensions_n, strict=True))
-    vehicles = {slot: dict(zip(v.utc_ns.tolist(), v.pos_ned_m, strict=True))
-                for slot, v in log.vehicles.items()}  # fmt: skip
+    vehicles = {
+        slot: dict(zip(v.utc_ns.tolist(), v.pos_ned_m, strict=True))
+        for slot, v in log.vehicles.items()
+    }
     for t, update in scenes.items():
         lines = {e.id: e.lines[0] for e in update.entities if e.id.startswith("cable")}
         assert sorted(lines) == ["cable0", "cable1", "cable2", "cable3"]
@@ -181,8 +207,9 @@ def test_scene_draws_what_the_telemetry_says(every_state_flight):
             rgba = sc.tension_rgba(cable[t][slot], params.hover_tension_n(), params.tension_max_n)
             c = line.color
             np.testing.assert_allclose([c.r, c.g, c.b, c.a], rgba, atol=1e-12)
-    plans = [e for _, m in _decoded(path, sc.STATIC_TOPIC) for e in m.entities
-             if e.id == sc.PLAN_ID]  # fmt: skip
+    plans = [
+        e for _, m in _decoded(path, sc.STATIC_TOPIC) for e in m.entities if e.id == sc.PLAN_ID
+    ]
     assert plans, "no plan path"
     start = plans[0].lines[0].points[0]
     # the first FOLLOW_TRAJ tick stamps its snapshot before the transition: within a period

@@ -45,8 +45,12 @@ def tmpfs(tmp_path):
             pytest.fail("the full-disk tests mount a tmpfs: run them as root (CI does)")
         where = tmp_path / f"tmpfs{len(mounted)}"
         where.mkdir()
-        subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_bytes}", "tmpfs", str(where)],
-                       check=True, capture_output=True, text=True)  # fmt: skip
+        subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", f"size={size_bytes}", "tmpfs", str(where)],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
         mounted.append(where)
         return where
 
@@ -79,10 +83,23 @@ def _fly(log_dir: Path, stderr_path: Path, on_line=None) -> tuple[int, list[str]
     `on_line(line)` sees each stdout line as it comes. Returns (exit code, stdout lines)."""
     with open(stderr_path, "w") as err:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "groundstation", "fly", "--headless", "--mock", "--plan",
-             str(PLAN), "--log-dir", str(log_dir)],
-            cwd=ROOT, stdout=subprocess.PIPE, stderr=err, text=True,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "groundstation",
+                "fly",
+                "--headless",
+                "--mock",
+                "--plan",
+                str(PLAN),
+                "--log-dir",
+                str(log_dir),
+            ],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=err,
+            text=True,
+        )
         lines = []
         try:
             for line in proc.stdout:
@@ -161,9 +178,21 @@ def test_short_space_refuses_the_take_off_naming_the_space(tmpfs, tmp_path):
     assert log.complete  # the recorder did not fail: the take-off was refused in time
     assert [e.fields["check"] for e in log.preflight if not e.fields["ok"]] == ["log space"]
     assert not any(v.armed.any() for v in log.vehicles.values())
-    report = subprocess.run([sys.executable, "-m", "groundstation", "report", str(log_path),
-                             "--out", str(tmp_path / "report")],
-                            cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
+    report = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "report",
+            str(log_path),
+            "--out",
+            str(tmp_path / "report"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert report.returncode == 2 and "Traceback" not in report.stderr, report.stderr
     assert report.stderr.count("\n") == 1 and str(log_path) in report.stderr, report.stderr
 
@@ -218,10 +247,21 @@ def test_a_disk_filling_in_flight_is_an_alarm_and_the_flight_goes_on(tmpfs, tmp_
     assert in_follow.any() and np.isfinite(log.cable.tensions_n[in_follow]).all()
 
     report = subprocess.run(
-        [sys.executable, "-m", "groundstation", "report", str(log_path), "--json", "--out",
-         str(tmp_path / "report")],
-        cwd=ROOT, capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "report",
+            str(log_path),
+            "--json",
+            "--out",
+            str(tmp_path / "report"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert report.returncode == 0 and "Traceback" not in report.stderr, report.stderr
     figures = json.loads(report.stdout)
     assert figures["complete"] is False and figures["segment"] == "FOLLOW_TRAJ", figures

@@ -56,8 +56,11 @@ def test_mcap_package_reads_the_file_with_json_and_protobuf_decoding(flight):
         summary = reader.get_summary()
         assert summary is not None
         schemas = {sc.id: sc for sc in summary.schemas.values()}
-        scene_topics = {"/tf": "foxglove.FrameTransforms", "/scene": "foxglove.SceneUpdate",
-                        "/scene/static": "foxglove.SceneUpdate"}  # fmt: skip
+        scene_topics = {
+            "/tf": "foxglove.FrameTransforms",
+            "/scene": "foxglove.SceneUpdate",
+            "/scene/static": "foxglove.SceneUpdate",
+        }
         for ch in summary.channels.values():
             encodings = (ch.message_encoding, schemas[ch.schema_id].encoding)
             expected = (
@@ -106,8 +109,11 @@ def test_events_at_one_time_read_back_in_the_order_written(tmp_path):
             rec.preflight(5_000, check, True, f"{check} ok")
     log = read_flight(path)
     assert [e.fields["check"] for e in log.preflight] == [
-        "plan model", "parameters", "links", "disarmed"
-    ]  # fmt: skip
+        "plan model",
+        "parameters",
+        "links",
+        "disarmed",
+    ]
     assert {e.utc_ns for e in log.preflight} == {5_000}
 
 

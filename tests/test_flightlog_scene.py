@@ -59,13 +59,28 @@ def test_live_address(text, host, port):
 
 @pytest.mark.parametrize(
     ("text", "says"),
-    [("8765", "expected HOST:PORT"), ("example.org:80", "not an IP address"),
-     ("127.0.0.1:65536", "allowed 0..65535"), ("127.0.0.1:x", "allowed 0..65535")],
-)  # fmt: skip
+    [
+        ("8765", "expected HOST:PORT"),
+        ("example.org:80", "not an IP address"),
+        ("127.0.0.1:65536", "allowed 0..65535"),
+        ("127.0.0.1:x", "allowed 0..65535"),
+    ],
+)
 def test_a_bad_foxglove_address_is_exit_2_naming_the_flag(text, says, capsys, tmp_path):
     with pytest.raises(SystemExit) as exc:
-        groundstation_main(["fly", "--headless", "--mock", "--plan", "x.plan.json",
-                            "--log-dir", str(tmp_path), "--foxglove", text])  # fmt: skip
+        groundstation_main(
+            [
+                "fly",
+                "--headless",
+                "--mock",
+                "--plan",
+                "x.plan.json",
+                "--log-dir",
+                str(tmp_path),
+                "--foxglove",
+                text,
+            ]
+        )
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert "--foxglove" in err and says in err, err
@@ -75,8 +90,19 @@ def test_a_bad_foxglove_address_is_exit_2_naming_the_flag(text, says, capsys, tm
 def test_a_foxglove_port_in_use_is_exit_2_before_anything_flies(capsys, tmp_path):
     with LiveServer(LiveAddress("127.0.0.1", 0)) as taken:
         address = f"127.0.0.1:{taken.port}"
-        rc = groundstation_main(["fly", "--headless", "--mock", "--plan", str(PLAN),
-                                 "--log-dir", str(tmp_path), "--foxglove", address])  # fmt: skip
+        rc = groundstation_main(
+            [
+                "fly",
+                "--headless",
+                "--mock",
+                "--plan",
+                str(PLAN),
+                "--log-dir",
+                str(tmp_path),
+                "--foxglove",
+                address,
+            ]
+        )
     assert rc == 2
     err = capsys.readouterr().err
     assert f"--foxglove 127.0.0.1:{taken.port}" in err and "nothing armed" in err, err

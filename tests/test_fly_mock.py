@@ -148,8 +148,12 @@ def test_hardware_mission_end_to_end(controller, hardware_logs):
 # The paper's Table 5 comparison, from the logs of the two flights above (the same xdist
 # group runs them on one worker, in this order). The report's figures are checked against an
 # independent computation from the raw messages, read with the mcap package's own reader.
-ENERGY_KEYS = ("avg_tension_variance_n2", "avg_individual_power_w", "avg_total_power_w",
-               "avg_power_std_w")  # fmt: skip
+ENERGY_KEYS = (
+    "avg_tension_variance_n2",
+    "avg_individual_power_w",
+    "avg_total_power_w",
+    "avg_power_std_w",
+)
 
 
 def _log(directory):
@@ -252,8 +256,17 @@ def test_low_battery_enters_safety():
 @pytest.mark.timeout(120)
 def test_stale_payload_estimate_enters_safety_through_the_command_line(tmp_path, capsys):
     """`groundstation fly --headless --mock` end to end: exit code, printed events, the log."""
-    args = ["fly", "--headless", "--mock", "--plan", str(PLAN), "--log-dir", str(tmp_path),
-            "--mock-fault", "link-loss:vehicle=100,at=FOLLOW_TRAJ+1"]  # fmt: skip
+    args = [
+        "fly",
+        "--headless",
+        "--mock",
+        "--plan",
+        str(PLAN),
+        "--log-dir",
+        str(tmp_path),
+        "--mock-fault",
+        "link-loss:vehicle=100,at=FOLLOW_TRAJ+1",
+    ]
     rc = groundstation_main(args)
     out = capsys.readouterr().out
     assert rc == 1
@@ -357,11 +370,26 @@ def _hover_through_the_command_line(tmp_path, on_line, own_session=False) -> str
     script = tmp_path / "hover.txt"
     script.write_text("TAKE_OFF\nwait HOVER\nsleep 60\n")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "groundstation", "fly", "--headless", "--mock", "--plan",
-         str(PLAN), "--script", str(script), "--log-dir", str(tmp_path)],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "fly",
+            "--headless",
+            "--mock",
+            "--plan",
+            str(PLAN),
+            "--script",
+            str(script),
+            "--log-dir",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
         start_new_session=own_session,
-    )  # fmt: skip
+    )
     out = []
     try:
         for line in proc.stdout:
@@ -413,8 +441,10 @@ def test_double_ctrl_c_in_the_air_is_one_safety_landing(tmp_path, capsys):
         assert not series.armed[-1] and series.pos_ned_m[-1, 2] > -0.05  # down, disarmed
         assert "LAND" not in set(series.flight_mode)  # never handed to PX4's Land
     out = tmp_path / "report"
-    assert groundstation_main(["report", str(log_path), "--whole-flight", "--json",
-                               "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        groundstation_main(["report", str(log_path), "--whole-flight", "--json", "--out", str(out)])
+        == 0
+    )
     figures = json.loads(capsys.readouterr().out)
     assert figures["segment"] == "whole flight" and figures["n_vehicles"] == 4
     assert figures["avg_tension_variance_n2"] is None

@@ -53,8 +53,11 @@ def test_a_mission_away_from_the_origin_flies_from_the_hover_point(a, b, tmp_pat
     plan_path = tmp_path / "offset.plan.json"
     planned = subprocess.run(
         [sys.executable, "-m", "groundstation", "plan", str(mission), "-o", str(plan_path)],
-        capture_output=True, text=True, timeout=120, cwd=ROOT,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     assert planned.returncode == 0, planned.stderr
     config = load_fleet(FLEET)
     plan = load_plan(plan_path, config.model)

@@ -44,10 +44,14 @@ def three(tmp_path_factory):
     head = head.replace("../firmware_params", str(ROOT / "firmware_params"))
     fleet = d / "fleet3.toml"
     fleet.write_text(
-        head + "[payload.model]\n" + model + "\n"
+        head
+        + "[payload.model]\n"
+        + model
+        + "\n"
         + "".join("[[vehicles]]" + v for v in vehicles[:3]).replace(
-            "../firmware_params", str(ROOT / "firmware_params"))
-    )  # fmt: skip
+            "../firmware_params", str(ROOT / "firmware_params")
+        )
+    )
     mission = d / "hardware3.toml"
     mission.write_text((ROOT / "missions" / "hardware.toml").read_text() + "\n[model]\n" + model)
     plan = d / "hardware3.plan.json"
@@ -58,8 +62,17 @@ def three(tmp_path_factory):
 def test_a_four_cable_plan_for_three_vehicles_is_refused(three, tmp_path, capsys):
     fleet, _ = three
     logs = tmp_path / "logs"
-    argv = ["fly", "--headless", "--mock", "--mock-fleet", str(fleet), "--plan", str(PLAN4),
-            "--log-dir", str(logs)]  # fmt: skip
+    argv = [
+        "fly",
+        "--headless",
+        "--mock",
+        "--mock-fleet",
+        str(fleet),
+        "--plan",
+        str(PLAN4),
+        "--log-dir",
+        str(logs),
+    ]
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "plan made for a payload on 4 cables; the fleet's payload model has 3" in err, err
@@ -76,8 +89,17 @@ def test_three_vehicle_fleet_flies_the_mission_with_mock(three, tmp_path, capsys
     """`fly --mock --mock-fleet FLEET3`: three mock vehicles and the three-cable payload, the
     whole default script; the events count three; the log and its report have three."""
     fleet, plan = three
-    argv = ["fly", "--headless", "--mock", "--mock-fleet", str(fleet), "--plan", str(plan),
-            "--log-dir", str(tmp_path)]  # fmt: skip
+    argv = [
+        "fly",
+        "--headless",
+        "--mock",
+        "--mock-fleet",
+        str(fleet),
+        "--plan",
+        str(plan),
+        "--log-dir",
+        str(tmp_path),
+    ]
     rc = main(argv)
     out = capsys.readouterr().out
     assert rc == 0, out
@@ -87,8 +109,16 @@ def test_three_vehicle_fleet_flies_the_mission_with_mock(three, tmp_path, capsys
     log = read_flight(log_path)
     assert log.complete and log.metadata.vehicle_sysids == (1, 2, 3)
     assert [e.fields["to_state"] for e in log.transitions] == [
-        s.value for s in (State.TAKE_OFF, State.HOVER, State.FOLLOW_TRAJ, State.HOVER,
-                          State.LANDING, State.GROUND)]  # fmt: skip
+        s.value
+        for s in (
+            State.TAKE_OFF,
+            State.HOVER,
+            State.FOLLOW_TRAJ,
+            State.HOVER,
+            State.LANDING,
+            State.GROUND,
+        )
+    ]
     assert sorted(log.vehicles) == [0, 1, 2] and log.cable.tensions_n.shape[1] == 3
     assert all(not series.armed[-1] for series in log.vehicles.values())
     assert all(series.pos_ned_m[:, 2].min() < -1.0 for series in log.vehicles.values())

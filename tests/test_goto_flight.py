@@ -52,10 +52,27 @@ def goto_flight(tmp_path_factory):
     script = tmp / "goto.txt"
     script.write_text(SCRIPT)
     done = subprocess.run(
-        [sys.executable, "-m", "groundstation", "fly", "--headless", "--mock", "--plan",
-         str(PLAN), "--script", str(script), "--log-dir", str(tmp), "--mock-fault", GUST],
-        capture_output=True, text=True, timeout=240, cwd=ROOT,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "fly",
+            "--headless",
+            "--mock",
+            "--plan",
+            str(PLAN),
+            "--script",
+            str(script),
+            "--log-dir",
+            str(tmp),
+            "--mock-fault",
+            GUST,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=ROOT,
+    )
     (log_path,) = tmp.glob("*_goto-demo_ldp.mcap")
     return done, log_path, tmp
 
@@ -96,8 +113,10 @@ def test_a_re_plan_to_c_from_the_gust_pushed_state_is_flown_logged_and_reported(
     pushed_m = float(np.linalg.norm(at_goto - b_ned))
     gap_m = replan.fields["handover_gap_m"]
     solves = out.count("re-plan to C: ")
-    print(f"GOTO C: payload {pushed_m:.3f} m off B at GOTO, {gap_m:.3f} m off the flown "
-          f"re-plan's first reference at FOLLOW, after {solves} solve(s)")  # fmt: skip
+    print(
+        f"GOTO C: payload {pushed_m:.3f} m off B at GOTO, {gap_m:.3f} m off the flown "
+        f"re-plan's first reference at FOLLOW, after {solves} solve(s)"
+    )
     assert gap_m <= STALE_POSITION_M < pushed_m, (gap_m, pushed_m)
     assert out.count("re-planning from here (solve ") == solves - 1, out
     # The re-plan is placed in the mission's frame where the loaded plan was: it ends on C.
@@ -106,8 +125,15 @@ def test_a_re_plan_to_c_from_the_gust_pushed_state_is_flown_logged_and_reported(
     k = int(np.searchsorted(p.utc_ns, replan.utc_ns))
     assert np.linalg.norm(p.reference[k, 0:3] - first[0:3]) < 0.02
     assert [e.fields["to_state"] for e in log.transitions] == [
-        "TAKE_OFF", "HOVER", "FOLLOW_TRAJ", "HOVER", "FOLLOW_TRAJ", "HOVER", "LANDING", "GROUND",
-    ]  # fmt: skip
+        "TAKE_OFF",
+        "HOVER",
+        "FOLLOW_TRAJ",
+        "HOVER",
+        "FOLLOW_TRAJ",
+        "HOVER",
+        "LANDING",
+        "GROUND",
+    ]
     held_at_c = p.state[-1, 0:3]  # landed below C
     c_ned = np.array(plan.waypoints_ned_m["C"]) + origin
     assert np.linalg.norm(held_at_c[0:2] - c_ned[0:2]) < 0.3
@@ -115,8 +141,11 @@ def test_a_re_plan_to_c_from_the_gust_pushed_state_is_flown_logged_and_reported(
     report_dir = tmp / "report"
     shown = subprocess.run(
         [sys.executable, "-m", "groundstation", "report", str(log_path), "--out", str(report_dir)],
-        capture_output=True, text=True, timeout=120, cwd=ROOT,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     assert shown.returncode == 0, shown.stdout + shown.stderr
     assert "Plans flown (one row per FOLLOW_TRAJ)" in shown.stdout
     table = shown.stdout.split("Plans flown (one row per FOLLOW_TRAJ)")[1]
@@ -124,10 +153,21 @@ def test_a_re_plan_to_c_from_the_gust_pushed_state_is_flown_logged_and_reported(
     assert "re-plan to C" in (report_dir / "report.md").read_text()
     assert "re-plan to C" in (report_dir / "report.html").read_text()
     as_json = subprocess.run(
-        [sys.executable, "-m", "groundstation", "report", str(log_path), "--json", "--out",
-         str(report_dir)],
-        capture_output=True, text=True, timeout=120, cwd=ROOT,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "report",
+            str(log_path),
+            "--json",
+            "--out",
+            str(report_dir),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     plans = json.loads(as_json.stdout)["plans"]
     assert [p["segment"] for p in plans] == ["plan goto-demo", "re-plan to C"]
     assert plans[1]["duration_s"] == pytest.approx(replan.fields["duration_s"], abs=0.2)

@@ -363,8 +363,16 @@ def test_fleet_slots_on_one_link_are_refused_naming_both(pair, spellings, port, 
         assert message.startswith(f"{path}: {second}.url = ")
         assert f"same link as {first}.url" in message and str(port) in message
         logs = Path(tmp.name) / "logs"
-        argv = ["fly", "--headless", "--fleet", str(path), "--plan", str(PLAN),
-                "--log-dir", str(logs)]  # fmt: skip
+        argv = [
+            "fly",
+            "--headless",
+            "--fleet",
+            str(path),
+            "--plan",
+            str(PLAN),
+            "--log-dir",
+            str(logs),
+        ]
         assert f"{second}.url" in exits_2_cleanly(capsys, argv, Path(tmp.name))
         assert not logs.exists()
 

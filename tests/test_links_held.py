@@ -62,8 +62,10 @@ def test_a_held_port_is_refused_naming_its_holder_and_nothing_stays_bound():
         free.bind(("127.0.0.1", 0))
         free_port = free.getsockname()[1]
         free.close()
-        slots = [("vehicle1", f"udpin://127.0.0.1:{free_port}", True),
-                 ("vehicle2", f"udpin://0.0.0.0:{port}", True)]  # fmt: skip
+        slots = [
+            ("vehicle1", f"udpin://127.0.0.1:{free_port}", True),
+            ("vehicle2", f"udpin://0.0.0.0:{port}", True),
+        ]
         with pytest.raises(PortHeldError, match=rf"vehicle2 .*UDP port {port} is held by"):
             LinkGuard.claim(slots)
         # the first slot, bound before the refusal, was released again
@@ -77,8 +79,12 @@ def test_the_listening_urls_are_the_guarded_ones():
     assert udpin_address("udpin://0.0.0.0:14540") == ("0.0.0.0", 14540)
     assert udpin_address("udpin://:14541") == ("0.0.0.0", 14541)
     assert udpin_address("udp://:14542") == ("0.0.0.0", 14542)  # MAVSDK listens there too
-    for url in ("udpout://127.0.0.1:14540", "udp://10.0.0.2:14540", "tcpin://0.0.0.0:5760",
-                "serial:///dev/ttyACM0:57600"):  # fmt: skip
+    for url in (
+        "udpout://127.0.0.1:14540",
+        "udp://10.0.0.2:14540",
+        "tcpin://0.0.0.0:5760",
+        "serial:///dev/ttyACM0:57600",
+    ):
         assert udpin_address(url) is None, url
 
 
@@ -87,8 +93,10 @@ def test_any_datagram_names_its_heartbeat_senders_without_raising(data):
     assert heartbeat_senders(data, autopilots_only=True) <= set(range(256))
 
 
-@given(st.lists(st.tuples(st.integers(0, 65535), st.integers(0, 2**32 - 1)), max_size=20),
-       st.integers(1, 65535))  # fmt: skip
+@given(
+    st.lists(st.tuples(st.integers(0, 65535), st.integers(0, 2**32 - 1)), max_size=20),
+    st.integers(1, 65535),
+)
 def test_udp_tables_are_read_for_the_port_asked(tmp_path_factory, rows, port):
     """/proc/net/udp as Linux writes it; nothing in it is owned by a visible process here."""
     proc = tmp_path_factory.mktemp("proc")
@@ -114,8 +122,16 @@ def test_a_forged_vehicle_before_the_flight_is_refused(tmp_path):
         fleet = _fleet_file(tmp_path, mock)
         port = _port(mock.ports.urls()[0])
         with Spoofer(port) as spoofer:
-            out = groundstation("fly", "--headless", "--fleet", str(fleet), "--plan", str(PLAN),
-                                "--log-dir", str(tmp_path / "logs"))  # fmt: skip
+            out = groundstation(
+                "fly",
+                "--headless",
+                "--fleet",
+                str(fleet),
+                "--plan",
+                str(PLAN),
+                "--log-dir",
+                str(tmp_path / "logs"),
+            )
         truth = mock.truth()
     assert out.returncode == 1, out.stdout + out.stderr
     host, sport = spoofer.address
@@ -136,8 +152,18 @@ def test_a_flight_keeps_its_links_against_every_command_and_a_forged_vehicle(tmp
         assert groundstation("params", "apply", str(fleet)).returncode == 0
         script = tmp_path / "script.txt"
         script.write_text(hover_script(20))
-        flight = WatchedFlight(["--fleet", str(fleet), "--plan", str(PLAN), "--script",
-                                str(script), "--log-dir", str(tmp_path / "logs")])  # fmt: skip
+        flight = WatchedFlight(
+            [
+                "--fleet",
+                str(fleet),
+                "--plan",
+                str(PLAN),
+                "--script",
+                str(script),
+                "--log-dir",
+                str(tmp_path / "logs"),
+            ]
+        )
         try:
             assert flight.wait_for("HOVER → FOLLOW_TRAJ", 120), flight.output
             python = Path(sys.executable).name
@@ -150,16 +176,38 @@ def test_a_flight_keeps_its_links_against_every_command_and_a_forged_vehicle(tmp
                 "params check": ["params", "check", str(fleet)],
                 "params diff": ["params", "diff", str(fleet)],
                 "params apply": ["params", "apply", str(fleet)],
-                "a second fly": ["fly", "--headless", "--fleet", str(fleet), "--plan",
-                                 str(PLAN), "--log-dir", str(second)],
-                "the TUI": ["fly", "--fleet", str(fleet), "--plan", str(PLAN), "--log-dir",
-                            str(second)],
-                "mock": ["mock", "--send-ports", ",".join(map(str, p.send_ports)),
-                         "--listen-ports", ",".join(map(str, p.listen_ports)),
-                         "--payload-port", str(p.payload_send_port),
-                         "--payload-listen-port", str(p.payload_listen_port)],
+                "a second fly": [
+                    "fly",
+                    "--headless",
+                    "--fleet",
+                    str(fleet),
+                    "--plan",
+                    str(PLAN),
+                    "--log-dir",
+                    str(second),
+                ],
+                "the TUI": [
+                    "fly",
+                    "--fleet",
+                    str(fleet),
+                    "--plan",
+                    str(PLAN),
+                    "--log-dir",
+                    str(second),
+                ],
+                "mock": [
+                    "mock",
+                    "--send-ports",
+                    ",".join(map(str, p.send_ports)),
+                    "--listen-ports",
+                    ",".join(map(str, p.listen_ports)),
+                    "--payload-port",
+                    str(p.payload_send_port),
+                    "--payload-listen-port",
+                    str(p.payload_listen_port),
+                ],
                 "sitl": ["sitl", "--fleet", str(fleet), "--px4", str(tmp_path / "no-px4")],
-            }  # fmt: skip
+            }
             # all at once, as two engineers at one laptop might, and a forged vehicle 1 from
             # now until the flight is over; niced: on two cores their start-up (1-3 s of CPU
             # each) would slow the mock's physics, which on a flight line runs on the vehicles
@@ -183,8 +231,10 @@ def test_a_flight_keeps_its_links_against_every_command_and_a_forged_vehicle(tmp
     assert "flight: OK — landed" in out and "LINK_LOST" not in out and "→ SAFETY" not in out
     host, sport = spoofer.address
     alarm = next(line for line in out.splitlines() if "FOREIGN_SOURCE" in line)
-    assert f"vehicle1 (udpin://127.0.0.1:{p.send_ports[0]}): a second source {host}:{sport}" \
-           " sends as system 1" in alarm  # fmt: skip
+    assert (
+        f"vehicle1 (udpin://127.0.0.1:{p.send_ports[0]}): a second source {host}:{sport}"
+        " sends as system 1" in alarm
+    )
     peak_m, rms_m = summary_figures(out)
     print(f"\nFOLLOW_TRAJ beside every refused command: max {peak_m:.3f} m, rms {rms_m:.3f} m")
     # the bounds the undisturbed flights of this suite are held to (test_fly_mock), the peak

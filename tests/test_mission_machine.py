@@ -26,30 +26,85 @@ G, T, H, F, L, S = "GROUND", "TAKE_OFF", "HOVER", "FOLLOW_TRAJ", "LANDING", "SAF
 # state of every move, "stay" or "refuse". Alarms are checked separately below; a failed
 # flight recorder is told to the operator and changes nothing (the flight goes on unrecorded).
 EXPECTED = {
-    G: {"TAKE_OFF": T, "FOLLOW": "refuse", "HOLD": "refuse", "GOTO": "refuse", "LAND": "stay",
-        "SAFETY": "stay", "LIFTED": "stay", "TRAJECTORY_DONE": "stay", "LANDED": "stay",
-        "ARM_FAILED": "stay", "RECORDER_FAILED": "stay"},
-    T: {"TAKE_OFF": "stay", "FOLLOW": "refuse", "HOLD": H, "GOTO": "refuse", "LAND": L,
-        "SAFETY": S,
-        "LIFTED": H, "TRAJECTORY_DONE": "stay", "LANDED": G, "ARM_FAILED": G,
-        "RECORDER_FAILED": "stay"},
-    H: {"TAKE_OFF": "stay", "FOLLOW": F, "HOLD": "stay", "GOTO": "replan", "LAND": L,
-        "SAFETY": S,
-        "LIFTED": "stay", "TRAJECTORY_DONE": "stay", "LANDED": "stay", "ARM_FAILED": "stay",
-        "RECORDER_FAILED": "stay"},
-    F: {"TAKE_OFF": "stay", "FOLLOW": "stay", "HOLD": H, "GOTO": "refuse", "LAND": "refuse",
-        "SAFETY": S,
-        "LIFTED": "stay", "TRAJECTORY_DONE": H, "LANDED": "stay", "ARM_FAILED": "stay",
-        "RECORDER_FAILED": "stay"},
-    L: {"TAKE_OFF": "refuse", "FOLLOW": "refuse", "HOLD": H, "GOTO": "refuse", "LAND": "stay",
-        "SAFETY": S,
-        "LIFTED": "stay", "TRAJECTORY_DONE": "stay", "LANDED": G, "ARM_FAILED": "stay",
-        "RECORDER_FAILED": "stay"},
-    S: {"TAKE_OFF": "refuse", "FOLLOW": "refuse", "HOLD": "refuse", "GOTO": "refuse",
+    G: {
+        "TAKE_OFF": T,
+        "FOLLOW": "refuse",
+        "HOLD": "refuse",
+        "GOTO": "refuse",
         "LAND": "stay",
-        "SAFETY": "stay", "LIFTED": "stay", "TRAJECTORY_DONE": "stay", "LANDED": G,
-        "ARM_FAILED": "stay", "RECORDER_FAILED": "stay"},
-}  # fmt: skip
+        "SAFETY": "stay",
+        "LIFTED": "stay",
+        "TRAJECTORY_DONE": "stay",
+        "LANDED": "stay",
+        "ARM_FAILED": "stay",
+        "RECORDER_FAILED": "stay",
+    },
+    T: {
+        "TAKE_OFF": "stay",
+        "FOLLOW": "refuse",
+        "HOLD": H,
+        "GOTO": "refuse",
+        "LAND": L,
+        "SAFETY": S,
+        "LIFTED": H,
+        "TRAJECTORY_DONE": "stay",
+        "LANDED": G,
+        "ARM_FAILED": G,
+        "RECORDER_FAILED": "stay",
+    },
+    H: {
+        "TAKE_OFF": "stay",
+        "FOLLOW": F,
+        "HOLD": "stay",
+        "GOTO": "replan",
+        "LAND": L,
+        "SAFETY": S,
+        "LIFTED": "stay",
+        "TRAJECTORY_DONE": "stay",
+        "LANDED": "stay",
+        "ARM_FAILED": "stay",
+        "RECORDER_FAILED": "stay",
+    },
+    F: {
+        "TAKE_OFF": "stay",
+        "FOLLOW": "stay",
+        "HOLD": H,
+        "GOTO": "refuse",
+        "LAND": "refuse",
+        "SAFETY": S,
+        "LIFTED": "stay",
+        "TRAJECTORY_DONE": H,
+        "LANDED": "stay",
+        "ARM_FAILED": "stay",
+        "RECORDER_FAILED": "stay",
+    },
+    L: {
+        "TAKE_OFF": "refuse",
+        "FOLLOW": "refuse",
+        "HOLD": H,
+        "GOTO": "refuse",
+        "LAND": "stay",
+        "SAFETY": S,
+        "LIFTED": "stay",
+        "TRAJECTORY_DONE": "stay",
+        "LANDED": G,
+        "ARM_FAILED": "stay",
+        "RECORDER_FAILED": "stay",
+    },
+    S: {
+        "TAKE_OFF": "refuse",
+        "FOLLOW": "refuse",
+        "HOLD": "refuse",
+        "GOTO": "refuse",
+        "LAND": "stay",
+        "SAFETY": "stay",
+        "LIFTED": "stay",
+        "TRAJECTORY_DONE": "stay",
+        "LANDED": G,
+        "ARM_FAILED": "stay",
+        "RECORDER_FAILED": "stay",
+    },
+}
 
 
 def test_table_is_total_for_every_state_and_event_but_kill():
@@ -83,8 +138,9 @@ def test_walk_every_event_from_every_state(state):
             assert machine.state.value == want
 
 
-@pytest.mark.parametrize("state", [State.TAKE_OFF, State.HOVER, State.FOLLOW_TRAJ,
-                                   State.LANDING], ids=lambda s: s.value)  # fmt: skip
+@pytest.mark.parametrize(
+    "state", [State.TAKE_OFF, State.HOVER, State.FOLLOW_TRAJ, State.LANDING], ids=lambda s: s.value
+)
 def test_every_alarm_while_airborne_enters_safety_with_hold_then_descend(state):
     for alarm in ALARMS:
         _, out = step(Machine(state), alarm, 0.0)

@@ -112,15 +112,21 @@ def test_a_take_off_in_preflight_is_called_off_by_a_stop_or_safety(monkeypatch):
         [(e.source, e.text, e.ok) for e in events if e.kind is EventKind.COMMAND] for events in runs
     )
     assert stopped == [
-        ("keyboard", "TAKE_OFF from keyboard: cancelled (the runner stopped during the preflight)",
-         False),
+        (
+            "keyboard",
+            "TAKE_OFF from keyboard: cancelled (the runner stopped during the preflight)",
+            False,
+        ),
         ("gamepad", "FOLLOW from gamepad: refused (the runner stopped)", False),
-    ]  # fmt: skip
+    ]
     assert called_off[1:] == [
-        ("keyboard", "TAKE_OFF from keyboard: cancelled (called off by SAFETY from keyboard)",
-         False),
+        (
+            "keyboard",
+            "TAKE_OFF from keyboard: cancelled (called off by SAFETY from keyboard)",
+            False,
+        ),
         ("gamepad", "FOLLOW from gamepad: refused (the runner stopped)", False),
-    ]  # fmt: skip
+    ]
     assert called_off[0][1].startswith("SAFETY from keyboard")
     assert failed[0][1].startswith("SAFETY from script")
     assert failed[1:] == [

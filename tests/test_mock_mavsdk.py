@@ -178,8 +178,9 @@ async def test_mavsdk_flight_against_the_mock(mock_process):
             assert max(abs(pv.position.north_m), abs(pv.position.east_m)) < 0.02
             assert abs(pv.position.down_m) < 0.05
             origin = await tel[i].get_gps_global_origin()
-            start = GeoOrigin().to_local(origin.latitude_deg, origin.longitude_deg,
-                                         origin.altitude_m)  # fmt: skip
+            start = GeoOrigin().to_local(
+                origin.latitude_deg, origin.longitude_deg, origin.altitude_m
+            )
             assert math.hypot(start[0], start[1]) > 1.0 and abs(start[2]) < 0.05
             assert await tel[i].flight_mode() == FlightMode.HOLD
             assert not await tel[i].armed()

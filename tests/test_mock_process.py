@@ -22,8 +22,9 @@ time.sleep(120)
 
 
 def test_a_mock_whose_owner_is_killed_stops_by_itself():
-    owner = subprocess.Popen([sys.executable, "-c", OWNER], cwd=ROOT, stdout=subprocess.PIPE,
-                             text=True)  # fmt: skip
+    owner = subprocess.Popen(
+        [sys.executable, "-c", OWNER], cwd=ROOT, stdout=subprocess.PIPE, text=True
+    )
     mock_pid = None
     try:
         mock_pid = int(owner.stdout.readline())

@@ -83,8 +83,11 @@ class HitlPx4:
         while not self._stop.is_set():
             if time.monotonic() - beat_at > 0.1:
                 beat_at = time.monotonic()
-                self.send(mavlink.MAVLink_heartbeat_message(
-                    mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0, 3))  # fmt: skip
+                self.send(
+                    mavlink.MAVLink_heartbeat_message(
+                        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0, 3
+                    )
+                )
             try:
                 ready, _, _ = select.select([self.fd], [], [], 0.02)
                 data = os.read(self.fd, 65536) if ready else b""
@@ -98,8 +101,11 @@ class HitlPx4:
                 if kind == "HIL_SENSOR":
                     self.sensor_times.append(msg.time_usec)
                     if self.answering:
-                        self.send(mavlink.MAVLink_hil_actuator_controls_message(
-                            msg.time_usec, self.controls + [0.0] * 12, self.mode, 15))  # fmt: skip
+                        self.send(
+                            mavlink.MAVLink_hil_actuator_controls_message(
+                                msg.time_usec, self.controls + [0.0] * 12, self.mode, 15
+                            )
+                        )
 
     def unplug(self) -> None:
         self._stop.set()
@@ -150,9 +156,14 @@ def test_a_hitl_px4_on_a_serial_port_flies_its_vehicle(px4_on_pty):
     px4, device = px4_on_pty([HOVER_CMD * 1.3] * 4)
     gcs = gcs_socket()
     sim = MultiliftSimulator(
-        [0], [[0.0, 0.0, 0.0]], WorldParams(payload=None), GeoOrigin(), "mocap",
-        serial=[SerialSpec(1, device)], gcs_base_port=gcs.getsockname()[1],
-    )  # fmt: skip
+        [0],
+        [[0.0, 0.0, 0.0]],
+        WorldParams(payload=None),
+        GeoOrigin(),
+        "mocap",
+        serial=[SerialSpec(1, device)],
+        gcs_base_port=gcs.getsockname()[1],
+    )
     link = sim.links[0]
     try:
         assert link.hitl and link.connected and link.port is None
@@ -204,8 +215,11 @@ def test_the_lockstep_never_waits_for_a_serial_px4_and_its_motors_stop_when_it_s
                 return
             for msg in parser.parse_buffer(data) or ():
                 if msg.get_type() == "HIL_SENSOR":
-                    client.sendall(mavlink.MAVLink_hil_actuator_controls_message(
-                        msg.time_usec, [0.4] * 4 + [0.0] * 12, ARMED, 1).pack(mav))  # fmt: skip
+                    client.sendall(
+                        mavlink.MAVLink_hil_actuator_controls_message(
+                            msg.time_usec, [0.4] * 4 + [0.0] * 12, ARMED, 1
+                        ).pack(mav)
+                    )
 
     threading.Thread(target=answer, daemon=True).start()
     sensors = Sensors(GeoOrigin())
@@ -213,8 +227,9 @@ def test_the_lockstep_never_waits_for_a_serial_px4_and_its_motors_stop_when_it_s
 
     def step() -> float:
         k[0] += 1
-        msg = sensors.hil_sensor(4000 * k[0], np.eye(3), np.zeros(3), np.zeros(3),
-                                 np.zeros(3), False)  # fmt: skip
+        msg = sensors.hil_sensor(
+            4000 * k[0], np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3), False
+        )
         return lockstep.exchange([[msg], [msg]])
 
     try:
@@ -291,8 +306,7 @@ def test_the_ground_station_reaches_the_hitl_px4_through_the_gateway(px4_on_pty)
     to_px4 = [None]
 
     def step() -> None:
-        msg = sensors.hil_sensor(8_000_000, np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3),
-                                 False)  # fmt: skip
+        msg = sensors.hil_sensor(8_000_000, np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3), False)
         lockstep.exchange([[msg]])
         with contextlib.suppress(TimeoutError):
             data, to_px4[0] = gcs.recvfrom(65536)
@@ -348,8 +362,15 @@ def test_a_serial_port_that_cannot_be_opened_is_named(tmp_path, capsys):
         holder.kill()
         holder.wait()
         os.close(master)
-    argv = ["--instances", "0", "--spawn-ned", "[[0, 0]]", "--no-payload",
-            "--serial", f"vehicle1={missing}"]  # fmt: skip
+    argv = [
+        "--instances",
+        "0",
+        "--spawn-ned",
+        "[[0, 0]]",
+        "--no-payload",
+        "--serial",
+        f"vehicle1={missing}",
+    ]
     assert main(argv) == 1
     err = capsys.readouterr().err
     assert f"--serial vehicle1: {missing}: no such device" in err and "Traceback" not in err
@@ -363,10 +384,23 @@ def test_the_simulator_process_serves_a_bench_pixhawk_and_waits_out_a_replug(px4
     device = tmp_path / "usb-Auterion_PX4_FMU_v6X.x_0-if00"
     device.symlink_to(pts)
     gcs = gcs_socket()
-    args = [sys.executable, "-m", "groundstation.sitl.hil", "--instances", "0",
-            "--spawn-ned", "[[0, 0]]", "--no-payload", "--serial", f"vehicle1={device}",
-            "--gcs-base-port", str(gcs.getsockname()[1]), "--status-interval", "0.2",
-            "--exit-with-parent"]  # fmt: skip
+    args = [
+        sys.executable,
+        "-m",
+        "groundstation.sitl.hil",
+        "--instances",
+        "0",
+        "--spawn-ned",
+        "[[0, 0]]",
+        "--no-payload",
+        "--serial",
+        f"vehicle1={device}",
+        "--gcs-base-port",
+        str(gcs.getsockname()[1]),
+        "--status-interval",
+        "0.2",
+        "--exit-with-parent",
+    ]
     sim = MockChild(args).start()
     vehicle = lambda: sim.truth()["vehicles"][0]  # noqa: E731
     try:
@@ -380,8 +414,9 @@ def test_the_simulator_process_serves_a_bench_pixhawk_and_waits_out_a_replug(px4
         assert wait_until(lambda: any(gone in line for line in sim.lines), lambda: None)
         px4, pts = px4_on_pty([HOVER_CMD * 1.2] * 4)
         device.symlink_to(pts)
-        assert wait_until(lambda: vehicle()["connected"] and vehicle()["armed"],
-                          lambda: time.sleep(0.05))  # fmt: skip
+        assert wait_until(
+            lambda: vehicle()["connected"] and vehicle()["armed"], lambda: time.sleep(0.05)
+        )
         assert sim.alive()
     finally:
         assert sim.stop() == 0

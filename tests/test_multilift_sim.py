@@ -55,8 +55,9 @@ def test_a_grounded_vehicle_rests_and_its_imu_reads_gravity():
     s = quads.state
     assert np.allclose(s.pos_ned_m, 0.0) and np.allclose(s.vel_ned_mps, 0.0)
     rot = quaternion_to_rotation(s.quat_wxyz)[0]
-    msg = Sensors(GeoOrigin()).hil_sensor(1, rot, s.acc_ned_mps2[0], s.omega_body_radps[0],
-                                          s.pos_ned_m[0], True)  # fmt: skip
+    msg = Sensors(GeoOrigin()).hil_sensor(
+        1, rot, s.acc_ned_mps2[0], s.omega_body_radps[0], s.pos_ned_m[0], True
+    )
     assert msg.zacc == pytest.approx(-GRAVITY_MPS2, abs=0.3)
     assert abs(msg.xacc) < 0.3 and abs(msg.xgyro) < 0.03
     assert msg.abs_pressure == pytest.approx(1013.25 * (1 - 2.25577e-5 * 488) ** 5.25588, abs=0.1)
@@ -70,8 +71,9 @@ def test_the_cables_pull_the_vehicles_and_the_batteries_pay_for_it():
     world = MultiliftWorld(hover_formation_ned(params, (0.0, 0.0, 0.0)))
     s = world.quads.state
     s.pos_ned_m[:, 2] = -2.5
-    world.payload.state.payload_x[2] = -2.5 + params.cable_length_m * np.cos(
-        params.cone_angle_rad) + 0.005  # fmt: skip
+    world.payload.state.payload_x[2] = (
+        -2.5 + params.cable_length_m * np.cos(params.cone_angle_rad) + 0.005
+    )
     cmd = np.full((4, 4), HOVER_CMD * 1.13)
     s.rotor_thrust_n[:] = cmd * P.rotor_max_thrust_n
     armed = np.ones(4, bool)
@@ -141,8 +143,9 @@ def test_the_lockstep_waits_for_each_answer_and_not_for_a_silent_client():
         sensors = Sensors(GeoOrigin())
 
         def step(k: int) -> float:
-            msg = sensors.hil_sensor(1000 * (k + 1), np.eye(3), np.zeros(3), np.zeros(3),
-                                     np.zeros(3), False)  # fmt: skip
+            msg = sensors.hil_sensor(
+                1000 * (k + 1), np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3), False
+            )
             return lockstep.exchange([[msg], [msg]])
 
         k = 0
@@ -176,8 +179,10 @@ def _receiver_track(sensors: Sensors, seconds: float, receiver: int = 0):
     """HIL_GPS of a vehicle parked at the origin, at the simulator's 10 Hz: the messages
     and their positions (local NED m)."""
     o = sensors.origin
-    msgs = [sensors.hil_gps(k * 100_000, np.zeros(3), np.zeros(3), receiver)
-            for k in range(1, int(seconds * 10) + 1)]  # fmt: skip
+    msgs = [
+        sensors.hil_gps(k * 100_000, np.zeros(3), np.zeros(3), receiver)
+        for k in range(1, int(seconds * 10) + 1)
+    ]
     pos = np.array([o.to_local(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3) for m in msgs])
     return msgs, pos
 
@@ -256,9 +261,18 @@ def test_each_barometer_drifts_slowly_and_the_magnetic_field_is_refused_far_from
     sensors = Sensors(GeoOrigin(), seed=3)
 
     def baro_alt(vehicle: int, t_s: float) -> float:
-        msgs = [sensors.hil_sensor(round((t_s + k * 0.02) * 1e6), np.eye(3), np.zeros(3),
-                                   np.zeros(3), np.zeros(3), True, vehicle)
-                for k in range(50)]  # fmt: skip
+        msgs = [
+            sensors.hil_sensor(
+                round((t_s + k * 0.02) * 1e6),
+                np.eye(3),
+                np.zeros(3),
+                np.zeros(3),
+                np.zeros(3),
+                True,
+                vehicle,
+            )
+            for k in range(50)
+        ]
         return float(np.mean([m.pressure_alt for m in msgs]))
 
     a, b = baro_alt(0, 0.0), baro_alt(1, 0.0)

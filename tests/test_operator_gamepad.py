@@ -242,8 +242,12 @@ def test_the_watchdog_reports_a_stalled_reader_lost_and_a_dead_one_for_good(monk
 
     got, links = [], []
     release = threading.Event()
-    thread = GamepadThread(load_mapping(), lambda c, t: got.append(c),
-                           lambda ok, name: links.append((ok, name)), timeout_s=0.3)  # fmt: skip
+    thread = GamepadThread(
+        load_mapping(),
+        lambda c, t: got.append(c),
+        lambda ok, name: links.append((ok, name)),
+        timeout_s=0.3,
+    )
     thread.start()
     pad = VirtualGamepad()
     try:
@@ -295,8 +299,9 @@ def test_the_thread_reports_a_gap_the_reader_dropped_input_over(monkeypatch):
     links = []
     stall = threading.Event()
     monkeypatch.setattr(GamepadThread, "_watch", lambda self: None)  # the reader alone
-    thread = GamepadThread(load_mapping(), lambda c, t: None,
-                           lambda ok, name: links.append((ok, name)), timeout_s=0.2)  # fmt: skip
+    thread = GamepadThread(
+        load_mapping(), lambda c, t: None, lambda ok, name: links.append((ok, name)), timeout_s=0.2
+    )
     thread.start()
     pad = VirtualGamepad()
     try:

@@ -149,24 +149,29 @@ def test_sim_refuses_an_edited_plan(tmp_path, capsys):
 def test_fly_headless_refuses_an_edited_plan_before_anything_arms(tmp_path, capsys):
     path = edited(tmp_path, set_tension)
     logs = tmp_path / "logs"
-    err = _refusal(capsys, ["fly", "--headless", "--mock", "--plan", str(path),
-                            "--log-dir", str(logs)])  # fmt: skip
+    err = _refusal(
+        capsys, ["fly", "--headless", "--mock", "--plan", str(path), "--log-dir", str(logs)]
+    )
     assert "nothing armed" in err
     assert not logs.exists()  # no mock started, no log written
 
 
 def test_fly_with_the_ui_refuses_an_edited_plan_before_the_ui_starts(tmp_path, capsys):
     path = edited(tmp_path, set_tension)
-    _refusal(capsys, ["fly", "--mock", "--no-gamepad", "--plan", str(path),
-                      "--log-dir", str(tmp_path / "logs")])  # fmt: skip
+    _refusal(
+        capsys,
+        ["fly", "--mock", "--no-gamepad", "--plan", str(path), "--log-dir", str(tmp_path / "logs")],
+    )
     assert not (tmp_path / "logs").exists()
 
 
 def test_warm_start_refuses_an_edited_plan(tmp_path, capsys):
     path = edited(tmp_path, set_tension)
     out = tmp_path / "new.plan.json"
-    _refusal(capsys, ["plan", str(ROOT / "missions" / "hardware.toml"), "-o", str(out),
-                      "--warm", str(path)])  # fmt: skip
+    _refusal(
+        capsys,
+        ["plan", str(ROOT / "missions" / "hardware.toml"), "-o", str(out), "--warm", str(path)],
+    )
     assert not out.exists()
 
 

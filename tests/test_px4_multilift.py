@@ -41,10 +41,19 @@ HOVER_THRUST_TOLERANCE = 0.10  # PX4's estimate against the weight it carries
 def _hover_thrust(sitl, instance: int) -> float:
     """PX4's own hover-thrust estimate (`hover_thrust_estimate`, through px4-listener)."""
     out = subprocess.run(
-        [str(sitl.run_dir / "bin" / "px4-listener"), "--instance", str(instance),
-         "hover_thrust_estimate", "-n", "1"],
-        cwd=sitl.instance_of(1).work_dir, capture_output=True, text=True, timeout=10,
-    ).stdout  # fmt: skip
+        [
+            str(sitl.run_dir / "bin" / "px4-listener"),
+            "--instance",
+            str(instance),
+            "hover_thrust_estimate",
+            "-n",
+            "1",
+        ],
+        cwd=sitl.instance_of(1).work_dir,
+        capture_output=True,
+        text=True,
+        timeout=10,
+    ).stdout
     line = next(line for line in out.splitlines() if line.strip().startswith("hover_thrust:"))
     return float(line.split(":")[1])
 
@@ -66,8 +75,9 @@ def test_the_hardware_mission_flies_on_px4_feeling_the_cables(px4_build, tmp_pat
             def read() -> None:
                 try:
                     seen["truth"] = sitl.payload.truth()
-                    seen["hover_thrust"] = [_hover_thrust(sitl, px.instance)
-                                            for px in sitl.instances]  # fmt: skip
+                    seen["hover_thrust"] = [
+                        _hover_thrust(sitl, px.instance) for px in sitl.instances
+                    ]
                 except Exception as exc:  # shown by the assertion below
                     seen["error"] = repr(exc)
 
@@ -90,8 +100,10 @@ def test_the_hardware_mission_flies_on_px4_feeling_the_cables(px4_build, tmp_pat
     pulls = [v["cable_pull_ned_n"][2] for v in seen["truth"]["vehicles"]]
     ratios = [h / unloaded for h in seen["hover_thrust"]]
     expected = [(weight_n + p) / weight_n for p in pulls]
-    print(f"hover thrust: PX4 {seen['hover_thrust']}, ratio {ratios}, expected {expected}; "
-          f"real-time factor then {seen['truth']['real_time_factor']:.2f}")  # fmt: skip
+    print(
+        f"hover thrust: PX4 {seen['hover_thrust']}, ratio {ratios}, expected {expected}; "
+        f"real-time factor then {seen['truth']['real_time_factor']:.2f}"
+    )
     assert all(p > 1.0 for p in pulls)  # every cable carries load
     for r, e in zip(ratios, expected, strict=True):
         assert abs(r / e - 1.0) < HOVER_THRUST_TOLERANCE, (ratios, expected)
@@ -108,16 +120,31 @@ def test_the_hardware_mission_flies_on_px4_feeling_the_cables(px4_build, tmp_pat
     # flight's below holds total power only).
     out = tmp_path / "ulog_report"
     done = subprocess.run(
-        [sys.executable, "-m", "groundstation", "report", str(flight.log_path), "--ulog-dir",
-         str(flight.ulog_dir), "--json", "--out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "report",
+            str(flight.log_path),
+            "--ulog-dir",
+            str(flight.ulog_dir),
+            "--json",
+            "--out",
+            str(out),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     table = json.loads(done.stdout)
     ulog, mcap = table["log"], table["compare"]
-    print(f"PX4 ULog vs MCAP, FOLLOW_TRAJ: total {ulog['avg_total_power_w']:.2f} / "
-          f"{mcap['avg_total_power_w']:.2f} W, spread {ulog['avg_power_std_w']:.3f} / "
-          f"{mcap['avg_power_std_w']:.3f} W")  # fmt: skip
+    print(
+        f"PX4 ULog vs MCAP, FOLLOW_TRAJ: total {ulog['avg_total_power_w']:.2f} / "
+        f"{mcap['avg_total_power_w']:.2f} W, spread {ulog['avg_power_std_w']:.3f} / "
+        f"{mcap['avg_power_std_w']:.3f} W"
+    )
     for key in ("avg_total_power_w", "avg_power_std_w"):
         assert ulog[key] == pytest.approx(mcap[key], rel=0.02), (key, table)
 
@@ -129,10 +156,24 @@ def test_the_sitl_command_runs_px4_on_the_multilift_physics_and_stops_clean(px4_
     stops every PX4 and the simulator."""
     run_dir = tmp_path / "run"
     sitl = subprocess.Popen(
-        [sys.executable, "-m", "groundstation", "sitl", "--px4", str(px4_build.binary.parents[1]),
-         "--physics", "multilift", "--run-dir", str(run_dir), "--no-params"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "sitl",
+            "--px4",
+            str(px4_build.binary.parents[1]),
+            "--physics",
+            "multilift",
+            "--run-dir",
+            str(run_dir),
+            "--no-params",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=ROOT,
+    )
     try:
         lines = []
         for line in sitl.stdout:
@@ -196,23 +237,39 @@ def test_a_px4_killed_in_follow_traj_falls_and_the_others_land(px4_build, tmp_pa
     tables = {}
     for extra in ([], ["--whole-flight"]):
         out = tmp_path / f"report{len(extra)}"
-        argv = ["report", str(flight.log_path), "--ulog-dir", str(flight.ulog_dir), "--json",
-                "--out", str(out), *extra]  # fmt: skip
-        done = subprocess.run([sys.executable, "-m", "groundstation", *argv], cwd=ROOT,
-                              capture_output=True, text=True, timeout=120)  # fmt: skip
+        argv = [
+            "report",
+            str(flight.log_path),
+            "--ulog-dir",
+            str(flight.ulog_dir),
+            "--json",
+            "--out",
+            str(out),
+            *extra,
+        ]
+        done = subprocess.run(
+            [sys.executable, "-m", "groundstation", *argv],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert done.returncode == 0, done.stderr
         table = tables[len(extra)] = json.loads(done.stdout)
         ulog, mcap = table["log"], table["compare"]
-        print(f"PX4 ULog vs MCAP {ulog['segment']}: total {ulog['avg_total_power_w']:.2f} / "
-              f"{mcap['avg_total_power_w']:.2f} W, spread {ulog['avg_power_std_w']:.3f} / "
-              f"{mcap['avg_power_std_w']:.3f} W, {ulog['duration_s']:.2f} / "
-              f"{mcap['duration_s']:.2f} s; ULogs {json.dumps(table['ulogs'])}")  # fmt: skip
+        print(
+            f"PX4 ULog vs MCAP {ulog['segment']}: total {ulog['avg_total_power_w']:.2f} / "
+            f"{mcap['avg_total_power_w']:.2f} W, spread {ulog['avg_power_std_w']:.3f} / "
+            f"{mcap['avg_power_std_w']:.3f} W, {ulog['duration_s']:.2f} / "
+            f"{mcap['duration_s']:.2f} s; ULogs {json.dumps(table['ulogs'])}"
+        )
         assert all(u["rate_hz"] == pytest.approx(10.0, rel=0.05) for u in table["ulogs"])
         assert all(u["residual_a"] < 0.3 for u in table["ulogs"]), table["ulogs"]
     whole, follow = tables[1], tables[0]
     for table in (whole, follow):
         assert table["log"]["avg_total_power_w"] == pytest.approx(
-            table["compare"]["avg_total_power_w"], rel=0.02), table  # fmt: skip
+            table["compare"]["avg_total_power_w"], rel=0.02
+        ), table
     assert follow["ulogs"][1]["samples"] < follow["ulogs"][0]["samples"]  # cut by the kill
 
 
@@ -260,11 +317,19 @@ def test_one_vehicle_s_link_cut_in_follow_traj_ends_with_all_four_and_the_payloa
     def watch_the_landing(sitl) -> None:
         down["after_s"], down["truth"], down["px4"] = _all_down(sitl, 90.0)
 
-    flight = fly_sitl(px4_build, tmp_path, physics="multilift", during=cut_in_follow,
-                      after=watch_the_landing, radios=True)  # fmt: skip
+    flight = fly_sitl(
+        px4_build,
+        tmp_path,
+        physics="multilift",
+        during=cut_in_follow,
+        after=watch_the_landing,
+        radios=True,
+    )
     f = figures(flight)
-    print(f"PX4 multilift link-cut figures: {json.dumps(f, default=str)}; all disarmed "
-          f"{down['after_s']} s after the ground station's flight ended")  # fmt: skip
+    print(
+        f"PX4 multilift link-cut figures: {json.dumps(f, default=str)}; all disarmed "
+        f"{down['after_s']} s after the ground station's flight ended"
+    )
     assert down["after_s"] is not None, f"still armed: {down['truth']}{down['px4']}"
     assert cut and not f["ok"] and f["final"] == "GROUND", f
     assert any("vehicle3" in s for s in f["safety"]) and f["unreachable"] == ("vehicle3",), f
@@ -284,11 +349,25 @@ def test_the_ground_station_killed_in_follow_traj_leaves_px4_to_land_all_and_a_l
     the kill and reports."""
     with SitlFleet(px4_build, load_fleet(FLEET), physics="multilift") as sitl:
         fly = subprocess.Popen(
-            [sys.executable, "-m", "groundstation", "fly", "--headless", "--fleet",
-             str(sitl.fleet_path), "--plan", str(PLAN), "--log-dir", str(tmp_path)],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
+            [
+                sys.executable,
+                "-m",
+                "groundstation",
+                "fly",
+                "--headless",
+                "--fleet",
+                str(sitl.fleet_path),
+                "--plan",
+                str(PLAN),
+                "--log-dir",
+                str(tmp_path),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=ROOT,
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )  # fmt: skip
+        )
         lines = []
         try:
             for line in fly.stdout:
@@ -304,8 +383,10 @@ def test_the_ground_station_killed_in_follow_traj_leaves_px4_to_land_all_and_a_l
             lines.append(fly.communicate(timeout=30)[0])
         after_s, truth, px4_tails = _all_down(sitl, 90.0)
         disarmed = [last_disarm(px4.output()) for px4 in sitl.instances]
-    print(f"PX4 multilift ground-station kill: all disarmed {after_s} s after the kill, "
-          f"by {disarmed}; truth {json.dumps(truth)}")  # fmt: skip
+    print(
+        f"PX4 multilift ground-station kill: all disarmed {after_s} s after the kill, "
+        f"by {disarmed}; truth {json.dumps(truth)}"
+    )
     assert after_s is not None, f"still armed: {truth}{px4_tails}"
     assert fly.returncode == -signal.SIGKILL, "".join(lines)
     assert disarmed == ["landing"] * 4, disarmed
@@ -315,10 +396,21 @@ def test_the_ground_station_killed_in_follow_traj_leaves_px4_to_land_all_and_a_l
     assert not log.complete and 0.0 <= (kill_ns - log.end_utc_ns) / 1e9 <= 1.5
     assert [e.fields["to_state"] for e in log.transitions] == ["TAKE_OFF", "HOVER", "FOLLOW_TRAJ"]
     shown = subprocess.run(
-        [sys.executable, "-m", "groundstation", "report", str(log_path), "--json", "--out",
-         str(tmp_path / "report")],
-        capture_output=True, text=True, timeout=120, cwd=ROOT,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "report",
+            str(log_path),
+            "--json",
+            "--out",
+            str(tmp_path / "report"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     assert shown.returncode == 0, shown.stdout + shown.stderr
     report = json.loads(shown.stdout)  # FOLLOW_TRAJ up to the kill, from PX4's batteries
     assert not report["complete"] and 400.0 < report["avg_total_power_w"] < 1600.0, report

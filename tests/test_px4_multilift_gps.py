@@ -36,11 +36,23 @@ def test_one_px4_gets_a_3d_fix_its_origin_and_becomes_armable_from_the_simulated
     FIX_WITHIN_S of PX4's start."""
     (lock,) = take_instances(1)
     bin_dir = px4_build.make_bin(tmp_path / "bin", "multilift")
-    sim = MockChild([
-        sys.executable, "-m", "groundstation.sitl.hil", "--instances", str(lock.instance),
-        "--spawn-ned", "[[0, 0]]", "--navigation", "gps", "--no-payload",
-        "--status-interval", "0", "--exit-with-parent",
-    ]).start()  # fmt: skip
+    sim = MockChild(
+        [
+            sys.executable,
+            "-m",
+            "groundstation.sitl.hil",
+            "--instances",
+            str(lock.instance),
+            "--spawn-ned",
+            "[[0, 0]]",
+            "--navigation",
+            "gps",
+            "--no-payload",
+            "--status-interval",
+            "0",
+            "--exit-with-parent",
+        ]
+    ).start()
     px4 = Px4Instance(px4_build, lock, tmp_path / "px4", bin_dir, None, "gps", "multilift")
     got: dict[str, object] = {}
     armable = False
@@ -49,19 +61,30 @@ def test_one_px4_gets_a_3d_fix_its_origin_and_becomes_armable_from_the_simulated
         px4.wait_ready(60)
         t0 = time.monotonic()
         px4.wait_position(FIX_WITHIN_S)
-        api = mavutil.mavlink_connection(f"udpin:127.0.0.1:{px4.ports.api_send}",
-                                          source_system=255)  # fmt: skip
+        api = mavutil.mavlink_connection(f"udpin:127.0.0.1:{px4.ports.api_send}", source_system=255)
         try:
             while time.monotonic() - t0 < FIX_WITHIN_S and not (armable and len(got) == 2):
-                api.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
-                                       0, 0, 0)  # fmt: skip
-                api.mav.command_long_send(px4.system_id, 1, mavlink.MAV_CMD_REQUEST_MESSAGE,
-                                          0, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
-                                          0, 0, 0, 0, 0, 0)  # fmt: skip
+                api.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                api.mav.command_long_send(
+                    px4.system_id,
+                    1,
+                    mavlink.MAV_CMD_REQUEST_MESSAGE,
+                    0,
+                    mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
                 end = time.monotonic() + 0.5
                 while time.monotonic() < end:
-                    m = api.recv_match(type=["GPS_RAW_INT", "GPS_GLOBAL_ORIGIN", "SYS_STATUS"],
-                                       blocking=True, timeout=0.1)  # fmt: skip
+                    m = api.recv_match(
+                        type=["GPS_RAW_INT", "GPS_GLOBAL_ORIGIN", "SYS_STATUS"],
+                        blocking=True,
+                        timeout=0.1,
+                    )
                     if m is None:
                         continue
                     if m.get_type() == "SYS_STATUS":
@@ -85,6 +108,5 @@ def test_one_px4_gets_a_3d_fix_its_origin_and_becomes_armable_from_the_simulated
     eph_cm, epv_cm = round(noise.eph_m * 100), round(noise.epv_m * 100)  # as HIL_GPS has them
     assert gps.h_acc == 10 * eph_cm and gps.v_acc == 10 * epv_cm  # mm
     origin = got["GPS_GLOBAL_ORIGIN"]
-    n, e, d = home.to_local(origin.latitude * 1e-7, origin.longitude * 1e-7,
-                            origin.altitude * 1e-3)  # fmt: skip
+    n, e, d = home.to_local(origin.latitude * 1e-7, origin.longitude * 1e-7, origin.altitude * 1e-3)
     assert math.hypot(n, e) < 4 * noise.eph_m and abs(d) < 4 * noise.epv_m, (n, e, d)

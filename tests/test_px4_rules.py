@@ -49,8 +49,12 @@ from .test_mock_units import _cmd, _snap
 def _setpoint(ap: Autopilot, t: float, vz: float) -> None:
     """An offboard setpoint (position, velocity and acceleration, as the fleet sends) down at
     `vz` m/s."""
-    ap.handle(mavlink.MAVLink_set_position_target_local_ned_message(
-        0, 1, 1, 1, 3072, 0, 0, 0.5, 0, 0, vz, 0, 0, 0, 0, 0), t)  # fmt: skip
+    ap.handle(
+        mavlink.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, 1, 3072, 0, 0, 0.5, 0, 0, vz, 0, 0, 0, 0, 0
+        ),
+        t,
+    )
 
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -129,8 +133,9 @@ def test_the_land_detector_needs_a_descent_of_1_1_times_lndmc_z_vel_max():
     assert px4.landing_detected_after_s() == pytest.approx(3.0)
     store = ParamStore()
     assert (store["LNDMC_Z_VEL_MAX"], store["LNDMC_TRIG_TIME"]) == (
-        px4.LNDMC_Z_VEL_MAX_MPS, px4.LNDMC_TRIG_TIME_S,
-    )  # fmt: skip
+        px4.LNDMC_Z_VEL_MAX_MPS,
+        px4.LNDMC_TRIG_TIME_S,
+    )
 
 
 def test_forwarded_heartbeats_of_non_vehicles_are_not_vehicles():
@@ -149,8 +154,24 @@ def test_no_current_sensor_is_not_a_measured_current():
     assert not px4.battery_current_measured(math.nan)
     assert px4.battery_current_measured(0.0) and px4.battery_current_measured(12.5)
     none_a = px4.NO_CURRENT_SENSOR_A
-    v = VehicleTelemetry(1, 1, True, 0.0, False, "HOLD", False, True, (0.0, 0.0, 0.0),
-                         (0.0, 0.0, 0.0), 0.0, 12.0, none_a, 0.9, "", 0.0)  # fmt: skip
+    v = VehicleTelemetry(
+        1,
+        1,
+        True,
+        0.0,
+        False,
+        "HOLD",
+        False,
+        True,
+        (0.0, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+        0.0,
+        12.0,
+        none_a,
+        0.9,
+        "",
+        0.0,
+    )
     assert not v.current_measured and math.isnan(v.battery_power_w)
 
 
@@ -212,10 +233,14 @@ def test_a_written_fleet_file_reads_back_as_the_same_fleet(
     base = load_fleet(FLEET)
     vehicles = tuple(replace(v, system_id=i) for v, i in zip(base.vehicles, ids, strict=True))
     config = replace(
-        base, vehicles=vehicles, frames=Frames(origins), vehicle_mass_kg=mass,
-        vehicle_drag_n_per_mps=drag, payload=replace(base.payload, virtual=virtual),
+        base,
+        vehicles=vehicles,
+        frames=Frames(origins),
+        vehicle_mass_kg=mass,
+        vehicle_drag_n_per_mps=drag,
+        payload=replace(base.payload, virtual=virtual),
         limits=replace(base.limits, tracking_error_max_m=bound),
-    )  # fmt: skip
+    )
     text = dump_fleet(config, FLEET.parent)
     again = parse_fleet(tomllib.loads(text), config.source, FLEET.parent)
     assert again == config

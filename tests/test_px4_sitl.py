@@ -64,19 +64,36 @@ def test_cli_flies_px4_lands_every_vehicle_and_reports(px4_build, tmp_path):
     ground station, the log written and reported (power not measured: SIH has no current)."""
     run_dir = tmp_path / "sitl"
     done = subprocess.run(
-        [sys.executable, "-m", "groundstation", "fly", "--headless", "--sitl",
-         str(px4_build.binary.parents[1]), "--sitl-run-dir", str(run_dir), "--plan",
-         str(PLAN), "--log-dir", str(tmp_path)],
-        capture_output=True, text=True, timeout=400, cwd=ROOT,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "fly",
+            "--headless",
+            "--sitl",
+            str(px4_build.binary.parents[1]),
+            "--sitl-run-dir",
+            str(run_dir),
+            "--plan",
+            str(PLAN),
+            "--log-dir",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=400,
+        cwd=ROOT,
+    )
     out = done.stdout + done.stderr
     assert done.returncode == 0, out[-4000:]
     assert "flight: OK — landed" in out
     lifted = float(out.split("payload lifted ")[1].split(" m")[0])
     down = _event_time(out, "transition: HOVER → LANDING")
     landed = _event_time(out, "transition: LANDING → GROUND")
-    print(f"PX4 CLI flight: lifted {lifted} m, LAND to all disarmed {landed - down:.1f} s; "
-          + out[out.index("payload tracking error"):].splitlines()[0])  # fmt: skip
+    print(
+        f"PX4 CLI flight: lifted {lifted} m, LAND to all disarmed {landed - down:.1f} s; "
+        + out[out.index("payload tracking error") :].splitlines()[0]
+    )
     assert LIFT_RANGE_M[0] < lifted < LIFT_RANGE_M[1], out
     tracking = out.split("over FOLLOW_TRAJ: max ")[1]
     assert float(tracking.split(" m")[0]) < TRACKING_MAX_M
@@ -89,10 +106,21 @@ def test_cli_flies_px4_lands_every_vehicle_and_reports(px4_build, tmp_path):
     assert "(landed in SAFETY)" not in out and "PX4's Land" not in out
     log = next(tmp_path.glob("*.mcap"))
     report = subprocess.run(
-        [sys.executable, "-m", "groundstation", "report", str(log), "--json", "--out",
-         str(tmp_path / "report")],
-        capture_output=True, text=True, timeout=120, cwd=ROOT,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "report",
+            str(log),
+            "--json",
+            "--out",
+            str(tmp_path / "report"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     assert report.returncode == 0, report.stderr
     table = json.loads(report.stdout)
     assert table["avg_total_power_w"] is None  # SIH reports current -1: not a figure
@@ -104,10 +132,22 @@ def test_cli_flies_px4_lands_every_vehicle_and_reports(px4_build, tmp_path):
     assert f"PX4 ULogs: {log.with_name(log.stem + '_ulog')}" in out and len(ulogs) == 4, out
     assert sorted(read_ulog_battery(u).system_id for u in ulogs) == [1, 2, 3, 4]
     report = subprocess.run(
-        [sys.executable, "-m", "groundstation", "report", str(log), "--ulog-dir",
-         str(log.with_name(log.stem + "_ulog")), "--out", str(tmp_path / "ulog_report")],
-        capture_output=True, text=True, timeout=120, cwd=ROOT,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "report",
+            str(log),
+            "--ulog-dir",
+            str(log.with_name(log.stem + "_ulog")),
+            "--out",
+            str(tmp_path / "ulog_report"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     assert report.returncode == 2 and "no current sensor" in report.stderr, report.stderr
 
 
@@ -180,9 +220,11 @@ def test_the_virtual_payload_going_silent_is_safety_and_all_land(px4_build, tmp_
             threading.Timer(2.0, sitl.silence_payload).start()
 
     flight = fly_sitl(
-        px4_build, tmp_path, script="TAKE_OFF\nwait HOVER\nsleep 10\nFOLLOW\nwait GROUND 120\n",
+        px4_build,
+        tmp_path,
+        script="TAKE_OFF\nwait HOVER\nsleep 10\nFOLLOW\nwait GROUND 120\n",
         during=stop_in_hover,
-    )  # fmt: skip
+    )
     f = figures(flight)
     print(f"PX4 flight figures: {_show(f)}")  # pytest -s shows them: the closing note's table
     assert stopped and not f["ok"] and f["final"] == "GROUND", _show(f)
@@ -197,10 +239,26 @@ def test_the_operator_ui_flies_px4_sitl_in_a_pty(px4_build, tmp_path):
     leader, follower = pty.openpty()
     env = {**os.environ, "TERM": "xterm-256color", "COLUMNS": "150", "LINES": "50"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "groundstation", "fly", "--sitl", str(px4_build.binary.parents[1]),
-         "--plan", str(PLAN), "--no-gamepad", "--log-dir", str(tmp_path)],
-        stdin=follower, stdout=follower, stderr=follower, cwd=ROOT, env=env, close_fds=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "fly",
+            "--sitl",
+            str(px4_build.binary.parents[1]),
+            "--plan",
+            str(PLAN),
+            "--no-gamepad",
+            "--log-dir",
+            str(tmp_path),
+        ],
+        stdin=follower,
+        stdout=follower,
+        stderr=follower,
+        cwd=ROOT,
+        env=env,
+        close_fds=True,
+    )
     os.close(follower)
     seen = bytearray()
     try:
@@ -261,10 +319,22 @@ def test_the_sitl_command_s_fleet_is_checked_by_params_and_held_by_its_flight(px
     are refused, naming the flight, which lands every vehicle, exit 0."""
     run_dir = tmp_path / "run"
     sitl = subprocess.Popen(
-        [sys.executable, "-m", "groundstation", "sitl", "--px4", str(px4_build.binary.parents[1]),
-         "--run-dir", str(run_dir), "--no-params"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "sitl",
+            "--px4",
+            str(px4_build.binary.parents[1]),
+            "--run-dir",
+            str(run_dir),
+            "--no-params",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=ROOT,
+    )
     try:
         lines = []
         for line in sitl.stdout:
@@ -277,8 +347,11 @@ def test_the_sitl_command_s_fleet_is_checked_by_params_and_held_by_its_flight(px
         def params(action: str) -> subprocess.CompletedProcess:
             return subprocess.run(
                 [sys.executable, "-m", "groundstation", "params", action, str(fleet)],
-                capture_output=True, text=True, timeout=120, cwd=ROOT,
-            )  # fmt: skip
+                capture_output=True,
+                text=True,
+                timeout=120,
+                cwd=ROOT,
+            )
 
         before = params("check")
         assert before.returncode == 1 and "COM_OBL_RC_ACT" in before.stdout, before.stdout
@@ -303,16 +376,37 @@ def _flight_keeps_its_links(fleet, tmp_path) -> None:
     refused naming the flight (PID and command), and the flight must land, exit 0."""
     script = tmp_path / "hover.txt"
     script.write_text(hover_script(12))
-    flight = WatchedFlight(["--fleet", str(fleet), "--plan", str(PLAN), "--script", str(script),
-                            "--log-dir", str(tmp_path / "logs")])  # fmt: skip
+    flight = WatchedFlight(
+        [
+            "--fleet",
+            str(fleet),
+            "--plan",
+            str(PLAN),
+            "--script",
+            str(script),
+            "--log-dir",
+            str(tmp_path / "logs"),
+        ]
+    )
     try:
         assert flight.wait_for("HOVER → FOLLOW_TRAJ", 150), flight.output
         holder = f"PID {flight.proc.pid} ({Path(sys.executable).name} -m groundstation fly"
-        refused = all_at_once({
-            "params check": ["params", "check", str(fleet)],
-            "a second fly": ["fly", "--headless", "--fleet", str(fleet), "--plan", str(PLAN),
-                             "--log-dir", str(tmp_path / "second")],
-        }, nice=19)  # fmt: skip
+        refused = all_at_once(
+            {
+                "params check": ["params", "check", str(fleet)],
+                "a second fly": [
+                    "fly",
+                    "--headless",
+                    "--fleet",
+                    str(fleet),
+                    "--plan",
+                    str(PLAN),
+                    "--log-dir",
+                    str(tmp_path / "second"),
+                ],
+            },
+            nice=19,
+        )
         for name, out in refused.items():
             assert out.returncode == 1 and holder in out.stderr, (name, out.stderr)
         assert not (tmp_path / "second").exists()
@@ -332,8 +426,11 @@ def _px4_param(run_dir, instance: int, name: str) -> float:
     """A parameter of PX4 instance `instance` of a `groundstation sitl` run, from PX4's shell."""
     out = subprocess.run(
         [str(run_dir / "bin" / "px4-param"), "--instance", str(instance), "show", name],
-        cwd=run_dir / f"px4-{instance}", capture_output=True, text=True, timeout=10,
-    ).stdout  # fmt: skip
+        cwd=run_dir / f"px4-{instance}",
+        capture_output=True,
+        text=True,
+        timeout=10,
+    ).stdout
     fields = next(line.split() for line in out.splitlines() if name in line.split())
     return float(fields[fields.index(":") + 1])
 

@@ -154,10 +154,11 @@ def test_whole_flight_that_never_reached_hover(tmp_path, capsys):
     """A flight that ended in TAKE_OFF (SAFETY, then down) has batteries but no commanded
     tensions: --whole-flight gives its power and energy and says there is no tension figure."""
     flight = write_synthetic_flight(
-        tmp_path / "short.mcap", 10.0,
+        tmp_path / "short.mcap",
+        10.0,
         phases=(("TAKE_OFF", 0.0), ("SAFETY", 0.4), ("GROUND", 1.0)),
         tensions_in=("HOVER", "FOLLOW_TRAJ"),
-    )  # fmt: skip
+    )
     assert flight.tensions_n.shape == (0, 4)
     assert main(["report", str(flight.path), "--out", str(tmp_path / "o")]) == 2
     assert "no FOLLOW_TRAJ segment" in capsys.readouterr().err
@@ -167,8 +168,13 @@ def test_whole_flight_that_never_reached_hover(tmp_path, capsys):
     start = max(int(t[0]) for t in flight.battery_utc_ns.values())
     end = min(int(t[-1]) for t in flight.battery_utc_ns.values())
     expected = independent_figures(flight, start, end)
-    for key in ("avg_individual_power_w", "avg_total_power_w", "avg_power_std_w",
-                "energy_spread_wh", "total_energy_wh"):  # fmt: skip
+    for key in (
+        "avg_individual_power_w",
+        "avg_total_power_w",
+        "avg_power_std_w",
+        "energy_spread_wh",
+        "total_energy_wh",
+    ):
         assert data[key] == pytest.approx(expected[key], rel=2e-3), key
     assert len(data["energy_per_vehicle_wh"]) == 4
     assert data["avg_tension_variance_n2"] is None

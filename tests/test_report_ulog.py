@@ -36,8 +36,14 @@ def power_w(slot: int, t_s: float) -> float:
     """A flight's power: near idle, a take-off step at 2 s, then a ripple that repeats
     nowhere (the alignment's cross-correlation must find one peak)."""
     lift = 1.0 / (1.0 + math.exp(-8.0 * (t_s - 2.5)))
-    return (60.0 + 130.0 * lift + 3.0 * slot + 5.0 * math.sin(0.9 * t_s + slot)
-            + 3.0 * math.sin(2.7 * t_s + 0.5 * slot) + 2.0 * math.sin(5.3 * t_s))  # fmt: skip
+    return (
+        60.0
+        + 130.0 * lift
+        + 3.0 * slot
+        + 5.0 * math.sin(0.9 * t_s + slot)
+        + 3.0 * math.sin(2.7 * t_s + 0.5 * slot)
+        + 2.0 * math.sin(5.3 * t_s)
+    )
 
 
 def flight_ulog(
@@ -55,8 +61,9 @@ def flight_ulog(
 @pytest.fixture(scope="module")
 def synthetic(tmp_path_factory) -> SyntheticFlight:
     path = tmp_path_factory.mktemp("flight") / "flight.mcap"
-    return write_synthetic_flight(path, DURATION_S, power_w=power_w, start_utc_ns=START_UTC_NS,
-                                  scene=False)  # fmt: skip
+    return write_synthetic_flight(
+        path, DURATION_S, power_w=power_w, start_utc_ns=START_UTC_NS, scene=False
+    )
 
 
 @pytest.fixture(scope="module")
@@ -69,8 +76,14 @@ def gapped_flight(tmp_path_factory) -> Path:
     """The same flight, the radio having dropped vehicle 3's battery telemetry from 10 to
     22 s (most of FOLLOW_TRAJ, 9–24 s)."""
     path = tmp_path_factory.mktemp("gapped") / "gapped.mcap"
-    write_synthetic_flight(path, DURATION_S, power_w=power_w, start_utc_ns=START_UTC_NS,
-                           scene=False, battery_gaps={2: (10.0, 22.0)})  # fmt: skip
+    write_synthetic_flight(
+        path,
+        DURATION_S,
+        power_w=power_w,
+        start_utc_ns=START_UTC_NS,
+        scene=False,
+        battery_gaps={2: (10.0, 22.0)},
+    )
     return path
 
 
@@ -116,8 +129,11 @@ def test_a_written_ulog_reads_back_sample_for_sample(n, t0, steps, volts, amps, 
 
 @pytest.fixture(scope="module")
 def valid_ulog() -> bytes:
-    return ulog_bytes(flight_ulog(0, 40.0, 1.0, 20.0, (0.0, 6.0)), sysid=1,
-                      arming=[(41_000_000, 2), (45_000_000, 1)])  # fmt: skip
+    return ulog_bytes(
+        flight_ulog(0, 40.0, 1.0, 20.0, (0.0, 6.0)),
+        sysid=1,
+        arming=[(41_000_000, 2), (45_000_000, 1)],
+    )
 
 
 @PROPERTY
@@ -233,10 +249,12 @@ def test_telemetry_samples_that_are_the_ulogs_own_pin_its_clock(
     flight_s = (utc - START_UTC_NS) / 1e9
     extra = np.sort(rng.uniform(flight_s[0], flight_s[-1], flight_s.size))  # samples the
     t_s = np.concatenate([flight_s, extra])  # radio never carried
-    v = np.concatenate([synthetic.voltage_v[slot],
-                        [battery_sample(slot, x, power_w)[0] for x in extra]])  # fmt: skip
-    i = np.concatenate([synthetic.current_a[slot],
-                        [battery_sample(slot, x, power_w)[1] for x in extra]])  # fmt: skip
+    v = np.concatenate(
+        [synthetic.voltage_v[slot], [battery_sample(slot, x, power_w)[0] for x in extra]]
+    )
+    i = np.concatenate(
+        [synthetic.current_a[slot], [battery_sample(slot, x, power_w)[1] for x in extra]]
+    )
     order = np.argsort(t_s)
     t_s, v, i = t_s[order], v[order], i[order]
     # PX4 stamps a sample before the radio carries it: the latency jitters
@@ -257,8 +275,16 @@ def test_telemetry_samples_that_are_the_ulogs_own_pin_its_clock(
 def test_the_report_from_ulogs_agrees_with_the_mcap_within_2_percent(flight, tmp_path, capsys):
     """`report LOG --ulog-dir DIR` (ULogs at 20 Hz, a clock 2 % slow): Table 5 from the ULogs
     beside the MCAP's; total power and power spread within 2 % of each other."""
-    out = report_json(capsys, [str(flight), "--ulog-dir", str(ulog_dir(tmp_path / "sd", 0.98)),
-                               "--out", str(tmp_path / "rep")])  # fmt: skip
+    out = report_json(
+        capsys,
+        [
+            str(flight),
+            "--ulog-dir",
+            str(ulog_dir(tmp_path / "sd", 0.98)),
+            "--out",
+            str(tmp_path / "rep"),
+        ],
+    )
     ulog, mcap = out["log"], out["compare"]
     assert ulog["battery_source"] == "PX4 ULogs" and mcap["battery_source"] == "MCAP telemetry"
     for key in ("avg_total_power_w", "avg_power_std_w"):
@@ -268,7 +294,8 @@ def test_the_report_from_ulogs_agrees_with_the_mcap_within_2_percent(flight, tmp
     assert all(u["rate_hz"] == pytest.approx(20.0 / 0.98, rel=1e-3) for u in out["ulogs"])
     assert all(u["clock_drift_ms"] > 100 for u in out["ulogs"])  # 2 % of the flight
     assert sorted(p.name for p in (tmp_path / "rep").iterdir()) == sorted(
-        ["report.md", "report.html", "power.png", "tensions.png"])  # fmt: skip
+        ["report.md", "report.html", "power.png", "tensions.png"]
+    )
     assert "PX4 ULogs" in (tmp_path / "rep" / "report.md").read_text()
 
 
@@ -286,7 +313,8 @@ def test_where_the_radio_dropped_telemetry_the_ulog_gives_the_true_figures(
     key = "avg_power_std_w"
     assert abs(from_ulogs[key] - full[key]) < abs(bridged[key] - full[key]) / 3
     assert from_ulogs["energy_per_vehicle_wh"][2] == pytest.approx(
-        full["energy_per_vehicle_wh"][2], rel=0.002)  # fmt: skip
+        full["energy_per_vehicle_wh"][2], rel=0.002
+    )
 
 
 def test_named_ulogs_and_the_best_of_several_per_vehicle(flight, tmp_path, capsys):
@@ -299,9 +327,20 @@ def test_named_ulogs_and_the_best_of_several_per_vehicle(flight, tmp_path, capsy
     for slot in range(4):
         t, v, i = flight_ulog(slot, 10.0, 1.0, 20.0)
         write_ulog(other / f"v{slot}.ulg", (t, v, i[::-1].copy()), sysid=slot + 1)
-    out = report_json(capsys, [str(flight), "--ulog", f"vehicle2={sd / 'vehicle2.ulg'}",
-                               "--ulog", str(sd / "vehicle4.ulg"), "--ulog-dir", str(sd),
-                               "--out", str(tmp_path / "rep")])  # fmt: skip
+    out = report_json(
+        capsys,
+        [
+            str(flight),
+            "--ulog",
+            f"vehicle2={sd / 'vehicle2.ulg'}",
+            "--ulog",
+            str(sd / "vehicle4.ulg"),
+            "--ulog-dir",
+            str(sd),
+            "--out",
+            str(tmp_path / "rep"),
+        ],
+    )
     files = [Path(u["file"]).name for u in out["ulogs"]]
     assert files == ["vehicle1.ulg", "vehicle2.ulg", "vehicle3.ulg", "vehicle4.ulg"], files
 
@@ -371,8 +410,19 @@ def test_a_vehicle_without_telemetry_cannot_be_aligned(tmp_path, capsys):
     """No battery telemetry of a vehicle at all: nothing to tie its ULog to the flight's
     clock, said naming the file and the vehicle."""
     log = tmp_path / "f.mcap"
-    write_synthetic_flight(log, DURATION_S, power_w=power_w, start_utc_ns=START_UTC_NS,
-                           scene=False, battery_slots=(0, 1, 3))  # fmt: skip
+    write_synthetic_flight(
+        log,
+        DURATION_S,
+        power_w=power_w,
+        start_utc_ns=START_UTC_NS,
+        scene=False,
+        battery_slots=(0, 1, 3),
+    )
     sd = ulog_dir(tmp_path / "sd")
-    _refused(capsys, [str(log), "--ulog-dir", str(sd), "--out", str(tmp_path / "rep")], tmp_path,
-             "vehicle3.ulg: cannot align", "0 battery samples of vehicle3")  # fmt: skip
+    _refused(
+        capsys,
+        [str(log), "--ulog-dir", str(sd), "--out", str(tmp_path / "rep")],
+        tmp_path,
+        "vehicle3.ulg: cannot align",
+        "0 battery samples of vehicle3",
+    )

@@ -136,8 +136,9 @@ def test_a_mock_link_with_a_key_holds_px4s_rules(tmp_path):
         signer = FrameSigner(key, 1, SigningClock(tmp_path / "v.key"))
         stranger = FrameSigner(other, 1, SigningClock(tmp_path / "o.key"))
         mav = _gcs()
-        arm = mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0,
-                                      0, 0, 0, 0).pack(mav)  # fmt: skip
+        arm = mav.command_long_encode(
+            1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+        ).pack(mav)
         signed_arm = signer.sign(arm)
         heartbeat = mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0).pack(mav)
         sends = [signed_arm, _setpoint(mav), stranger.sign(_setpoint(mav)), signed_arm, heartbeat]
@@ -199,8 +200,9 @@ def test_a_signed_fleet_file_round_trips(tmp_path):
     config = parse_fleet(doc, "f.toml", tmp_path)
     assert config.vehicles[1].signing == LinkSigning((tmp_path / "keys/v2.key").resolve(), 3)
     assert config.vehicles[0].signing is None
-    assert config.payload.signing == LinkSigning((tmp_path / "keys/payload.key").resolve(), 0,
-                                                 required=False)  # fmt: skip
+    assert config.payload.signing == LinkSigning(
+        (tmp_path / "keys/payload.key").resolve(), 0, required=False
+    )
     (tmp_path / "fleet.toml").write_text(dump_fleet(config, tmp_path))
     again = load_fleet(tmp_path / "fleet.toml")
     assert again.vehicles == config.vehicles and again.payload == config.payload

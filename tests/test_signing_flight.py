@@ -87,12 +87,16 @@ def test_the_tui_flight_path_flies_the_hardware_mission_on_signed_links(tmp_path
 @pytest.mark.timeout(120)
 def test_a_vehicle_answering_unsigned_is_refused_at_the_preflight(tmp_path):
     fleet, _ = _signed_fleet(tmp_path)
-    unprovisioned = [f"--signing-key={v.system_id}={v.signing.key_path}"
-                     for v in [*fleet.vehicles, fleet.payload] if v.system_id != 3]  # fmt: skip
+    unprovisioned = [
+        f"--signing-key={v.system_id}={v.signing.key_path}"
+        for v in [*fleet.vehicles, fleet.payload]
+        if v.system_id != 3
+    ]
     plan = load_plan(ROOT / "missions" / "plans" / "hardware.plan.json", fleet.model)
     with MockProcess(sysids=(1, 2, 3, 4), extra_args=unprovisioned) as mock:
-        result = asyncio.run(fly_mock(mock, fleet, plan, load_script(None),
-                                      RunnerConfig(replan=False)))  # fmt: skip
+        result = asyncio.run(
+            fly_mock(mock, fleet, plan, load_script(None), RunnerConfig(replan=False))
+        )
         truth = mock.truth()
     assert not result.ok and result.final_state is State.GROUND
     assert "signing" in result.reason and "vehicle3 answers unsigned" in result.reason, result

@@ -37,9 +37,11 @@ class Client:
         return self.frame(self.mav.command_long_encode(1, 1, cmd, 0, *p))
 
     def setpoint(self) -> bytes:
-        return self.frame(self.mav.set_position_target_local_ned_encode(
-            0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b100111111000, 0.0, 0.0, -2.0, *[0.0] * 8
-        ))  # fmt: skip
+        return self.frame(
+            self.mav.set_position_target_local_ned_encode(
+                0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b100111111000, 0.0, 0.0, -2.0, *[0.0] * 8
+            )
+        )
 
     def send(self, data: bytes) -> None:
         self.sock.sendto(data, self.target)
@@ -125,8 +127,10 @@ def test_keys_new_provision_and_check_on_the_mock(tmp_path, capsys):
     assert main(["keys", "new", str(fleet_path)]) == 0
     out = capsys.readouterr().out
     assert out.count(": new key in ") == 5
-    keys = [f"--signing-key={v.system_id}={v.signing.key_path}"
-            for v in [*fleet.vehicles[1:], fleet.payload]]  # fmt: skip
+    keys = [
+        f"--signing-key={v.system_id}={v.signing.key_path}"
+        for v in [*fleet.vehicles[1:], fleet.payload]
+    ]
     mock = MockProcess(ports=ports, sysids=(1, 2, 3, 4), extra_args=keys)
     with mock:
         assert main(["keys", "check", str(fleet_path), "--listen", "2.5"]) == 1

@@ -73,12 +73,16 @@ def test_the_laws_designed_for_the_vehicles_track_within_the_issue_s_bounds(
     that measure, so the limit cycle is looked for where it would be."""
     flight = fly_on_physics(plan, controller, "vehicles")
     swing, feedback, max_m, rms_m, variance = _figures(flight)
-    print(f"vehicles: {swing}, feedback {feedback}, error {max_m:.3f} max {rms_m:.3f} rms m, "
-          f"variance {variance:.4f} N²")  # fmt: skip
+    print(
+        f"vehicles: {swing}, feedback {feedback}, error {max_m:.3f} max {rms_m:.3f} rms m, "
+        f"variance {variance:.4f} N²"
+    )
     assert max_m <= 0.10 and rms_m <= 0.05, (max_m, rms_m)
     assert max(swing.spread_deg) <= 3.0, swing
-    assert not any(1.4 <= f <= 2.0 and r > 3.0 for f, r in
-                   zip(feedback.peak_hz, feedback.peak_ratio, strict=True)), feedback  # fmt: skip
+    assert not any(
+        1.4 <= f <= 2.0 and r > 3.0
+        for f, r in zip(feedback.peak_hz, feedback.peak_ratio, strict=True)
+    ), feedback
     assert variance <= 1.5 * paper_designs[controller][4], (variance, paper_designs[controller])
 
 

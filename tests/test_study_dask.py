@@ -71,8 +71,16 @@ def test_the_same_study_gives_the_same_table_locally_on_a_cluster_and_without_da
     with LocalCluster(
         n_workers=2, threads_per_worker=2, processes=True, dashboard_address=None
     ) as cluster:
-        code = main(["study", str(study_file), "--scheduler", cluster.scheduler_address,
-                     "--out", str(remote)])  # fmt: skip
+        code = main(
+            [
+                "study",
+                str(study_file),
+                "--scheduler",
+                cluster.scheduler_address,
+                "--out",
+                str(remote),
+            ]
+        )
         assert code == 0
         assert len(cluster.scheduler.workers) == 2
     out, err = capsys.readouterr()
@@ -139,8 +147,9 @@ def test_a_failing_task_is_an_error_naming_it_and_nothing_is_written(
     with LocalCluster(
         n_workers=1, processes=False, protocol="tcp", dashboard_address=None
     ) as cluster:
-        code = main(["study", str(study_file), "--scheduler", cluster.scheduler_address,
-                     "--out", str(out)])  # fmt: skip
+        code = main(
+            ["study", str(study_file), "--scheduler", cluster.scheduler_address, "--out", str(out)]
+        )
     err = capsys.readouterr().err
     assert code == 1
     assert "baseline initial gust" in err and "seeds 7–8" in err and "injected" in err
@@ -152,8 +161,9 @@ def test_a_scheduler_that_does_not_answer_is_refused(study_file, tmp_path, capsy
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]  # closed again: nothing listens there
     out = tmp_path / "out"
-    code = main(["study", str(study_file), "--scheduler", f"tcp://127.0.0.1:{port}",
-                 "--out", str(out)])  # fmt: skip
+    code = main(
+        ["study", str(study_file), "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(out)]
+    )
     err = capsys.readouterr().err
     assert code == 2 and f"--scheduler tcp://127.0.0.1:{port}: no Dask scheduler answered" in err
     assert not out.exists()

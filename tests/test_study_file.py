@@ -263,13 +263,15 @@ def broken_studies(draw, tmp_dir: Path) -> tuple[dict | bytes, str]:
         doc["sim"] = draw(st.sampled_from([1, "fast", [200.0]]))
         return doc, "sim"
     return draw(
-        st.sampled_from([
-            (b"plans = [", "not valid TOML"),
-            (b"\xff\xfe\x00garbage", "not UTF-8 text"),
-            (b"seeds = 5\nseeds = 6\n", "not valid TOML"),
-            (b"[[x]", "not valid TOML"),
-        ])
-    )  # fmt: skip
+        st.sampled_from(
+            [
+                (b"plans = [", "not valid TOML"),
+                (b"\xff\xfe\x00garbage", "not UTF-8 text"),
+                (b"seeds = 5\nseeds = 6\n", "not valid TOML"),
+                (b"[[x]", "not valid TOML"),
+            ]
+        )
+    )
 
 
 def run_study_cli(argv: list[str]) -> tuple[int, str]:

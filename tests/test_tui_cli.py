@@ -97,10 +97,25 @@ def test_fly_mock_ui_at_80x24_shows_ground_commands_fleet_and_log_then_quits(tmp
     env["TERM"] = "xterm-256color"  # the size comes from the terminal itself
     plan = ROOT / "missions" / "plans" / "hardware.plan.json"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "groundstation", "fly", "--mock", "--plan", str(plan),
-         "--no-gamepad", "--log-dir", str(tmp_path)],
-        stdin=follower, stdout=follower, stderr=follower, cwd=ROOT, env=env, close_fds=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "fly",
+            "--mock",
+            "--plan",
+            str(plan),
+            "--no-gamepad",
+            "--log-dir",
+            str(tmp_path),
+        ],
+        stdin=follower,
+        stdout=follower,
+        stderr=follower,
+        cwd=ROOT,
+        env=env,
+        close_fds=True,
+    )
     os.close(follower)
     term = Terminal(leader)
     try:

@@ -78,13 +78,21 @@ async def _fly(pilot, app, session, plans, hardware):
     # Plan picking on the ground swaps the runner; back to the hardware plan.
     await pilot.press("down")
     other = plans[(hardware + 1) % len(plans)]
-    await wait_for(pilot, lambda: session.loaded == other and session.runner_started,
-                   20, "the next plan loaded")  # fmt: skip
+    await wait_for(
+        pilot,
+        lambda: session.loaded == other and session.runner_started,
+        20,
+        "the next plan loaded",
+    )
     await pilot.pause(0.3)
     assert f"▶ {other.mission}" in screen_text(app)
     await pilot.press("up")
-    await wait_for(pilot, lambda: session.loaded == plans[hardware]
-                   and session.runner_started, 20, "hardware loaded again")  # fmt: skip
+    await wait_for(
+        pilot,
+        lambda: session.loaded == plans[hardware] and session.runner_started,
+        20,
+        "hardware loaded again",
+    )
     await pilot.pause(0.3)
     assert "▶ hardware" in screen_text(app) and "● loaded" in screen_text(app)
 
@@ -93,8 +101,12 @@ async def _fly(pilot, app, session, plans, hardware):
     assert " TAKE_OFF " in screen and "[h] HOLD  [l] LAND  [s] SAFETY  [k] KILL" in screen
     assert "preflight (at the last TAKE_OFF)" in screen and "✔ parameters" in screen
     await pilot.press("down")  # the plan is fixed once the take-off is commanded: ↓ now
-    await wait_for(pilot, lambda: any("GOTO waypoint: B" in t for t in log_texts(app)), 5,
-                   "GOTO's waypoint picked")  # fmt: skip
+    await wait_for(
+        pilot,
+        lambda: any("GOTO waypoint: B" in t for t in log_texts(app)),
+        5,
+        "GOTO's waypoint picked",
+    )
     await wait_for(pilot, lambda: panel(app, "fleet").count("ARMED") == 4, 15, "four armed")
     assert panel(app, "fleet").count("OFFBOARD") == 4
 
@@ -127,8 +139,9 @@ async def _fly(pilot, app, session, plans, hardware):
 
     screen = await wait_state(pilot, State.HOVER, 20)  # the plan finished by itself, at A
     # GOTO before the niced worker has built its NLP is refused (a loaded machine: 30 s)
-    await wait_for(pilot, lambda: any("re-planner ready" in t for t in log_texts(app)), 120,
-                   "the re-planner")  # fmt: skip
+    await wait_for(
+        pilot, lambda: any("re-planner ready" in t for t in log_texts(app)), 120, "the re-planner"
+    )
     await pilot.press("g")  # re-plan from here to B; the operator reads its summary
 
     def summary_shown() -> bool:
@@ -136,8 +149,12 @@ async def _fly(pilot, app, session, plans, hardware):
 
     await wait_for(pilot, summary_shown, 20, "the re-plan's summary")
     await pilot.press("l")  # landing instead drops it
-    await wait_for(pilot, lambda: any("re-plan to B dropped" in t for t in log_texts(app)), 5,
-                   "the re-plan dropped")  # fmt: skip
+    await wait_for(
+        pilot,
+        lambda: any("re-plan to B dropped" in t for t in log_texts(app)),
+        5,
+        "the re-plan dropped",
+    )
     screen = await wait_state(pilot, State.LANDING, 5)
     assert " LANDING " in screen and "[h] HOLD" in screen
     await pilot.pause(1.0)
@@ -150,8 +167,9 @@ async def _fly(pilot, app, session, plans, hardware):
     assert any("flight over: landed in SAFETY" in t for t in log_texts(app))
 
     # On the ground, after the flight: a confirmed kill goes through both prompts.
-    await wait_for(pilot, lambda: len(session.results) == 1
-                   and session.runner_started, 20, "the next runner")  # fmt: skip
+    await wait_for(
+        pilot, lambda: len(session.results) == 1 and session.runner_started, 20, "the next runner"
+    )
 
     # The kill must be confirmed within 3 s of flight time: not while the next runner's
     # re-planner builds its NLP beside the UI (the two KILLs came 3.85 s apart then, on a

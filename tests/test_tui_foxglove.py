@@ -51,8 +51,12 @@ def test_the_flight_side_serves_the_live_view(tmp_path):
 
     client = None
     with MockProcess() as mock:
-        spec = FlightSpec(load_fleet(ROOT / "missions" / "fleet.toml"), MockTarget.of(mock),
-                          log_dir=str(tmp_path), foxglove=LiveAddress("127.0.0.1", 0))  # fmt: skip
+        spec = FlightSpec(
+            load_fleet(ROOT / "missions" / "fleet.toml"),
+            MockTarget.of(mock),
+            log_dir=str(tmp_path),
+            foxglove=LiveAddress("127.0.0.1", 0),
+        )
         link = FlightLink(spec, plans, hardware)
         link.start()
         try:

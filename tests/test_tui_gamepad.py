@@ -48,8 +48,9 @@ async def test_gamepad_flies_loss_is_safety_and_reconnect_resumes_nothing(tmp_pa
     plans = list_plans(ROOT / "missions" / "plans")
     hardware = next(i for i, c in enumerate(plans) if c.mission == "hardware")
     with MockProcess() as mock:
-        spec = FlightSpec(load_fleet(ROOT / "missions" / "fleet.toml"), MockTarget.of(mock),
-                          log_dir=str(tmp_path))  # fmt: skip
+        spec = FlightSpec(
+            load_fleet(ROOT / "missions" / "fleet.toml"), MockTarget.of(mock), log_dir=str(tmp_path)
+        )
         session = FlightLink(spec, plans, hardware)
         session.feed = feed = TappedFeed()
         with captured_logs(session.feed, session.flight_utc_ns):
@@ -80,12 +81,20 @@ async def _fly(pilot, app, session, pad_thread, plans, hardware, events):
     pad.hat(HAT_DOWN)
     pad.hat(CENTRE)
     nxt = plans[(hardware + 1) % len(plans)]
-    await wait_for(pilot, lambda: session.loaded == nxt and session.runner_started, 20,
-                   "the D-pad's plan loaded")  # fmt: skip
+    await wait_for(
+        pilot,
+        lambda: session.loaded == nxt and session.runner_started,
+        20,
+        "the D-pad's plan loaded",
+    )
     pad.hat(HAT_UP)
     pad.hat(CENTRE)
-    await wait_for(pilot, lambda: session.loaded == plans[hardware]
-                   and session.runner_started, 20, "hardware again")  # fmt: skip
+    await wait_for(
+        pilot,
+        lambda: session.loaded == plans[hardware] and session.runner_started,
+        20,
+        "hardware again",
+    )
 
     pad.button(A, True)  # NEXT on the ground: take off
     pad.button(A, False)

@@ -37,9 +37,20 @@ async def test_every_key_sends_its_command():
     app = GroundStationApp(link)
     async with app.run_test(size=SIZE) as pilot:
         await pilot.press("n", "t", "f", "h", "l", "s", "g", "up", "down")
-    assert link.sent == [(c, "keyboard") for c in (
-        Command.NEXT, Command.TAKE_OFF, Command.FOLLOW, Command.HOLD, Command.LAND,
-        Command.SAFETY, Command.GOTO, Command.PLAN_PREV, Command.PLAN_NEXT)]  # fmt: skip
+    assert link.sent == [
+        (c, "keyboard")
+        for c in (
+            Command.NEXT,
+            Command.TAKE_OFF,
+            Command.FOLLOW,
+            Command.HOLD,
+            Command.LAND,
+            Command.SAFETY,
+            Command.GOTO,
+            Command.PLAN_PREV,
+            Command.PLAN_NEXT,
+        )
+    ]
 
 
 async def test_kill_needs_the_prompt_twice_and_anything_else_cancels():
@@ -103,8 +114,15 @@ def test_view_folds_preflight_safety_and_kill():
     for item in recorded(State.SAFETY):
         view.ingest(item)
     assert view.state is State.SAFETY
-    assert list(view.preflight) == ["plan model", "parameters", "links", "disarmed", "health",
-                                    "batteries", "payload estimate"]  # fmt: skip
+    assert list(view.preflight) == [
+        "plan model",
+        "parameters",
+        "links",
+        "disarmed",
+        "health",
+        "batteries",
+        "payload estimate",
+    ]
     assert view.preflight["parameters"].reason == "88 parameters as in the files"
     assert len(view.safety_reasons) == 1 and "vehicle2 (system 2) silent" in view.safety_reasons[0]
     level, text = banner(view)

@@ -54,8 +54,14 @@ def test_every_size_fills_the_terminal_and_keeps_what_matters(banner_lines):
             for detail, wanted in (("plans", 5), ("checks", 8), ("plots", 6)):
                 lay = plan_layout(width, height, banner_lines, 4, detail, wanted)
                 where = f"{width}×{height}, banner {banner_lines}, {detail}"
-                rows = (lay.banner_rows, lay.top_rows, lay.fleet_rows, lay.details_rows,
-                        lay.log_rows, lay.footer_rows)  # fmt: skip
+                rows = (
+                    lay.banner_rows,
+                    lay.top_rows,
+                    lay.fleet_rows,
+                    lay.details_rows,
+                    lay.log_rows,
+                    lay.footer_rows,
+                )
                 assert sum(rows) == height, (where, lay)
                 assert lay.banner_rows >= banner_lines, where
                 assert lay.top_rows - lay.chrome.rows >= render.MISSION_LINES, where
@@ -95,8 +101,19 @@ def test_laptop_sizes():
 
 def test_a_terminal_too_small_loses_the_least_important_rows_first():
     tiny = plan_layout(60, 16, 3, 4, "plans", 5)
-    assert sum((tiny.banner_rows, tiny.top_rows, tiny.fleet_rows, tiny.details_rows,
-                tiny.log_rows, tiny.footer_rows)) == 16  # fmt: skip
+    assert (
+        sum(
+            (
+                tiny.banner_rows,
+                tiny.top_rows,
+                tiny.fleet_rows,
+                tiny.details_rows,
+                tiny.log_rows,
+                tiny.footer_rows,
+            )
+        )
+        == 16
+    )
     assert tiny.banner_rows == 3 and tiny.top_rows == 7 and tiny.fleet_rows == 6
     assert tiny.details_rows == 0 and tiny.footer_rows == 0 and tiny.log_rows == 0
     assert tiny.payload_outer_cols == 0  # no room beside the mission: the mission stays whole
@@ -149,11 +166,15 @@ def test_fleet_rows_fit_with_values_out_of_every_range():
     view = _view(State.FOLLOW_TRAJ)
     v = view.last_tick.snapshot.vehicles[0]
     wild = dataclasses.replace(
-        v, heard_age_s=12345.678, flight_mode="POSITION_CONTROL_LONG", battery_voltage_v=math.nan,
-        battery_current_a=-1234.5, battery_remaining_frac=math.inf,
+        v,
+        heard_age_s=12345.678,
+        flight_mode="POSITION_CONTROL_LONG",
+        battery_voltage_v=math.nan,
+        battery_current_a=-1234.5,
+        battery_remaining_frac=math.inf,
         pos_ned_m=(-12345.6, 99999.0, math.nan),
         status_text="Preflight Fail: ekf2 missing data, compass 0 uncalibrated " * 3,
-    )  # fmt: skip
+    )
     snapshot = dataclasses.replace(
         view.last_tick.snapshot, vehicles=(wild, *view.last_tick.snapshot.vehicles[1:])
     )
@@ -222,8 +243,10 @@ def test_mission_panel_fits_its_width_and_keeps_the_outcome():
     view = _view(State.FOLLOW_TRAJ)
     pad = GamepadStatus(True, "Xbox Wireless Controller", 0, Command.NEXT, T0_MONO_S + 19.0)
     plan = RecordedLink(State.GROUND).loaded
-    refused = ("TAKE_OFF from keyboard: refused (preflight: parameters: COM_OBL_RC_ACT is 0,"
-               " the file says 4; MPC_XY_VEL_MAX is 12, the file says 2)")  # fmt: skip
+    refused = (
+        "TAKE_OFF from keyboard: refused (preflight: parameters: COM_OBL_RC_ACT is 0,"
+        " the file says 4; MPC_XY_VEL_MAX is 12, the file says 2)"
+    )
     view.ingest(LogLine(T0_UTC_NS, "command", refused, ok=False))
     view.last_command = view.log[-1]
     for width in range(render.MISSION_MIN_COLS, 160):

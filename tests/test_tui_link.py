@@ -36,10 +36,19 @@ def test_a_killed_ui_is_safety_and_the_flight_side_lands_disarmed(tmp_path):
     with MockProcess() as mock:
         target = MockTarget.of(mock)
         ui = subprocess.Popen(
-            [sys.executable, "-m", "tests.tui_parent", ",".join(target.urls),
-             str(target.control_port), str(tmp_path), target.clock_path],
-            cwd=ROOT, stdout=subprocess.PIPE, text=True,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "tests.tui_parent",
+                ",".join(target.urls),
+                str(target.control_port),
+                str(tmp_path),
+                target.clock_path,
+            ],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         side_pid = None
         try:
             first = ui.stdout.readline()

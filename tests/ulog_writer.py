@@ -58,8 +58,9 @@ def ulog_bytes(
             body = struct.pack("<HQfffB", 0, int(tk), vk, ak, 0.5, 1)
             rows.append((int(tk), _msg(b"D", body)))
     else:
-        rows += [(k * 100_000, _msg(b"D", struct.pack("<HQf", 0, k * 100_000, 0.2)))
-                 for k in range(20)]  # fmt: skip
+        rows += [
+            (k * 100_000, _msg(b"D", struct.pack("<HQf", 0, k * 100_000, 0.2))) for k in range(20)
+        ]
     for tk, state in arming:
         rows.append((int(tk), _msg(b"D", struct.pack("<HQB", 1, int(tk), state))))
     for k, (_, row) in enumerate(sorted(rows, key=lambda r: r[0])):

@@ -60,8 +60,14 @@ def controller_for_plan(
     limits = InputLimits.for_params(params, plan.tension_min_n)
     model = model_for(params)
     if kind == "ldp":
-        gains = sweep(model, traj, Weights.named(weights, params.n_cables), law, terminal_weight,
-                      response=response)  # fmt: skip
+        gains = sweep(
+            model,
+            traj,
+            Weights.named(weights, params.n_cables),
+            law,
+            terminal_weight,
+            response=response,
+        )
         return NeighbouringFeedback.from_plan(traj, gains, limits, origin_ned_m)
     if response is not None and baseline_gains is None:
         baseline_gains = VEHICLES_BASELINE_GAINS
@@ -97,8 +103,9 @@ def hover_controller(
     """Steady LQR (S = S_∞) holding the payload at `pos_ned_m`: for HOVER before and after a
     plan. Any t gives the same reference; with a `response` its shaping filter runs on t."""
     traj = hover_trajectory(params, pos_ned_m, yaw_rad)
-    gains = sweep(model_for(params), traj, Weights.named(weights, params.n_cables), "lqr",
-                  response=response)  # fmt: skip
+    gains = sweep(
+        model_for(params), traj, Weights.named(weights, params.n_cables), "lqr", response=response
+    )
     return NeighbouringFeedback.from_plan(
         traj, gains, InputLimits.for_params(params, tension_min_n)
     )

@@ -13,9 +13,12 @@ from groundstation.fleet.params import apply_fleet, check_param_files, compare_f
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("action", choices=("check", "diff", "apply"),
-                        help="check: list mismatches, exit 1 if any; diff: every parameter; "
-                             "apply: write the files' values, then check")  # fmt: skip
+    parser.add_argument(
+        "action",
+        choices=("check", "diff", "apply"),
+        help="check: list mismatches, exit 1 if any; diff: every parameter; "
+        "apply: write the files' values, then check",
+    )
     parser.add_argument("fleet", help="fleet file, e.g. missions/fleet.toml")
     parser.add_argument(
         "--timeout",

@@ -26,8 +26,19 @@ _SIGNING_KEYS = {"key", "link_id", "required"}
 _AIRFRAME_KEYS = {"mass_kg", "drag_n_per_mps"}
 
 
-_COUNT_WORDS = ("none", "the one", "both", "all three", "all four", "all five", "all six",
-                "all seven", "all eight", "all nine", "all ten")  # fmt: skip
+_COUNT_WORDS = (
+    "none",
+    "the one",
+    "both",
+    "all three",
+    "all four",
+    "all five",
+    "all six",
+    "all seven",
+    "all eight",
+    "all nine",
+    "all ten",
+)
 
 
 def all_of(n_vehicles: int) -> str:
@@ -338,9 +349,15 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
             "frame has its heights already)"
         )
     return FleetConfig(
-        tuple(vehicles), payload, model, limits, source, float(mass), Frames(origins, heights),
+        tuple(vehicles),
+        payload,
+        model,
+        limits,
+        source,
+        float(mass),
+        Frames(origins, heights),
         float(drag),
-    )  # fmt: skip
+    )
 
 
 def load_fleet(path: str | Path) -> FleetConfig:
@@ -363,13 +380,17 @@ def dump_fleet(config: FleetConfig, base_dir: Path) -> str:
 
     def signing(s: LinkSigning) -> str:
         key = value(os.path.relpath(s.key_path, base_dir))
-        return (f"signing = {{ key = {key}, link_id = {s.link_id}, "
-                f"required = {value(s.required)} }}")  # fmt: skip
+        return f"signing = {{ key = {key}, link_id = {s.link_id}, required = {value(s.required)} }}"
 
     p = config.payload
-    lines = [f"# Fleet file written by the ground station ({config.source}).", "",
-             "[payload]", f"url = {value(p.url)}", f"system_id = {p.system_id}",
-             f"virtual = {value(p.virtual)}"]  # fmt: skip
+    lines = [
+        f"# Fleet file written by the ground station ({config.source}).",
+        "",
+        "[payload]",
+        f"url = {value(p.url)}",
+        f"system_id = {p.system_id}",
+        f"virtual = {value(p.virtual)}",
+    ]
     if p.signing is not None:
         lines.append(signing(p.signing))
     model = {
@@ -382,12 +403,23 @@ def dump_fleet(config: FleetConfig, base_dir: Path) -> str:
     lines += ["", "[frames]", f"origins = {value(config.frames.origins)}"]
     if config.frames.heights != Frames().heights:
         lines += [f"heights = {value(config.frames.heights)}"]
-    lines += ["", "[airframe]", f"mass_kg = {config.vehicle_mass_kg!r}",
-              f"drag_n_per_mps = {config.vehicle_drag_n_per_mps!r}", "", "[limits]"]  # fmt: skip
+    lines += [
+        "",
+        "[airframe]",
+        f"mass_kg = {config.vehicle_mass_kg!r}",
+        f"drag_n_per_mps = {config.vehicle_drag_n_per_mps!r}",
+        "",
+        "[limits]",
+    ]
     lines += [f"{f.name} = {getattr(config.limits, f.name)!r}" for f in fields(Limits)]
     for v in config.vehicles:
-        lines += ["", "[[vehicles]]", f"cable = {v.cable}", f"url = {value(v.url)}",
-                  f"system_id = {v.system_id}"]  # fmt: skip
+        lines += [
+            "",
+            "[[vehicles]]",
+            f"cable = {v.cable}",
+            f"url = {value(v.url)}",
+            f"system_id = {v.system_id}",
+        ]
         if v.params_path is not None:
             rel = os.path.relpath(v.params_path, base_dir)
             lines.append(f"params = {value(rel)}")
@@ -399,7 +431,8 @@ def dump_fleet(config: FleetConfig, base_dir: Path) -> str:
 def with_urls(config: FleetConfig, vehicle_urls: list[str], payload_url: str) -> FleetConfig:
     """The same fleet reached on other links (e.g. the mock's free ports), in cable order."""
     if len(vehicle_urls) != len(config.vehicles):
-        raise FleetConfigError(f"{config.source}: {len(vehicle_urls)} URLs for "
-                               f"{len(config.vehicles)} vehicles")  # fmt: skip
+        raise FleetConfigError(
+            f"{config.source}: {len(vehicle_urls)} URLs for {len(config.vehicles)} vehicles"
+        )
     vehicles = tuple(replace(v, url=u) for v, u in zip(config.vehicles, vehicle_urls, strict=True))
     return replace(config, vehicles=vehicles, payload=replace(config.payload, url=payload_url))

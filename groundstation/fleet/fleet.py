@@ -83,8 +83,10 @@ def start_signing(config: FleetConfig, guard: LinkGuard, payload: bool = True) -
         if signing is None:
             continue
         if not guard.guards(name):
-            raise FleetError(f"{name} ({url}): signing needs a udpin link the ground station "
-                             "holds; refusing to fly unsigned")  # fmt: skip
+            raise FleetError(
+                f"{name} ({url}): signing needs a udpin link the ground station "
+                "holds; refusing to fly unsigned"
+            )
         try:
             key = load_key(signing.key_path)
             clock = SigningClock(signing.key_path)
@@ -159,9 +161,16 @@ class MavsdkLogRouter:
 class Fleet:
     """Connected vehicles in cable order plus the payload link; see :meth:`connect`."""
 
-    def __init__(self, config: FleetConfig, sdk: Mavsdk, vehicles: tuple[VehicleLink, ...],
-                 payload: PayloadLink | None, pool: ThreadPoolExecutor,
-                 guard: LinkGuard, clock: Clock = WALL) -> None:  # fmt: skip
+    def __init__(
+        self,
+        config: FleetConfig,
+        sdk: Mavsdk,
+        vehicles: tuple[VehicleLink, ...],
+        payload: PayloadLink | None,
+        pool: ThreadPoolExecutor,
+        guard: LinkGuard,
+        clock: Clock = WALL,
+    ) -> None:
         self.config = config
         self.clock = clock  # the flight's clock: receive times, snapshots
         self.vehicles = vehicles
@@ -171,9 +180,15 @@ class Fleet:
         self._guard = guard
 
     @classmethod
-    async def connect(cls, config: FleetConfig, timeout_s: float = 10.0,
-                      probe_s: float = 2.5, payload: bool = True,
-                      guard: LinkGuard | None = None, clock: Clock = WALL) -> Fleet:  # fmt: skip
+    async def connect(
+        cls,
+        config: FleetConfig,
+        timeout_s: float = 10.0,
+        probe_s: float = 2.5,
+        payload: bool = True,
+        guard: LinkGuard | None = None,
+        clock: Clock = WALL,
+    ) -> Fleet:
         """Claim the ports (or take the `guard` already holding them), identify and pin each
         slot's vehicle, connect all through one Mavsdk, wait for every expected system, and
         reconcile their frames; `clock` times what they hear (:mod:`groundstation.clock`).
@@ -188,8 +203,15 @@ class Fleet:
             raise
 
     @classmethod
-    async def _connect(cls, config: FleetConfig, guard: LinkGuard, timeout_s: float,
-                       probe_s: float, payload: bool, clock: Clock) -> Fleet:  # fmt: skip
+    async def _connect(
+        cls,
+        config: FleetConfig,
+        guard: LinkGuard,
+        timeout_s: float,
+        probe_s: float,
+        payload: bool,
+        clock: Clock,
+    ) -> Fleet:
         loop = asyncio.get_running_loop()
         # MAVSDK's asyncio wrappers use the loop's default pool (6 threads on 2 cores);
         # their waits must never queue behind each other or behind the control path.
@@ -216,22 +238,26 @@ class Fleet:
             if missing := sorted(wanted - set(systems)):
                 names = [v.name for v in config.vehicles if v.system_id in missing]
                 names += ["payload"] if config.payload.system_id in missing else []
-                raise FleetError(f"no MAVLink system {missing} ({', '.join(names)}) within "
-                                 f"{timeout_s:g} s; refusing to fly")  # fmt: skip
+                raise FleetError(
+                    f"no MAVLink system {missing} ({', '.join(names)}) within "
+                    f"{timeout_s:g} s; refusing to fly"
+                )
             pool = ThreadPoolExecutor(COMMAND_THREADS, "fleet-cmd")
-            vehicles = tuple(VehicleLink(v, systems[v.system_id], pool, clock)
-                             for v in config.vehicles)  # fmt: skip
+            vehicles = tuple(
+                VehicleLink(v, systems[v.system_id], pool, clock) for v in config.vehicles
+            )
             payload_link = None
             if payload:
-                payload_link = PayloadLink(config.payload, systems[config.payload.system_id],
-                                           pool, clock)  # fmt: skip
-                origins = await asyncio.gather(*(v.gps_origin() for v in vehicles),
-                                               payload_link.gps_origin())  # fmt: skip
+                payload_link = PayloadLink(
+                    config.payload, systems[config.payload.system_id], pool, clock
+                )
+                origins = await asyncio.gather(
+                    *(v.gps_origin() for v in vehicles), payload_link.gps_origin()
+                )
                 grounded = None
                 if config.frames.heights == "ground":
                     grounded = await asyncio.gather(*(v.grounded_down_m() for v in vehicles))
-                offsets = frame_offsets_ned_m(config, list(origins[:-1]), origins[-1],
-                                              grounded)  # fmt: skip
+                offsets = frame_offsets_ned_m(config, list(origins[:-1]), origins[-1], grounded)
                 for vehicle, offset in zip(vehicles, offsets, strict=True):
                     vehicle.set_frame_offset(offset)
         except FrameError as exc:

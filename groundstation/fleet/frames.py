@@ -58,8 +58,11 @@ def frame_offsets_ned_m(
                 )
             offsets[:, 2] = [-float(d) for d in down]
         return offsets
-    known = [(n, o) for n, o in zip([*names, "payload"], [*vehicle_origins, payload_origin],
-                                    strict=True) if o is not None]  # fmt: skip
+    known = [
+        (n, o)
+        for n, o in zip([*names, "payload"], [*vehicle_origins, payload_origin], strict=True)
+        if o is not None
+    ]
     for (name_a, a), (name_b, b) in itertools.combinations(known, 2):
         apart = float(np.linalg.norm(a.offset_ned_m(b)))
         if apart > SHARED_ORIGIN_TOLERANCE_M:

@@ -41,13 +41,21 @@ PROVISION_SETTLE_S = 0.5  # after SETUP_SIGNING, frames this old are not checked
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("action", choices=("new", "provision", "check"),
-                        help="new: make missing key files; provision: SETUP_SIGNING to each "
-                             "signed vehicle (disarmed); check: who signs with what")  # fmt: skip
+    parser.add_argument(
+        "action",
+        choices=("new", "provision", "check"),
+        help="new: make missing key files; provision: SETUP_SIGNING to each "
+        "signed vehicle (disarmed); check: who signs with what",
+    )
     parser.add_argument("fleet", help="fleet file, e.g. missions/fleet.toml")
-    parser.add_argument("--signed-with", type=Path, default=None, metavar="OLD_KEY",
-                        help="provision: sign SETUP_SIGNING with this key (a vehicle that has "
-                             "one takes a new key only so)")  # fmt: skip
+    parser.add_argument(
+        "--signed-with",
+        type=Path,
+        default=None,
+        metavar="OLD_KEY",
+        help="provision: sign SETUP_SIGNING with this key (a vehicle that has "
+        "one takes a new key only so)",
+    )
     parser.add_argument(
         "--listen",
         type=number_in(0.2, 60.0, "s"),

@@ -34,8 +34,10 @@ class ParamComparison:
         e = self.entry
         have = self.error or f"{self.vehicle_value!r}"
         verdict = "ok" if self.ok else "MISMATCH"
-        return f"{self.vehicle} (system {self.system_id}) {e.name}: file {e.value!r}, " \
-            f"vehicle {have} [{verdict}]"  # fmt: skip
+        return (
+            f"{self.vehicle} (system {self.system_id}) {e.name}: file {e.value!r}, "
+            f"vehicle {have} [{verdict}]"
+        )
 
 
 def entries_for(link: VehicleLink) -> list[ParamEntry]:
@@ -55,8 +57,10 @@ def slot_entries(slot: VehicleSlot) -> list[ParamEntry]:
         return []
     entries = read_params_file(slot.params_path)
     if wrong := sorted({e.vehicle_id for e in entries} - {slot.system_id}):
-        raise ValueError(f"{slot.params_path}: vehicle_id {wrong} but {slot.name} is system "
-                         f"{slot.system_id}; this file is for another vehicle")  # fmt: skip
+        raise ValueError(
+            f"{slot.params_path}: vehicle_id {wrong} but {slot.name} is system "
+            f"{slot.system_id}; this file is for another vehicle"
+        )
     return entries
 
 
@@ -67,8 +71,7 @@ async def compare_vehicle(link: VehicleLink) -> list[ParamComparison]:
             value = await link.get_param(entry)
             out.append(ParamComparison(link.slot.name, link.slot.system_id, entry, value))
         except CommandError as exc:
-            out.append(ParamComparison(link.slot.name, link.slot.system_id, entry, None,
-                                       str(exc)))  # fmt: skip
+            out.append(ParamComparison(link.slot.name, link.slot.system_id, entry, None, str(exc)))
     return out
 
 

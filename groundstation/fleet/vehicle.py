@@ -48,8 +48,12 @@ class CommandError(RuntimeError):
 def command_long(target_system: int, target_component: int, command: int, *params: float):
     """A COMMAND_LONG for MavlinkDirect's `send_command` (params 1–7, missing ones 0)."""
     p = [float(v) for v in params] + [0.0] * (7 - len(params))
-    fields = {"target_system": target_system, "target_component": target_component,
-              "command": command, "confirmation": 0}  # fmt: skip
+    fields = {
+        "target_system": target_system,
+        "target_component": target_component,
+        "command": command,
+        "confirmation": 0,
+    }
     fields.update({f"param{k + 1}": v for k, v in enumerate(p)})
     return MavlinkMessage(
         message_name="COMMAND_LONG",
@@ -169,15 +173,17 @@ class VehicleLink:
     def _on_health(self, health, _ud) -> None:
         self._armable = bool(health.is_armable)
         self._health_missing = tuple(
-            what for what, ok in (
+            what
+            for what, ok in (
                 ("gyro calibration", health.is_gyrometer_calibration_ok),
                 ("accelerometer calibration", health.is_accelerometer_calibration_ok),
                 ("magnetometer calibration", health.is_magnetometer_calibration_ok),
                 ("local position", health.is_local_position_ok),
                 ("global position", health.is_global_position_ok),
                 ("home position", health.is_home_position_ok),
-            ) if not ok
-        )  # fmt: skip
+            )
+            if not ok
+        )
         self._heard()
 
     def _on_battery(self, b, _ud) -> None:
@@ -294,8 +300,9 @@ class VehicleLink:
 
     async def start_offboard(self) -> None:
         """DO_SET_MODE to PX4 OFFBOARD; the setpoint stream must already be running."""
-        cmd = command_long(self.slot.system_id, 1, MAV_CMD_DO_SET_MODE,
-                           *px4.set_mode_params("OFFBOARD"))  # fmt: skip
+        cmd = command_long(
+            self.slot.system_id, 1, MAV_CMD_DO_SET_MODE, *px4.set_mode_params("OFFBOARD")
+        )
         ack = await self._call("set mode OFFBOARD", self._direct.send_command, cmd)
         result = json.loads(ack.fields_json or "{}").get("result")
         if result != 0:
@@ -310,11 +317,13 @@ class VehicleLink:
 
     async def set_param(self, entry: ParamEntry) -> None:
         if entry.is_int:
-            await self._call(f"write {entry.name}", self._param.set_param_int, entry.name,
-                             int(entry.value))  # fmt: skip
+            await self._call(
+                f"write {entry.name}", self._param.set_param_int, entry.name, int(entry.value)
+            )
         else:
-            await self._call(f"write {entry.name}", self._param.set_param_float, entry.name,
-                             float(entry.value))  # fmt: skip
+            await self._call(
+                f"write {entry.name}", self._param.set_param_float, entry.name, float(entry.value)
+            )
 
     def close(self) -> None:
         for plugin in (self._telemetry, self._action, self._param, self._direct):
@@ -324,8 +333,7 @@ class VehicleLink:
 class PayloadLink:
     """The payload's state source: ODOMETRY from its MAVLink system, parsed on arrival."""
 
-    def __init__(self, source: PayloadSource, system, pool: Executor,
-                 clock: Clock = WALL) -> None:  # fmt: skip
+    def __init__(self, source: PayloadSource, system, pool: Executor, clock: Clock = WALL) -> None:
         self.source = source
         self._clock = clock
         self._pool = pool
@@ -346,8 +354,9 @@ class PayloadLink:
     def _on_origin(self, msg, _ud) -> None:
         try:
             f = json.loads(msg.fields_json)
-            self._origin = GeoOrigin(f["latitude"] / 1e7, f["longitude"] / 1e7,
-                                     f["altitude"] / 1000.0)  # fmt: skip
+            self._origin = GeoOrigin(
+                f["latitude"] / 1e7, f["longitude"] / 1e7, f["altitude"] / 1000.0
+            )
         except (KeyError, TypeError, ValueError):
             return
 
@@ -357,8 +366,9 @@ class PayloadLink:
     async def gps_origin(self, timeout_s: float = 2.0) -> GeoOrigin | None:
         """The geodetic origin of the payload's frame (GPS_GLOBAL_ORIGIN, asked for with
         REQUEST_MESSAGE to any of its components), or None if none comes in `timeout_s`."""
-        request = command_long(self.source.system_id, 0, MAV_CMD_REQUEST_MESSAGE,
-                               MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)  # fmt: skip
+        request = command_long(
+            self.source.system_id, 0, MAV_CMD_REQUEST_MESSAGE, MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN
+        )
         loop = asyncio.get_running_loop()
         with contextlib.suppress(MavlinkDirectError):
             await loop.run_in_executor(self._pool, self._direct.send_command, request)

@@ -94,8 +94,9 @@ def read_ulog_battery(path: str | Path) -> UlogBattery:
 
 
 def _battery(path: Path, ulog: ULog) -> UlogBattery:
-    series = sorted((d for d in ulog.data_list if d.name == BATTERY_TOPIC),
-                    key=lambda d: d.multi_id)  # fmt: skip
+    series = sorted(
+        (d for d in ulog.data_list if d.name == BATTERY_TOPIC), key=lambda d: d.multi_id
+    )
     if not series:
         raise UlogError(
             f"{path}: no {BATTERY_TOPIC} samples (topic not logged: PX4's logger needs it in "

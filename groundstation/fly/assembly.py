@@ -105,8 +105,9 @@ class Flight:
         """The started vehicles' fleet connected, telemetry flowing (a mock's parameter
         files written to it first); closed with the flight."""
         vehicles = self.vehicles
-        self.fleet = await _connect_fleet(vehicles.config, self.guard, self.clock,
-                                         apply_params=vehicles.mock is not None)  # fmt: skip
+        self.fleet = await _connect_fleet(
+            vehicles.config, self.guard, self.clock, apply_params=vehicles.mock is not None
+        )
         self._stack.callback(self.close_fleet)
         return self.fleet
 
@@ -128,9 +129,15 @@ class Flight:
         mirrored to the live view; closed with the flight at the latest (its failure is
         for the caller to tell, from its own `close()`)."""
         config = self.spec.runner_config
-        recorder, listener = open_flight_log(self.spec.log_dir, plan, plan_path,
-                                             config.controller, fleet.config, config.rate_hz,
-                                             self.live)  # fmt: skip
+        recorder, listener = open_flight_log(
+            self.spec.log_dir,
+            plan,
+            plan_path,
+            config.controller,
+            fleet.config,
+            config.rate_hz,
+            self.live,
+        )
         self._stack.callback(_close_quietly, recorder)
         return recorder, listener
 
@@ -166,8 +173,7 @@ async def _fly_vehicles(
     listeners: Iterable[Listener],
     recorder: FlightRecorder | None,
 ) -> FlightResult:
-    fleet = await _connect_fleet(vehicles.config, None, clock_at(vehicles.clock_path),
-                                apply_params)  # fmt: skip
+    fleet = await _connect_fleet(vehicles.config, None, clock_at(vehicles.clock_path), apply_params)
     try:
         if vehicles.mock is not None:
             listeners = [mock_trigger_listener(vehicles.mock), *listeners]

@@ -127,9 +127,11 @@ def fleet_path(args: argparse.Namespace) -> str:
 def flight_spec(args: argparse.Namespace, fleet_config: FleetConfig) -> FlightSpec:
     """The flight the flags ask for, of the fleet file read from :func:`fleet_path`."""
     runner_config = RunnerConfig(
-        rate_hz=args.rate, controller=args.controller, design=args.design,
+        rate_hz=args.rate,
+        controller=args.controller,
+        design=args.design,
         replan=not args.no_replan,
-    )  # fmt: skip
+    )
     return FlightSpec(fleet_config, target(args), runner_config, args.log_dir, args.foxglove)
 
 
@@ -138,8 +140,9 @@ def target(args: argparse.Namespace) -> Target:
     if args.mock:
         return MockRequest(tuple(args.mock_fault or ()))
     if args.sitl is not None:
-        return SitlRequest(args.sitl, args.sitl_spawn, args.sitl_navigation, args.sitl_physics,
-                           args.sitl_run_dir)  # fmt: skip
+        return SitlRequest(
+            args.sitl, args.sitl_spawn, args.sitl_navigation, args.sitl_physics, args.sitl_run_dir
+        )
     return None
 
 

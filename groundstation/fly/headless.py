@@ -89,8 +89,11 @@ async def _run(args: argparse.Namespace) -> int:
         if vehicles.collect_ulogs is not None:  # PX4's own logs beside the flight's
             ulog_dir = recorder.path.with_name(recorder.path.stem + "_ulog")
             copied = await asyncio.to_thread(vehicles.collect_ulogs, ulog_dir)
-            print(f"PX4 ULogs: {ulog_dir} ({len(copied)} files; groundstation report "
-                  f"{recorder.path} --ulog-dir {ulog_dir})", flush=True)  # fmt: skip
+            print(
+                f"PX4 ULogs: {ulog_dir} ({len(copied)} files; groundstation report "
+                f"{recorder.path} --ulog-dir {ulog_dir})",
+                flush=True,
+            )
     print(flight_summary(result), flush=True)
     if log_failure := close_log(recorder):
         print(f"groundstation fly: {log_failure}", file=sys.stderr)

@@ -177,8 +177,15 @@ class FlightSide:
 
     def _safety(self, runner: MissionRunner, why: str) -> None:
         now = runner.clock.now_s()
-        alarm = MissionEvent(now, runner.clock.utc_ns(now), EventKind.ALARM, runner.state,
-                             f"{why}: SAFETY", ok=False, source=LINK_SOURCE)  # fmt: skip
+        alarm = MissionEvent(
+            now,
+            runner.clock.utc_ns(now),
+            EventKind.ALARM,
+            runner.state,
+            f"{why}: SAFETY",
+            ok=False,
+            source=LINK_SOURCE,
+        )
         self.sender.append(alarm)
         if self._log is not None:
             self._log(alarm)
@@ -212,8 +219,12 @@ class FlightSide:
             targets = runner.goto_targets
             if not targets:
                 state = runner.state.value
-                self.note(source, f"plan: fixed once the take-off is commanded ({state}); "
-                          "no GOTO waypoints (re-planning off)", ok=False)  # fmt: skip
+                self.note(
+                    source,
+                    f"plan: fixed once the take-off is commanded ({state}); "
+                    "no GOTO waypoints (re-planning off)",
+                    ok=False,
+                )
                 return
             self._goto_pick = (self._goto_pick + step) % len(targets)
             self.note(source, f"GOTO waypoint: {targets[self._goto_pick]} (GOTO in HOVER)")
@@ -260,8 +271,9 @@ class FlightSide:
         with contextlib.suppress(NotImplementedError):
             self._loop.add_signal_handler(signal.SIGTERM, self._end, "SIGTERM")
         self.sender.start()
-        threading.Thread(target=self._read_commands, args=(commands,), name="commands",
-                         daemon=True).start()  # fmt: skip
+        threading.Thread(
+            target=self._read_commands, args=(commands,), name="commands", daemon=True
+        ).start()
         with captured_logs(self.sender, self.utc_ns), self.flight:
             try:
                 await asyncio.to_thread(self.flight.start_vehicles)

@@ -118,9 +118,14 @@ def start_vehicles(
         from groundstation.sitl.fleet import SitlFleet
         from groundstation.sitl.px4 import Px4Build
 
-        sitl = SitlFleet(Px4Build.find(target.px4_dir or None), fleet_config, target.spawn,
-                         target.run_dir, navigation=target.navigation,
-                         physics=target.physics)  # fmt: skip
+        sitl = SitlFleet(
+            Px4Build.find(target.px4_dir or None),
+            fleet_config,
+            target.spawn,
+            target.run_dir,
+            navigation=target.navigation,
+            physics=target.physics,
+        )
         say.sitl_starting(len(fleet_config.vehicles), target.spawn, sitl.run_dir)
         owned.callback(sitl.stop)
         sitl.start()

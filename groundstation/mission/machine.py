@@ -304,8 +304,9 @@ def step(
     if event is Event.KILL:
         pending = machine.kill_requested_s
         if pending is not None and 0.0 <= now_s - pending <= KILL_CONFIRM_WINDOW_S:
-            out = Outcome(event, Verdict.MOVE, before, State.GROUND, Action.KILL_ALL,
-                          "kill confirmed")  # fmt: skip
+            out = Outcome(
+                event, Verdict.MOVE, before, State.GROUND, Action.KILL_ALL, "kill confirmed"
+            )
             return Machine(State.GROUND), out
         reason = f"kill requested: send KILL again within {KILL_CONFIRM_WINDOW_S:g} s to confirm"
         return replace(machine, kill_requested_s=now_s), Outcome(

@@ -88,8 +88,9 @@ def check_log_space(
         f"{LOG_BYTES_PER_TICK} B/tick × {rate_hz:g} Hz × ({plan.duration_s:.1f} s plan + "
         f"{FLIGHT_ALLOWANCE_S:g} s take-off, hover, landing) × {LOG_SPACE_MARGIN:g}"
     )
-    return Check("log space", free >= needed, f"{log_dir}: {free} bytes free, {needed} needed "
-                 f"({rule})")  # fmt: skip
+    return Check(
+        "log space", free >= needed, f"{log_dir}: {free} bytes free, {needed} needed ({rule})"
+    )
 
 
 def check_snapshot(snap: FleetSnapshot, config: FleetConfig) -> list[Check]:
@@ -143,11 +144,15 @@ def check_signing(signatures: dict) -> Check:
         if not signing.required:
             continue
         if wrong:
-            bad.append(f"{name} answers signed with another key ({wrong} of "
-                       f"{good + wrong + unsigned} frames checked)")  # fmt: skip
+            bad.append(
+                f"{name} answers signed with another key ({wrong} of "
+                f"{good + wrong + unsigned} frames checked)"
+            )
         elif unsigned:
-            bad.append(f"{name} answers unsigned ({unsigned} of {good + unsigned} frames "
-                       "checked): not provisioned with the key?")  # fmt: skip
+            bad.append(
+                f"{name} answers unsigned ({unsigned} of {good + unsigned} frames "
+                "checked): not provisioned with the key?"
+            )
         elif not good:
             bad.append(f"{name}: no frame of it checked yet")
     required = sum(s.required for s, _ in signatures.values())

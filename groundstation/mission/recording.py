@@ -37,14 +37,18 @@ class FlightLogListener:
         rec, snap = self._rec, r.snapshot
         utc = snap.t_utc_ns
         for slot, v in enumerate(snap.vehicles):
-            rec.vehicle(utc, slot, v.pos_ned_m, v.vel_ned_mps, v.armed, v.flight_mode,
-                        v.link_alive)  # fmt: skip
+            rec.vehicle(utc, slot, v.pos_ned_m, v.vel_ned_mps, v.armed, v.flight_mode, v.link_alive)
             if math.isfinite(v.battery_age_s):
                 sample_s = snap.t_mono_s - v.battery_age_s
                 if abs(sample_s - self._battery_sample_s.get(slot, -math.inf)) > 1e-6:
                     self._battery_sample_s[slot] = sample_s
-                    rec.battery(utc - int(v.battery_age_s * 1e9), slot, v.battery_voltage_v,
-                                v.battery_current_a, v.battery_remaining_frac)  # fmt: skip
+                    rec.battery(
+                        utc - int(v.battery_age_s * 1e9),
+                        slot,
+                        v.battery_voltage_v,
+                        v.battery_current_a,
+                        v.battery_remaining_frac,
+                    )
         if r.command is not None:
             rec.cable_command(utc, r.command.tensions_n, r.command.betas_rad)
         if r.setpoints is not None:
@@ -65,9 +69,18 @@ class FlightLogListener:
             rec.alarm(utc, out.event.label if out is not None else e.source, e.text)
         elif e.kind is EventKind.PLAN and e.plan is not None:
             f = e.plan
-            rec.flown_plan(utc, f.label, f.replanned, f.to, f.origin_ned_m, f.duration_s,
-                           dict(f.summary), f.first_reference_ned, f.handover_gap_m,
-                           f.start_state_ned)  # fmt: skip
+            rec.flown_plan(
+                utc,
+                f.label,
+                f.replanned,
+                f.to,
+                f.origin_ned_m,
+                f.duration_s,
+                dict(f.summary),
+                f.first_reference_ned,
+                f.handover_gap_m,
+                f.start_state_ned,
+            )
         elif e.kind is EventKind.PREFLIGHT:
             check, _, reason = e.text.partition(":")
             rec.preflight(utc, check.strip(), e.ok, reason.strip())

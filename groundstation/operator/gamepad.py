@@ -270,10 +270,12 @@ class GamepadThread:
         pygame.init()
         pygame.joystick.init()
         self._reader = GamepadReader(
-            self._mapping, self._on_command, self._on_connection,
+            self._mapping,
+            self._on_command,
+            self._on_connection,
             stale_after_s=self._timeout_s,
             on_stale=lambda gap_s: self._silence(f"reader paused {gap_s:.1f} s, input dropped"),
-        )  # fmt: skip
+        )
         self._polled_s = time.monotonic()
         self._ready.set()
         try:

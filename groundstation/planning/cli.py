@@ -180,8 +180,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         save_plan(outcome.plan, out)
     except OSError as exc:
-        print(f"error: {out}: cannot write the plan: {exc.strerror}; no plan written",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"error: {out}: cannot write the plan: {exc.strerror}; no plan written", file=sys.stderr
+        )
         return 2
     report = report_of(outcome) | extra | {"plan_file": str(out)}
     if args.json:

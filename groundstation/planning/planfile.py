@@ -185,9 +185,13 @@ def verify_plan(plan: Plan, doc: dict, src: str) -> None:
         ("initial_guess", plan.initial_guess, False),
     ):
         found = verify_trajectory(
-            traj, limits, plan.segments, plan.waypoints_ned_m, collocated=collocated,
+            traj,
+            limits,
+            plan.segments,
+            plan.waypoints_ned_m,
+            collocated=collocated,
             starts_at_state=plan.start_state is not None,
-        )  # fmt: skip
+        )
         problems += [f"{key} {v.describe()}" for v in found]
     hash_ok = doc.get(CONTENT_HASH_KEY) == content_hash(doc)
     replan = f"re-plan mission {plan.mission_name!r} with `groundstation plan MISSION.toml`"

@@ -26,8 +26,9 @@ class Trajectory:
         if self.t_s.ndim != 1 or n < 2:
             raise ValueError(f"trajectory t_s has shape {self.t_s.shape}: allowed 2 or more times")
         if not np.all(np.isfinite(self.t_s)):
-            raise ValueError(f"trajectory t_s: node {int(np.argmin(np.isfinite(self.t_s)))} "
-                             "is not a finite time")  # fmt: skip
+            raise ValueError(
+                f"trajectory t_s: node {int(np.argmin(np.isfinite(self.t_s)))} is not a finite time"
+            )
         not_after = np.diff(self.t_s) <= 0
         if not_after.any():
             k = int(np.argmax(not_after)) + 1

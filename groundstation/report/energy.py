@@ -140,8 +140,20 @@ def table5_figures(
     variance = float(np.mean(np.var(tensions_n, axis=1))) if len(tensions_n) else nan
     if not grids:
         n = tensions_n.shape[1]
-        return EnergyFigures(segment, float(duration_s or 0.0), n, variance, nan, nan, nan,
-                             (nan,) * n, (nan,) * n, nan, nan, nan)  # fmt: skip
+        return EnergyFigures(
+            segment,
+            float(duration_s or 0.0),
+            n,
+            variance,
+            nan,
+            nan,
+            nan,
+            (nan,) * n,
+            (nan,) * n,
+            nan,
+            nan,
+            nan,
+        )
     power = np.concatenate([p for _, p in grids])
     total = power.sum(axis=1)
     energy_wh = sum(np.trapezoid(p, t / 1e9, axis=0) for t, p in grids) / 3600.0
@@ -221,9 +233,11 @@ def analyse(log: FlightLog, whole_flight: bool = False, grid_dt_s: float = 0.02)
     grids = []
     if not unmeasured:
         grids = resample_power(
-            [t for t, _ in series.values()], [p for _, p in series.values()], intervals,
+            [t for t, _ in series.values()],
+            [p for _, p in series.values()],
+            intervals,
             grid_dt_s,
-        )  # fmt: skip
+        )
     if not grids and not unmeasured:
         a0 = intervals[0][0]
         spans = ", ".join(
@@ -298,9 +312,11 @@ def _plan_figures(
         grids = []
         if not unmeasured:
             grids = resample_power(
-                [t for t, _ in series.values()], [p for _, p in series.values()], [(a, b)],
+                [t for t, _ in series.values()],
+                [p for _, p in series.values()],
+                [(a, b)],
                 grid_dt_s,
-            )  # fmt: skip
+            )
         out.append(table5_figures(label, grids, cable.tensions_n[in_stay], (b - a) / 1e9))
     return tuple(out)
 

@@ -61,8 +61,9 @@ def table_rows(reports: Sequence[EnergyReport]) -> list[list[str]]:
     rows = [header]
     scalars = [(label, [getattr(f, key) for f in figs], fmt) for label, key, fmt in SCALAR_ROWS]
     if all(r.tracking is not None for r in reports):
-        scalars += [(label, [get(r.tracking) for r in reports], fmt)
-                    for label, get, fmt in TRACKING_ROWS]  # fmt: skip
+        scalars += [
+            (label, [get(r.tracking) for r in reports], fmt) for label, get, fmt in TRACKING_ROWS
+        ]
     for label, vals, fmt in scalars:
         row = [label, *(_cell(v, fmt) for v in vals)]
         if two:
@@ -234,9 +235,10 @@ def _figures_dict(r: EnergyReport) -> dict[str, Any]:
         "notes": list(r.notes),
         **{k: _json_number(v) for k, v in asdict(r.figures).items()},
         "plans": [{k: _json_number(v) for k, v in asdict(f).items()} for f in r.plans],
-        "tracking": None if r.tracking is None else
-        {k: _json_number(v) for k, v in asdict(r.tracking).items()},
-    }  # fmt: skip
+        "tracking": None
+        if r.tracking is None
+        else {k: _json_number(v) for k, v in asdict(r.tracking).items()},
+    }
 
 
 def json_object(reports: Sequence[EnergyReport]) -> dict[str, Any]:
@@ -267,9 +269,11 @@ def plot(reports: Sequence[EnergyReport], out_dir: Path) -> None:
 
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     if not all(r.power_measured for r in reports):
-        ax1.set_title("power not measured in " + ", ".join(
-            _label(r, i + 1) for i, r in enumerate(reports) if not r.power_measured
-        ), fontsize=8)  # fmt: skip
+        ax1.set_title(
+            "power not measured in "
+            + ", ".join(_label(r, i + 1) for i, r in enumerate(reports) if not r.power_measured),
+            fontsize=8,
+        )
     lines(ax1, lambda r: (r.grid_t_s, r.total_power_w))
     ax1.set_ylabel("total power (W)")
     ax1.legend(fontsize=8)
@@ -286,10 +290,13 @@ def plot(reports: Sequence[EnergyReport], out_dir: Path) -> None:
         # A smaller fleet has no such cable, a flight that never reached HOVER no commanded
         # tensions: said in the legend.
         notes = [
-            f": no cable {slot + 1}" if slot >= r.tensions_n.shape[1]
-            else ": no commanded tensions" if not len(r.tensions_n) else ""
+            f": no cable {slot + 1}"
+            if slot >= r.tensions_n.shape[1]
+            else ": no commanded tensions"
+            if not len(r.tensions_n)
+            else ""
             for r in reports
-        ]  # fmt: skip
+        ]
         missing = [i for i, note in enumerate(notes) if note]
         for i, r in enumerate(reports):
             t, y = ([], []) if i in missing else (r.tension_t_s, r.tensions_n[:, slot])

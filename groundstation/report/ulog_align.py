@@ -222,8 +222,11 @@ def _anchors(
         sel = (t >= start) & (t < start + WINDOW_S * 1e6)
         if sel.sum() >= 10 and np.std(a[sel]) >= MIN_WINDOW_STD_A:
             centre = float(np.mean(t[sel]))
-            guess = offset if prior is None else float(
-                prior.to_utc_ns(np.array([round(centre)]))[0] - round(centre) * 1000)  # fmt: skip
+            guess = (
+                offset
+                if prior is None
+                else float(prior.to_utc_ns(np.array([round(centre)]))[0] - round(centre) * 1000)
+            )
             fine = _fine_anchor(t[sel], a[sel], mt, ma, guess, slope, centre)
             if fine is not None:
                 anchors_t.append(centre)
@@ -347,8 +350,10 @@ def align(ulog: UlogBattery, telemetry: BatterySeries | None, label: str) -> Ali
     coarse = Alignment(  # the coarse map as two anchors: the ULog's first and last samples
         np.array([t0, t1], np.int64),
         np.array([offset, offset + round((scale - 1.0) * (t1 - t0) * 1000)], np.int64),
-        offset, corr, float("nan"),
-    )  # fmt: skip
+        offset,
+        corr,
+        float("nan"),
+    )
     anchors_t_arr, anchors_off_arr = coarse.anchors_boot_us, coarse.anchors_offset_ns
     prior = coarse
     exact = _exact_anchors(ulog, mt, telemetry.voltage_v[ok], ma, coarse)

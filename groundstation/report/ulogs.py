@@ -144,8 +144,9 @@ def match_ulogs(
                 f"(the first: {chosen[slot].battery.path})"
             )
         label = _label(slot, sysids[slot], names)
-        chosen[slot] = UlogSource(slot, label, battery, align(battery, log.batteries.get(slot),
-                                                                 label))  # fmt: skip
+        chosen[slot] = UlogSource(
+            slot, label, battery, align(battery, log.batteries.get(slot), label)
+        )
     if directory is not None:
         candidates: dict[int, list[UlogBattery]] = {}
         for path in find_ulogs(directory):
@@ -218,8 +219,10 @@ def ulog_reports(
                 f"the ULogs cover {short:.2f} s of {seg}, {gap:.2f} s less than the "
                 "telemetry (a ULog cut short?)"
             )
-    return [_sourced(from_ulogs, SOURCE_ULOG, notes),
-            _sourced(from_telemetry, SOURCE_TELEMETRY, [])]  # fmt: skip
+    return [
+        _sourced(from_ulogs, SOURCE_ULOG, notes),
+        _sourced(from_telemetry, SOURCE_TELEMETRY, []),
+    ]
 
 
 def _sourced(r: EnergyReport, source: str, notes: list[str]) -> EnergyReport:

@@ -68,8 +68,9 @@ def fly_on_physics(
     shaper = SetpointShaper(params, vehicle.mass_kg, cable_pull=True)
     response, weights = design_response(design), design_weights(design)
     hover = hover_controller(params, start, plan.tension_min_n, weights=weights, response=response)
-    follow = controller_for_plan(plan, controller, origin_ned_m=tuple(start), weights=weights,
-                                 response=response)  # fmt: skip
+    follow = controller_for_plan(
+        plan, controller, origin_ned_m=tuple(start), weights=weights, response=response
+    )
     end = follow.command(follow.t_end_s, physics.state.payload_x).x_ref[0:3]
     follow.reset()
     hold = hover_controller(params, end, plan.tension_min_n, weights=weights, response=response)
@@ -93,16 +94,25 @@ def fly_on_physics(
             shaper.trim.update(t, cmd.dx[0:3])
         sp = shaper.shape(shaper.controlled(cmd))
         commands = [
-            VehicleCommand(True, tuple(sp.pos_ned_m[i]), tuple(sp.vel_ned_mps[i]),
-                           tuple(sp.acc_ned_mps2[i]))
+            VehicleCommand(
+                True, tuple(sp.pos_ned_m[i]), tuple(sp.vel_ned_mps[i]), tuple(sp.acc_ned_mps2[i])
+            )
             for i in range(params.n_cables)
-        ]  # fmt: skip
+        ]
         for j in range(steps):
             if wind is not None and phase != HOVER:
                 physics.wind_ned_mps = wind[k * steps + j]
             physics.step(commands)
-        rows.append((t, phase, cmd.u, cmd.u_ref, float(np.linalg.norm(cmd.dx[0:3])),
-                     physics.state.tension_n.copy()))  # fmt: skip
+        rows.append(
+            (
+                t,
+                phase,
+                cmd.u,
+                cmd.u_ref,
+                float(np.linalg.norm(cmd.dx[0:3])),
+                physics.state.tension_n.copy(),
+            )
+        )
     t_s, phase, u, u_ref, err, tension = (np.array(c) for c in zip(*rows, strict=True))
     return PhysicsFlight(t_s, phase, u, u_ref, err, tension, rate_hz)
 

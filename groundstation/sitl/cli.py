@@ -84,33 +84,49 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
-    sitl = SitlFleet(build, template, args.spawn, args.run_dir, apply_params=not args.no_params,
-                     navigation=args.navigation, physics=args.physics)  # fmt: skip
+    sitl = SitlFleet(
+        build,
+        template,
+        args.spawn,
+        args.run_dir,
+        apply_params=not args.no_params,
+        navigation=args.navigation,
+        physics=args.physics,
+    )
     try:
-        print(f"starting {len(template.vehicles)} PX4 SITL vehicles ({args.physics}, "
-              f"{args.spawn}, {args.navigation}) in {sitl.run_dir}", flush=True)  # fmt: skip
+        print(
+            f"starting {len(template.vehicles)} PX4 SITL vehicles ({args.physics}, "
+            f"{args.spawn}, {args.navigation}) in {sitl.run_dir}",
+            flush=True,
+        )
         sitl.start()
         for px4 in sitl.instances:
-            print(f"  PX4 instance {px4.instance}: system {px4.system_id}, API link "
-                  f"udpin://127.0.0.1:{px4.ports.api_send}, output {px4.output_path}")  # fmt: skip
+            print(
+                f"  PX4 instance {px4.instance}: system {px4.system_id}, API link "
+                f"udpin://127.0.0.1:{px4.ports.api_send}, output {px4.output_path}"
+            )
         kind = "virtual payload" if sitl.physics == "sih" else "payload (multilift physics)"
-        print(f"  {kind}: {sitl.config.payload.url}, system "
-              f"{sitl.config.payload.system_id}")  # fmt: skip
-        print(f"fleet file: {sitl.fleet_path}\nfly it: groundstation fly --fleet "
-              f"{sitl.fleet_path} --plan missions/plans/hardware.plan.json\n"
-              "Ctrl-C stops the vehicles", flush=True)  # fmt: skip
+        print(f"  {kind}: {sitl.config.payload.url}, system {sitl.config.payload.system_id}")
+        print(
+            f"fleet file: {sitl.fleet_path}\nfly it: groundstation fly --fleet "
+            f"{sitl.fleet_path} --plan missions/plans/hardware.plan.json\n"
+            "Ctrl-C stops the vehicles",
+            flush=True,
+        )
         dead: set[int] = set()
         while not stop.wait(1.0):
             for px4 in sitl.instances:
                 if not px4.alive() and px4.instance not in dead:
                     dead.add(px4.instance)
-                    print(f"PX4 instance {px4.instance} (system {px4.system_id}) exited; "
-                          f"its output: {px4.output_path}", flush=True)  # fmt: skip
+                    print(
+                        f"PX4 instance {px4.instance} (system {px4.system_id}) exited; "
+                        f"its output: {px4.output_path}",
+                        flush=True,
+                    )
     except Px4Error as exc:
         print(f"groundstation sitl: {exc}", file=sys.stderr)
         return 1
     finally:
         sitl.stop()
-        print("stopped: every PX4 instance and the simulator this command started",
-              flush=True)  # fmt: skip
+        print("stopped: every PX4 instance and the simulator this command started", flush=True)
     return 0

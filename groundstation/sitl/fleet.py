@@ -150,8 +150,9 @@ class SitlFleet:
         if multilift:  # PX4 connects to its simulator: it must listen first
             self.payload = self._multilift_simulator(locks, send, listen).start()
         slots = []
-        for slot, lock, (n, e) in zip(self.template.vehicles, locks, self.spawn_points,
-                                      strict=True):  # fmt: skip
+        for slot, lock, (n, e) in zip(
+            self.template.vehicles, locks, self.spawn_points, strict=True
+        ):
             sysid = sitl_system_id(lock.instance)
             entries = read_params_file(slot.params_path) if slot.params_path else []
             entries = [
@@ -165,8 +166,16 @@ class SitlFleet:
             # PX4's logger topics beside the vehicle's parameter file, as on its SD card
             topics = slot.params_path.parent / LOGGER_TOPICS_FILE if slot.params_path else None
             topics = topics if topics is not None and topics.is_file() else None
-            px4 = Px4Instance(self.build, lock, self.run_dir / f"px4-{lock.instance}", bin_dir,
-                              (lat, lon), self.navigation, self.physics, topics)  # fmt: skip
+            px4 = Px4Instance(
+                self.build,
+                lock,
+                self.run_dir / f"px4-{lock.instance}",
+                bin_dir,
+                (lat, lon),
+                self.navigation,
+                self.physics,
+                topics,
+            )
             self.instances.append(px4)
             self._spawner.submit(px4.start).result()
             port = px4.ports.api_send
@@ -174,16 +183,19 @@ class SitlFleet:
                 self.radios.append(Radio(port))
                 port = self.radios[-1].ground_port
             slots.append(
-                replace(slot, url=f"udpin://127.0.0.1:{port}", system_id=sysid,
-                        params_path=params_copy)
-            )  # fmt: skip
+                replace(
+                    slot, url=f"udpin://127.0.0.1:{port}", system_id=sysid, params_path=params_copy
+                )
+            )
         if not multilift:
             # The virtual payload first: under motion capture PX4 has no position until it
             # sends.
             self.payload = VirtualPayloadProcess(
-                [f"udpin:127.0.0.1:{px4.ports.display_send}" for px4 in self.instances], send,
-                listen, vehicle_vision=mocap,
-            ).start()  # fmt: skip
+                [f"udpin:127.0.0.1:{px4.ports.display_send}" for px4 in self.instances],
+                send,
+                listen,
+                vehicle_vision=mocap,
+            ).start()
         for px4 in self.instances:
             px4.wait_ready(READY_TIMEOUT_S)
         if not mocap:  # "home set" can come before EKF2 has a position from its GPS
@@ -231,18 +243,33 @@ class SitlFleet:
         t = self.template
         o = self.home
         args = [
-            sys.executable, "-m", "groundstation.sitl.hil",
-            "--instances", ",".join(str(lock.instance) for lock in locks),
-            "--spawn-ned", json.dumps([list(p) for p in self.spawn_points]),
-            "--origin", f"{o.lat_deg!r},{o.lon_deg!r},{o.alt_m!r}",
-            "--navigation", self.navigation,
-            "--payload-model", json.dumps(t.model.to_dict()),
-            "--payload-port", str(send_port), "--payload-listen-port", str(listen_port),
-            "--mass-kg", repr(t.vehicle_mass_kg),
-            "--drag-n-per-mps", repr(t.vehicle_drag_n_per_mps),
-            "--status-interval", "5", "--exit-with-parent",
-            "--clock-file", str(self.clock_path),
-        ]  # fmt: skip
+            sys.executable,
+            "-m",
+            "groundstation.sitl.hil",
+            "--instances",
+            ",".join(str(lock.instance) for lock in locks),
+            "--spawn-ned",
+            json.dumps([list(p) for p in self.spawn_points]),
+            "--origin",
+            f"{o.lat_deg!r},{o.lon_deg!r},{o.alt_m!r}",
+            "--navigation",
+            self.navigation,
+            "--payload-model",
+            json.dumps(t.model.to_dict()),
+            "--payload-port",
+            str(send_port),
+            "--payload-listen-port",
+            str(listen_port),
+            "--mass-kg",
+            repr(t.vehicle_mass_kg),
+            "--drag-n-per-mps",
+            repr(t.vehicle_drag_n_per_mps),
+            "--status-interval",
+            "5",
+            "--exit-with-parent",
+            "--clock-file",
+            str(self.clock_path),
+        ]
         return MockChild(args)
 
     def _apply_params(self) -> None:

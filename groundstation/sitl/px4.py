@@ -159,9 +159,16 @@ class InstancePorts:
     def all(self) -> tuple[int, ...]:
         i = self.instance
         return (
-            self.api_send, self.api_listen, self.gcs_listen, self.display_send,
-            self.display_listen, 14280 + i, 14030 + i, 13030 + i, 13280 + i,
-        )  # fmt: skip
+            self.api_send,
+            self.api_listen,
+            self.gcs_listen,
+            self.display_send,
+            self.display_listen,
+            14280 + i,
+            14030 + i,
+            13030 + i,
+            13280 + i,
+        )
 
 
 def _udp_free(port: int) -> bool:
@@ -309,13 +316,24 @@ class Px4Instance:
             env["PX4_HOME_LAT"], env["PX4_HOME_LON"] = (f"{v:.9f}" for v in self._home)
         env.update({f"PX4_PARAM_{k}": str(v) for k, v in self._boot_params.items()})
         with self.output_path.open("w") as out:
-            argv = [str(self._bin / "px4"), "-d", "-i", str(self.instance), "-w",
-                    str(self.work_dir), str(self.build.etc)]  # fmt: skip
+            argv = [
+                str(self._bin / "px4"),
+                "-d",
+                "-i",
+                str(self.instance),
+                "-w",
+                str(self.work_dir),
+                str(self.build.etc),
+            ]
             self._proc = subprocess.Popen(
-                _with_parent_death_signal(argv), cwd=self.work_dir, env=env,
-                stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                _with_parent_death_signal(argv),
+                cwd=self.work_dir,
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
                 start_new_session=True,
-            )  # fmt: skip
+            )
         return self
 
     def _make_etc(self, logger_topics: Path) -> None:
@@ -379,10 +397,19 @@ class Px4Instance:
         "home set" about a second before (measured: 2.1 s and 3.1 s after start), and a
         fleet that connected at once found a vehicle not armable at its preflight."""
         out = subprocess.run(
-            [str(self._bin / "px4-listener"), "--instance", str(self.instance),
-             "vehicle_local_position", "-n", "1"],
-            cwd=self.work_dir, capture_output=True, text=True, timeout=10,
-        ).stdout  # fmt: skip
+            [
+                str(self._bin / "px4-listener"),
+                "--instance",
+                str(self.instance),
+                "vehicle_local_position",
+                "-n",
+                "1",
+            ],
+            cwd=self.work_dir,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout
         fields = dict(line.strip().split(": ", 1) for line in out.splitlines() if ": " in line)
         return fields.get("xy_valid") == "True" and fields.get("z_valid") == "True"
 
@@ -401,8 +428,11 @@ class Px4Instance:
         """A parameter's value from PX4's own shell (`px4-param show NAME`)."""
         out = subprocess.run(
             [str(self._bin / "px4-param"), "--instance", str(self.instance), "show", name],
-            cwd=self.work_dir, capture_output=True, text=True, timeout=10,
-        ).stdout  # fmt: skip
+            cwd=self.work_dir,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout
         for line in out.splitlines():
             fields = line.split()
             if name in fields and ":" in fields:

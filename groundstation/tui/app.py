@@ -101,12 +101,15 @@ class GroundStationApp(App):
     # The footer lists them in this order and a narrow one cuts the last: GOTO and the
     # pickers (the plan on the ground, GOTO's waypoint in the air) go there.
     BINDINGS: ClassVar[list[Binding]] = [
-        *(Binding(key, f"command('{cmd.value}')", label)
-          for key, (cmd, label) in KEYS.items() if key not in TAIL_KEYS),
+        *(
+            Binding(key, f"command('{cmd.value}')", label)
+            for key, (cmd, label) in KEYS.items()
+            if key not in TAIL_KEYS
+        ),
         Binding("v", "next_detail", "details"),
         Binding("q", "quit", "quit"),
         *(Binding(key, f"command('{KEYS[key][0].value}')", KEYS[key][1]) for key in TAIL_KEYS),
-    ]  # fmt: skip
+    ]
     PANEL_TITLES: ClassVar[dict[str, str]] = {
         "mission": "mission",
         "payload": "payload: tracking",
@@ -166,8 +169,14 @@ class GroundStationApp(App):
         if size is None:
             size = Size(self.layout.width, self.layout.height) if self.layout else self.size
         width, height = size
-        layout = plan_layout(width, height, self._banner_lines, self.view.n_vehicles,
-                             self.detail, self._detail_lines_wanted(width))  # fmt: skip
+        layout = plan_layout(
+            width,
+            height,
+            self._banner_lines,
+            self.view.n_vehicles,
+            self.detail,
+            self._detail_lines_wanted(width),
+        )
         if layout != self.layout:
             self.layout = layout
             self._apply(layout)
@@ -188,9 +197,14 @@ class GroundStationApp(App):
         p = self._panels
         self._main.set_class(not layout.full, "-compact")
         p["footer"].compact = not layout.full
-        for wid, rows in (("banner", layout.banner_rows), ("top", layout.top_rows),
-                          ("fleet", layout.fleet_rows), ("details", layout.details_rows),
-                          ("log", layout.log_rows), ("footer", layout.footer_rows)):  # fmt: skip
+        for wid, rows in (
+            ("banner", layout.banner_rows),
+            ("top", layout.top_rows),
+            ("fleet", layout.fleet_rows),
+            ("details", layout.details_rows),
+            ("log", layout.log_rows),
+            ("footer", layout.footer_rows),
+        ):
             p[wid].display = rows > 0
             p[wid].styles.height = rows
         p["payload"].display = layout.payload_outer_cols > 0
@@ -247,8 +261,9 @@ class GroundStationApp(App):
                 elif name == "checks":
                     self._draw_checks()
         status = link.gamepad_status()
-        if self._changed("mission", tick, view.state, status, view.last_command, link.loaded,
-                         layout):  # fmt: skip
+        if self._changed(
+            "mission", tick, view.state, status, view.last_command, link.loaded, layout
+        ):
             mission = render.mission_panel(view, status, link.loaded, layout.mission_cols)
             self._show("mission", mission)
         if "plans" in shown and self._changed(
@@ -326,8 +341,11 @@ class GroundStationApp(App):
         layout = self.relayout()
         self._set_titles()
         if not layout.full and layout.details_rows == 0:
-            self.link.note("keyboard", f"{self.detail}: no room at {layout.width}×"
-                           f"{layout.height}; a taller terminal shows it")  # fmt: skip
+            self.link.note(
+                "keyboard",
+                f"{self.detail}: no room at {layout.width}×"
+                f"{layout.height}; a taller terminal shows it",
+            )
         self.redraw()
 
     async def action_quit(self) -> None:

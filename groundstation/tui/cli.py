@@ -70,8 +70,12 @@ def run_ui(args: argparse.Namespace) -> int:
     from groundstation.tui.link import FlightLink
 
     with contextlib.ExitStack() as stack:
-        link = FlightLink(flags.flight_spec(args, fleet_config), plans, paths.index(plan_path),
-                          Path(args.log_dir) / "flight_side.out")  # fmt: skip
+        link = FlightLink(
+            flags.flight_spec(args, fleet_config),
+            plans,
+            paths.index(plan_path),
+            Path(args.log_dir) / "flight_side.out",
+        )
         stack.enter_context(captured_logs(link.feed, link.flight_utc_ns))
         link.start()
         stack.callback(link.stop)

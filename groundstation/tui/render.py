@@ -159,13 +159,32 @@ _DEG = 180 / math.pi
 ERROR_ROW = "|Δp| m"
 AGE_ROW = "age"
 # (label, index into the state, scale) in display order, after the |Δp| row.
-_PAYLOAD_ROWS = (("N m", 0, 1.0), ("E m", 1, 1.0), ("D m", 2, 1.0), ("φ °", 3, _DEG),
-                 ("θ °", 4, _DEG), ("ψ °", 5, _DEG), ("vN m/s", 6, 1.0), ("vE m/s", 7, 1.0),
-                 ("vD m/s", 8, 1.0))  # fmt: skip
+_PAYLOAD_ROWS = (
+    ("N m", 0, 1.0),
+    ("E m", 1, 1.0),
+    ("D m", 2, 1.0),
+    ("φ °", 3, _DEG),
+    ("θ °", 4, _DEG),
+    ("ψ °", 5, _DEG),
+    ("vN m/s", 6, 1.0),
+    ("vE m/s", 7, 1.0),
+    ("vD m/s", 8, 1.0),
+)
 # The rows a short panel keeps, most wanted first: the tracking error, the position, the
 # estimate's age, the velocity, the attitude.
-PAYLOAD_KEEP = (ERROR_ROW, "N m", "E m", "D m", AGE_ROW, "vN m/s", "vE m/s", "vD m/s",
-                "φ °", "θ °", "ψ °")  # fmt: skip
+PAYLOAD_KEEP = (
+    ERROR_ROW,
+    "N m",
+    "E m",
+    "D m",
+    AGE_ROW,
+    "vN m/s",
+    "vE m/s",
+    "vD m/s",
+    "φ °",
+    "θ °",
+    "ψ °",
+)
 PAYLOAD_LINES = 1 + len(PAYLOAD_KEEP)  # the header, then every row
 
 
@@ -184,8 +203,10 @@ def _payload_columns() -> tuple[tuple[Column, ...], tuple[Column, ...]]:
         Column("", 7, lambda row: (f"{row['label']:<7}", row.get("style", "")), True),
         Column("error", 8, value("error", 8)),
     )
-    optional = (Column("measured", 8, value("measured", 8)),
-                Column("reference", 9, value("reference", 9)))  # fmt: skip
+    optional = (
+        Column("measured", 8, value("measured", 8)),
+        Column("reference", 9, value("reference", 9)),
+    )
     return required, optional
 
 
@@ -211,11 +232,15 @@ def payload_panel(view: FlightView, width: int, lines: int) -> Text:
         err = cmd.position_error_m if cmd is not None else math.nan
         rows.append({"label": ERROR_ROW, "error": err, "fmt": ".3f", "style": "bold"})
     rows += [
-        {"label": label, "error": (x[i] - ref[i]) * scale, "measured": x[i] * scale,
-         "reference": ref[i] * scale}
+        {
+            "label": label,
+            "error": (x[i] - ref[i]) * scale,
+            "measured": x[i] * scale,
+            "reference": ref[i] * scale,
+        }
         for label, i, scale in _PAYLOAD_ROWS
         if label in keep
-    ]  # fmt: skip
+    ]
     for row in rows:
         out.append("\n")
         append_row(out, columns, row)
@@ -255,14 +280,15 @@ def mission_panel(
     line = Text("allowed now: ", "bold")
     for i, e in enumerate(allowed_now(view.state)):
         line.append("  " if i else "")
-        line.append(f"[{key_for(Command[e.label])}] {e.label}",
-                    "bold red" if e is Event.SAFETY or e is Event.KILL else "")  # fmt: skip
+        line.append(
+            f"[{key_for(Command[e.label])}] {e.label}",
+            "bold red" if e is Event.SAFETY or e is Event.KILL else "",
+        )
     lines.append(line)
     if view.last_command is not None:
         text = f"last command: {view.last_command.text}"
         style = "" if view.last_command.ok else "bold red"
-        wrapped = textwrap.wrap(text, max(width, 8), max_lines=LAST_COMMAND_LINES,
-                                placeholder=" …")  # fmt: skip
+        wrapped = textwrap.wrap(text, max(width, 8), max_lines=LAST_COMMAND_LINES, placeholder=" …")
         for k, row in enumerate(wrapped):
             line = Text(row, style)
             if k == 0:

@@ -100,9 +100,17 @@ class Px4SimLink:
             messages = [m for m in messages if m.get_msgId() not in NOT_ON_HITL]
             if time.monotonic() - self._heartbeat_at >= HEARTBEAT_INTERVAL_S:
                 self._heartbeat_at = time.monotonic()
-                messages = [mavlink.MAVLink_heartbeat_message(
-                    mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                    mavlink.MAV_STATE_ACTIVE, 3), *messages]  # fmt: skip
+                messages = [
+                    mavlink.MAVLink_heartbeat_message(
+                        mavlink.MAV_TYPE_GENERIC,
+                        mavlink.MAV_AUTOPILOT_INVALID,
+                        0,
+                        0,
+                        mavlink.MAV_STATE_ACTIVE,
+                        3,
+                    ),
+                    *messages,
+                ]
         for m in messages:
             if m.get_msgId() == mavlink.MAVLINK_MSG_ID_HIL_SENSOR:
                 self._clock_us = m.time_usec

@@ -35,8 +35,11 @@ class QuadrotorParams:
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     # CA_ROTOR{0..3}_PX, _PY (m) and _KM (m) of PX4's airframe 10016, in motor order.
     rotor_xy_m: tuple[tuple[float, float], ...] = (
-        (0.1515, 0.245), (-0.1515, -0.1875), (0.1515, -0.245), (-0.1515, 0.1875),
-    )  # fmt: skip
+        (0.1515, 0.245),
+        (-0.1515, -0.1875),
+        (0.1515, -0.245),
+        (-0.1515, 0.1875),
+    )
     rotor_km_m: tuple[float, ...] = (0.05, 0.05, -0.05, -0.05)
     inertia_kgm2: tuple[float, float, float] = (0.029125, 0.029125, 0.055225)  # IRIS
     motor_time_constant_s: float = 0.02

@@ -135,8 +135,9 @@ class GpsReceivers:
     def _receiver(self, k: int) -> GaussMarkov:
         if k not in self._own:
             n = self.noise
-            self._own[k] = GaussMarkov([n.own_hor_m, n.own_hor_m, n.own_ver_m],
-                                       n.own_correlation_s, self.rng)  # fmt: skip
+            self._own[k] = GaussMarkov(
+                [n.own_hor_m, n.own_hor_m, n.own_ver_m], n.own_correlation_s, self.rng
+            )
         return self._own[k]
 
     def error_ned_m(self, k: int, time_s: float, white: bool = True) -> np.ndarray:
@@ -167,8 +168,11 @@ class Sensors:
         seed: int = 0,
         gps: GpsNoise | None = None,
     ) -> None:
-        far = math.hypot(*GeoOrigin(*MAG_FIELD_AT_DEG, origin.alt_m).to_local(
-            origin.lat_deg, origin.lon_deg, origin.alt_m)[:2])  # fmt: skip
+        far = math.hypot(
+            *GeoOrigin(*MAG_FIELD_AT_DEG, origin.alt_m).to_local(
+                origin.lat_deg, origin.lon_deg, origin.alt_m
+            )[:2]
+        )
         if far > MAG_FIELD_RADIUS_M:
             raise ValueError(
                 f"origin {origin.lat_deg:.4f}, {origin.lon_deg:.4f}: {far / 1000:.0f} km from "
@@ -204,15 +208,24 @@ class Sensors:
             alt += float(self._baro_drift(vehicle).at(time_us * 1e-6)[0])
         bits = IMU_BITS | ((MAG_BITS | BARO_BITS) if with_mag_baro else 0)
         return mavlink.MAVLink_hil_sensor_message(
-            time_us, *map(float, acc), *map(float, gyro), *map(float, mag),
-            isa_pressure_hpa(alt), 0.0, alt, 15.0 - 0.0065 * alt, bits, 0,
-        )  # fmt: skip
+            time_us,
+            *map(float, acc),
+            *map(float, gyro),
+            *map(float, mag),
+            isa_pressure_hpa(alt),
+            0.0,
+            alt,
+            15.0 - 0.0065 * alt,
+            bits,
+            0,
+        )
 
     def _baro_drift(self, vehicle: int) -> GaussMarkov:
         if vehicle not in self._baro:
             n = self.noise
-            self._baro[vehicle] = GaussMarkov([n.baro_drift_m], n.baro_drift_correlation_s,
-                                              self.rng)  # fmt: skip
+            self._baro[vehicle] = GaussMarkov(
+                [n.baro_drift_m], n.baro_drift_correlation_s, self.rng
+            )
         return self._baro[vehicle]
 
     def hil_gps(
@@ -231,10 +244,20 @@ class Sensors:
         cog = math.degrees(math.atan2(vel[1], vel[0])) % 360.0
         eph, epv = (min(round(v * 100), 65534) for v in (gps.noise.eph_m, gps.noise.epv_m))
         return mavlink.MAVLink_hil_gps_message(
-            time_us, 3, round(lat * 1e7), round(lon * 1e7), round(alt * 1000), eph, epv,
-            round(ground * 100), *(round(v * 100) for v in vel), round(cog * 100) % 36000,
-            gps.noise.satellites, 0, 0,
-        )  # fmt: skip
+            time_us,
+            3,
+            round(lat * 1e7),
+            round(lon * 1e7),
+            round(alt * 1000),
+            eph,
+            epv,
+            round(ground * 100),
+            *(round(v * 100) for v in vel),
+            round(cog * 100) % 36000,
+            gps.noise.satellites,
+            0,
+            0,
+        )
 
     def vision(
         self, time_us: int, pos_ned_m: np.ndarray, quat_wxyz: np.ndarray
@@ -259,7 +282,14 @@ class Sensors:
         lat, lon, alt = self.origin.to_global(pos_ned_m)
         acc_mg = acc_ned_mps2 / GRAVITY_MPS2 * 1000.0
         return mavlink.MAVLink_hil_state_quaternion_message(
-            time_us, [float(v) for v in quat_wxyz], *map(float, omega_body_radps),
-            int(lat * 1e7), int(lon * 1e7), int(alt * 1000), *(int(v * 100) for v in vel_ned_mps),
-            0, 0, *(int(np.clip(a, -32000, 32000)) for a in acc_mg),
-        )  # fmt: skip
+            time_us,
+            [float(v) for v in quat_wxyz],
+            *map(float, omega_body_radps),
+            int(lat * 1e7),
+            int(lon * 1e7),
+            int(alt * 1000),
+            *(int(v * 100) for v in vel_ned_mps),
+            0,
+            0,
+            *(int(np.clip(a, -32000, 32000)) for a in acc_mg),
+        )

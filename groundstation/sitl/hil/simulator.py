@@ -101,10 +101,17 @@ def battery_message(battery, pack_cells: int, capacity_ah: float):
     cells = [cell_mv] * pack_cells + [65535] * (10 - pack_cells)
     to_empty_s = battery.soc * capacity_ah * 3600.0 / max(battery.current_a, 0.1)
     return mavlink.MAVLink_battery_status_message(
-        0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells,
-        round(battery.current_a * 100), int(battery.consumed_mah),
-        int(battery.energy_j / 100), round(battery.soc * 100), int(to_empty_s),
-    )  # fmt: skip
+        0,
+        mavlink.MAV_BATTERY_FUNCTION_ALL,
+        mavlink.MAV_BATTERY_TYPE_LIPO,
+        32767,
+        cells,
+        round(battery.current_a * 100),
+        int(battery.consumed_mah),
+        int(battery.energy_j / 100),
+        round(battery.soc * 100),
+        int(to_empty_s),
+    )
 
 
 class MultiliftSimulator:
@@ -138,8 +145,10 @@ class MultiliftSimulator:
         self.frame_origin = replace(origin, alt_m=0.0) if navigation == "mocap" else origin
         self.links = self._links(serial or [], gcs_base_port)
         self.lockstep = Lockstep(self.links)
-        self.side = [OnLinkSide(link, i + 1) if link.hitl else SideLink(i, i + 1)
-                     for i, link in zip(self.instances, self.links, strict=True)]  # fmt: skip
+        self.side = [
+            OnLinkSide(link, i + 1) if link.hitl else SideLink(i, i + 1)
+            for i, link in zip(self.instances, self.links, strict=True)
+        ]
         self.payload_link: PayloadLink | None = None
         if payload_ports is not None and self.world.payload is not None:
             self.payload_link = PayloadLink(payload_ports[1], payload_ports[0], PAYLOAD_SYSID)
@@ -186,16 +195,31 @@ class MultiliftSimulator:
         s, k = self.world.quads.state, self.step_count
         out = []
         if k % TRUTH_EVERY == 0:
-            out.append(self.sensors.state_quaternion(
-                time_us, s.quat_wxyz[i], s.omega_body_radps[i], s.pos_ned_m[i],
-                s.vel_ned_mps[i], s.acc_ned_mps2[i]))  # fmt: skip
+            out.append(
+                self.sensors.state_quaternion(
+                    time_us,
+                    s.quat_wxyz[i],
+                    s.omega_body_radps[i],
+                    s.pos_ned_m[i],
+                    s.vel_ned_mps[i],
+                    s.acc_ned_mps2[i],
+                )
+            )
         if k % GPS_EVERY == 0:
             out.append(self.sensors.hil_gps(time_us, s.pos_ned_m[i], s.vel_ned_mps[i], i))
         if self.navigation == "mocap" and k % VISION_EVERY == 0:
             out.append(self.sensors.vision(time_us, s.pos_ned_m[i], s.quat_wxyz[i]))
-        out.append(self.sensors.hil_sensor(
-            time_us, rot, s.acc_ned_mps2[i], s.omega_body_radps[i], s.pos_ned_m[i],
-            k % MAG_BARO_EVERY == 0, i))  # fmt: skip
+        out.append(
+            self.sensors.hil_sensor(
+                time_us,
+                rot,
+                s.acc_ned_mps2[i],
+                s.omega_body_radps[i],
+                s.pos_ned_m[i],
+                k % MAG_BARO_EVERY == 0,
+                i,
+            )
+        )
         return out
 
     def step(self) -> None:
@@ -239,8 +263,9 @@ class MultiliftSimulator:
         return x
 
     def _side_links(self) -> None:
-        battery_due = self.step_count % round(
-            self.world.params.battery_interval_s / self.world.dt_s) == 0  # fmt: skip
+        battery_due = (
+            self.step_count % round(self.world.params.battery_interval_s / self.world.dt_s) == 0
+        )
         pack = self.world.params.pack
         for i, side in enumerate(self.side):
             side.poll()
@@ -249,9 +274,15 @@ class MultiliftSimulator:
                 if self._origins_sent[i] < ORIGIN_REPEATS:
                     self._origins_sent[i] += 1
                     o = self.frame_origin
-                    side.send(mavlink.MAVLink_set_gps_global_origin_message(
-                        side.sysid, int(o.lat_deg * 1e7), int(o.lon_deg * 1e7),
-                        int(o.alt_m * 1000), int(self.world.time_s * 1e6)))  # fmt: skip
+                    side.send(
+                        mavlink.MAVLink_set_gps_global_origin_message(
+                            side.sysid,
+                            int(o.lat_deg * 1e7),
+                            int(o.lon_deg * 1e7),
+                            int(o.alt_m * 1000),
+                            int(self.world.time_s * 1e6),
+                        )
+                    )
             if battery_due:
                 side.send(battery_message(self.world.batteries[i], pack.n_cells, pack.capacity_ah))
 
@@ -303,30 +334,38 @@ class MultiliftSimulator:
             return {
                 "time_s": w.time_s,
                 "real_time_factor": self.rtf,
-                "payload": None if x is None else {
-                    "pos_ned_m": x[0:3].tolist(), "euler_rad": x[3:6].tolist(),
+                "payload": None
+                if x is None
+                else {
+                    "pos_ned_m": x[0:3].tolist(),
+                    "euler_rad": x[3:6].tolist(),
                     "vel_ned_mps": x[6:9].tolist(),
                 },
                 "vehicles": [
                     {
-                        "instance": inst, "connected": link.connected,
-                        "link": link.transport.name, "link_problem": link.transport.problem,
-                        "armed": link.armed, "answers": link.answers,
+                        "instance": inst,
+                        "connected": link.connected,
+                        "link": link.transport.name,
+                        "link_problem": link.transport.problem,
+                        "armed": link.armed,
+                        "answers": link.answers,
                         "pos_ned_m": s.pos_ned_m[i].tolist(),
                         "vel_ned_mps": s.vel_ned_mps[i].tolist(),
                         "motor_cmd": link.motor_cmd.tolist(),
                         "thrust_n": float(s.rotor_thrust_n[i].sum()),
                         "tension_n": float(w.tension_n[i]),
                         "cable_pull_ned_n": pull[i].tolist(),
-                        "battery": {"voltage_v": w.batteries[i].voltage_v,
-                                    "current_a": w.batteries[i].current_a,
-                                    "soc": w.batteries[i].soc},
+                        "battery": {
+                            "voltage_v": w.batteries[i].voltage_v,
+                            "current_a": w.batteries[i].current_a,
+                            "soc": w.batteries[i].soc,
+                        },
                     }
                     for i, (inst, link) in enumerate(zip(self.instances, self.links, strict=True))
                 ],
                 "steps": self.step_count,
                 "part_s": dict(self.part_s),  # wall time spent in each part, summed
-            }  # fmt: skip
+            }
 
     def inject(self, fault) -> None:
         raise ValueError(f"multilift simulator: fault {fault.kind}: no faults here yet")
@@ -340,8 +379,10 @@ class MultiliftSimulator:
         z = "" if t["payload"] is None else f" payload z={t['payload']['pos_ned_m'][2]:+5.2f}"
         tens = " ".join(f"{v['tension_n']:4.2f}" for v in t["vehicles"])
         gone = "".join(f" [{v['link_problem']}]" for v in t["vehicles"] if v["link_problem"])
-        return (f"t={t['time_s']:7.1f}s rtf={t['real_time_factor']:4.2f} px4 {up}/"
-                f"{len(t['vehicles'])}{z} T={tens}N{gone}")  # fmt: skip
+        return (
+            f"t={t['time_s']:7.1f}s rtf={t['real_time_factor']:4.2f} px4 {up}/"
+            f"{len(t['vehicles'])}{z} T={tens}N{gone}"
+        )
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -369,14 +410,20 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="publish the simulated time here, for a ground station to fly by",
     )
     p.add_argument(
-        "--serial", action="append", type=serial_spec, default=[], metavar="vehicleK=DEVICE[:BAUD]",
+        "--serial",
+        action="append",
+        type=serial_spec,
+        default=[],
+        metavar="vehicleK=DEVICE[:BAUD]",
         help="vehicle K (1-based, in --instances order) is PX4 on a flight controller in HITL "
         "mode on this serial port (e.g. vehicle1=/dev/ttyACM0:921600); repeatable",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--gcs-base-port", type=integer_in(1, 65535), default=GCS_BASE_PORT,
+        "--gcs-base-port",
+        type=integer_in(1, 65535),
+        default=GCS_BASE_PORT,
         help="a HITL vehicle's other MAVLink traffic goes to UDP 127.0.0.1:(this + instance)",
-    )  # fmt: skip
+    )
     args = p.parse_args(argv)
     _check_serial(p, args)
     return args
@@ -396,18 +443,24 @@ def _check_serial(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     devices = [spec.device for spec in args.serial]
     for spec in args.serial:
         if spec.vehicle > count:
-            p.error(f"argument --serial: vehicle{spec.vehicle}: allowed vehicle1 to "
-                    f"vehicle{count} (one per --instances entry)")  # fmt: skip
+            p.error(
+                f"argument --serial: vehicle{spec.vehicle}: allowed vehicle1 to "
+                f"vehicle{count} (one per --instances entry)"
+            )
     if len(set(vehicles)) != len(vehicles):
         p.error("argument --serial: each vehicle at most once")
     if len(set(devices)) != len(devices):
         p.error("argument --serial: each device at most once (one flight controller each)")
     if args.speed != 1.0:
-        p.error(f"argument --speed: {args.speed:g}: allowed 1 with --serial (a flight "
-                "controller in HITL mode runs on its own clock, in real time)")  # fmt: skip
+        p.error(
+            f"argument --speed: {args.speed:g}: allowed 1 with --serial (a flight "
+            "controller in HITL mode runs on its own clock, in real time)"
+        )
     if args.gcs_base_port + top > 65535:
-        p.error(f"argument --gcs-base-port: {args.gcs_base_port}: allowed 1 to "
-                f"{65535 - top} with instance {top}")  # fmt: skip
+        p.error(
+            f"argument --gcs-base-port: {args.gcs_base_port}: allowed 1 to "
+            f"{65535 - top} with instance {top}"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -417,8 +470,11 @@ def main(argv: list[str] | None = None) -> int:
     spawn = [[float(n), float(e), 0.0] for n, e in json.loads(args.spawn_ned)]
     payload = None
     if not args.no_payload:
-        payload = PayloadParams.from_dict(json.loads(args.payload_model)) if args.payload_model \
-            else PayloadParams()  # fmt: skip
+        payload = (
+            PayloadParams.from_dict(json.loads(args.payload_model))
+            if args.payload_model
+            else PayloadParams()
+        )
     vehicle = replace(VehicleParams(), mass_kg=args.mass_kg, drag_ns_per_m=args.drag_n_per_mps)
     world = WorldParams(quadrotor=QuadrotorParams(vehicle=vehicle), payload=payload)
     origin = GeoOrigin(*map(float, args.origin.split(","))) if args.origin else GeoOrigin()
@@ -426,18 +482,31 @@ def main(argv: list[str] | None = None) -> int:
     if args.payload_port is not None:
         ports = (args.payload_port, args.payload_listen_port or args.payload_port + 40)
     try:
-        sim = MultiliftSimulator(instances, spawn, world, origin, args.navigation, ports,
-                                 args.speed, serial=args.serial,
-                                 gcs_base_port=args.gcs_base_port,
-                                 clock_path=args.clock_file)  # fmt: skip
+        sim = MultiliftSimulator(
+            instances,
+            spawn,
+            world,
+            origin,
+            args.navigation,
+            ports,
+            args.speed,
+            serial=args.serial,
+            gcs_base_port=args.gcs_base_port,
+            clock_path=args.clock_file,
+        )
     except TransportError as exc:
         print(f"python -m groundstation.sitl.hil: {exc}", file=sys.stderr, flush=True)
         return 1
     stop = threading.Event()
     server = ControlServer(sim, stop.set).start()
     sim.start()
-    ready = {"mock": "ready", "simulator": "multilift", "control_port": server.port,
-             "instances": instances, "payload_port": args.payload_port}  # fmt: skip
+    ready = {
+        "mock": "ready",
+        "simulator": "multilift",
+        "control_port": server.port,
+        "instances": instances,
+        "payload_port": args.payload_port,
+    }
     print(json.dumps(ready), flush=True)
     try:
         serve_until_stopped(stop, args.status_interval, sim.status_line, parent)

@@ -25,8 +25,24 @@ import time
 from groundstation.fleet.holders import device_holders
 
 DEFAULT_BAUD = 921600  # PX4's HITL docs (jMAVSim -b 921600); a USB CDC port ignores it
-_COMMON_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600,
-                 1000000, 1152000, 1500000, 2000000, 3000000, 4000000)  # fmt: skip
+_COMMON_BAUDS = (
+    9600,
+    19200,
+    38400,
+    57600,
+    115200,
+    230400,
+    460800,
+    500000,
+    576000,
+    921600,
+    1000000,
+    1152000,
+    1500000,
+    2000000,
+    3000000,
+    4000000,
+)
 BAUD_RATES = tuple(b for b in _COMMON_BAUDS if hasattr(termios, f"B{b}"))  # termios can set
 REOPEN_INTERVAL_S = 0.5  # a missing serial device is looked for again this often
 OUT_BUFFER_MAX_BYTES = 65536  # a port that takes nothing for this long drops what waits
@@ -122,8 +138,18 @@ def _configure_raw(fd: int, baud: int) -> None:
     """8 data bits, no parity, one stop bit, no flow control, no line discipline, `baud`."""
     iflag, oflag, cflag, lflag, _, _, cc = termios.tcgetattr(fd)
     t = termios
-    iflag &= ~(t.IGNBRK | t.BRKINT | t.PARMRK | t.ISTRIP | t.INLCR | t.IGNCR | t.ICRNL | t.IXON
-               | t.IXOFF | t.IXANY)  # fmt: skip
+    iflag &= ~(
+        t.IGNBRK
+        | t.BRKINT
+        | t.PARMRK
+        | t.ISTRIP
+        | t.INLCR
+        | t.IGNCR
+        | t.ICRNL
+        | t.IXON
+        | t.IXOFF
+        | t.IXANY
+    )
     oflag &= ~termios.OPOST
     lflag &= ~(termios.ECHO | termios.ECHONL | termios.ICANON | termios.ISIG | termios.IEXTEN)
     cflag &= ~(termios.CSIZE | termios.PARENB | termios.CSTOPB | termios.CRTSCTS)

@@ -58,9 +58,12 @@ class MultiliftWorld:
         if p is not None:
             centre = spawn.mean(axis=0)
             self.payload = MultiliftPhysics(
-                self.n, p, vehicle=self.params.quadrotor.vehicle, dt_s=dt_s,
+                self.n,
+                p,
+                vehicle=self.params.quadrotor.vehicle,
+                dt_s=dt_s,
                 payload_start_ned_m=(centre[0], centre[1], 0.0),
-            )  # fmt: skip
+            )
         full = open_circuit_voltage_v(1.0, self.params.pack)
         self.batteries = [BatteryState(soc=1.0, voltage_v=full)] * self.n
         self.tension_n = np.zeros(self.n)
