@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from groundstation.mock.physics_step import LIMITS_SIZE, CompiledStep, payload_geometry
 from groundstation.model import GRAVITY_MPS2, PayloadModel, PayloadParams, rotation_body_to_ned
 
 AIR_DENSITY_KGPM3 = 1.225
@@ -249,16 +250,8 @@ class MultiliftPhysics:
         start = np.asarray(payload_start_ned_m, dtype=float)
         if payload is not None:
             veh = hover_formation_ned(payload, start)
-            self._g_body = payload.attachments_array_m
+            self._g_body, self._corners_body, self._wrench_pinv = payload_geometry(payload)
             half = np.array(payload.size_m) / 2.0
-            self._corners_body = np.array(
-                [[sx * half[0], sy * half[1], half[2]] for sx in (1, -1) for sy in (1, -1)]
-            )
-            wrench_map = np.zeros((6, 3 * self.n))
-            for i, g in enumerate(self._g_body):
-                wrench_map[0:3, 3 * i : 3 * i + 3] = np.eye(3)
-                wrench_map[3:6, 3 * i : 3 * i + 3] = _skew(g)
-            self._wrench_pinv = np.linalg.pinv(wrench_map)
             self._init_model_buffer(PayloadModel(payload))
             x0 = np.zeros(12)
             x0[0:3] = start
@@ -284,6 +277,18 @@ class MultiliftPhysics:
             tension_n=np.zeros(self.n),
         )
         self._force_cmd = np.zeros((self.n, 3))
+        self._compiled: CompiledStep | None = None
+
+    def __getstate__(self) -> dict:
+        # copies and pickles rebuild their CasADi buffers (which do not copy)
+        skip = ("_compiled", "_buf", "_trigger", "_buf_x", "_buf_f", "_buf_ext", "_buf_out")
+        return {k: v for k, v in self.__dict__.items() if k not in skip}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._compiled = None
+        if self.payload is not None:
+            self._init_model_buffer(PayloadModel(self.payload))
 
     def _init_model_buffer(self, model: PayloadModel) -> None:
         self._buf_x = np.zeros(12)
@@ -372,7 +377,34 @@ class MultiliftPhysics:
         return vdot, acc, thrust_dot, xdot
 
     def step(self, commands: list[VehicleCommand]) -> None:
-        """Advance one fixed step `dt_s` with the vehicles' commands held."""
+        """Advance one fixed step `dt_s` with the vehicles' commands held (compiled:
+        :mod:`groundstation.mock.physics_step`, the arithmetic of :meth:`step_reference`)."""
+        if self._compiled is None:
+            self._compiled = CompiledStep(self)
+        c, s, n = self._compiled, self.state, self.n
+        c.set_commands(commands)
+        c.set_limits(self.limits)
+        c.p[LIMITS_SIZE * n :] = self.wind_ned_mps
+        c.y[: 3 * n] = s.veh_pos_ned_m.ravel()
+        c.y[3 * n : 6 * n] = s.veh_vel_ned_mps.ravel()
+        c.y[6 * n : 9 * n] = s.veh_thrust_ned_n.ravel()
+        c.y[9 * n : 9 * n + 12] = s.payload_x
+        c.y[9 * n + 12 : 12 * n + 12] = s.vel_integral_mps2.ravel()
+        c.y[12 * n + 12 :] = s.yaw_rad
+        c()
+        out = c.y_new
+        s.veh_pos_ned_m = out[: 3 * n].reshape(n, 3).copy()
+        s.veh_vel_ned_mps = out[3 * n : 6 * n].reshape(n, 3).copy()
+        s.veh_thrust_ned_n = out[6 * n : 9 * n].reshape(n, 3).copy()
+        s.payload_x = out[9 * n : 9 * n + 12].copy()
+        s.vel_integral_mps2 = out[9 * n + 12 : 12 * n + 12].reshape(n, 3).copy()
+        s.yaw_rad = out[12 * n + 12 :].copy()
+        s.time_s += self.dt_s
+        if self.payload is not None:
+            s.tension_n = c.tension.copy()
+
+    def step_reference(self, commands: list[VehicleCommand]) -> None:
+        """:meth:`step` in numpy, the formulation the compiled step is held to."""
         s, dt, v = self.state, self.dt_s, self.vehicle
         for i, cmd in enumerate(commands):
             on_ground = s.veh_pos_ned_m[i, 2] >= -0.02
@@ -493,7 +525,3 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
-def _skew(v) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])

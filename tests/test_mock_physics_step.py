@@ -1,0 +1,94 @@
+"""The compiled physics step computes what the numpy formulation does, on generated states."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from groundstation.mock.physics import MultiliftPhysics, VehicleCommand, hover_formation_ned
+from groundstation.model import PayloadParams
+
+N = 4
+PARAMS = PayloadParams()
+PHYSICS = {
+    "payload": MultiliftPhysics(N, PARAMS),
+    "alone": MultiliftPhysics(N, None),
+    "200 Hz": MultiliftPhysics(N, PARAMS, dt_s=1.0 / 200.0),
+}
+FIELDS = ("veh_pos_ned_m", "veh_vel_ned_mps", "veh_thrust_ned_n", "payload_x",
+          "vel_integral_mps2", "yaw_rad", "tension_n")  # fmt: skip
+
+
+def floats(lo: float, hi: float):
+    return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
+
+
+def vec3(lo: float, hi: float):
+    return st.tuples(floats(lo, hi), floats(lo, hi), floats(lo, hi))
+
+
+commands = st.builds(
+    VehicleCommand,
+    armed=st.booleans(),
+    pos_ned_m=st.none() | vec3(-4.0, 1.0),
+    vel_ned_mps=st.none() | vec3(-15.0, 15.0),
+    acc_ned_mps2=st.none() | vec3(-8.0, 8.0),
+    yaw_rad=floats(-3.2, 3.2),
+)
+
+
+@st.composite
+def scenes(draw):
+    """A physics state: the payload hung or resting (altitude from the ground to 3 m, tilted,
+    moving), vehicles around their formation spots (cables slack to taut), any commands."""
+    kind = draw(st.sampled_from(sorted(PHYSICS)))
+    physics = copy.deepcopy(PHYSICS[kind])
+    s = physics.state
+    alt = draw(floats(-3.0, 0.3))
+    x = np.array([*draw(vec3(-1.0, 1.0))[:2], alt, *draw(vec3(-0.4, 0.4)),
+                  *draw(vec3(-3.0, 3.0)), *draw(vec3(-2.0, 2.0))])  # fmt: skip
+    x[2] = min(x[2], 0.0) - PARAMS.size_m[2] / 2 + draw(floats(-0.05, 0.05))
+    s.payload_x = x
+    spots = hover_formation_ned(PARAMS, x[0:3])
+    offsets = np.array(draw(st.lists(vec3(-0.3, 0.3), min_size=N, max_size=N)))
+    pos = spots + offsets
+    pos[:, 2] = np.minimum(pos[:, 2], draw(floats(-0.05, 0.02)))
+    s.veh_pos_ned_m = pos
+    s.veh_vel_ned_mps = np.array(draw(st.lists(vec3(-5.0, 5.0), min_size=N, max_size=N)))
+    s.veh_thrust_ned_n = np.array(draw(st.lists(vec3(-36.0, 10.0), min_size=N, max_size=N)))
+    s.vel_integral_mps2 = np.array(draw(st.lists(vec3(-6.0, 6.0), min_size=N, max_size=N)))
+    s.yaw_rad = np.array(draw(st.lists(floats(-3.2, 3.2), min_size=N, max_size=N)))
+    physics.wind_ned_mps = np.array([*draw(vec3(-10.0, 10.0))[:2], 0.0])
+    cmds = draw(st.lists(commands, min_size=N, max_size=N))
+    return physics, cmds
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenes())
+def test_compiled_step_matches_the_numpy_formulation(scene):
+    physics, cmds = scene
+    reference = copy.deepcopy(physics)
+    for _ in range(3):
+        physics.step(cmds)
+        reference.step_reference(cmds)
+    for name in FIELDS:
+        new, old = getattr(physics.state, name), getattr(reference.state, name)
+        np.testing.assert_allclose(new, old, rtol=1e-9, atol=1e-9, err_msg=name)
+    assert physics.state.time_s == reference.state.time_s
+
+
+def test_compiled_step_flies_the_same_lift_off():
+    """Four vehicles lift the payload off the ground: 4 s of steps, both formulations."""
+    physics = MultiliftPhysics(N, PARAMS)
+    reference = copy.deepcopy(physics)
+    cmds = [VehicleCommand(True, tuple(t)) for t in hover_formation_ned(PARAMS, (0, 0, -1.5))]
+    for _ in range(2000):
+        physics.step(cmds)
+        reference.step_reference(cmds)
+    assert physics.state.payload_x[2] < -1.0  # lifted
+    for name in FIELDS:
+        new, old = getattr(physics.state, name), getattr(reference.state, name)
+        np.testing.assert_allclose(new, old, rtol=1e-8, atol=1e-8, err_msg=name)
