@@ -8,8 +8,14 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from groundstation.mock.physics import MultiliftPhysics, VehicleCommand, hover_formation_ned
-from groundstation.model import PayloadParams
+from groundstation.mock.physics import (
+    MultiliftPhysics,
+    VehicleCommand,
+    attitude_quaternion,
+    hover_formation_ned,
+    rotation_to_quaternion,
+)
+from groundstation.model import PayloadParams, rotation_body_to_ned
 
 N = 4
 PARAMS = PayloadParams()
@@ -92,3 +98,31 @@ def test_compiled_step_flies_the_same_lift_off():
     for name in FIELDS:
         new, old = getattr(physics.state, name), getattr(reference.state, name)
         np.testing.assert_allclose(new, old, rtol=1e-8, atol=1e-8, err_msg=name)
+
+
+def _attitude_quaternion_numpy(thrust: np.ndarray, yaw: float) -> np.ndarray:
+    """The vehicle attitude as the mock formulated it in numpy (body −z along the thrust)."""
+    mag = np.linalg.norm(thrust)
+    z_b = -thrust / mag if mag > 1e-6 else np.array([0.0, 0.0, 1.0])
+    y_b = np.cross(z_b, [np.cos(yaw), np.sin(yaw), 0.0])
+    y_b /= max(np.linalg.norm(y_b), 1e-9)
+    rot = np.column_stack([np.cross(y_b, z_b), y_b, z_b])
+    return np.array(rotation_to_quaternion(rot))
+
+
+@given(vec3(-40.0, 40.0), floats(-3.2, 3.2))
+def test_scalar_attitude_quaternion_matches_numpy(thrust, yaw):
+    expected = _attitude_quaternion_numpy(np.array(thrust), yaw)
+    np.testing.assert_allclose(attitude_quaternion(np.array(thrust), yaw), expected, atol=1e-12)
+
+
+@given(vec3(-3.2, 3.2))
+def test_scalar_rotation_to_quaternion_rotates_as_the_matrix(euler):
+    rot = rotation_body_to_ned(np.array(euler))
+    w, x, y, z = rotation_to_quaternion(rot)
+    from_q = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])  # fmt: skip
+    np.testing.assert_allclose(from_q, rot, atol=1e-12)

@@ -486,36 +486,36 @@ def _wants_climb(cmd: VehicleCommand, pos: np.ndarray) -> bool:
     return cmd.acc_ned_mps2 is not None and cmd.acc_ned_mps2[2] < -0.5
 
 
-def attitude_quaternion(thrust_ned_n: np.ndarray, yaw_rad: float) -> tuple[float, ...]:
-    """Quaternion (w, x, y, z) of a multicopter whose body −z points along its thrust."""
-    mag = float(np.linalg.norm(thrust_ned_n))
-    z_b = -thrust_ned_n / mag if mag > 1e-6 else _DOWN.copy()
-    x_c = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-    y_b = _cross(z_b, x_c)
-    y_b /= max(np.linalg.norm(y_b), 1e-9)
-    x_b = _cross(y_b, z_b)
-    return rotation_to_quaternion(np.column_stack([x_b, y_b, z_b]))
+def attitude_quaternion(thrust_ned_n, yaw_rad: float) -> tuple[float, ...]:
+    """Quaternion (w, x, y, z) of a multicopter whose body −z points along its thrust
+    (scalar arithmetic: numpy's per-call cost on 3-vectors is most of the time here)."""
+    tx, ty, tz = thrust_ned_n.tolist() if hasattr(thrust_ned_n, "tolist") else thrust_ned_n
+    mag = math.sqrt(tx * tx + ty * ty + tz * tz)
+    zx, zy, zz = (-tx / mag, -ty / mag, -tz / mag) if mag > 1e-6 else (0.0, 0.0, 1.0)
+    cx, cy = math.cos(yaw_rad), math.sin(yaw_rad)
+    yx, yy, yz = zy * 0.0 - zz * cy, zz * cx - zx * 0.0, zx * cy - zy * cx  # z_b × x_c
+    norm = max(math.sqrt(yx * yx + yy * yy + yz * yz), 1e-9)
+    yx, yy, yz = yx / norm, yy / norm, yz / norm
+    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx  # y_b × z_b
+    return rotation_to_quaternion(((xx, yx, zx), (xy, yy, zy), (xz, yz, zz)))
 
 
-def rotation_to_quaternion(rot: np.ndarray) -> tuple[float, float, float, float]:
-    """(w, x, y, z) of a rotation matrix (Shepperd's method)."""
-    t = np.trace(rot)
+def rotation_to_quaternion(rot) -> tuple[float, float, float, float]:
+    """(w, x, y, z) of a rotation matrix (Shepperd's method); any 3×3 indexable as rot[i][j]."""
+    r = rot.tolist() if hasattr(rot, "tolist") else rot
+    t = r[0][0] + r[1][1] + r[2][2]
     if t > 0:
         s = math.sqrt(t + 1.0) * 2
-        return (
-            0.25 * s,
-            (rot[2, 1] - rot[1, 2]) / s,
-            (rot[0, 2] - rot[2, 0]) / s,
-            (rot[1, 0] - rot[0, 1]) / s,
-        )
-    i = int(np.argmax(np.diag(rot)))
+        return (0.25 * s, (r[2][1] - r[1][2]) / s, (r[0][2] - r[2][0]) / s, (r[1][0] - r[0][1]) / s)
+    diag = (r[0][0], r[1][1], r[2][2])
+    i = diag.index(max(diag))
     j, k = (i + 1) % 3, (i + 2) % 3
-    s = math.sqrt(1.0 + rot[i, i] - rot[j, j] - rot[k, k]) * 2
+    s = math.sqrt(1.0 + r[i][i] - r[j][j] - r[k][k]) * 2
     q = [0.0, 0.0, 0.0, 0.0]
-    q[0] = (rot[k, j] - rot[j, k]) / s
+    q[0] = (r[k][j] - r[j][k]) / s
     q[1 + i] = 0.25 * s
-    q[1 + j] = (rot[j, i] + rot[i, j]) / s
-    q[1 + k] = (rot[k, i] + rot[i, k]) / s
+    q[1 + j] = (r[j][i] + r[i][j]) / s
+    q[1 + k] = (r[k][i] + r[i][k]) / s
     return tuple(q)
 
 
