@@ -221,9 +221,11 @@ class Autopilot:
         self._track_ground(now_s, snap)
         self._run_mode(now_s, snap)
         self._check_failsafes(now_s, snap)
-        report = self.mode_report()
-        for name in self.streams.due(now_s):
-            self._send(self.streams.builders[name](snap, report))
+        due = self.streams.due(now_s)
+        if due:
+            report = self.mode_report()
+            for name in due:
+                self._send(self.streams.builders[name](snap, report))
         out, self._outbox = self._outbox, []
         return out
 

@@ -15,14 +15,13 @@ P = V·I with V = OCV − I·R.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass, replace
-
-import numpy as np
 
 from groundstation.mock.physics import AIR_DENSITY_KGPM3
 
-_SOC_POINTS = np.array([0.0, 0.05, 0.10, 0.20, 0.40, 0.60, 0.80, 0.90, 1.0])
-_CELL_OCV_V = np.array([3.30, 3.55, 3.65, 3.72, 3.80, 3.88, 4.00, 4.08, 4.20])
+_SOC_POINTS = (0.0, 0.05, 0.10, 0.20, 0.40, 0.60, 0.80, 0.90, 1.0)
+_CELL_OCV_V = (3.30, 3.55, 3.65, 3.72, 3.80, 3.88, 4.00, 4.08, 4.20)
 
 
 @dataclass(frozen=True)
@@ -64,8 +63,21 @@ def electrical_power_w(thrust_n: float, armed: bool, rotor: RotorPowerParams) ->
     return induced / (rotor.figure_of_merit * rotor.motor_esc_efficiency) + rotor.avionics_power_w
 
 
+def cell_ocv_v(soc: float) -> float:
+    """The LiPo curve, linear between its points and flat beyond them (`np.interp`'s rule,
+    in scalar arithmetic: numpy costs more than the rest of a battery step)."""
+    xs, ys = _SOC_POINTS, _CELL_OCV_V
+    if soc <= xs[0]:
+        return ys[0]
+    if soc >= xs[-1]:
+        return ys[-1]
+    j = bisect_right(xs, soc) - 1
+    slope = (ys[j + 1] - ys[j]) / (xs[j + 1] - xs[j])
+    return slope * (soc - xs[j]) + ys[j]
+
+
 def open_circuit_voltage_v(soc: float, pack: LipoParams) -> float:
-    return pack.n_cells * float(np.interp(soc, _SOC_POINTS, _CELL_OCV_V))
+    return pack.n_cells * cell_ocv_v(soc)
 
 
 def battery_step(

@@ -383,7 +383,7 @@ class MultiliftPhysics:
             self._compiled = CompiledStep(self)
         c, s, n = self._compiled, self.state, self.n
         c.set_commands(commands)
-        c.set_limits(self.limits)
+        c.set_limits(self.limits)  # a no-op while they are the ones set
         c.p[LIMITS_SIZE * n :] = self.wind_ned_mps
         c.y[: 3 * n] = s.veh_pos_ned_m.ravel()
         c.y[3 * n : 6 * n] = s.veh_vel_ned_mps.ravel()

@@ -251,6 +251,8 @@ class CompiledStep:
         self.p = np.zeros(LIMITS_SIZE * n + 3)
         self.y_new = np.zeros(state_size(n))
         self.tension = np.zeros(n)
+        self._limits_key: tuple | None = None
+        self._limits: list = []
         self._buf, self._eval = self.fn.buffer()
         for k, a in enumerate((self.y, self.u, self.p)):
             self._buf.set_arg(k, memoryview(a))
@@ -258,7 +260,11 @@ class CompiledStep:
         self._buf.set_res(1, memoryview(self.tension))
 
     def set_limits(self, limits) -> None:
-        """Each vehicle's :class:`ControlLimits` into the parameter vector."""
+        """Each vehicle's :class:`ControlLimits` (frozen) into the parameter vector."""
+        key = tuple(map(id, limits))
+        if key == self._limits_key:
+            return
+        self._limits_key, self._limits = key, list(limits)  # held: their ids stay theirs
         for i, lim in enumerate(limits):
             row = [getattr(lim, f) for f in LIMIT_FIELDS]
             self.p[LIMITS_SIZE * i : LIMITS_SIZE * (i + 1)] = row

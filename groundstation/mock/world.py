@@ -89,6 +89,7 @@ class MockWorld:
         self.faults = FaultSchedule(config.faults)
         self.links: list[FaultableLink] = []
         self.payload_link: FaultableLink | None = None
+        self._faults_key: tuple | None = None  # what the last apply_faults applied
         self.sim_s = 0.0
         self.steps = 0
         self.rejected = 0  # well-formed messages with absurd content, ignored
@@ -124,6 +125,10 @@ class MockWorld:
                     if f.vehicle in (None, s):
                         self.batteries[i] = bat.with_soc(self.batteries[i], f.value)
         self._faults_applied_s = now
+        key = (tuple(active), tuple(self.links), self.payload_link)
+        if key == self._faults_key:
+            return  # the same faults on the same links: their effects stand as applied
+        self._faults_key = key
         targets = [*zip(self.sysids, self.links, strict=False)]
         if self.payload_link is not None:
             targets.append((self.config.payload_sysid, self.payload_link))
@@ -176,9 +181,9 @@ class MockWorld:
         dt = self.physics.dt_s
         cmds = [ap.command for ap in self.autopilots]
         self.physics.step(cmds)
-        thrust = self.physics.thrust_magnitude_n()
-        for i, cmd in enumerate(cmds):
-            p = bat.electrical_power_w(float(thrust[i]), cmd.armed, self.rotor)
+        for i, (cmd, thrust) in enumerate(zip(cmds, self.physics.state.veh_thrust_ned_n.tolist(),
+                                              strict=True)):  # fmt: skip
+            p = bat.electrical_power_w(math.hypot(*thrust), cmd.armed, self.rotor)
             self.batteries[i] = bat.battery_step(self.batteries[i], p, dt, self.pack)
         self.sim_s += dt
         self.steps += 1
@@ -187,12 +192,13 @@ class MockWorld:
         """Vehicle i's ground truth as its autopilot sees it, stamped `now`."""
         s = self.physics.state
         tension = float(s.tension_n[i]) if s.tension_n.size else 0.0
+        pos = tuple(s.veh_pos_ned_m[i].tolist())  # Python floats: cheaper to use than numpy's
         return VehicleSnapshot(
             now,
-            tuple(s.veh_pos_ned_m[i]),
-            tuple(s.veh_vel_ned_mps[i]),
+            pos,
+            tuple(s.veh_vel_ned_mps[i].tolist()),
             self.physics.vehicle_quaternion(i),
-            self.physics.on_ground(i),
+            pos[2] >= -0.02,
             self.batteries[i],
             tension,
         )
