@@ -53,6 +53,11 @@ UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 _MODE_BY_CODE = {v: k for k, v in px4.MODES.items()}
 _FLYABLE = {"POSCTL", "TAKEOFF", "HOLD", "RTL", "LAND", "OFFBOARD"}
 
+#: PX4's Commander pass (COMMANDER_MONITORING_INTERVAL, 10 ms): modes, failsafes, land
+#: detection and auto-disarm advance this often, not at every physics step.
+COMMANDER_INTERVAL_S = 0.010
+_TIME_EPS_S = 1e-9  # clocks that sum steps reach a due time a few ulps early
+
 # type_mask bits of SET_POSITION_TARGET_LOCAL_NED.
 _IGNORE_POS, _IGNORE_VEL, _IGNORE_ACC, _IGNORE_YAW = 0b111, 0b111 << 3, 0b111 << 6, 1 << 10
 
@@ -139,6 +144,7 @@ class Autopilot:
         self._taken_off = False
         self._last_gcs_s: float | None = None
         self._battery_level = 0  # 0 ok, 1 low, 2 critical, 3 emergency
+        self._next_pass_s = -math.inf  # the next Commander pass
         builders = {
             "HEARTBEAT": lambda s, m: tm.heartbeat(m),
             "ATTITUDE": tm.attitude,
@@ -215,12 +221,20 @@ class Autopilot:
         out, self._outbox = self._outbox, []
         return out
 
+    def next_update_s(self) -> float:
+        """When :meth:`update` next has work: a Commander pass or a stream due."""
+        return min(self._next_pass_s, self.streams.next_due_s()) - _TIME_EPS_S
+
     def update(self, now_s: float, snap: tm.VehicleSnapshot) -> list:
-        """Advance modes and failsafes to `now_s` and emit the telemetry that is due."""
+        """Take the vehicle's state; advance modes and failsafes to `now_s` when a Commander
+        pass is due (every :data:`COMMANDER_INTERVAL_S`); emit the telemetry that is due."""
         self._snap = snap
-        self._track_ground(now_s, snap)
-        self._run_mode(now_s, snap)
-        self._check_failsafes(now_s, snap)
+        if now_s >= self._next_pass_s - _TIME_EPS_S:
+            nxt, interval = self._next_pass_s, COMMANDER_INTERVAL_S
+            self._next_pass_s = nxt + interval if now_s - nxt < interval else now_s + interval
+            self._track_ground(now_s, snap)
+            self._run_mode(now_s, snap)
+            self._check_failsafes(now_s, snap)
         due = self.streams.due(now_s)
         if due:
             report = self.mode_report()

@@ -327,6 +327,10 @@ class StreamTable:
         self._interval_s[name] = interval
         self._next_s[name] = now_s
 
+    def next_due_s(self) -> float:
+        """The earliest time a stream comes due (inf: none streams)."""
+        return min(self._next_s.values(), default=math.inf)
+
     def interval_s(self, name: str) -> float | None:
         return self._interval_s.get(name)
 

@@ -162,8 +162,12 @@ class MockWorld:
             return []
 
     def telemetry(self, i: int) -> list:
-        """Vehicle i's autopilot advanced to the world's time: the messages now due."""
-        return self.autopilots[i].update(self.sim_s, self.snapshot(i, self.sim_s))
+        """Vehicle i's autopilot advanced to the world's time: the messages now due. Between
+        its Commander passes and streams the autopilot has nothing to do (no snapshot)."""
+        ap = self.autopilots[i]
+        if self.sim_s < ap.next_update_s():
+            return []
+        return ap.update(self.sim_s, self.snapshot(i, self.sim_s))
 
     # ------------------------------------------------------------------ physics
 
