@@ -28,6 +28,7 @@ from groundstation.simtime.transport import InProcessLink
 from groundstation.simtime.vehicle import SimPayloadLink, SimVehicleLink
 
 ODOMETRY_RATE_HZ = 100.0  # the networked mock's default
+MAX_SKIP_S = 0.1  # the longest run of rounds without a pass through the loop (virtual s)
 
 
 class SimFleet:
@@ -92,12 +93,23 @@ class SimFleet:
         self._driver = asyncio.get_running_loop().create_task(self._drive(), name="sim-world")
 
     async def _drive(self) -> None:
+        """Rounds every `dt`; between two, the loop's time skips ahead directly when nothing
+        else is due (:meth:`VirtualTimeLoop.skip_to`), else the task sleeps. At least every
+        :data:`MAX_SKIP_S` it sleeps anyway, so the loop polls its real sockets."""
+        loop = asyncio.get_running_loop()
+        skip_to = getattr(loop, "skip_to", None)
         dt = self.world.physics.dt_s
         t0, k = self.clock.now_s() - self.world.sim_s, self.world.steps
+        slept_s = self.clock.now_s()
         while True:
             self._round()
             k += 1
-            await asyncio.sleep(t0 + k * dt - self.clock.now_s())
+            delay = t0 + k * dt - self.clock.now_s()
+            now = self.clock.now_s()
+            if skip_to is not None and now - slept_s < MAX_SKIP_S and skip_to(delay):
+                continue
+            await asyncio.sleep(delay)
+            slept_s = self.clock.now_s()
 
     def _round(self) -> None:
         """One round of the world at its time, then one physics step; deliveries to the

@@ -75,6 +75,21 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         """Move the virtual time on by `duration_s` (the loop's own idle wait)."""
         self._virtual_s += max(0.0, duration_s)
 
+    def skip_to(self, delay_s: float) -> bool:
+        """Move the time on by `delay_s` at once, if nothing else would run before then:
+        no callback ready, no timer due by then, no thread holding the time. What the
+        loop's own idle wait would do after `await asyncio.sleep(delay_s)`, with the same
+        float arithmetic, without the round trip through the loop; False (nothing moved)
+        when something else has to run first."""
+        now = self._virtual_s
+        when = now + delay_s  # as call_at(time() + delay)
+        if self._ready or self.threads_in_flight or delay_s <= 0.0:
+            return False
+        if self._scheduled and self._scheduled[0].when() <= when:
+            return False
+        self._virtual_s += max(0.0, when - now)  # as advance(when - time())
+        return True
+
     def run_in_executor(self, executor, func, *args):
         future = super().run_in_executor(executor, func, *args)
         self.threads_in_flight += 1
