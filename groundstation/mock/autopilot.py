@@ -145,6 +145,8 @@ class Autopilot:
         self._last_gcs_s: float | None = None
         self._battery_level = 0  # 0 ok, 1 low, 2 critical, 3 emergency
         self._next_pass_s = -math.inf  # the next Commander pass
+        self._command_key: tuple | None = None
+        self._command = VehicleCommand(False)
         builders = {
             "HEARTBEAT": lambda s, m: tm.heartbeat(m),
             "ATTITUDE": tm.attitude,
@@ -190,13 +192,25 @@ class Autopilot:
 
     @property
     def command(self) -> VehicleCommand:
-        """Setpoint for the vehicle's position controller, from the mode and time."""
+        """Setpoint for the vehicle's position controller, from the mode and time (the same
+        object while it does not change: the physics reuses what it made of it)."""
         if not self.armed:
-            return VehicleCommand(False)
-        if self.mode == "OFFBOARD" and self._sp is not None:
+            key = None
+        elif self.mode == "OFFBOARD" and self._sp is not None:
+            key = (True, self._sp, self._yaw_sp)
+        else:
+            key = (False, self._target, self._yaw_sp)
+        if key == self._command_key:
+            return self._command
+        if key is None:
+            cmd = VehicleCommand(False)
+        elif key[0]:
             sp = self._sp
-            return VehicleCommand(True, sp.pos_ned_m, sp.vel_ned_mps, sp.acc_ned_mps2, self._yaw_sp)
-        return VehicleCommand(True, self._target, None, None, self._yaw_sp)
+            cmd = VehicleCommand(True, sp.pos_ned_m, sp.vel_ned_mps, sp.acc_ned_mps2, self._yaw_sp)
+        else:
+            cmd = VehicleCommand(True, self._target, None, None, self._yaw_sp)
+        self._command_key, self._command = key, cmd
+        return cmd
 
     # ------------------------------------------------------------------ inputs
 

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import NamedTuple
 
 from groundstation.mock.physics import AIR_DENSITY_KGPM3
 
@@ -43,9 +44,9 @@ class LipoParams:
     internal_resistance_ohm: float = 0.025
 
 
-@dataclass(frozen=True)
-class BatteryState:
-    """Battery at one instant: state of charge (0..1), terminal V, current A, power W."""
+class BatteryState(NamedTuple):
+    """Battery at one instant: state of charge (0..1), terminal V, current A, power W.
+    (Immutable; a named tuple, as one is made per vehicle per physics step.)"""
 
     soc: float = 1.0
     voltage_v: float = 0.0
@@ -102,4 +103,4 @@ def battery_step(
 
 def with_soc(state: BatteryState, soc: float) -> BatteryState:
     """The same battery with its charge set to `soc` (the battery-low fault)."""
-    return replace(state, soc=min(max(soc, 0.0), 1.0))
+    return state._replace(soc=min(max(soc, 0.0), 1.0))

@@ -21,6 +21,7 @@ attachment points' wrench map, which reproduces its net force and moment exactly
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -385,20 +386,30 @@ class MultiliftPhysics:
         c.set_commands(commands)
         c.set_limits(self.limits)  # a no-op while they are the ones set
         c.p[LIMITS_SIZE * n :] = self.wind_ned_mps
-        c.y[: 3 * n] = s.veh_pos_ned_m.ravel()
-        c.y[3 * n : 6 * n] = s.veh_vel_ned_mps.ravel()
-        c.y[6 * n : 9 * n] = s.veh_thrust_ned_n.ravel()
-        c.y[9 * n : 9 * n + 12] = s.payload_x
-        c.y[9 * n + 12 : 12 * n + 12] = s.vel_integral_mps2.ravel()
-        c.y[12 * n + 12 :] = s.yaw_rad
+        views = (s.veh_pos_ned_m, s.veh_vel_ned_mps, s.veh_thrust_ned_n, s.payload_x,
+                 s.vel_integral_mps2, s.yaw_rad)  # fmt: skip
+        if len(c.views) == len(views) and all(map(operator.is_, views, c.views)):
+            c.y[:] = c.views_base  # the state is still the last step's (perhaps edited)
+        else:
+            c.y[: 3 * n] = s.veh_pos_ned_m.ravel()
+            c.y[3 * n : 6 * n] = s.veh_vel_ned_mps.ravel()
+            c.y[6 * n : 9 * n] = s.veh_thrust_ned_n.ravel()
+            c.y[9 * n : 9 * n + 12] = s.payload_x
+            c.y[9 * n + 12 : 12 * n + 12] = s.vel_integral_mps2.ravel()
+            c.y[12 * n + 12 :] = s.yaw_rad
         c()
-        out = c.y_new
-        s.veh_pos_ned_m = out[: 3 * n].reshape(n, 3).copy()
-        s.veh_vel_ned_mps = out[3 * n : 6 * n].reshape(n, 3).copy()
-        s.veh_thrust_ned_n = out[6 * n : 9 * n].reshape(n, 3).copy()
-        s.payload_x = out[9 * n : 9 * n + 12].copy()
-        s.vel_integral_mps2 = out[9 * n + 12 : 12 * n + 12].reshape(n, 3).copy()
-        s.yaw_rad = out[12 * n + 12 :].copy()
+        out = c.y_new.copy()  # a new array each step: earlier states held elsewhere stay
+        c.views_base = out
+        c.views = (
+            out[: 3 * n].reshape(n, 3),
+            out[3 * n : 6 * n].reshape(n, 3),
+            out[6 * n : 9 * n].reshape(n, 3),
+            out[9 * n : 9 * n + 12],
+            out[9 * n + 12 : 12 * n + 12].reshape(n, 3),
+            out[12 * n + 12 :],
+        )
+        (s.veh_pos_ned_m, s.veh_vel_ned_mps, s.veh_thrust_ned_n, s.payload_x,
+         s.vel_integral_mps2, s.yaw_rad) = c.views  # fmt: skip
         s.time_s += self.dt_s
         if self.payload is not None:
             s.tension_n = c.tension.copy()

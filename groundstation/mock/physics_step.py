@@ -252,6 +252,9 @@ class CompiledStep:
         self.y_new = np.zeros(state_size(n))
         self.tension = np.zeros(n)
         self._limits_key: tuple | None = None
+        self._commands: list = [None] * n  # the commands last set, per vehicle
+        self.views: tuple = ()  # the state arrays the last step left (views of views_base)
+        self.views_base = self.y_new
         self._limits: list = []
         self._buf, self._eval = self.fn.buffer()
         for k, a in enumerate((self.y, self.u, self.p)):
@@ -270,8 +273,11 @@ class CompiledStep:
             self.p[LIMITS_SIZE * i : LIMITS_SIZE * (i + 1)] = row
 
     def set_commands(self, commands) -> None:
-        u = self.u
+        u, last = self.u, self._commands
         for i, cmd in enumerate(commands):
+            if cmd is last[i]:
+                continue  # frozen: the row stands
+            last[i] = cmd
             k = CMD_SIZE * i
             if not cmd.armed:
                 u[k] = 0.0
