@@ -145,6 +145,7 @@ class Autopilot:
         self._last_gcs_s: float | None = None
         self._battery_level = 0  # 0 ok, 1 low, 2 critical, 3 emergency
         self._next_pass_s = -math.inf  # the next Commander pass
+        self._next_update_s = -math.inf  # the next pass or stream due
         self._command_key: tuple | None = None
         self._command = VehicleCommand(False)
         builders = {
@@ -233,11 +234,16 @@ class Autopilot:
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             self._send(mavlink.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1))
         out, self._outbox = self._outbox, []
+        self._schedule()
         return out
 
     def next_update_s(self) -> float:
-        """When :meth:`update` next has work: a Commander pass or a stream due."""
-        return min(self._next_pass_s, self.streams.next_due_s()) - _TIME_EPS_S
+        """When :meth:`update` next has work: a Commander pass or a stream due (as of the
+        last :meth:`update` or :meth:`handle`, the only ways either changes)."""
+        return self._next_update_s
+
+    def _schedule(self) -> None:
+        self._next_update_s = min(self._next_pass_s, self.streams.next_due_s()) - _TIME_EPS_S
 
     def update(self, now_s: float, snap: tm.VehicleSnapshot) -> list:
         """Take the vehicle's state; advance modes and failsafes to `now_s` when a Commander
@@ -255,6 +261,7 @@ class Autopilot:
             for name in due:
                 self._send(self.streams.builders[name](snap, report))
         out, self._outbox = self._outbox, []
+        self._schedule()
         return out
 
     # ------------------------------------------------------------------ helpers

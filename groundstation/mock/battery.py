@@ -91,13 +91,13 @@ def battery_step(
     current = (ocv - math.sqrt(disc)) / (2.0 * r)
     voltage = ocv - current * r
     used_ah = current * dt_s / 3600.0
-    return BatteryState(
-        soc=max(state.soc - used_ah / pack.capacity_ah, 0.0),
-        voltage_v=voltage,
-        current_a=current,
-        power_w=voltage * current,
-        consumed_mah=state.consumed_mah + used_ah * 1000.0,
-        energy_j=state.energy_j + voltage * current * dt_s,
+    return BatteryState(  # soc, voltage_v, current_a, power_w, consumed_mah, energy_j
+        max(state.soc - used_ah / pack.capacity_ah, 0.0),
+        voltage,
+        current,
+        voltage * current,
+        state.consumed_mah + used_ah * 1000.0,
+        state.energy_j + voltage * current * dt_s,
     )
 
 

@@ -141,6 +141,7 @@ class FaultSchedule:
     def __init__(self, faults=()) -> None:
         self._timed: list[ActiveFault] = []
         self._dormant: list[Fault] = []
+        self.version = 0  # counts the faults armed: what a cached view of it checks
         for f in faults:
             self.add(f, now_s=0.0)
 
@@ -165,6 +166,7 @@ class FaultSchedule:
 
     def _arm(self, fault: Fault, start_s: float) -> None:
         self._timed.append(ActiveFault(fault, start_s, start_s + fault.duration_s))
+        self.version += 1
 
     def active(self, now_s: float) -> list[Fault]:
         return [a.fault for a in self._timed if a.start_s <= now_s < a.end_s]
@@ -172,6 +174,11 @@ class FaultSchedule:
     def started_between(self, t0_s: float, t1_s: float) -> list[Fault]:
         """Faults whose start lies in (t0, t1] (for one-shot effects such as battery-low)."""
         return [a.fault for a in self._timed if t0_s < a.start_s <= t1_s]
+
+    def next_change_s(self, after_s: float) -> float:
+        """The first start or end of a timed fault later than `after_s` (inf: none)."""
+        times = [t for a in self._timed for t in (a.start_s, a.end_s) if t > after_s]
+        return min(times, default=math.inf)
 
     def pending(self) -> list[str]:
         return [f.describe() for f in self._dormant]

@@ -90,6 +90,8 @@ class MockWorld:
         self.links: list[FaultableLink] = []
         self.payload_link: FaultableLink | None = None
         self._faults_key: tuple | None = None  # what the last apply_faults applied
+        self._faults_version = -1  # the schedule's version then
+        self._faults_next_s = -math.inf  # and when its next fault starts or ends
         self.sim_s = 0.0
         self.steps = 0
         self.rejected = 0  # well-formed messages with absurd content, ignored
@@ -125,6 +127,8 @@ class MockWorld:
                     if f.vehicle in (None, s):
                         self.batteries[i] = bat.with_soc(self.batteries[i], f.value)
         self._faults_applied_s = now
+        self._faults_version = self.faults.version
+        self._faults_next_s = self.faults.next_change_s(now)
         key = (tuple(active), tuple(self.links), self.payload_link)
         if key == self._faults_key:
             return  # the same faults on the same links: their effects stand as applied
@@ -152,6 +156,14 @@ class MockWorld:
         self.physics.wind_ned_mps = wind
 
     # ------------------------------------------------------------------ messages
+
+    def faults_due(self) -> bool:
+        """Whether :meth:`apply_faults` would change anything now (a fault starts or ends, or
+        one was armed since the last call); a round may skip it otherwise."""
+        now = self.sim_s
+        if self._faults_version != self.faults.version or self._faults_key is None:
+            return True
+        return self._faults_next_s <= now
 
     def handle(self, i: int, msg) -> list:
         """Vehicle i's autopilot takes `msg` at the world's time; the messages it answers."""

@@ -116,11 +116,13 @@ class SimFleet:
         ground station at the loop's time."""
         world = self.world
         now = world.sim_s
-        world.apply_faults()
+        if world.faults_due():  # else applying them again changes nothing
+            world.apply_faults()
         for i, link in enumerate(self._links):
-            for msg in link.receive(now):
-                for out in world.handle(i, msg):
-                    link.send(out, now)
+            if link.next_up_s() <= now:
+                for msg in link.receive(now):
+                    for out in world.handle(i, msg):
+                        link.send(out, now)
             for out in world.telemetry(i):
                 link.send(out, now)
         self._payload_system.poll(now)
@@ -128,8 +130,9 @@ class SimFleet:
         world.step()
         ground_now = self.clock.now_s()
         for vehicle, link in zip(self.vehicles, self._links, strict=True):
-            for msg in link.deliver(ground_now):
-                vehicle.on_message(msg, ground_now)
+            if link.next_down_s() <= ground_now:
+                for msg in link.deliver(ground_now):
+                    vehicle.on_message(msg, ground_now)
         for msg in self._payload_transport.deliver(ground_now):
             self.payload.on_message(msg, ground_now)
 

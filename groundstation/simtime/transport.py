@@ -12,6 +12,7 @@ packed with its system and component ID, as MAVSDK's would be.
 from __future__ import annotations
 
 import heapq
+import math
 import random
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -55,6 +56,14 @@ class InProcessLink:
         while queue and queue[0][0] <= now_s:
             out.append(heapq.heappop(queue)[2])
         return out
+
+    def next_up_s(self) -> float:
+        """When the next message to the system arrives (inf: none under way)."""
+        return self._up[0][0] if self._up else math.inf
+
+    def next_down_s(self) -> float:
+        """When the next message to the ground station arrives (inf: none under way)."""
+        return self._down[0][0] if self._down else math.inf
 
     # the mock system's side (MessageLink)
     def receive(self, now_s: float) -> list[mavlink.MAVLink_message]:
