@@ -101,7 +101,8 @@ def test_the_in_process_link_delays_and_drops_by_its_condition_and_seed(latency_
     assert len(arrived) + dropped == 200
     delay_s = ONE_WAY_LATENCY_S + latency_ms / 1000.0
     for now, k in arrived:
-        assert k * 0.01 + delay_s <= now + 1e-9 < k * 0.01 + delay_s + 0.01 + 1e-9
+        # the link sums (now + 1 ms) + latency: a few ulps from k·0.01 + delay_s either way
+        assert k * 0.01 + delay_s - 1e-9 <= now <= k * 0.01 + delay_s + 0.01 + 1e-9
 
 
 def test_a_link_down_drops_both_ways():
