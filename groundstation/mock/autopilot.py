@@ -56,7 +56,7 @@ _FLYABLE = {"POSCTL", "TAKEOFF", "HOLD", "RTL", "LAND", "OFFBOARD"}
 #: PX4's Commander pass (COMMANDER_MONITORING_INTERVAL, 10 ms): modes, failsafes, land
 #: detection and auto-disarm advance this often, not at every physics step.
 COMMANDER_INTERVAL_S = 0.010
-_TIME_EPS_S = 1e-9  # clocks that sum steps reach a due time a few ulps early
+_TIME_EPS_S = tm.TIME_EPS_S
 
 # type_mask bits of SET_POSITION_TARGET_LOCAL_NED.
 _IGNORE_POS, _IGNORE_VEL, _IGNORE_ACC, _IGNORE_YAW = 0b111, 0b111 << 3, 0b111 << 6, 1 << 10

@@ -294,6 +294,7 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "HOME_POSITION": 0.5,
 }
 MAX_RATE_HZ = 200.0
+TIME_EPS_S = 1e-9  # clocks that sum steps reach a due time a few ulps early: still due
 
 
 class StreamTable:
@@ -338,7 +339,7 @@ class StreamTable:
         """Names whose time has come; schedules each one's next send."""
         out = []
         for name, nxt in self._next_s.items():
-            if now_s >= nxt:
+            if now_s >= nxt - TIME_EPS_S:
                 out.append(name)
                 interval = self._interval_s[name]
                 self._next_s[name] = nxt + interval if now_s - nxt < interval else now_s + interval
