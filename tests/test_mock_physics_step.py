@@ -1,4 +1,5 @@
-"""The compiled physics step computes what the numpy formulation does, on generated states."""
+"""The compiled physics step and the scalar attitude and ODOMETRY arithmetic compute what the
+numpy formulations do, on generated states."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from groundstation.mock.payload_link import odometry_message
 from groundstation.mock.physics import (
     MultiliftPhysics,
     VehicleCommand,
@@ -126,3 +128,13 @@ def test_scalar_rotation_to_quaternion_rotates_as_the_matrix(euler):
         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
     ])  # fmt: skip
     np.testing.assert_allclose(from_q, rot, atol=1e-12)
+
+
+@given(st.lists(floats(-3.2, 3.2), min_size=12, max_size=12))
+def test_scalar_odometry_matches_the_numpy_rotation(x):
+    x = np.array(x)
+    msg = odometry_message(x, 1.0)
+    rot = rotation_body_to_ned(x[3:6])
+    np.testing.assert_allclose(msg.q, rotation_to_quaternion(rot), atol=1e-12)
+    np.testing.assert_allclose([msg.vx, msg.vy, msg.vz], rot.T @ x[6:9], atol=1e-12)
+    assert (msg.x, msg.y, msg.z, msg.rollspeed) == (x[0], x[1], x[2], x[9])

@@ -33,23 +33,36 @@ PAYLOAD_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 _NAN_COV = [math.nan] + [0.0] * 20
 
 
+def _rotation_body_to_ned(phi: float, theta: float, psi: float) -> tuple:
+    """:func:`groundstation.model.rotation_body_to_ned` in scalar arithmetic (rows)."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return (
+        (ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp),
+        (ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp),
+        (-st, sf * ct, cf * ct),
+    )
+
+
 def odometry_message(x: np.ndarray, time_s: float) -> mavlink.MAVLink_message:
     """ODOMETRY for payload state x = [p_ned, Ω, v_ned, ω_body] (model convention)."""
-    rot = rotation_body_to_ned(x[3:6])
+    n, e, d, phi, theta, psi, vn, ve, vd, p, q_rate, r = x.tolist()
+    rot = _rotation_body_to_ned(phi, theta, psi)
     q = rotation_to_quaternion(rot)
-    v_body = rot.T @ x[6:9]
+    v_body = [rot[0][k] * vn + rot[1][k] * ve + rot[2][k] * vd for k in range(3)]  # Rᵀ v
     return mavlink.MAVLink_odometry_message(
         int(time_s * 1e6),
         mavlink.MAV_FRAME_LOCAL_NED,
         mavlink.MAV_FRAME_BODY_FRD,
-        float(x[0]),
-        float(x[1]),
-        float(x[2]),
+        n,
+        e,
+        d,
         list(q),
-        *(float(v) for v in v_body),
-        float(x[9]),
-        float(x[10]),
-        float(x[11]),
+        *v_body,
+        p,
+        q_rate,
+        r,
         _NAN_COV,
         _NAN_COV,
         0,

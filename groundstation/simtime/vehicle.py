@@ -302,6 +302,21 @@ async def _request_origin(link, clock, answers, system_id: int) -> GeoOrigin | N
     return GeoOrigin(origin.latitude / 1e7, origin.longitude / 1e7, origin.altitude / 1000.0)
 
 
+class _Fields:
+    """A message's fields by name, as its `to_dict()` would give them, read on demand."""
+
+    __slots__ = ("_msg",)
+
+    def __init__(self, msg) -> None:
+        self._msg = msg
+
+    def __getitem__(self, name: str):
+        return getattr(self._msg, name)
+
+    def get(self, name: str, default=None):
+        return getattr(self._msg, name, default)
+
+
 class SimPayloadLink:
     """The payload's state source: ODOMETRY from its mock system, parsed on arrival."""
 
@@ -315,7 +330,7 @@ class SimPayloadLink:
 
     def on_message(self, msg, now_s: float) -> None:
         if msg.get_type() == "ODOMETRY":
-            self._state, self._rx_s = payload_state_from_odometry(msg.to_dict()), now_s
+            self._state, self._rx_s = payload_state_from_odometry(_Fields(msg)), now_s
         self._answers.offer(msg)
 
     def estimate(self, now_s: float) -> PayloadEstimate:
