@@ -8,7 +8,7 @@ return pymavlink message objects; the link packs them with the vehicle's system 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -35,9 +35,9 @@ _SENSORS = (
 _PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 
 
-@dataclass(frozen=True)
-class VehicleSnapshot:
-    """Ground truth of one vehicle as its autopilot would estimate it (NED, SI units)."""
+class VehicleSnapshot(NamedTuple):
+    """Ground truth of one vehicle as its autopilot would estimate it (NED, SI units); a
+    named tuple, as one is made per vehicle per Commander pass."""
 
     time_s: float
     pos_ned_m: tuple[float, float, float]
@@ -48,8 +48,7 @@ class VehicleSnapshot:
     cable_tension_n: float = 0.0
 
 
-@dataclass(frozen=True)
-class ModeReport:
+class ModeReport(NamedTuple):
     """What the heartbeat and status messages say about the autopilot."""
 
     armed: bool
