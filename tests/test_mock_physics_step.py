@@ -1,5 +1,5 @@
-"""The compiled physics step and the scalar attitude and ODOMETRY arithmetic compute what the
-numpy formulations do, on generated states."""
+"""The compiled physics step and batteries, and the scalar attitude and ODOMETRY arithmetic,
+compute what the formulations they replace do, on generated states."""
 
 from __future__ import annotations
 
@@ -9,6 +9,14 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from groundstation.mock.battery import (
+    BatteryState,
+    CompiledBatteries,
+    LipoParams,
+    RotorPowerParams,
+    battery_step,
+    electrical_power_w,
+)
 from groundstation.mock.payload_link import odometry_message
 from groundstation.mock.physics import (
     MultiliftPhysics,
@@ -138,3 +146,27 @@ def test_scalar_odometry_matches_the_numpy_rotation(x):
     np.testing.assert_allclose(msg.q, rotation_to_quaternion(rot), atol=1e-12)
     np.testing.assert_allclose([msg.vx, msg.vy, msg.vz], rot.T @ x[6:9], atol=1e-12)
     assert (msg.x, msg.y, msg.z, msg.rollspeed) == (x[0], x[1], x[2], x[9])
+
+
+BATTERY_SETUP = (LipoParams(), RotorPowerParams(), 1.0 / 500.0)
+BATTERIES = CompiledBatteries(N, *BATTERY_SETUP)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.tuples(vec3(-40.0, 40.0), st.booleans(), floats(-0.1, 1.1), floats(0.0, 6000.0),
+                       floats(0.0, 3e5), floats(-50.0, 2000.0)), min_size=N, max_size=N),
+)  # fmt: skip
+def test_compiled_batteries_match_the_scalar_battery_step(vehicles):
+    pack, rotor, dt = BATTERY_SETUP
+    batteries = BATTERIES
+    thrust = np.array([v[0] for v in vehicles])
+    states = [
+        BatteryState(soc, 11.0, 1.0, 11.0, mah, joules) for _, _, soc, mah, joules, _ in vehicles
+    ]
+    new = batteries(thrust, [float(v[1]) for v in vehicles], states)
+    for (t, armed, *_), state, got in zip(vehicles, states, new, strict=True):
+        power = electrical_power_w(float(np.linalg.norm(t)), armed, rotor)
+        np.testing.assert_allclose(
+            got, battery_step(state, power, dt, pack), rtol=1e-12, atol=1e-12
+        )

@@ -10,6 +10,9 @@ Table 5.
 Battery: open-circuit voltage from state of charge (LiPo curve per cell), internal
 resistance, capacity by coulomb counting; the terminal voltage and current follow from
 P = V·I with V = OCV − I·R.
+
+:class:`CompiledBatteries` is the same arithmetic for every vehicle of a world in one
+compiled call, what the world steps at each physics step.
 """
 
 from __future__ import annotations
@@ -19,6 +22,10 @@ from bisect import bisect_right
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import casadi as ca
+import numpy as np
+
+from groundstation.compiled import compiled
 from groundstation.mock.physics import AIR_DENSITY_KGPM3
 
 _SOC_POINTS = (0.0, 0.05, 0.10, 0.20, 0.40, 0.60, 0.80, 0.90, 1.0)
@@ -104,3 +111,62 @@ def battery_step(
 def with_soc(state: BatteryState, soc: float) -> BatteryState:
     """The same battery with its charge set to `soc` (the battery-low fault)."""
     return state._replace(soc=min(max(soc, 0.0), 1.0))
+
+
+class CompiledBatteries:
+    """:func:`electrical_power_w` and :func:`battery_step` for n vehicles in one compiled
+    call (the same arithmetic, written symbolically; `tests/test_mock_physics_step.py` holds
+    the two together). Call with each vehicle's thrust vector (n, 3), armed flags and
+    :class:`BatteryState`; returns the new states."""
+
+    def __init__(self, n: int, pack: LipoParams, rotor: RotorPowerParams, dt_s: float) -> None:
+        thrust, armed, state = (
+            ca.SX.sym("thrust", 3 * n),
+            ca.SX.sym("armed", n),
+            ca.SX.sym("s", 3 * n),
+        )
+        k_induced = 1.0 / math.sqrt(2 * AIR_DENSITY_KGPM3 * rotor.disk_area_m2)
+        eff = rotor.figure_of_merit * rotor.motor_esc_efficiency
+        r = pack.internal_resistance_ohm
+        out = []
+        for i in range(n):
+            t = ca.norm_2(thrust[3 * i : 3 * i + 3])
+            flying = ca.fmax(t, 0.0) ** 1.5 * k_induced / eff + rotor.avionics_power_w
+            power = ca.if_else(armed[i], flying, rotor.avionics_power_w)
+            soc, consumed, energy = state[3 * i], state[3 * i + 1], state[3 * i + 2]
+            cell = _CELL_OCV_V[-1]
+            for j in range(len(_SOC_POINTS) - 2, -1, -1):  # the segment soc lies in
+                x0, x1, y0, y1 = (
+                    _SOC_POINTS[j],
+                    _SOC_POINTS[j + 1],
+                    _CELL_OCV_V[j],
+                    _CELL_OCV_V[j + 1],
+                )
+                cell = ca.if_else(soc < x1, (y1 - y0) / (x1 - x0) * (soc - x0) + y0, cell)
+            cell = ca.if_else(soc <= _SOC_POINTS[0], _CELL_OCV_V[0], cell)
+            cell = ca.if_else(soc >= _SOC_POINTS[-1], _CELL_OCV_V[-1], cell)
+            ocv = pack.n_cells * cell
+            disc = ca.fmax(ocv * ocv - 4.0 * r * power, 0.0)
+            current = (ocv - ca.sqrt(disc)) / (2.0 * r)
+            voltage = ocv - current * r
+            used_ah = current * dt_s / 3600.0
+            out += [ca.fmax(soc - used_ah / pack.capacity_ah, 0.0), voltage, current,
+                    voltage * current, consumed + used_ah * 1000.0,
+                    energy + voltage * current * dt_s]  # fmt: skip
+        fn = ca.Function(f"mock_batteries_{n}", [thrust, armed, state], [ca.vertcat(*out)])
+        self._fn = compiled(fn)
+        self.n = n
+        self._thrust, self._armed = np.zeros(3 * n), np.zeros(n)
+        self._state, self._out = np.zeros(3 * n), np.zeros(6 * n)
+        self._buf, self._eval = self._fn.buffer()
+        for k, a in enumerate((self._thrust, self._armed, self._state)):
+            self._buf.set_arg(k, memoryview(a))
+        self._buf.set_res(0, memoryview(self._out))
+
+    def __call__(self, thrust_ned_n, armed, states) -> list[BatteryState]:
+        self._thrust[:] = thrust_ned_n.ravel()
+        self._armed[:] = armed
+        self._state[:] = [v for b in states for v in (b.soc, b.consumed_mah, b.energy_j)]
+        self._eval()
+        out = self._out.tolist()
+        return [BatteryState(*out[6 * i : 6 * i + 6]) for i in range(self.n)]

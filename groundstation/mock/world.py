@@ -87,6 +87,7 @@ class MockWorld:
         self.rotor = bat.RotorPowerParams()
         self.batteries = [bat.battery_step(bat.BatteryState(), 0.0, 0.0, self.pack)] * n
         self.faults = FaultSchedule(config.faults)
+        self._batteries: bat.CompiledBatteries | None = None  # built on the first step
         self.links: list[FaultableLink] = []
         self.payload_link: FaultableLink | None = None
         self._faults_key: tuple | None = None  # what the last apply_faults applied
@@ -197,10 +198,11 @@ class MockWorld:
         dt = self.physics.dt_s
         cmds = [ap.command for ap in self.autopilots]
         self.physics.step(cmds)
-        for i, (cmd, thrust) in enumerate(zip(cmds, self.physics.state.veh_thrust_ned_n.tolist(),
-                                              strict=True)):  # fmt: skip
-            p = bat.electrical_power_w(math.hypot(*thrust), cmd.armed, self.rotor)
-            self.batteries[i] = bat.battery_step(self.batteries[i], p, dt, self.pack)
+        if self._batteries is None:
+            self._batteries = bat.CompiledBatteries(len(cmds), self.pack, self.rotor, dt)
+        armed = [1.0 if cmd.armed else 0.0 for cmd in cmds]
+        self.batteries = self._batteries(self.physics.state.veh_thrust_ned_n, armed,
+                                         self.batteries)  # fmt: skip
         self.sim_s += dt
         self.steps += 1
 
