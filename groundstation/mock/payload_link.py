@@ -145,6 +145,10 @@ class PayloadLink:
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             self.link.send(mavlink.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1), now_s)
 
+    def next_update_s(self) -> float:
+        """When :meth:`update` next sends something (a heartbeat or ODOMETRY)."""
+        return min(self._next_hb_s, self._next_odom_s)
+
     def update(self, now_s: float, x: np.ndarray) -> None:
         """Send the heartbeat and ODOMETRY that are due for payload state `x`."""
         if now_s >= self._next_hb_s:

@@ -158,6 +158,10 @@ class MockWorld:
 
     # ------------------------------------------------------------------ messages
 
+    def next_faults_s(self) -> float:
+        """When :meth:`faults_due` next holds, unless a fault is armed before then."""
+        return -math.inf if self._faults_key is None else self._faults_next_s
+
     def faults_due(self) -> bool:
         """Whether :meth:`apply_faults` would change anything now (a fault starts or ends, or
         one was armed since the last call); a round may skip it otherwise."""

@@ -98,18 +98,38 @@ class SimFleet:
         :data:`MAX_SKIP_S` it sleeps anyway, so the loop polls its real sockets."""
         loop = asyncio.get_running_loop()
         skip_to = getattr(loop, "skip_to", None)
-        dt = self.world.physics.dt_s
-        t0, k = self.clock.now_s() - self.world.sim_s, self.world.steps
+        world = self.world
+        dt = world.physics.dt_s
+        t0, k = self.clock.now_s() - world.sim_s, world.steps
         slept_s = self.clock.now_s()
         while True:
             self._round()
             k += 1
-            delay = t0 + k * dt - self.clock.now_s()
-            now = self.clock.now_s()
-            if skip_to is not None and now - slept_s < MAX_SKIP_S and skip_to(delay):
-                continue
-            await asyncio.sleep(delay)
-            slept_s = self.clock.now_s()
+            quiet_until, deliver_at = self._quiet_until_s()
+            while True:
+                now = self.clock.now_s()
+                delay = t0 + k * dt - now
+                if skip_to is None or now - slept_s >= MAX_SKIP_S or not skip_to(delay):
+                    await asyncio.sleep(delay)
+                    slept_s = self.clock.now_s()
+                    break
+                if world.sim_s >= quiet_until or self.clock.now_s() >= deliver_at:
+                    break  # something is due in this round: the whole round
+                world.step()  # a round with nothing due but the step
+                k += 1
+
+    def _quiet_until_s(self) -> tuple[float, float]:
+        """(world time from which a round has more to do than its physics step, loop time
+        from which something reaches the ground station), as of now; nothing outside the
+        world changes either until the loop runs something else (which ends the skip)."""
+        links = (*self._links, self._payload_transport)
+        quiet = min(
+            min(link.next_up_s() for link in links),
+            min(ap.next_update_s() for ap in self.world.autopilots),
+            self.world.next_faults_s(),
+            self._payload_system.next_update_s(),
+        )
+        return quiet, min(link.next_down_s() for link in links)
 
     def _round(self) -> None:
         """One round of the world at its time, then one physics step; deliveries to the
