@@ -377,6 +377,12 @@ class MultiliftPhysics:
         thrust_dot = (self._force_cmd - thrust) / v.thrust_time_constant_s
         return vdot, acc, thrust_dot, xdot
 
+    def prepare(self) -> None:
+        """Build the compiled step now (a C compile of seconds on a fresh cache), not on
+        the first :meth:`step`."""
+        if self._compiled is None:
+            self._compiled = CompiledStep(self)
+
     def step(self, commands: list[VehicleCommand]) -> None:
         """Advance one fixed step `dt_s` with the vehicles' commands held (compiled:
         :mod:`groundstation.mock.physics_step`, the arithmetic of :meth:`step_reference`)."""

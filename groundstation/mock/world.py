@@ -87,7 +87,10 @@ class MockWorld:
         self.rotor = bat.RotorPowerParams()
         self.batteries = [bat.battery_step(bat.BatteryState(), 0.0, 0.0, self.pack)] * n
         self.faults = FaultSchedule(config.faults)
-        self._batteries: bat.CompiledBatteries | None = None  # built on the first step
+        # compiled before the first step (a C compile of seconds on a fresh cache): a mock
+        # paced to the wall clock would otherwise start seconds behind it
+        self.physics.prepare()
+        self._batteries = bat.CompiledBatteries(n, self.pack, self.rotor, self.physics.dt_s)
         self.links: list[FaultableLink] = []
         self.payload_link: FaultableLink | None = None
         self._faults_key: tuple | None = None  # what the last apply_faults applied
@@ -202,8 +205,6 @@ class MockWorld:
         dt = self.physics.dt_s
         cmds = [ap.command for ap in self.autopilots]
         self.physics.step(cmds)
-        if self._batteries is None:
-            self._batteries = bat.CompiledBatteries(len(cmds), self.pack, self.rotor, dt)
         armed = [1.0 if cmd.armed else 0.0 for cmd in cmds]
         self.batteries = self._batteries(self.physics.state.veh_thrust_ned_n, armed,
                                          self.batteries)  # fmt: skip
