@@ -53,6 +53,11 @@ UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 _MODE_BY_CODE = {v: k for k, v in px4.MODES.items()}
 _FLYABLE = {"POSCTL", "TAKEOFF", "HOLD", "RTL", "LAND", "OFFBOARD"}
 
+#: PX4's Commander pass (COMMANDER_MONITORING_INTERVAL, 10 ms): modes, failsafes, land
+#: detection and auto-disarm advance this often, not at every physics step.
+COMMANDER_INTERVAL_S = 0.010
+_TIME_EPS_S = tm.TIME_EPS_S
+
 # type_mask bits of SET_POSITION_TARGET_LOCAL_NED.
 _IGNORE_POS, _IGNORE_VEL, _IGNORE_ACC, _IGNORE_YAW = 0b111, 0b111 << 3, 0b111 << 6, 1 << 10
 
@@ -139,6 +144,10 @@ class Autopilot:
         self._taken_off = False
         self._last_gcs_s: float | None = None
         self._battery_level = 0  # 0 ok, 1 low, 2 critical, 3 emergency
+        self._next_pass_s = -math.inf  # the next Commander pass
+        self._next_update_s = -math.inf  # the next pass or stream due
+        self._command_key: tuple | None = None
+        self._command = VehicleCommand(False)
         builders = {
             "HEARTBEAT": lambda s, m: tm.heartbeat(m),
             "ATTITUDE": tm.attitude,
@@ -184,13 +193,25 @@ class Autopilot:
 
     @property
     def command(self) -> VehicleCommand:
-        """Setpoint for the vehicle's position controller, from the mode and time."""
+        """Setpoint for the vehicle's position controller, from the mode and time (the same
+        object while it does not change: the physics reuses what it made of it)."""
         if not self.armed:
-            return VehicleCommand(False)
-        if self.mode == "OFFBOARD" and self._sp is not None:
+            key = None
+        elif self.mode == "OFFBOARD" and self._sp is not None:
+            key = (True, self._sp, self._yaw_sp)
+        else:
+            key = (False, self._target, self._yaw_sp)
+        if key == self._command_key:
+            return self._command
+        if key is None:
+            cmd = VehicleCommand(False)
+        elif key[0]:
             sp = self._sp
-            return VehicleCommand(True, sp.pos_ned_m, sp.vel_ned_mps, sp.acc_ned_mps2, self._yaw_sp)
-        return VehicleCommand(True, self._target, None, None, self._yaw_sp)
+            cmd = VehicleCommand(True, sp.pos_ned_m, sp.vel_ned_mps, sp.acc_ned_mps2, self._yaw_sp)
+        else:
+            cmd = VehicleCommand(True, self._target, None, None, self._yaw_sp)
+        self._command_key, self._command = key, cmd
+        return cmd
 
     # ------------------------------------------------------------------ inputs
 
@@ -213,18 +234,34 @@ class Autopilot:
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             self._send(mavlink.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1))
         out, self._outbox = self._outbox, []
+        self._schedule()
         return out
 
+    def next_update_s(self) -> float:
+        """When :meth:`update` next has work: a Commander pass or a stream due (as of the
+        last :meth:`update` or :meth:`handle`, the only ways either changes)."""
+        return self._next_update_s
+
+    def _schedule(self) -> None:
+        self._next_update_s = min(self._next_pass_s, self.streams.next_due_s()) - _TIME_EPS_S
+
     def update(self, now_s: float, snap: tm.VehicleSnapshot) -> list:
-        """Advance modes and failsafes to `now_s` and emit the telemetry that is due."""
+        """Take the vehicle's state; advance modes and failsafes to `now_s` when a Commander
+        pass is due (every :data:`COMMANDER_INTERVAL_S`); emit the telemetry that is due."""
         self._snap = snap
-        self._track_ground(now_s, snap)
-        self._run_mode(now_s, snap)
-        self._check_failsafes(now_s, snap)
-        report = self.mode_report()
-        for name in self.streams.due(now_s):
-            self._send(self.streams.builders[name](snap, report))
+        if now_s >= self._next_pass_s - _TIME_EPS_S:
+            nxt, interval = self._next_pass_s, COMMANDER_INTERVAL_S
+            self._next_pass_s = nxt + interval if now_s - nxt < interval else now_s + interval
+            self._track_ground(now_s, snap)
+            self._run_mode(now_s, snap)
+            self._check_failsafes(now_s, snap)
+        due = self.streams.due(now_s)
+        if due:
+            report = self.mode_report()
+            for name in due:
+                self._send(self.streams.builders[name](snap, report))
         out, self._outbox = self._outbox, []
+        self._schedule()
         return out
 
     # ------------------------------------------------------------------ helpers

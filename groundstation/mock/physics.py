@@ -21,10 +21,12 @@ attachment points' wrench map, which reproduces its net force and moment exactly
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from groundstation.mock.physics_step import LIMITS_SIZE, CompiledStep, payload_geometry
 from groundstation.model import GRAVITY_MPS2, PayloadModel, PayloadParams, rotation_body_to_ned
 
 AIR_DENSITY_KGPM3 = 1.225
@@ -249,16 +251,8 @@ class MultiliftPhysics:
         start = np.asarray(payload_start_ned_m, dtype=float)
         if payload is not None:
             veh = hover_formation_ned(payload, start)
-            self._g_body = payload.attachments_array_m
+            self._g_body, self._corners_body, self._wrench_pinv = payload_geometry(payload)
             half = np.array(payload.size_m) / 2.0
-            self._corners_body = np.array(
-                [[sx * half[0], sy * half[1], half[2]] for sx in (1, -1) for sy in (1, -1)]
-            )
-            wrench_map = np.zeros((6, 3 * self.n))
-            for i, g in enumerate(self._g_body):
-                wrench_map[0:3, 3 * i : 3 * i + 3] = np.eye(3)
-                wrench_map[3:6, 3 * i : 3 * i + 3] = _skew(g)
-            self._wrench_pinv = np.linalg.pinv(wrench_map)
             self._init_model_buffer(PayloadModel(payload))
             x0 = np.zeros(12)
             x0[0:3] = start
@@ -284,6 +278,18 @@ class MultiliftPhysics:
             tension_n=np.zeros(self.n),
         )
         self._force_cmd = np.zeros((self.n, 3))
+        self._compiled: CompiledStep | None = None
+
+    def __getstate__(self) -> dict:
+        # copies and pickles rebuild their CasADi buffers (which do not copy)
+        skip = ("_compiled", "_buf", "_trigger", "_buf_x", "_buf_f", "_buf_ext", "_buf_out")
+        return {k: v for k, v in self.__dict__.items() if k not in skip}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._compiled = None
+        if self.payload is not None:
+            self._init_model_buffer(PayloadModel(self.payload))
 
     def _init_model_buffer(self, model: PayloadModel) -> None:
         self._buf_x = np.zeros(12)
@@ -371,8 +377,51 @@ class MultiliftPhysics:
         thrust_dot = (self._force_cmd - thrust) / v.thrust_time_constant_s
         return vdot, acc, thrust_dot, xdot
 
+    def prepare(self) -> None:
+        """Build the compiled step now (a C compile of seconds on a fresh cache), not on
+        the first :meth:`step`."""
+        if self._compiled is None:
+            self._compiled = CompiledStep(self)
+
     def step(self, commands: list[VehicleCommand]) -> None:
-        """Advance one fixed step `dt_s` with the vehicles' commands held."""
+        """Advance one fixed step `dt_s` with the vehicles' commands held (compiled:
+        :mod:`groundstation.mock.physics_step`, the arithmetic of :meth:`step_reference`)."""
+        if self._compiled is None:
+            self._compiled = CompiledStep(self)
+        c, s, n = self._compiled, self.state, self.n
+        c.set_commands(commands)
+        c.set_limits(self.limits)  # a no-op while they are the ones set
+        c.p[LIMITS_SIZE * n :] = self.wind_ned_mps
+        views = (s.veh_pos_ned_m, s.veh_vel_ned_mps, s.veh_thrust_ned_n, s.payload_x,
+                 s.vel_integral_mps2, s.yaw_rad)  # fmt: skip
+        if len(c.views) == len(views) and all(map(operator.is_, views, c.views)):
+            c.y[:] = c.views_base  # the state is still the last step's (perhaps edited)
+        else:
+            c.y[: 3 * n] = s.veh_pos_ned_m.ravel()
+            c.y[3 * n : 6 * n] = s.veh_vel_ned_mps.ravel()
+            c.y[6 * n : 9 * n] = s.veh_thrust_ned_n.ravel()
+            c.y[9 * n : 9 * n + 12] = s.payload_x
+            c.y[9 * n + 12 : 12 * n + 12] = s.vel_integral_mps2.ravel()
+            c.y[12 * n + 12 :] = s.yaw_rad
+        c()
+        out = c.y_new.copy()  # a new array each step: earlier states held elsewhere stay
+        c.views_base = out
+        c.views = (
+            out[: 3 * n].reshape(n, 3),
+            out[3 * n : 6 * n].reshape(n, 3),
+            out[6 * n : 9 * n].reshape(n, 3),
+            out[9 * n : 9 * n + 12],
+            out[9 * n + 12 : 12 * n + 12].reshape(n, 3),
+            out[12 * n + 12 :],
+        )
+        (s.veh_pos_ned_m, s.veh_vel_ned_mps, s.veh_thrust_ned_n, s.payload_x,
+         s.vel_integral_mps2, s.yaw_rad) = c.views  # fmt: skip
+        s.time_s += self.dt_s
+        if self.payload is not None:
+            s.tension_n = c.tension.copy()
+
+    def step_reference(self, commands: list[VehicleCommand]) -> None:
+        """:meth:`step` in numpy, the formulation the compiled step is held to."""
         s, dt, v = self.state, self.dt_s, self.vehicle
         for i, cmd in enumerate(commands):
             on_ground = s.veh_pos_ned_m[i, 2] >= -0.02
@@ -454,36 +503,36 @@ def _wants_climb(cmd: VehicleCommand, pos: np.ndarray) -> bool:
     return cmd.acc_ned_mps2 is not None and cmd.acc_ned_mps2[2] < -0.5
 
 
-def attitude_quaternion(thrust_ned_n: np.ndarray, yaw_rad: float) -> tuple[float, ...]:
-    """Quaternion (w, x, y, z) of a multicopter whose body −z points along its thrust."""
-    mag = float(np.linalg.norm(thrust_ned_n))
-    z_b = -thrust_ned_n / mag if mag > 1e-6 else _DOWN.copy()
-    x_c = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-    y_b = _cross(z_b, x_c)
-    y_b /= max(np.linalg.norm(y_b), 1e-9)
-    x_b = _cross(y_b, z_b)
-    return rotation_to_quaternion(np.column_stack([x_b, y_b, z_b]))
+def attitude_quaternion(thrust_ned_n, yaw_rad: float) -> tuple[float, ...]:
+    """Quaternion (w, x, y, z) of a multicopter whose body −z points along its thrust
+    (scalar arithmetic: numpy's per-call cost on 3-vectors is most of the time here)."""
+    tx, ty, tz = thrust_ned_n.tolist() if hasattr(thrust_ned_n, "tolist") else thrust_ned_n
+    mag = math.sqrt(tx * tx + ty * ty + tz * tz)
+    zx, zy, zz = (-tx / mag, -ty / mag, -tz / mag) if mag > 1e-6 else (0.0, 0.0, 1.0)
+    cx, cy = math.cos(yaw_rad), math.sin(yaw_rad)
+    yx, yy, yz = zy * 0.0 - zz * cy, zz * cx - zx * 0.0, zx * cy - zy * cx  # z_b × x_c
+    norm = max(math.sqrt(yx * yx + yy * yy + yz * yz), 1e-9)
+    yx, yy, yz = yx / norm, yy / norm, yz / norm
+    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx  # y_b × z_b
+    return rotation_to_quaternion(((xx, yx, zx), (xy, yy, zy), (xz, yz, zz)))
 
 
-def rotation_to_quaternion(rot: np.ndarray) -> tuple[float, float, float, float]:
-    """(w, x, y, z) of a rotation matrix (Shepperd's method)."""
-    t = np.trace(rot)
+def rotation_to_quaternion(rot) -> tuple[float, float, float, float]:
+    """(w, x, y, z) of a rotation matrix (Shepperd's method); any 3×3 indexable as rot[i][j]."""
+    r = rot.tolist() if hasattr(rot, "tolist") else rot
+    t = r[0][0] + r[1][1] + r[2][2]
     if t > 0:
         s = math.sqrt(t + 1.0) * 2
-        return (
-            0.25 * s,
-            (rot[2, 1] - rot[1, 2]) / s,
-            (rot[0, 2] - rot[2, 0]) / s,
-            (rot[1, 0] - rot[0, 1]) / s,
-        )
-    i = int(np.argmax(np.diag(rot)))
+        return (0.25 * s, (r[2][1] - r[1][2]) / s, (r[0][2] - r[2][0]) / s, (r[1][0] - r[0][1]) / s)
+    diag = (r[0][0], r[1][1], r[2][2])
+    i = diag.index(max(diag))
     j, k = (i + 1) % 3, (i + 2) % 3
-    s = math.sqrt(1.0 + rot[i, i] - rot[j, j] - rot[k, k]) * 2
+    s = math.sqrt(1.0 + r[i][i] - r[j][j] - r[k][k]) * 2
     q = [0.0, 0.0, 0.0, 0.0]
-    q[0] = (rot[k, j] - rot[j, k]) / s
+    q[0] = (r[k][j] - r[j][k]) / s
     q[1 + i] = 0.25 * s
-    q[1 + j] = (rot[j, i] + rot[i, j]) / s
-    q[1 + k] = (rot[k, i] + rot[i, k]) / s
+    q[1 + j] = (r[j][i] + r[i][j]) / s
+    q[1 + k] = (r[k][i] + r[i][k]) / s
     return tuple(q)
 
 
@@ -493,7 +542,3 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
-def _skew(v) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])

@@ -8,7 +8,7 @@ return pymavlink message objects; the link packs them with the vehicle's system 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -35,9 +35,9 @@ _SENSORS = (
 _PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 
 
-@dataclass(frozen=True)
-class VehicleSnapshot:
-    """Ground truth of one vehicle as its autopilot would estimate it (NED, SI units)."""
+class VehicleSnapshot(NamedTuple):
+    """Ground truth of one vehicle as its autopilot would estimate it (NED, SI units); a
+    named tuple, as one is made per vehicle per Commander pass."""
 
     time_s: float
     pos_ned_m: tuple[float, float, float]
@@ -48,8 +48,7 @@ class VehicleSnapshot:
     cable_tension_n: float = 0.0
 
 
-@dataclass(frozen=True)
-class ModeReport:
+class ModeReport(NamedTuple):
     """What the heartbeat and status messages say about the autopilot."""
 
     armed: bool
@@ -294,6 +293,7 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "HOME_POSITION": 0.5,
 }
 MAX_RATE_HZ = 200.0
+TIME_EPS_S = 1e-9  # clocks that sum steps reach a due time a few ulps early: still due
 
 
 class StreamTable:
@@ -327,6 +327,10 @@ class StreamTable:
         self._interval_s[name] = interval
         self._next_s[name] = now_s
 
+    def next_due_s(self) -> float:
+        """The earliest time a stream comes due (inf: none streams)."""
+        return min(self._next_s.values(), default=math.inf)
+
     def interval_s(self, name: str) -> float | None:
         return self._interval_s.get(name)
 
@@ -334,7 +338,7 @@ class StreamTable:
         """Names whose time has come; schedules each one's next send."""
         out = []
         for name, nxt in self._next_s.items():
-            if now_s >= nxt:
+            if now_s >= nxt - TIME_EPS_S:
                 out.append(name)
                 interval = self._interval_s[name]
                 self._next_s[name] = nxt + interval if now_s - nxt < interval else now_s + interval

@@ -87,8 +87,15 @@ class MockWorld:
         self.rotor = bat.RotorPowerParams()
         self.batteries = [bat.battery_step(bat.BatteryState(), 0.0, 0.0, self.pack)] * n
         self.faults = FaultSchedule(config.faults)
+        # compiled before the first step (a C compile of seconds on a fresh cache): a mock
+        # paced to the wall clock would otherwise start seconds behind it
+        self.physics.prepare()
+        self._batteries = bat.CompiledBatteries(n, self.pack, self.rotor, self.physics.dt_s)
         self.links: list[FaultableLink] = []
         self.payload_link: FaultableLink | None = None
+        self._faults_key: tuple | None = None  # what the last apply_faults applied
+        self._faults_version = -1  # the schedule's version then
+        self._faults_next_s = -math.inf  # and when its next fault starts or ends
         self.sim_s = 0.0
         self.steps = 0
         self.rejected = 0  # well-formed messages with absurd content, ignored
@@ -124,6 +131,12 @@ class MockWorld:
                     if f.vehicle in (None, s):
                         self.batteries[i] = bat.with_soc(self.batteries[i], f.value)
         self._faults_applied_s = now
+        self._faults_version = self.faults.version
+        self._faults_next_s = self.faults.next_change_s(now)
+        key = (tuple(active), tuple(self.links), self.payload_link)
+        if key == self._faults_key:
+            return  # the same faults on the same links: their effects stand as applied
+        self._faults_key = key
         targets = [*zip(self.sysids, self.links, strict=False)]
         if self.payload_link is not None:
             targets.append((self.config.payload_sysid, self.payload_link))
@@ -148,6 +161,18 @@ class MockWorld:
 
     # ------------------------------------------------------------------ messages
 
+    def next_faults_s(self) -> float:
+        """When :meth:`faults_due` next holds, unless a fault is armed before then."""
+        return -math.inf if self._faults_key is None else self._faults_next_s
+
+    def faults_due(self) -> bool:
+        """Whether :meth:`apply_faults` would change anything now (a fault starts or ends, or
+        one was armed since the last call); a round may skip it otherwise."""
+        now = self.sim_s
+        if self._faults_version != self.faults.version or self._faults_key is None:
+            return True
+        return self._faults_next_s <= now
+
     def handle(self, i: int, msg) -> list:
         """Vehicle i's autopilot takes `msg` at the world's time; the messages it answers."""
         try:
@@ -157,8 +182,12 @@ class MockWorld:
             return []
 
     def telemetry(self, i: int) -> list:
-        """Vehicle i's autopilot advanced to the world's time: the messages now due."""
-        return self.autopilots[i].update(self.sim_s, self.snapshot(i, self.sim_s))
+        """Vehicle i's autopilot advanced to the world's time: the messages now due. Between
+        its Commander passes and streams the autopilot has nothing to do (no snapshot)."""
+        ap = self.autopilots[i]
+        if self.sim_s < ap.next_update_s():
+            return []
+        return ap.update(self.sim_s, self.snapshot(i, self.sim_s))
 
     # ------------------------------------------------------------------ physics
 
@@ -176,10 +205,9 @@ class MockWorld:
         dt = self.physics.dt_s
         cmds = [ap.command for ap in self.autopilots]
         self.physics.step(cmds)
-        thrust = self.physics.thrust_magnitude_n()
-        for i, cmd in enumerate(cmds):
-            p = bat.electrical_power_w(float(thrust[i]), cmd.armed, self.rotor)
-            self.batteries[i] = bat.battery_step(self.batteries[i], p, dt, self.pack)
+        armed = [1.0 if cmd.armed else 0.0 for cmd in cmds]
+        self.batteries = self._batteries(self.physics.state.veh_thrust_ned_n, armed,
+                                         self.batteries)  # fmt: skip
         self.sim_s += dt
         self.steps += 1
 
@@ -187,12 +215,13 @@ class MockWorld:
         """Vehicle i's ground truth as its autopilot sees it, stamped `now`."""
         s = self.physics.state
         tension = float(s.tension_n[i]) if s.tension_n.size else 0.0
+        pos = tuple(s.veh_pos_ned_m[i].tolist())  # Python floats: cheaper to use than numpy's
         return VehicleSnapshot(
             now,
-            tuple(s.veh_pos_ned_m[i]),
-            tuple(s.veh_vel_ned_mps[i]),
+            pos,
+            tuple(s.veh_vel_ned_mps[i].tolist()),
             self.physics.vehicle_quaternion(i),
-            self.physics.on_ground(i),
+            pos[2] >= -0.02,
             self.batteries[i],
             tension,
         )

@@ -28,6 +28,7 @@ from groundstation.simtime.transport import InProcessLink
 from groundstation.simtime.vehicle import SimPayloadLink, SimVehicleLink
 
 ODOMETRY_RATE_HZ = 100.0  # the networked mock's default
+MAX_SKIP_S = 0.1  # the longest run of rounds without a pass through the loop (virtual s)
 
 
 class SimFleet:
@@ -92,23 +93,56 @@ class SimFleet:
         self._driver = asyncio.get_running_loop().create_task(self._drive(), name="sim-world")
 
     async def _drive(self) -> None:
-        dt = self.world.physics.dt_s
-        t0, k = self.clock.now_s() - self.world.sim_s, self.world.steps
+        """Rounds every `dt`; between two, the loop's time skips ahead directly when nothing
+        else is due (:meth:`VirtualTimeLoop.skip_to`), else the task sleeps. At least every
+        :data:`MAX_SKIP_S` it sleeps anyway, so the loop polls its real sockets."""
+        loop = asyncio.get_running_loop()
+        skip_to = getattr(loop, "skip_to", None)
+        world = self.world
+        dt = world.physics.dt_s
+        t0, k = self.clock.now_s() - world.sim_s, world.steps
+        slept_s = self.clock.now_s()
         while True:
             self._round()
             k += 1
-            await asyncio.sleep(t0 + k * dt - self.clock.now_s())
+            quiet_until, deliver_at = self._quiet_until_s()
+            while True:
+                now = self.clock.now_s()
+                delay = t0 + k * dt - now
+                if skip_to is None or now - slept_s >= MAX_SKIP_S or not skip_to(delay):
+                    await asyncio.sleep(delay)
+                    slept_s = self.clock.now_s()
+                    break
+                if world.sim_s >= quiet_until or self.clock.now_s() >= deliver_at:
+                    break  # something is due in this round: the whole round
+                world.step()  # a round with nothing due but the step
+                k += 1
+
+    def _quiet_until_s(self) -> tuple[float, float]:
+        """(world time from which a round has more to do than its physics step, loop time
+        from which something reaches the ground station), as of now; nothing outside the
+        world changes either until the loop runs something else (which ends the skip)."""
+        links = (*self._links, self._payload_transport)
+        quiet = min(
+            min(link.next_up_s() for link in links),
+            min(ap.next_update_s() for ap in self.world.autopilots),
+            self.world.next_faults_s(),
+            self._payload_system.next_update_s(),
+        )
+        return quiet, min(link.next_down_s() for link in links)
 
     def _round(self) -> None:
         """One round of the world at its time, then one physics step; deliveries to the
         ground station at the loop's time."""
         world = self.world
         now = world.sim_s
-        world.apply_faults()
+        if world.faults_due():  # else applying them again changes nothing
+            world.apply_faults()
         for i, link in enumerate(self._links):
-            for msg in link.receive(now):
-                for out in world.handle(i, msg):
-                    link.send(out, now)
+            if link.next_up_s() <= now:
+                for msg in link.receive(now):
+                    for out in world.handle(i, msg):
+                        link.send(out, now)
             for out in world.telemetry(i):
                 link.send(out, now)
         self._payload_system.poll(now)
@@ -116,8 +150,9 @@ class SimFleet:
         world.step()
         ground_now = self.clock.now_s()
         for vehicle, link in zip(self.vehicles, self._links, strict=True):
-            for msg in link.deliver(ground_now):
-                vehicle.on_message(msg, ground_now)
+            if link.next_down_s() <= ground_now:
+                for msg in link.deliver(ground_now):
+                    vehicle.on_message(msg, ground_now)
         for msg in self._payload_transport.deliver(ground_now):
             self.payload.on_message(msg, ground_now)
 
