@@ -101,14 +101,20 @@ def main() -> None:
     args = ap.parse_args()
     config, plan = load_inputs(args.fleet, args.plan)
     flight, world, cpu_s, _, _ = fly(config, plan, args.physics_rate, instrument=False)
-    print(f"plan {plan.mission_name}, physics {args.physics_rate:g} Hz, "
-          f"{world.steps} steps, result: {flight.result.reason}")  # fmt: skip
+    print(
+        f"plan {plan.mission_name}, physics {args.physics_rate:g} Hz, "
+        f"{world.steps} steps, result: {flight.result.reason}"
+    )
     ratio, cpu_ratio = flight.sim_s / flight.wall_s, flight.sim_s / cpu_s
-    print(f"simulated {flight.sim_s:.2f} s in {flight.wall_s:.2f} s wall ({cpu_s:.2f} s CPU): "
-          f"sim/wall = {ratio:.2f}, sim/CPU = {cpu_ratio:.2f}")  # fmt: skip
+    print(
+        f"simulated {flight.sim_s:.2f} s in {flight.wall_s:.2f} s wall ({cpu_s:.2f} s CPU): "
+        f"sim/wall = {ratio:.2f}, sim/CPU = {cpu_ratio:.2f}"
+    )
     flight, world, cpu_s, totals, samples = fly(config, plan, args.physics_rate, instrument=True)
-    print(f"the same flight again, each part timed (the timing's own cost included): "
-          f"{flight.wall_s:.2f} s wall, {cpu_s:.2f} s CPU")  # fmt: skip
+    print(
+        f"the same flight again, each part timed (the timing's own cost included): "
+        f"{flight.wall_s:.2f} s wall, {cpu_s:.2f} s CPU"
+    )
     harness = [totals["round"][k] - totals["physics"][k] - totals["autopilots"][k] for k in (0, 1)]
     parts = {
         "physics": totals["physics"],
@@ -119,13 +125,17 @@ def main() -> None:
     print(f"  {'':16s} {'wall s':>7s} {'%':>5s} {'µs/step':>8s}   {'CPU s':>6s} {'µs/step':>8s}")
     n = world.steps
     for name, (wall, cpu) in parts.items():
-        print(f"  {name:16s} {wall:7.2f} {100 * wall / flight.wall_s:5.1f} {1e6 * wall / n:8.1f}"
-              f"   {cpu:6.2f} {1e6 * cpu / n:8.1f}")  # fmt: skip
+        print(
+            f"  {name:16s} {wall:7.2f} {100 * wall / flight.wall_s:5.1f} {1e6 * wall / n:8.1f}"
+            f"   {cpu:6.2f} {1e6 * cpu / n:8.1f}"
+        )
     new_wall, new_cpu = step_cost_us(samples, "step")
     old_wall, old_cpu = step_cost_us(samples, "step_reference")
-    print(f"physics step alone on {len(samples)} states of this flight: compiled "
-          f"{new_wall:.1f} µs wall ({new_cpu:.1f} CPU), numpy formulation {old_wall:.1f} µs "
-          f"wall ({old_cpu:.1f} CPU): {old_cpu / new_cpu:.0f}x")  # fmt: skip
+    print(
+        f"physics step alone on {len(samples)} states of this flight: compiled "
+        f"{new_wall:.1f} µs wall ({new_cpu:.1f} CPU), numpy formulation {old_wall:.1f} µs "
+        f"wall ({old_cpu:.1f} CPU): {old_cpu / new_cpu:.0f}x"
+    )
 
 
 if __name__ == "__main__":

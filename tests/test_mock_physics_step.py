@@ -34,8 +34,15 @@ PHYSICS = {
     "alone": MultiliftPhysics(N, None),
     "200 Hz": MultiliftPhysics(N, PARAMS, dt_s=1.0 / 200.0),
 }
-FIELDS = ("veh_pos_ned_m", "veh_vel_ned_mps", "veh_thrust_ned_n", "payload_x",
-          "vel_integral_mps2", "yaw_rad", "tension_n")  # fmt: skip
+FIELDS = (
+    "veh_pos_ned_m",
+    "veh_vel_ned_mps",
+    "veh_thrust_ned_n",
+    "payload_x",
+    "vel_integral_mps2",
+    "yaw_rad",
+    "tension_n",
+)
 
 
 def floats(lo: float, hi: float):
@@ -64,8 +71,15 @@ def scenes(draw):
     physics = copy.deepcopy(PHYSICS[kind])
     s = physics.state
     alt = draw(floats(-3.0, 0.3))
-    x = np.array([*draw(vec3(-1.0, 1.0))[:2], alt, *draw(vec3(-0.4, 0.4)),
-                  *draw(vec3(-3.0, 3.0)), *draw(vec3(-2.0, 2.0))])  # fmt: skip
+    x = np.array(
+        [
+            *draw(vec3(-1.0, 1.0))[:2],
+            alt,
+            *draw(vec3(-0.4, 0.4)),
+            *draw(vec3(-3.0, 3.0)),
+            *draw(vec3(-2.0, 2.0)),
+        ]
+    )
     x[2] = min(x[2], 0.0) - PARAMS.size_m[2] / 2 + draw(floats(-0.05, 0.05))
     s.payload_x = x
     spots = hover_formation_ned(PARAMS, x[0:3])
@@ -130,11 +144,13 @@ def test_scalar_attitude_quaternion_matches_numpy(thrust, yaw):
 def test_scalar_rotation_to_quaternion_rotates_as_the_matrix(euler):
     rot = rotation_body_to_ned(np.array(euler))
     w, x, y, z = rotation_to_quaternion(rot)
-    from_q = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])  # fmt: skip
+    from_q = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     np.testing.assert_allclose(from_q, rot, atol=1e-12)
 
 
@@ -154,9 +170,19 @@ BATTERIES = CompiledBatteries(N, *BATTERY_SETUP)
 
 @settings(max_examples=200, deadline=None)
 @given(
-    st.lists(st.tuples(vec3(-40.0, 40.0), st.booleans(), floats(-0.1, 1.1), floats(0.0, 6000.0),
-                       floats(0.0, 3e5), floats(-50.0, 2000.0)), min_size=N, max_size=N),
-)  # fmt: skip
+    st.lists(
+        st.tuples(
+            vec3(-40.0, 40.0),
+            st.booleans(),
+            floats(-0.1, 1.1),
+            floats(0.0, 6000.0),
+            floats(0.0, 3e5),
+            floats(-50.0, 2000.0),
+        ),
+        min_size=N,
+        max_size=N,
+    ),
+)
 def test_compiled_batteries_match_the_scalar_battery_step(vehicles):
     pack, rotor, dt = BATTERY_SETUP
     batteries = BATTERIES

@@ -62,8 +62,9 @@ def _without_log_space(text: str) -> str:
 
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory):
-    return [_fly_recorded(tmp_path_factory.mktemp(f"run{k}"), seed) for k, seed in
-            enumerate((7, 7, 8))]  # fmt: skip
+    return [
+        _fly_recorded(tmp_path_factory.mktemp(f"run{k}"), seed) for k, seed in enumerate((7, 7, 8))
+    ]
 
 
 def test_the_scenario_flies_and_loses_packets(flights):
@@ -78,9 +79,10 @@ def test_the_same_seed_publishes_the_same_records(flights):
     (a, _), (b, _), _ = flights
     assert len(a.records) == len(b.records) > 1000
     differing = [
-        k for k, (x, y) in enumerate(zip(a.records, b.records, strict=True))
+        k
+        for k, (x, y) in enumerate(zip(a.records, b.records, strict=True))
         if pickle.dumps(x) != pickle.dumps(y)
-    ]  # fmt: skip
+    ]
     assert len(differing) == 1  # the log-space check, and nothing else
     x, y = a.records[differing[0]], b.records[differing[0]]
     assert x.text.startswith("log space:") and x.text != y.text

@@ -40,8 +40,12 @@ def test_the_lost_vehicle_is_safety_within_the_link_timeout(flight):
     assert result.unreachable == ("vehicle2",)
     assert "vehicle2" in result.safety_reasons[0] and "silent" in result.safety_reasons[0]
     assert transitions(flight.records) == [
-        State.TAKE_OFF, State.HOVER, State.FOLLOW_TRAJ, State.SAFETY, State.GROUND,
-    ]  # fmt: skip
+        State.TAKE_OFF,
+        State.HOVER,
+        State.FOLLOW_TRAJ,
+        State.SAFETY,
+        State.GROUND,
+    ]
     follow = ticks(flight.records, State.FOLLOW_TRAJ)
     assert 1.5 <= follow[-1].plan_time_s <= 1.5 + LINK_TIMEOUT_S + 2 * PERIOD_S
     first_safety = ticks(flight.records, State.SAFETY)[0]

@@ -61,9 +61,15 @@ def test_preflight_passes_every_check(flight):
     preflight = flight.result.preflight
     assert preflight.ok
     assert [c.name for c in preflight.checks] == [
-        "plan model", "parameters", "links", "sources", "disarmed", "health", "batteries",
+        "plan model",
+        "parameters",
+        "links",
+        "sources",
+        "disarmed",
+        "health",
+        "batteries",
         "payload estimate",
-    ]  # fmt: skip
+    ]
     assert "88 parameters as in the files" in preflight.checks[1].reason
 
 

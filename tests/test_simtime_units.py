@@ -173,8 +173,11 @@ def test_health_comes_from_sys_status_and_the_position_messages():
     t = link.telemetry(0.0, 0.5)
     assert t.armable
     assert t.health_missing == (
-        "gyro calibration", "local position", "global position", "home position",
-    )  # fmt: skip
+        "gyro calibration",
+        "local position",
+        "global position",
+        "home position",
+    )
 
 
 def _members(protocol) -> list[str]:

@@ -150,9 +150,14 @@ class CompiledBatteries:
             current = (ocv - ca.sqrt(disc)) / (2.0 * r)
             voltage = ocv - current * r
             used_ah = current * dt_s / 3600.0
-            out += [ca.fmax(soc - used_ah / pack.capacity_ah, 0.0), voltage, current,
-                    voltage * current, consumed + used_ah * 1000.0,
-                    energy + voltage * current * dt_s]  # fmt: skip
+            out += [
+                ca.fmax(soc - used_ah / pack.capacity_ah, 0.0),
+                voltage,
+                current,
+                voltage * current,
+                consumed + used_ah * 1000.0,
+                energy + voltage * current * dt_s,
+            ]
         fn = ca.Function(f"mock_batteries_{n}", [thrust, armed, state], [ca.vertcat(*out)])
         self._fn = compiled(fn)
         self.n = n

@@ -176,8 +176,9 @@ def check_arguments(args: argparse.Namespace) -> None:
     sysids = [*(args.sysids or range(1, n + 1)), PAYLOAD_SYSID]
     for sysid, _ in args.signing_key:
         if sysid not in sysids:
-            raise ValueError(f"--signing-key {sysid}=…: no vehicle has system ID {sysid}; "
-                             f"allowed {sysids}")  # fmt: skip
+            raise ValueError(
+                f"--signing-key {sysid}=…: no vehicle has system ID {sysid}; allowed {sysids}"
+            )
     if args.odometry_rate > args.physics_rate:
         raise ValueError(
             f"--odometry-rate {args.odometry_rate:g}: allowed at most --physics-rate "

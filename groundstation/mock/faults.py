@@ -26,8 +26,14 @@ from collections.abc import Collection
 from dataclasses import dataclass
 
 KINDS = (
-    "link-loss", "packet-loss", "latency", "battery-low", "arm-refuse", "disarm-refuse", "gust",
-)  # fmt: skip
+    "link-loss",
+    "packet-loss",
+    "latency",
+    "battery-low",
+    "arm-refuse",
+    "disarm-refuse",
+    "gust",
+)
 _VALUE_RANGE = {
     "packet-loss": (0.0, 100.0, None),
     "latency": (0.0, 10000.0, None),

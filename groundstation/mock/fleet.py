@@ -245,8 +245,12 @@ class MockFleet:
         if msg.target_system != ap.sysid:
             return
         if ap.armed:
-            link.send(tm.statustext(mavlink.MAV_SEVERITY_WARNING,
-                                    "Signing: key change refused while armed"), now)  # fmt: skip
+            link.send(
+                tm.statustext(
+                    mavlink.MAV_SEVERITY_WARNING, "Signing: key change refused while armed"
+                ),
+                now,
+            )
             return
         key = bytes(msg.secret_key)
         if not any(key) and msg.initial_timestamp == 0:

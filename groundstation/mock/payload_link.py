@@ -130,9 +130,11 @@ class PayloadLink:
             ):
                 o = self.geo_origin
                 reply = mavlink.MAVLink_gps_global_origin_message(
-                    int(o.lat_deg * 1e7), int(o.lon_deg * 1e7), int(o.alt_m * 1000),
+                    int(o.lat_deg * 1e7),
+                    int(o.lon_deg * 1e7),
+                    int(o.alt_m * 1000),
                     int(now_s * 1e6),
-                )  # fmt: skip
+                )
                 result = mavlink.MAV_RESULT_ACCEPTED
             self.link.send(
                 mavlink.MAVLink_command_ack_message(

@@ -392,8 +392,14 @@ class MultiliftPhysics:
         c.set_commands(commands)
         c.set_limits(self.limits)  # a no-op while they are the ones set
         c.p[LIMITS_SIZE * n :] = self.wind_ned_mps
-        views = (s.veh_pos_ned_m, s.veh_vel_ned_mps, s.veh_thrust_ned_n, s.payload_x,
-                 s.vel_integral_mps2, s.yaw_rad)  # fmt: skip
+        views = (
+            s.veh_pos_ned_m,
+            s.veh_vel_ned_mps,
+            s.veh_thrust_ned_n,
+            s.payload_x,
+            s.vel_integral_mps2,
+            s.yaw_rad,
+        )
         if len(c.views) == len(views) and all(map(operator.is_, views, c.views)):
             c.y[:] = c.views_base  # the state is still the last step's (perhaps edited)
         else:
@@ -414,8 +420,14 @@ class MultiliftPhysics:
             out[9 * n + 12 : 12 * n + 12].reshape(n, 3),
             out[12 * n + 12 :],
         )
-        (s.veh_pos_ned_m, s.veh_vel_ned_mps, s.veh_thrust_ned_n, s.payload_x,
-         s.vel_integral_mps2, s.yaw_rad) = c.views  # fmt: skip
+        (
+            s.veh_pos_ned_m,
+            s.veh_vel_ned_mps,
+            s.veh_thrust_ned_n,
+            s.payload_x,
+            s.vel_integral_mps2,
+            s.yaw_rad,
+        ) = c.views
         s.time_s += self.dt_s
         if self.payload is not None:
             s.tension_n = c.tension.copy()

@@ -31,10 +31,20 @@ from groundstation.model import GRAVITY_MPS2, PayloadModel, PayloadParams, rotat
 CMD_SIZE = 14
 LIMITS_SIZE = 13
 LIMIT_FIELDS = (
-    "xy_p", "z_p", "xy_vel_p", "xy_vel_i", "z_vel_p", "z_vel_i", "xy_vel_max_mps",
-    "z_vel_max_up_mps", "z_vel_max_dn_mps", "acc_hor_max_mps2", "acc_up_max_mps2",
-    "acc_down_max_mps2", "tilt_max_rad",
-)  # fmt: skip
+    "xy_p",
+    "z_p",
+    "xy_vel_p",
+    "xy_vel_i",
+    "z_vel_p",
+    "z_vel_i",
+    "xy_vel_max_mps",
+    "z_vel_max_up_mps",
+    "z_vel_max_dn_mps",
+    "acc_hor_max_mps2",
+    "acc_up_max_mps2",
+    "acc_down_max_mps2",
+    "tilt_max_rad",
+)
 INTEGRAL_LIMIT_MPS2 = 6.0
 YAW_TIME_CONSTANT_S = 0.3
 AIR_DENSITY_KGPM3 = 1.225
@@ -54,8 +64,11 @@ def payload_geometry(payload: PayloadParams) -> tuple[np.ndarray, np.ndarray, np
     wrench_map = np.zeros((6, 3 * n))
     for i, g in enumerate(g_body):
         wrench_map[0:3, 3 * i : 3 * i + 3] = np.eye(3)
-        wrench_map[3:6, 3 * i : 3 * i + 3] = [[0.0, -g[2], g[1]], [g[2], 0.0, -g[0]],
-                                               [-g[1], g[0], 0.0]]  # fmt: skip
+        wrench_map[3:6, 3 * i : 3 * i + 3] = [
+            [0.0, -g[2], g[1]],
+            [g[2], 0.0, -g[0]],
+            [-g[1], g[0], 0.0],
+        ]
     return g_body, corners, np.linalg.pinv(wrench_map)
 
 
@@ -181,12 +194,14 @@ def build_step(physics) -> ca.Function:
     def contact_body(x, rot):
         """The ground's forces at the attachment points, body frame, (3, n)."""
         net, moment = ca.SX.zeros(3), ca.SX.zeros(3)
-        for c_body, (c_ned, cv) in zip(corners_body, _points_ned(rot, x, corners_body),
-                                       strict=True):  # fmt: skip
+        for c_body, (c_ned, cv) in zip(
+            corners_body, _points_ned(rot, x, corners_body), strict=True
+        ):
             depth = x[2] + c_ned[2]
             touching = depth > 0.0
-            normal = ca.fmax(ca.if_else(touching, con.stiffness_npm * depth
-                                        + con.damping_nspm * cv[2], 0.0), 0.0)  # fmt: skip
+            normal = ca.fmax(
+                ca.if_else(touching, con.stiffness_npm * depth + con.damping_nspm * cv[2], 0.0), 0.0
+            )
             fric = ca.if_else(touching, -con.friction_nspm * cv[0:2], ca.DM.zeros(2))
             f_body = rot.T @ ca.vertcat(fric, -normal)
             net += f_body
@@ -195,8 +210,10 @@ def build_step(physics) -> ca.Function:
 
     def deriv(yy):
         pos, vel, thr, x = split(yy)
-        acc = [(thr[i] - v.drag_ns_per_m * (vel[i] - wind)) / v.mass_kg + GRAVITY_MPS2 * down
-               for i in range(n)]  # fmt: skip
+        acc = [
+            (thr[i] - v.drag_ns_per_m * (vel[i] - wind)) / v.mass_kg + GRAVITY_MPS2 * down
+            for i in range(n)
+        ]
         if payload is not None:
             _, pulls, rot = cables(pos, vel, x)
             forces_body = ca.horzcat(*[rot.T @ f for f in pulls]) + contact_body(x, rot)
@@ -228,8 +245,9 @@ def build_step(physics) -> ca.Function:
     tension = cables(pos, vel, x)[0] if payload is not None else [ca.SX(0.0)] * n
     y_new = ca.vertcat(*pos, *vel, *thr, x, *integ1, *yaw1)
     name = f"mock_step_{n}"
-    return ca.Function(name, [y, u, p], [y_new, ca.vertcat(*tension)], ["y", "u", "p"],
-                       ["y_new", "tension"])  # fmt: skip
+    return ca.Function(
+        name, [y, u, p], [y_new, ca.vertcat(*tension)], ["y", "u", "p"], ["y_new", "tension"]
+    )
 
 
 @lru_cache(maxsize=32)
@@ -244,8 +262,15 @@ class CompiledStep:
     def __init__(self, physics) -> None:
         n = physics.n
         self.n = n
-        self.fn = _compiled_step(n, physics.dt_s, physics.vehicle, physics.cable,
-                                 physics.contact, physics.drag, physics.payload)  # fmt: skip
+        self.fn = _compiled_step(
+            n,
+            physics.dt_s,
+            physics.vehicle,
+            physics.cable,
+            physics.contact,
+            physics.drag,
+            physics.payload,
+        )
         self.y = np.zeros(state_size(n))
         self.u = np.zeros(CMD_SIZE * n)
         self.p = np.zeros(LIMITS_SIZE * n + 3)

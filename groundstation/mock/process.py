@@ -49,9 +49,13 @@ class MockChild:
         # A session of its own: a Ctrl-C at the owner's terminal is the owner's to handle
         # (SAFETY first); the mock stops when the owner says so, or dies.
         self._proc = subprocess.Popen(
-            self._args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
+            self._args,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
             start_new_session=True,
-        )  # fmt: skip
+        )
         ready = threading.Event()
 
         def drain() -> None:
@@ -167,10 +171,14 @@ class MockProcess(MockChild):
         and the vehicles provisioned with the keys of the links it signs."""
         sysids = tuple(v.system_id for v in fleet.vehicles)
         links = [*fleet.vehicles, fleet.payload]
-        keys = [f"--signing-key={v.system_id}={v.signing.key_path}"
-                for v in links if v.signing is not None]  # fmt: skip
-        return cls(len(fleet.vehicles), faults=faults, sysids=sysids, payload=fleet.model,
-                   extra_args=keys)  # fmt: skip
+        keys = [
+            f"--signing-key={v.system_id}={v.signing.key_path}"
+            for v in links
+            if v.signing is not None
+        ]
+        return cls(
+            len(fleet.vehicles), faults=faults, sysids=sysids, payload=fleet.model, extra_args=keys
+        )
 
     @property
     def sysids(self) -> list[int]:

@@ -48,8 +48,9 @@ _UNKNOWN_COVARIANCE = [math.nan] + [0.0] * 20
 ORIGIN_SETTLE_S = 0.5  # between a vehicle's EKF origin and its first vision pose
 # 4 cm stretch at the hover tension: compliant enough for PX4 SIH's 3–8 cm hover jitter
 # (offline: 3 cm vehicle jitter kept every tension within 1.0–3.8 N, attitude std < 1°).
-VIRTUAL_CABLE = CableParams(length_m=PayloadParams().cable_length_m, stiffness_npm=60.0,
-                            damping_nspm=10.0)  # fmt: skip
+VIRTUAL_CABLE = CableParams(
+    length_m=PayloadParams().cable_length_m, stiffness_npm=60.0, damping_nspm=10.0
+)
 # A vehicle's true state (SIH's display link), else its estimate; both lat/lon/alt + v.
 POSITION_MESSAGES = ["HIL_STATE_QUATERNION", "GLOBAL_POSITION_INT"]
 POSITION_MESSAGE_IDS = (
@@ -115,9 +116,18 @@ class VirtualPayload:
                 )
                 for msg_id in POSITION_MESSAGE_IDS:
                     c.mav.command_long_send(
-                        c.target_system or 0, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                        msg_id, 20000, 0, 0, 0, 0, 0,
-                    )  # fmt: skip
+                        c.target_system or 0,
+                        1,
+                        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                        0,
+                        msg_id,
+                        20000,
+                        0,
+                        0,
+                        0,
+                        0,
+                        0,
+                    )
 
         for i, c in enumerate(self.conns):
             while (msg := c.recv_match(type=POSITION_MESSAGES, blocking=False)) is not None:
@@ -165,9 +175,12 @@ class VirtualPayload:
             self._origin_sent_s[i] = now
             o = self.link.geo_origin
             conn.mav.set_gps_global_origin_send(
-                msg.get_srcSystem(), int(o.lat_deg * 1e7), int(o.lon_deg * 1e7),
-                int(o.alt_m * 1000), int(now * 1e6),
-            )  # fmt: skip
+                msg.get_srcSystem(),
+                int(o.lat_deg * 1e7),
+                int(o.lon_deg * 1e7),
+                int(o.alt_m * 1000),
+                int(now * 1e6),
+            )
         if now - self._origin_sent_s[i] < ORIGIN_SETTLE_S:
             return
         roll, pitch, yaw = euler_from_quaternion(tuple(msg.attitude_quaternion))

@@ -206,8 +206,7 @@ class MockWorld:
         cmds = [ap.command for ap in self.autopilots]
         self.physics.step(cmds)
         armed = [1.0 if cmd.armed else 0.0 for cmd in cmds]
-        self.batteries = self._batteries(self.physics.state.veh_thrust_ned_n, armed,
-                                         self.batteries)  # fmt: skip
+        self.batteries = self._batteries(self.physics.state.veh_thrust_ned_n, armed, self.batteries)
         self.sim_s += dt
         self.steps += 1
 

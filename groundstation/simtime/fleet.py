@@ -43,8 +43,10 @@ class SimFleet:
         odometry_rate_hz: float = ODOMETRY_RATE_HZ,
     ) -> None:
         if [v.system_id for v in config.vehicles] != world.sysids or not world.has_payload:
-            raise FleetError(f"{config.source}: the world's systems {world.sysids} (payload "
-                             f"{world.has_payload}) are not the fleet's")  # fmt: skip
+            raise FleetError(
+                f"{config.source}: the world's systems {world.sysids} (payload "
+                f"{world.has_payload}) are not the fleet's"
+            )
         self.config = config
         self.clock = clock
         self.world = world
@@ -64,8 +66,9 @@ class SimFleet:
         self._driver: asyncio.Task | None = None
 
     @classmethod
-    async def connect(cls, config: FleetConfig, world: MockWorld, clock: VirtualClock,
-                      seed: int = 0) -> SimFleet:  # fmt: skip
+    async def connect(
+        cls, config: FleetConfig, world: MockWorld, clock: VirtualClock, seed: int = 0
+    ) -> SimFleet:
         """Start the world's stepping, reconcile the frames as :meth:`Fleet.connect` does
         and ask every vehicle for BATTERY_STATUS at the fleet's rate."""
         fleet = cls(config, world, clock, seed)
@@ -80,10 +83,12 @@ class SimFleet:
             raise FleetError(f"{exc}; refusing to fly") from exc
         for vehicle, offset in zip(fleet.vehicles, offsets, strict=True):
             vehicle.set_frame_offset(offset)
-        await asyncio.gather(*(
-            v.request_message_rate(mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, BATTERY_RATE_HZ)
-            for v in fleet.vehicles
-        ))  # fmt: skip
+        await asyncio.gather(
+            *(
+                v.request_message_rate(mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, BATTERY_RATE_HZ)
+                for v in fleet.vehicles
+            )
+        )
         return fleet
 
     # ------------------------------------------------------------------ the world's steps

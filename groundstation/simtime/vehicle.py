@@ -38,10 +38,20 @@ ATTEMPTS = 3  # MAVSDK's command retries, the first send included
 KILL_MAGIC = 21196  # ARM_DISARM param2 of MAVSDK's kill: disarm in the air
 # PX4 (main, sub) mode → MAVSDK's FlightMode name.
 FLIGHT_MODES = {
-    (1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 1): "READY", (4, 2): "TAKEOFF",
-    (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RETURN_TO_LAUNCH", (4, 6): "LAND",
-    (5, 0): "ACRO", (6, 0): "OFFBOARD", (7, 0): "STABILIZED", (8, 0): "RATTITUDE",
-}  # fmt: skip
+    (1, 0): "MANUAL",
+    (2, 0): "ALTCTL",
+    (3, 0): "POSCTL",
+    (4, 1): "READY",
+    (4, 2): "TAKEOFF",
+    (4, 3): "HOLD",
+    (4, 4): "MISSION",
+    (4, 5): "RETURN_TO_LAUNCH",
+    (4, 6): "LAND",
+    (5, 0): "ACRO",
+    (6, 0): "OFFBOARD",
+    (7, 0): "STABILIZED",
+    (8, 0): "RATTITUDE",
+}
 _RESULTS = {
     mavlink.MAV_RESULT_DENIED: "COMMAND_DENIED",
     mavlink.MAV_RESULT_TEMPORARILY_REJECTED: "COMMAND_DENIED_TEMPORARILY_REJECTED",
@@ -148,10 +158,11 @@ class SimVehicleLink:
             prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
             self._armable = bool(msg.onboard_control_sensors_health & prearm)
             self._sensors_missing = tuple(
-                what for what, bit in _HEALTH_SENSORS
+                what
+                for what, bit in _HEALTH_SENSORS
                 if msg.onboard_control_sensors_present & bit
                 and not msg.onboard_control_sensors_health & bit
-            )  # fmt: skip
+            )
         elif kind == "BATTERY_STATUS":
             cells = [v for v in msg.voltages if v != 0xFFFF]
             amps = msg.current_battery / 100.0 if msg.current_battery != -1 else -1.0
@@ -210,9 +221,17 @@ class SimVehicleLink:
         o = self._offset_ned_m
         p = [sp.pos_ned_m[k] - o[k] for k in range(3)]
         msg = mavlink.MAVLink_set_position_target_local_ned_message(
-            int(now * 1000) & 0xFFFFFFFF, self.slot.system_id, 1, MAV_FRAME_LOCAL_NED,
-            TYPE_MASK_POS_VEL_ACC, *p, *sp.vel_ned_mps, *sp.acc_ned_mps2, 0.0, 0.0,
-        )  # fmt: skip
+            int(now * 1000) & 0xFFFFFFFF,
+            self.slot.system_id,
+            1,
+            MAV_FRAME_LOCAL_NED,
+            TYPE_MASK_POS_VEL_ACC,
+            *p,
+            *sp.vel_ned_mps,
+            *sp.acc_ned_mps2,
+            0.0,
+            0.0,
+        )
         self._link.post(msg, now)
 
     def _fail(self, what: str, why: str) -> CommandError:
@@ -253,8 +272,9 @@ class SimVehicleLink:
 
     async def request_message_rate(self, msg_id: int, rate_hz: float) -> None:
         """SET_MESSAGE_INTERVAL for `msg_id` at `rate_hz`."""
-        await self._command("message rate", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id,
-                            1e6 / rate_hz)  # fmt: skip
+        await self._command(
+            "message rate", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz
+        )
 
     async def gps_origin(self) -> GeoOrigin | None:
         """The vehicle's EKF origin (GPS_GLOBAL_ORIGIN, asked for with REQUEST_MESSAGE)."""
@@ -292,11 +312,21 @@ class SimVehicleLink:
 async def _request_origin(link, clock, answers, system_id: int) -> GeoOrigin | None:
     """REQUEST_MESSAGE GPS_GLOBAL_ORIGIN; the origin it answers with, or None."""
     request = mavlink.MAVLink_command_long_message(
-        system_id, 0, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-        mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 0, 0, 0, 0, 0, 0,
-    )  # fmt: skip
-    origin = await _ask(link, clock, answers, request,
-                        lambda m: m.get_type() == "GPS_GLOBAL_ORIGIN")  # fmt: skip
+        system_id,
+        0,
+        mavlink.MAV_CMD_REQUEST_MESSAGE,
+        0,
+        mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )
+    origin = await _ask(
+        link, clock, answers, request, lambda m: m.get_type() == "GPS_GLOBAL_ORIGIN"
+    )
     if origin is None:
         return None
     return GeoOrigin(origin.latitude / 1e7, origin.longitude / 1e7, origin.altitude / 1000.0)
@@ -338,8 +368,7 @@ class SimPayloadLink:
 
     async def gps_origin(self, timeout_s: float = 2.0) -> GeoOrigin | None:
         """The geodetic origin of the payload's frame (GPS_GLOBAL_ORIGIN)."""
-        return await _request_origin(self._link, self._clock, self._answers,
-                                     self.source.system_id)  # fmt: skip
+        return await _request_origin(self._link, self._clock, self._answers, self.source.system_id)
 
     def close(self) -> None:
         self._link.close()
