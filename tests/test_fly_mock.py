@@ -1,9 +1,10 @@
 """Whole flights against the mock, in real time, through the operator's code path.
 
 Each scenario flies once and asserts everything it shows. Bounds stated here:
-payload tracking error over FOLLOW_TRAJ (max, rms) ≤ (0.4, 0.15) m with either controller;
-SAFETY within the 0.5 s link timeout plus two control ticks of a vehicle's last message.
+payload tracking error over FOLLOW_TRAJ (max, rms) ≤ (0.4, 0.15) m with either controller.
 The two end-to-end flights also record their logs for the energy comparison that follows them.
+A vehicle's lost link, a refused arm and a low battery are flown in simulated time
+(`tests/test_simtime_*.py`), on the same mock vehicles without the MAVLink sockets.
 """
 
 from __future__ import annotations
@@ -215,42 +216,6 @@ def test_proposed_controller_spends_energy_more_evenly(hardware_logs):
     # more than 1 % above the baseline.
     assert ldp.avg_total_power_w <= 1.01 * base.avg_total_power_w
     assert 150.0 < ldp.avg_individual_power_w < 250.0  # of the order of Table 5's 189 W
-
-
-@pytest.mark.timeout(150)
-def test_link_cut_reaction_time_and_landing():
-    result, records, truth = _fly(faults=["link-loss:vehicle=2,at=FOLLOW_TRAJ+1.5"])
-    assert not result.ok and result.unreachable == ("vehicle2",)
-    assert "vehicle2" in result.safety_reasons[0]
-    assert _transitions(records)[:3] == [State.TAKE_OFF, State.HOVER, State.FOLLOW_TRAJ]
-    first_safety = next(r for r in records if isinstance(r, TickRecord) and r.state is State.SAFETY)
-    v2 = first_safety.snapshot.vehicles[1]
-    # SAFETY began this long after the last message vehicle 2 sent before the cut
-    reaction_s = v2.heard_age_s
-    assert 0.5 <= reaction_s <= 0.5 + 2 * PERIOD_S, reaction_s
-    assert _transitions(records)[-2:] == [State.SAFETY, State.GROUND]
-    _all_down_and_disarmed(truth)
-    lost = truth["vehicles"][1]
-    assert lost["mode"] == "LAND"  # PX4 offboard-loss action COM_OBL_RC_ACT = 4
-
-
-@pytest.mark.timeout(60)
-def test_refused_arming_leaves_nobody_armed():
-    result, records, truth = _fly(faults=["arm-refuse:vehicle=3"])
-    assert not result.ok and result.final_state is State.GROUND
-    assert "vehicle3" in result.reason and "arm" in result.reason
-    assert State.HOVER not in _transitions(records)
-    assert not any(v["armed"] for v in truth["vehicles"])
-    assert all(v["pos_ned_m"][2] > -0.05 for v in truth["vehicles"])
-
-
-@pytest.mark.timeout(120)
-def test_low_battery_enters_safety():
-    result, records, truth = _fly(faults=["battery-low:vehicle=1,value=0.1,at=HOVER+1"])
-    assert not result.ok and "battery" in result.safety_reasons[0]
-    assert State.SAFETY in _transitions(records)
-    assert State.FOLLOW_TRAJ not in _transitions(records)  # before the script's FOLLOW
-    _all_down_and_disarmed(truth)
 
 
 @pytest.mark.timeout(120)
