@@ -12,13 +12,14 @@ One step a line, `#` starts a comment:
   niced worker can take tens of seconds;
 - `sleep SECONDS`.
 
+Every sleep and wait counts in the flight's clock (`runner.clock`): the wall clock on
+hardware, the simulator's time in simulation.
+
 A script stops early when the flight is over (landed, refused, killed).
 """
 
 from __future__ import annotations
 
-import asyncio
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -159,29 +160,29 @@ async def play(runner: MissionRunner, steps: tuple[ScriptStep, ...]) -> None:
 async def _replan_ready(runner: MissionRunner, s: ScriptStep) -> None:
     """Wait for the re-plan asked for: ready, or ScriptTimeout (failed, dropped, too late)."""
     await runner.next_tick()  # the GOTO before this line has been applied
-    deadline = time.monotonic() + s.seconds
+    deadline = runner.clock.now_s() + s.seconds
     while (status := runner.replan_status) == "pending":
         if runner.flight_over.is_set():
             return
-        if time.monotonic() > deadline:
+        if runner.clock.now_s() > deadline:
             raise ScriptTimeout(
                 f"script line {s.line}: the re-plan was not ready after {s.seconds:g} s"
             )
-        await asyncio.sleep(0.02)
+        await runner.clock.sleep(0.02)
     if status != "ready":
         raise ScriptTimeout(f"script line {s.line}: no re-plan ready ({status})")
 
 
 async def _replanner_ready(runner: MissionRunner, s: ScriptStep) -> None:
     """Wait for the re-planner worker: ready, or ScriptTimeout (unavailable, too late)."""
-    deadline = time.monotonic() + s.seconds
+    deadline = runner.clock.now_s() + s.seconds
     while (status := runner.replanner_status) == "starting":
         if runner.flight_over.is_set():
             return
-        if time.monotonic() > deadline:
+        if runner.clock.now_s() > deadline:
             raise ScriptTimeout(
                 f"script line {s.line}: the re-planner was still starting after {s.seconds:g} s"
             )
-        await asyncio.sleep(0.02)
+        await runner.clock.sleep(0.02)
     if status != "ready":
         raise ScriptTimeout(f"script line {s.line}: no re-planner ({status})")

@@ -8,7 +8,9 @@ firmware parameter files to it as `fly --mock` does, and flies the script on a
 rules of :func:`groundstation.mission.flight.fly`: a script that ends in the air is SAFETY,
 then the flight is waited for, and a second more for the last actions. External events
 (GAMEPAD_LOST from the gamepad's reader) are submitted `after_s` into a state. The
-mission's transitions arm the world's `at=STATE+s` faults. After the flight the world runs
+mission's transitions arm the world's `at=STATE+s` faults. GOTO (`RunnerConfig(replan=True)`)
+re-plans with :class:`~groundstation.control.inline_replanner.InlineReplanner`: the worker's
+solver on a thread, which holds the virtual time still, so a solve takes no simulated time. After the flight the world runs
 on until every vehicle is disarmed and still (a lost one lands by PX4's own failsafe), at
 most `settle_s`, and its ground truth is taken.
 """
@@ -19,10 +21,12 @@ import asyncio
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
+from groundstation.control.inline_replanner import InlineReplanner
 from groundstation.fleet.config import FleetConfig, Frames, load_fleet
 from groundstation.fleet.params import apply_fleet
 from groundstation.mission.config import RunnerConfig
@@ -101,8 +105,10 @@ def _submit_external(runner: MissionRunner, externals: Iterable[ExternalEvent]) 
 
 
 async def _fly_runner(fleet, plan, steps, config, listeners, recorder, externals):
-    """Fly `steps` with a new runner by :func:`groundstation.mission.flight.fly`'s rules."""
-    runner = MissionRunner(fleet, plan, config)
+    """Fly `steps` with a new runner by :func:`groundstation.mission.flight.fly`'s rules;
+    GOTO's re-planner solves inline on the flight's clock (no simulated time per solve)."""
+    replanner = partial(InlineReplanner, clock=fleet.clock)
+    runner = MissionRunner(fleet, plan, config, replanner=replanner)
     for listener in [*listeners, _submit_external(runner, externals)]:
         runner.add_listener(listener)
     if recorder is not None:
