@@ -10,9 +10,9 @@ then the flight is waited for, and a second more for the last actions. External 
 (GAMEPAD_LOST from the gamepad's reader) are submitted `after_s` into a state. The
 mission's transitions arm the world's `at=STATE+s` faults. GOTO (`RunnerConfig(replan=True)`)
 re-plans with :class:`~groundstation.control.inline_replanner.InlineReplanner`: the worker's
-solver on a thread, which holds the virtual time still, so a solve takes no simulated time. After the flight the world runs
-on until every vehicle is disarmed and still (a lost one lands by PX4's own failsafe), at
-most `settle_s`, and its ground truth is taken.
+solver on a thread, which holds the virtual time still, so a solve takes no simulated time.
+After the flight the world runs on until every vehicle is disarmed and still (a lost one
+lands by PX4's own failsafe), at most `settle_s`, and its ground truth is taken.
 """
 
 from __future__ import annotations
