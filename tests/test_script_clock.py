@@ -1,0 +1,87 @@
+"""A script's `wait replan` and `wait replanner` count in the flight's clock: on a virtual
+clock they time out, or return, at the simulated time the script asked for, whatever the
+wall time."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from groundstation.mission.script import ScriptTimeout, parse_script, play
+from groundstation.simtime.loop import VirtualClock, VirtualTimeLoop
+
+POLL_S = 0.02  # the waits' poll period
+
+
+class _Runner:
+    """What `play` reads of a runner: its clock, the flight's end, the re-planning's status
+    (`status` until `ready_at_s` on the clock, then "ready")."""
+
+    def __init__(self, clock: VirtualClock, status: str, ready_at_s: float) -> None:
+        self.clock = clock
+        self.flight_over = asyncio.Event()
+        self._status, self._ready_at_s = status, ready_at_s
+
+    def _now_status(self) -> str:
+        return "ready" if self.clock.now_s() >= self._ready_at_s else self._status
+
+    @property
+    def replan_status(self) -> str:
+        return self._now_status()
+
+    @property
+    def replanner_status(self) -> str:
+        return self._now_status()
+
+    async def next_tick(self) -> None:
+        await self.clock.sleep(POLL_S)
+
+
+def _play(line: str, status: str, ready_at_s: float) -> tuple[float, Exception | None]:
+    """Play the one-line script; the virtual time it ended at, and what it raised."""
+
+    async def main():
+        clock = VirtualClock(asyncio.get_running_loop())
+        try:
+            await play(_Runner(clock, status, ready_at_s), parse_script(line))
+        except ScriptTimeout as exc:
+            return clock.now_s(), exc
+        return clock.now_s(), None
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+        return runner.run(main())
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    which=st.sampled_from([("replan", "pending"), ("replanner", "starting")]),
+    timeout_s=st.floats(0.0, 120.0),
+)
+def test_a_wait_that_never_ends_times_out_in_the_flights_time(which, timeout_s):
+    what, status = which
+    ended_s, raised = _play(f"wait {what} {timeout_s!r}", status, float("inf"))
+    assert isinstance(raised, ScriptTimeout)
+    assert f"after {timeout_s:g} s" in str(raised)
+    start_s = POLL_S if what == "replan" else 0.0  # `wait replan` waits for a tick first
+    assert start_s + timeout_s < ended_s <= start_s + timeout_s + POLL_S + 1e-6
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    what=st.sampled_from(["replan", "replanner"]),
+    ready_at_s=st.floats(0.0, 100.0),
+)
+def test_a_wait_returns_at_the_first_poll_once_ready(what, ready_at_s):
+    status = "pending" if what == "replan" else "starting"
+    ended_s, raised = _play(f"wait {what} 120", status, ready_at_s)
+    assert raised is None
+    assert ready_at_s <= ended_s <= max(ready_at_s, POLL_S) + POLL_S + 1e-6
+
+
+@pytest.mark.parametrize(("what", "status"), [("replan", "dropped"), ("replanner", "no NLP")])
+def test_a_wait_for_what_will_not_come_stops_the_script(what, status):
+    _, raised = _play(f"wait {what} 10", status, float("inf"))
+    assert isinstance(raised, ScriptTimeout) and f"({status})" in str(raised)
