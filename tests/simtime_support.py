@@ -21,9 +21,10 @@ PLAN = ROOT / "missions" / "plans" / "hardware.plan.json"
 PERIOD_S = 1 / 50
 
 
-def fly(script: str | None = None, **kwargs) -> SimFlight:
-    """Fly `script` (default: the default script) of the hardware plan in simulated time."""
-    config, plan = load_inputs(FLEET, PLAN)
+def fly(script: str | None = None, plan_path: Path = PLAN, **kwargs) -> SimFlight:
+    """Fly `script` (default: the default script) of `plan_path` (default: the hardware
+    plan) in simulated time."""
+    config, plan = load_inputs(FLEET, plan_path)
     steps = parse_script(script, "test script") if script else load_script(None)
     return fly_simulated(config, plan, steps, **kwargs)
 
