@@ -59,7 +59,8 @@ class InlineReplanner:
         wall_limit_s: float = WALL_LIMIT_S,
     ) -> None:
         self.clock = clock
-        self.solve_limit_s = solve_limit_s  # the caller's deadline: on `clock`, in poll()
+        # `Replanner`'s IPOPT limit, kept for its interface: on `clock` a solve takes no time
+        self.solve_limit_s = solve_limit_s
         self.wall_summaries: list[ReplanSummary] = []  # each answer's summary, wall times
         self._loop = asyncio.get_running_loop()
         self._executor = ThreadPoolExecutor(1, thread_name_prefix="inline-replanner")
