@@ -250,16 +250,25 @@ class Replanner:
 
 def _late(request_id: int, latency_s: float, deadline_s: float) -> ReplanAnswer:
     return ReplanAnswer(
-        request_id, False, f"late: no plan within the deadline of {deadline_s:.3g} s", True,
+        request_id,
+        False,
+        f"late: no plan within the deadline of {deadline_s:.3g} s",
+        True,
         latency_s,
-    )  # fmt: skip
+    )
 
 
 def _with_latency(answer: ReplanAnswer, latency_s: float) -> ReplanAnswer:
     return ReplanAnswer(
-        answer.request_id, answer.ok, answer.reason, False, latency_s,
-        answer.plan, answer.table, answer.summary,
-    )  # fmt: skip
+        answer.request_id,
+        answer.ok,
+        answer.reason,
+        False,
+        latency_s,
+        answer.plan,
+        answer.table,
+        answer.summary,
+    )
 
 
 class _WorkerProcess:
@@ -381,9 +390,12 @@ class _Worker:
             return ReplanAnswer(request.request_id, False, str(exc), False, 0.0)
         except Exception:  # a defect: report it rather than die silently
             return ReplanAnswer(
-                request.request_id, False, f"re-planner error: {traceback.format_exc()}", False,
+                request.request_id,
+                False,
+                f"re-planner error: {traceback.format_exc()}",
+                False,
                 0.0,
-            )  # fmt: skip
+            )
         self.last = (segment.segments[0].to, outcome.result)
         done = time.perf_counter()
         summary = outcome.plan.summary

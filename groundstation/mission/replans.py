@@ -4,6 +4,8 @@ hand the ready one to FOLLOW."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from groundstation.control.replanner import Replanner
@@ -30,7 +32,7 @@ class Replans:
         params: PayloadParams,
         memory: Memory,
         bus: Publisher,
-        worker: type[Replanner] = Replanner,
+        worker: Callable[..., Replanner] = Replanner,
     ) -> None:
         self.planner = planner
         self._worker = worker  # the re-planner's class (tests: one solving inline)

@@ -25,6 +25,7 @@ import asyncio
 import gc
 import json
 import logging
+from collections.abc import Callable
 
 import numpy as np
 
@@ -59,7 +60,7 @@ class MissionRunner:
 
     Attach a recorder or a TUI with :meth:`add_listener`; send operator commands with
     :meth:`submit` (thread-safe); :meth:`run` runs until :meth:`stop`. `replanner` is the
-    re-planner worker's class (GOTO, with `RunnerConfig.replan`).
+    re-planner worker's maker (GOTO, with `RunnerConfig.replan`; simulated time: an inline one).
     """
 
     def __init__(
@@ -67,7 +68,7 @@ class MissionRunner:
         fleet: Fleet,
         plan: Plan,
         config: RunnerConfig | None = None,
-        replanner: type[Replanner] = Replanner,
+        replanner: Callable[..., Replanner] = Replanner,
     ) -> None:
         self.fleet = fleet
         self.plan = plan

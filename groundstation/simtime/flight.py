@@ -68,8 +68,12 @@ class SimFlight:
     wall_s: float
 
 
-def world_for(config: FleetConfig, faults: Iterable[str] = (), physics_rate_hz: float = 500.0,
-              vehicle_params: dict[int, dict] | None = None) -> MockWorld:  # fmt: skip
+def world_for(
+    config: FleetConfig,
+    faults: Iterable[str] = (),
+    physics_rate_hz: float = 500.0,
+    vehicle_params: dict[int, dict] | None = None,
+) -> MockWorld:
     """The mock's world standing in for `config`'s fleet, with `faults` (mock syntax) and
     PX4 parameters set per system ID (`vehicle_params`)."""
     world = MockWorld(
@@ -150,8 +154,9 @@ def _settled(world: MockWorld) -> bool:
     )
 
 
-async def _fly(config, plan, steps, runner_config, listeners, world, seed, recorder, settle_s,
-               externals):  # fmt: skip
+async def _fly(
+    config, plan, steps, runner_config, listeners, world, seed, recorder, settle_s, externals
+):
     clock = VirtualClock(asyncio.get_running_loop())
     fleet = await SimFleet.connect(replace(config, frames=Frames("gps")), world, clock, seed)
     try:
@@ -159,8 +164,9 @@ async def _fly(config, plan, steps, runner_config, listeners, world, seed, recor
         await fleet.wait_for_telemetry()
         records: list = []
         listeners = [_trigger_faults(world), records.append, *listeners]
-        result = await _fly_runner(fleet, plan, steps, runner_config, listeners, recorder,
-                                   externals)  # fmt: skip
+        result = await _fly_runner(
+            fleet, plan, steps, runner_config, listeners, recorder, externals
+        )
         deadline = clock.now_s() + settle_s
         while not _settled(world) and clock.now_s() < deadline:
             await clock.sleep(0.25)
@@ -191,8 +197,18 @@ def fly_simulated(
     world = world or world_for(config, faults, physics_rate_hz, vehicle_params)
     wall0 = time.perf_counter()
     with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
-        flight = _fly(config, plan, steps, runner_config, list(listeners), world, seed,
-                      recorder, settle_s, tuple(externals))  # fmt: skip
+        flight = _fly(
+            config,
+            plan,
+            steps,
+            runner_config,
+            list(listeners),
+            world,
+            seed,
+            recorder,
+            settle_s,
+            tuple(externals),
+        )
         result, records, truth = runner.run(flight)
         sim_s = runner.get_loop().time()
     return SimFlight(result, records, truth, sim_s, time.perf_counter() - wall0)
