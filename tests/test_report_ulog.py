@@ -426,3 +426,4 @@ def test_a_vehicle_without_telemetry_cannot_be_aligned(tmp_path, capsys):
         "vehicle3.ulg: cannot align",
         "0 battery samples of vehicle3",
     )
+    assert not (tmp_path / "rep").exists()  # nothing half-written
