@@ -17,12 +17,14 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from groundstation import px4
 from groundstation.fleet.config import load_fleet
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.guard import LinkGuard
 from groundstation.fleet.snapshot import Setpoint
 from groundstation.fleet.vehicle import CommandError
 from groundstation.fly.target import fleet_on_mock
+from groundstation.mission.config import RunnerConfig
 from groundstation.mission.profiles import DescentProfile
 from groundstation.mock.process import MockProcess
 from groundstation.sitl.fleet import SitlFleet
@@ -154,8 +156,8 @@ def test_the_mock_keeps_the_px4_rules_the_flight_software_relies_on(px4_build):
         mock_forwarded = forwarded(urls[0], ("127.0.0.1", mock.ports.listen_ports[0]))
         mock_out = _run(fleet_on_mock(template, urls, "own"))
     with SitlFleet(px4_build, template, "formation", navigation="gps") as sitl:
-        px4 = sitl.instances[0]
-        px4_forwarded = forwarded(sitl.config.vehicles[0].url, ("127.0.0.1", px4.ports.gcs_listen))
+        gcs_port = sitl.instances[0].ports.gcs_listen
+        px4_forwarded = forwarded(sitl.config.vehicles[0].url, ("127.0.0.1", gcs_port))
         px4_out = _run(sitl.config)
     mock_out["another system's heartbeat forwarded"] = mock_forwarded
     px4_out["another system's heartbeat forwarded"] = px4_forwarded
@@ -165,4 +167,10 @@ def test_the_mock_keeps_the_px4_rules_the_flight_software_relies_on(px4_build):
     assert px4_out["OFFBOARD armed, a live setpoint"] == "accepted"
     assert not px4_out["landed holding below the ground at vz = 0"]
     assert px4_out["landed with the descent commanded"]
-    assert abs(seconds["mock"] - seconds["px4"]) < 2.5, seconds
+    # PX4's land detector never lands sooner than the mock's model of it (its three stages,
+    # 3 × LNDMC_TRIG_TIME) and, like the mock, lands well inside the time the runner waits
+    # before handing a vehicle to PX4's Land. Alone it took 3.8-4.0 s (the mock 3.7 s); in a
+    # CI run 6.3 s, on a machine shared with three more SIH instances.
+    model_s = px4.landing_detected_after_s()
+    assert model_s <= seconds["mock"] < model_s + 1.0, seconds
+    assert model_s <= seconds["px4"] < RunnerConfig().land_escalation_s, seconds

@@ -7,6 +7,11 @@ a distance sensor), so it is still "in the air" 10 s after the descent reached t
 The runner says the refusal once and retries every second until the disarm is accepted; it
 hands vehicle 4 to PX4's Land (no more setpoints to it) and disarms it once PX4 says it has
 landed; the flight ends LANDED, ok.
+
+In a second flight the ground station's process stalls for 3 s on the ground, before the
+disarms: every link then looks silent for longer than COM_OF_LOSS_T. That silence is the
+stall's, not the links': no vehicle is given up, each is disarmed, and only then is the
+flight over.
 """
 
 from __future__ import annotations
@@ -14,17 +19,15 @@ from __future__ import annotations
 import pytest
 
 from groundstation.mission.machine import State
+from groundstation.simtime.flight import Stall
 from tests.simtime_support import (
     assert_all_down_and_disarmed,
     events,
     first_event,
     fly,
+    ticks,
     transitions,
 )
-
-pytestmark = (
-    pytest.mark.alone
-)  # CPU-bound for tens of seconds: beside a real-time flight it starves it
 
 # CPU-bound for tens of seconds: beside a real-time flight it starves it
 pytestmark = pytest.mark.alone
@@ -79,3 +82,25 @@ def test_a_vehicle_still_in_the_air_is_handed_to_px4s_land(flight):
     assert all(v["last_setpoint_s"] > disarmed.t_mono_s for v in flight.truth["vehicles"][:3])
     others = [v for k, v in enumerate(flight.truth["vehicles"]) if k != 3]
     assert all(v["mode"] != "LAND" for v in others)
+
+
+STALL_S = 3.0
+STALL_AFTER_S = 7.0  # into LANDING: the vehicles on the ground, not yet disarmed (8.5 s)
+
+
+@pytest.fixture(scope="module")
+def stalled():
+    return fly(externals=[Stall(State.LANDING, STALL_AFTER_S, STALL_S)])
+
+
+def test_a_stall_of_this_process_gives_no_vehicle_up(stalled):
+    result = stalled.result
+    assert result.final_state is State.GROUND and result.unreachable == (), result
+    assert events(stalled.records, containing="RUNNER_STALLED"), "the stall was not said"
+    landed = first_event(stalled.records, "LANDED from runner")
+    for k in range(1, 5):
+        disarmed = first_event(stalled.records, f"vehicle{k}: disarmed on the ground")
+        assert disarmed.t_mono_s < landed.t_mono_s
+    last = ticks(stalled.records)[-1].snapshot
+    assert not any(v.armed for v in last.vehicles)  # what the flight's log ends with
+    assert_all_down_and_disarmed(stalled.truth)

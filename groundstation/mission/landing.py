@@ -20,6 +20,7 @@ from groundstation.mission.records import EventKind
 from groundstation.mission.shaping import Demand
 
 AIRBORNE_MARGIN_M = 0.05  # payload this far above its ground height counts as hanging
+PERIOD_S = 0.1  # the disarming's own loop
 
 
 def safety_hold_until(ctx: PhaseContext, now_s: float, snap: FleetSnapshot) -> float:
@@ -85,9 +86,12 @@ class Disarming:
 
     A vehicle silent for longer than COM_OF_LOSS_T is given up (unreachable): it has left
     offboard for PX4's own offboard-loss Land, and no setpoint of ours steers it any more.
-    One silent for less (a link's glitch, or this process stalled) is waited for: all links
-    silent at once for half a second must not end the landing while the vehicles are in the
-    air. A given-up vehicle heard again is disarmed once it is on the ground.
+    One silent for less (a link's glitch) is waited for: all links silent at once for half a
+    second must not end the landing while the vehicles are in the air. Silence counts only
+    while this process runs: after a stall of its own (``Memory.stalled_at_s``), every link
+    looks silent for as long as the stall, so a vehicle is given up only once it has also
+    been silent COM_OF_LOSS_T since. A given-up vehicle heard again is reachable again, and
+    disarmed once it is on the ground.
 
     A vehicle still armed `land_escalation_s` after the descent's setpoints reached the
     ground is handed to PX4's own Land (NAV_LAND; no more setpoints go to it), and the
@@ -128,23 +132,28 @@ class Disarming:
                 late = now - self.descent_end_s
                 ctx.bus.info(f"still armed {late:.0f} s after the descent: {armed}", ok=False)
                 self.report_at_s = now + ctx.config.landed_timeout_s
-            await ctx.clock.sleep(0.1)
+            await ctx.clock.sleep(PERIOD_S)
+            if ctx.clock.now_s() - now > PERIOD_S + ctx.limits.stall_timeout_s:
+                ctx.memory.stalled_at_s = ctx.clock.now_s()  # woke this late: stalled
+
+    def _given_up(self, v, now_s: float) -> bool:
+        """Silent past COM_OF_LOSS_T, counted since this process last stalled."""
+        silent_s = min(v.heard_age_s, now_s - self.ctx.memory.stalled_at_s)
+        return px4.offboard_signal_lost(silent_s, self.ctx.limits.offboard_loss_timeout_s)
 
     def _reachable(self, snap: FleetSnapshot) -> list:
-        """The (link, telemetry) pairs still heard; those silent past COM_OF_LOSS_T given up."""
-        t_loss = self.ctx.limits.offboard_loss_timeout_s
-        self.ctx.memory.unreachable |= {
-            f"vehicle{v.cable}"
-            for v in snap.vehicles
-            if px4.offboard_signal_lost(v.heard_age_s, t_loss)
-        }
+        """The (link, telemetry) pairs still heard; those given up (:meth:`_given_up`) are
+        the flight's unreachable vehicles until they are heard again."""
+        now = self.ctx.clock.now_s()
+        memory = self.ctx.memory
+        memory.unreachable = {f"vehicle{v.cable}" for v in snap.vehicles if self._given_up(v, now)}
         pairs = zip(self.ctx.fleet.vehicles, snap.vehicles, strict=True)
         return [(link, v) for link, v in pairs if v.link_alive]
 
     def _all_down(self, snap: FleetSnapshot, reachable: list) -> bool:
-        t_loss = self.ctx.limits.offboard_loss_timeout_s
+        now = self.ctx.clock.now_s()
         silent = [v for v in snap.vehicles if not v.link_alive]
-        if any(not px4.offboard_signal_lost(v.heard_age_s, t_loss) for v in silent):
+        if any(not self._given_up(v, now) for v in silent):
             return False  # silent, but not yet given up: waited for
         armed_by_us = self.ctx.memory.arming is not None
         return all(not v.armed for _, v in reachable) and (

@@ -13,6 +13,7 @@ and :mod:`~groundstation.mission.landing`.
 from __future__ import annotations
 
 import asyncio
+import math
 from collections.abc import Callable, Coroutine
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple
@@ -68,6 +69,9 @@ class Memory:
     arming: asyncio.Task | None = None  # the arm + OFFBOARD commands, once sent
     handed_over: set[int] = field(default_factory=set)  # cables in PX4's own Land
     unreachable: set[str] = field(default_factory=set)  # vehicles given up as lost
+    # when this process was last seen stalled (a tick, or a phase's own loop, later than the
+    # stall timeout): a link's silence counts only from then on, not the stall's own
+    stalled_at_s: float = -math.inf
 
 
 @dataclass(eq=False)

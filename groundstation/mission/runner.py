@@ -186,6 +186,8 @@ class MissionRunner:
         self._commands.drain(snap)
         self._replans.on_tick(snap)
         limits, recorder = self.fleet.config.limits, self._commands.recorder
+        if late > limits.stall_timeout_s:
+            self._ctx.memory.stalled_at_s = now  # the links' silence so far was partly ours
         self._alarms.apply_new(snapshot_alarms(snap, limits, recorder, index, late), "snapshot")
         tracking = self.state in (State.HOVER, State.FOLLOW_TRAJ)
         out = self._phase.tick(now, snap)

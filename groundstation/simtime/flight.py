@@ -8,9 +8,12 @@ firmware parameter files to it as `fly --mock` does, and flies the script on a
 rules of :func:`groundstation.mission.flight.fly`: a script that ends in the air is SAFETY,
 then the flight is waited for, and a second more for the last actions. External events
 (GAMEPAD_LOST from the gamepad's reader) are submitted `after_s` into a state. The
-mission's transitions arm the world's `at=STATE+s` faults. GOTO (`RunnerConfig(replan=True)`)
-re-plans with :class:`~groundstation.control.inline_replanner.InlineReplanner`: the worker's
-solver on a thread, which holds the virtual time still, so a solve takes no simulated time.
+mission's transitions arm the world's `at=STATE+s` faults. A :class:`Stall` stands for this
+process starved of the CPU: the ground station's loop stops for `duration_s` of the flight's
+time while the world's time goes on (the world then catches up, its messages arriving late).
+GOTO (`RunnerConfig(replan=True)`) re-plans with
+:class:`~groundstation.control.inline_replanner.InlineReplanner`: the worker's solver on a
+thread, which holds the virtual time still, so a solve takes no simulated time.
 After the flight the world runs on until every vehicle is disarmed and still (a lost one
 lands by PX4's own failsafe), at most `settle_s`, and its ground truth is taken.
 """
@@ -93,8 +96,18 @@ def world_for(
     return world
 
 
-def _submit_external(runner: MissionRunner, externals: Iterable[ExternalEvent]) -> Listener:
-    """Submit each external event `after_s` into its state (once), on the loop."""
+@dataclass(frozen=True)
+class Stall:
+    """The ground station's process stopped for `duration_s`, `after_s` seconds after the
+    mission enters `state`: nothing runs on its loop meanwhile, the world's time goes on."""
+
+    state: State
+    after_s: float
+    duration_s: float
+
+
+def _submit_external(runner: MissionRunner, externals: Iterable[ExternalEvent | Stall]) -> Listener:
+    """Submit each external event (or stall the loop) `after_s` into its state (once)."""
     pending = list(externals)
 
     def listener(record) -> None:
@@ -103,7 +116,10 @@ def _submit_external(runner: MissionRunner, externals: Iterable[ExternalEvent]) 
         loop = asyncio.get_running_loop()
         for e in [e for e in pending if e.state is record.outcome.after]:
             pending.remove(e)
-            loop.call_later(e.after_s, runner.submit, e.event, e.source)
+            if isinstance(e, Stall):
+                loop.call_later(e.after_s, loop.advance, e.duration_s)
+            else:
+                loop.call_later(e.after_s, runner.submit, e.event, e.source)
 
     return listener
 
@@ -187,7 +203,7 @@ def fly_simulated(
     physics_rate_hz: float = 500.0,
     settle_s: float = SETTLE_S,
     vehicle_params: dict[int, dict] | None = None,
-    externals: Iterable[ExternalEvent] = (),
+    externals: Iterable[ExternalEvent | Stall] = (),
     world: MockWorld | None = None,
 ) -> SimFlight:
     """Fly `steps` of `plan` on `config`'s fleet in simulated time; see the module docstring.
