@@ -1,8 +1,8 @@
 """CasADi functions as compiled C, cached on disk by the hash of their generated code.
 
 CasADi's virtual machine evaluates a small expression (the model's Jacobians: ~550
-instructions) at about 10 µs a call here; the same function compiled with the system's C
-compiler takes about 1 µs. :func:`compiled` generates the C code of a function, compiles it once
+instructions) several times slower than the same function compiled with the system's C
+compiler. :func:`compiled` generates the C code of a function, compiles it once
 into a shared library under the cache directory (`$GROUNDSTATION_CACHE` or
 `~/.cache/groundstation`, subfolder `casadi`) named by the code's SHA-256, and loads it with
 `casadi.external`. Same code, same library: a changed model makes new code and a new library,
@@ -10,10 +10,10 @@ so a stale one is never loaded. Where no C compiler is found (`cc`, `gcc` or `cl
 or it fails, the function is returned as it is, slower but identical in value.
 
 :class:`Pointwise` evaluates such a function over many points through CasADi's zero-copy
-buffers: converting CasADi's outputs to numpy costs ~10 µs a point, more than the evaluation.
+buffers: converting CasADi's outputs to numpy costs more than the evaluation.
 
 Only small functions pay off: whole NLPs make tens of megabytes of C that take minutes to
-compile (measured: 136 s at -O1 for the 31-node collocation, 1.5x faster to evaluate).
+compile, for little gain (the figures: `docs/DECISIONS.md`, 2026-12-15, the sweep).
 """
 
 from __future__ import annotations

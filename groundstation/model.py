@@ -502,11 +502,6 @@ class PayloadModel:
         """Numeric ẋ from the symbolic model."""
         return np.asarray(self.f_ext(x, u, force_ext_ned)).ravel()
 
-    def hover_state(self, pos_ned_m=(0.0, 0.0, 0.0)) -> np.ndarray:
-        x = np.zeros(STATE_SIZE)
-        x[0:3] = pos_ned_m
-        return x
-
 
 @cache
 def model_for(params: PayloadParams) -> PayloadModel:

@@ -182,10 +182,8 @@ def landing_detected_after_s(lndmc_trig_time_s: float = LNDMC_TRIG_TIME_S) -> fl
 GROUND_PUSH_M = 0.5
 """How far below each vehicle's ground, and below its own height estimate once at that floor,
 the descent's position setpoints go. With the thrust low on the ground, a SIH vehicle's
-estimate sank 0.5–0.9 m below the ground (mocap and GPS alike); a floor above the estimate
-made PX4 climb back toward it and land detection never came (one vehicle handed to PX4's
-Land; 20 s without a landing in the conformance test). Pushed 0.5 m below its own estimate:
-landed 3.3 s after the descent command, LAND to all four disarmed 8.3 s, measured."""
+estimate sinks below the ground; a floor above the estimate made PX4 climb back toward it,
+and land detection never came (`docs/DECISIONS.md`, 2026-12-15, the descent)."""
 
 # ---------------------------------------------------------------------- battery
 

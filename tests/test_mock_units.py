@@ -138,6 +138,15 @@ def test_offboard_needs_a_live_setpoint_and_disarm_preflight_follows_the_paramet
     assert any(m.get_type() == "STATUSTEXT" and "preflight" in m.text for m in out)
 
 
+def test_flight_termination_is_accepted_only_armed_and_stops_the_motors():
+    ap = Autopilot(1, (0.0, 0.0, 0.0))
+    ap.update(0.0, _snap(0.0))
+    assert _cmd(ap, 0.1, 185, 1) == mavlink.MAV_RESULT_DENIED  # disarmed: nothing to stop
+    assert _cmd(ap, 0.2, 400, 1) == mavlink.MAV_RESULT_ACCEPTED
+    assert _cmd(ap, 0.3, 185, 0) == mavlink.MAV_RESULT_DENIED and ap.armed  # param1 0: no
+    assert _cmd(ap, 0.4, 185, 1) == mavlink.MAV_RESULT_ACCEPTED and not ap.armed
+
+
 def test_battery_thresholds_warn_then_land_per_com_low_bat_act():
     ap = Autopilot(1, (0.0, 0.0, 0.0))
     ap.params.set("COM_LOW_BAT_ACT", 2)

@@ -161,9 +161,6 @@ class FleetConfig:
     frames: Frames = field(default_factory=Frames)
     vehicle_drag_n_per_mps: float = 0.0  # linear drag of one vehicle, N per m/s of airspeed
 
-    def slot_for(self, system_id: int) -> VehicleSlot:
-        return next(v for v in self.vehicles if v.system_id == system_id)
-
 
 def _need(table: dict, key: str, where: str, kind: type | tuple[type, ...]):
     if not isinstance(table, dict):

@@ -19,7 +19,6 @@ from concurrent.futures import ThreadPoolExecutor
 
 import mavsdk
 import numpy as np
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
 from groundstation.clock import WALL, Clock
 from groundstation.fleet.config import FleetConfig, LinkSigning
@@ -164,7 +163,7 @@ class Fleet:
     def __init__(
         self,
         config: FleetConfig,
-        sdk: Mavsdk,
+        sdk: mavsdk.Mavsdk,
         vehicles: tuple[VehicleLink, ...],
         payload: PayloadLink | None,
         pool: ThreadPoolExecutor,
@@ -222,16 +221,21 @@ class Fleet:
         pinned = check_identified(config, await guard.identify(probe_s))
         for name, source in pinned.items():
             guard.pin(name, source)
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        # MAVSDK's own (synchronous) classes, whose blocking calls go to the pool: the
+        # vehicle links run its synchronous plugins on the systems it returns
+        ground_station = mavsdk.ComponentType.GROUND_STATION
+        sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(ground_station))
         try:
             for name, url, _ in slots:
-                await sdk.add_any_connection(guard.mavsdk_url(name) if guard.guards(name) else url)
+                link_url = guard.mavsdk_url(name) if guard.guards(name) else url
+                await loop.run_in_executor(None, sdk.add_any_connection_with_handle, link_url)
             wanted = {v.system_id for v in config.vehicles}
             wanted |= {config.payload.system_id} if payload else set()
             systems = {}
             deadline = time.monotonic() + timeout_s
             while True:
-                systems = {await s.get_system_id(): s for s in await sdk.get_systems()}
+                found = await loop.run_in_executor(None, sdk.get_systems)
+                systems = {s.get_system_id(): s for s in found}
                 if wanted <= set(systems) or time.monotonic() > deadline:
                     break
                 await asyncio.sleep(0.1)

@@ -117,10 +117,11 @@ class FrameSigner:
     system ID, component ID, sequence and payload); one datagram at a time.
 
     It works on the bytes (MAVLink 2 framing: set the signed flag, the CRC again, then link
-    ID, timestamp and SHA-256 signature), at a few µs a frame: re-packing a decoded message
-    with pymavlink took 190 µs (p50) in the guard's thread at 100 frames/s. pymavlink checks
-    its output in the tests. MAVLink 1 frames, and messages this dialect does not know (no
-    CRC extra to sign them with), are dropped: a vehicle with a key would refuse them.
+    ID, timestamp and SHA-256 signature): re-packing a decoded message with pymavlink cost
+    the guard's thread too much (`docs/DECISIONS.md`, 2026-12-21; `benchmarks/signing.py`).
+    pymavlink checks its output in the tests. MAVLink 1 frames, and messages this dialect
+    does not know (no CRC extra to sign them with), are dropped: a vehicle with a key would
+    refuse them.
     """
 
     def __init__(self, key: bytes, link_id: int, clock: SigningClock) -> None:

@@ -20,6 +20,7 @@ import time
 from concurrent.futures import Executor
 
 import numpy as np
+from mavsdk import System
 from mavsdk.plugins.action import Action, ActionError
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
 from mavsdk.plugins.param import Param, ParamError
@@ -28,7 +29,8 @@ from mavsdk.plugins.telemetry import LandedState, Telemetry, TelemetryError
 from groundstation import px4
 from groundstation.clock import WALL, Clock
 from groundstation.fleet.config import PayloadSource, VehicleSlot
-from groundstation.fleet.snapshot import NAN3, PayloadEstimate, Setpoint, VehicleTelemetry
+from groundstation.fleet.latest import LatestValues
+from groundstation.fleet.snapshot import PayloadEstimate, Setpoint
 from groundstation.geo import GeoOrigin
 from groundstation.paramfile import ParamEntry
 
@@ -100,33 +102,23 @@ def payload_state_from_odometry(fields: dict) -> np.ndarray:
     return state
 
 
-class VehicleLink:
+class VehicleLink(LatestValues):
     """One PX4 vehicle of the fleet, keyed by its slot (cable) and its system ID."""
 
-    def __init__(self, slot: VehicleSlot, system, pool: Executor, clock: Clock = WALL) -> None:
+    def __init__(
+        self, slot: VehicleSlot, system: System, pool: Executor, clock: Clock = WALL
+    ) -> None:
+        super().__init__()
         self.slot = slot
         self._clock = clock  # receive times are in the flight's clock
-        self._raw = system._system
+        self._system = system
         self._pool = pool
-        self._telemetry = Telemetry(self._raw)
-        self._action = Action(self._raw)
-        self._param = Param(self._raw)
-        self._direct = MavlinkDirect(self._raw)
+        self._telemetry = Telemetry(self._system)
+        self._action = Action(self._system)
+        self._param = Param(self._system)
+        self._direct = MavlinkDirect(self._system)
         self._t0_s = time.monotonic()
-        self._heard_s = -math.inf
-        self._pos_s = -math.inf
-        self._pos: tuple = NAN3
-        self._vel: tuple = NAN3
-        self._armed = False
-        self._mode = "UNKNOWN"
-        self._in_air = False
         self._landed_heard = False
-        self._armable = False
-        self._health_missing: tuple[str, ...] = ()  # what PX4's health says is not ok
-        self._battery = (math.nan, math.nan, math.nan)
-        self._battery_s = -math.inf
-        self._text = ""
-        self._offset_ned_m = (0.0, 0.0, 0.0)  # where this vehicle's local origin lies
         self._setpoint_fields = {
             "time_boot_ms": 0,
             "target_system": slot.system_id,
@@ -193,46 +185,6 @@ class VehicleLink:
     def _on_text(self, text, _ud) -> None:
         self._text = text.text
         self._heard()
-
-    def set_frame_offset(self, offset_ned_m) -> None:
-        """Where this vehicle's local NED origin lies in the fleet's frame (m): positions
-        in are shifted by it, setpoints out back (see :mod:`groundstation.fleet.frames`)."""
-        self._offset_ned_m = tuple(float(v) for v in offset_ned_m)
-
-    @property
-    def frame_offset_ned_m(self) -> tuple[float, float, float]:
-        return self._offset_ned_m
-
-    def telemetry(self, now_s: float, link_timeout_s: float) -> VehicleTelemetry:
-        """The latest values as one immutable record, positions in the fleet's frame."""
-        heard_age = now_s - self._heard_s
-        volt, amp, frac = self._battery
-        o = self._offset_ned_m
-        pos = self._pos
-        return VehicleTelemetry(
-            cable=self.slot.cable,
-            system_id=self.slot.system_id,
-            link_alive=heard_age <= link_timeout_s,
-            heard_age_s=heard_age,
-            armed=self._armed,
-            flight_mode=self._mode,
-            in_air=self._in_air,
-            armable=self._armable,
-            health_missing=self._health_missing,
-            pos_ned_m=(pos[0] + o[0], pos[1] + o[1], pos[2] + o[2]),
-            vel_ned_mps=self._vel,
-            position_age_s=now_s - self._pos_s,
-            battery_voltage_v=volt,
-            battery_current_a=amp,
-            battery_remaining_frac=frac,
-            status_text=self._text,
-            battery_age_s=now_s - self._battery_s,
-        )
-
-    @property
-    def heard_s(self) -> float:
-        """The flight clock's time (s) of the last message heard from this vehicle."""
-        return self._heard_s
 
     # The control path: a direct, non-blocking send.
     def send_setpoint(self, sp: Setpoint) -> None:
@@ -333,11 +285,13 @@ class VehicleLink:
 class PayloadLink:
     """The payload's state source: ODOMETRY from its MAVLink system, parsed on arrival."""
 
-    def __init__(self, source: PayloadSource, system, pool: Executor, clock: Clock = WALL) -> None:
+    def __init__(
+        self, source: PayloadSource, system: System, pool: Executor, clock: Clock = WALL
+    ) -> None:
         self.source = source
         self._clock = clock
         self._pool = pool
-        self._direct = MavlinkDirect(system._system)
+        self._direct = MavlinkDirect(system)
         self._state = np.full(12, math.nan)
         self._rx_s = -math.inf
         self._origin: GeoOrigin | None = None

@@ -400,11 +400,13 @@ class Autopilot:
         return ACCEPTED
 
     def _cmd_terminate(self, p) -> int:
-        if p[0] >= 0.5:
-            if self.armed:
-                self._disarm("Flight termination active")
+        """DO_FLIGHTTERMINATION as PX4's commander (`Commander.cpp`) answers it: param1 > 0.5
+        on an armed vehicle terminates (here: disarms at once, motors off), anything else
+        is denied."""
+        if p[0] > 0.5 and self.armed:
+            self._disarm("Flight termination active")
             return ACCEPTED
-        return ACCEPTED
+        return DENIED
 
     def _cmd_interval(self, p, now_s: float) -> int:
         name = self.streams.knows(int(p[0]))

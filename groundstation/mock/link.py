@@ -249,17 +249,24 @@ def _px4_unsigned(_mav, msg_id: int) -> bool:
 FREE_PORT_RANGE = (20000, 32768)
 
 
+def udp_port_free(port: int, host: str = "127.0.0.1") -> bool:
+    """Whether UDP `port` on `host` can be bound right now (without address reuse; released)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
 def free_udp_ports(count: int, host: str = "127.0.0.1") -> list[int]:
-    """`count` distinct UDP ports free right now, drawn at random from
-    :data:`FREE_PORT_RANGE` (each checked by binding it without address reuse, then released)."""
+    """`count` distinct UDP ports free right now (:func:`udp_port_free`), drawn at random from
+    :data:`FREE_PORT_RANGE`."""
     lo, hi = FREE_PORT_RANGE
     ports: list[int] = []
     for port in random.SystemRandom().sample(range(lo, hi), min(hi - lo, 50 * count)):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            try:
-                s.bind((host, port))
-            except OSError:
-                continue
+        if not udp_port_free(port, host):
+            continue
         ports.append(port)
         if len(ports) == count:
             return ports

@@ -21,7 +21,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from groundstation.clock import Clock
 from groundstation.fleet.config import PayloadSource, VehicleSlot
-from groundstation.fleet.snapshot import NAN3, PayloadEstimate, Setpoint, VehicleTelemetry
+from groundstation.fleet.latest import LatestValues
+from groundstation.fleet.snapshot import PayloadEstimate, Setpoint
 from groundstation.fleet.vehicle import (
     MAV_FRAME_LOCAL_NED,
     TYPE_MASK_POS_VEL_ACC,
@@ -111,29 +112,17 @@ async def _ask(link: InProcessLink, clock: Clock, answers: _Answers, request, ma
     return None
 
 
-class SimVehicleLink:
+class SimVehicleLink(LatestValues):
     """One mock vehicle seen from the ground station; see the module docstring."""
 
     def __init__(self, slot: VehicleSlot, link: InProcessLink, clock: Clock) -> None:
+        super().__init__()
         self.slot = slot
         self._link = link
         self._clock = clock
         self._answers = _Answers()
-        self._heard_s = -math.inf
-        self._pos_s = -math.inf
-        self._pos: tuple = NAN3
-        self._vel: tuple = NAN3
-        self._armed = False
-        self._mode = "UNKNOWN"
-        self._in_air = False
-        self._armable = False
-        self._health_missing: tuple[str, ...] = ()
         self._sensors_missing: tuple[str, ...] = ()
         self._heard_kinds: set[str] = set()
-        self._battery = (math.nan, math.nan, math.nan)
-        self._battery_s = -math.inf
-        self._text = ""
-        self._offset_ned_m = (0.0, 0.0, 0.0)
 
     # ------------------------------------------------------------------ telemetry in
 
@@ -174,44 +163,6 @@ class SimVehicleLink:
             what for what, needed in _POSITION_MESSAGES if needed not in self._heard_kinds
         )
         self._answers.offer(msg)
-
-    def set_frame_offset(self, offset_ned_m) -> None:
-        """Where this vehicle's local NED origin lies in the fleet's frame (m)."""
-        self._offset_ned_m = tuple(float(v) for v in offset_ned_m)
-
-    @property
-    def frame_offset_ned_m(self) -> tuple[float, float, float]:
-        return self._offset_ned_m
-
-    @property
-    def heard_s(self) -> float:
-        """The flight clock's time (s) of the last message heard from this vehicle."""
-        return self._heard_s
-
-    def telemetry(self, now_s: float, link_timeout_s: float) -> VehicleTelemetry:
-        """The latest values as one immutable record, positions in the fleet's frame."""
-        heard_age = now_s - self._heard_s
-        volt, amp, frac = self._battery
-        o, pos = self._offset_ned_m, self._pos
-        return VehicleTelemetry(
-            cable=self.slot.cable,
-            system_id=self.slot.system_id,
-            link_alive=heard_age <= link_timeout_s,
-            heard_age_s=heard_age,
-            armed=self._armed,
-            flight_mode=self._mode,
-            in_air=self._in_air,
-            armable=self._armable,
-            health_missing=self._health_missing,
-            pos_ned_m=(pos[0] + o[0], pos[1] + o[1], pos[2] + o[2]),
-            vel_ned_mps=self._vel,
-            position_age_s=now_s - self._pos_s,
-            battery_voltage_v=volt,
-            battery_current_a=amp,
-            battery_remaining_frac=frac,
-            status_text=self._text,
-            battery_age_s=now_s - self._battery_s,
-        )
 
     # ------------------------------------------------------------------ out
 

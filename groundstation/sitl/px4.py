@@ -21,13 +21,13 @@ import fcntl
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from groundstation import px4
+from groundstation.mock.link import udp_port_free
 from groundstation.px4 import (
     MULTILIFT_GPS_PARAMS,
     MULTILIFT_MOCAP_PARAMS,
@@ -171,15 +171,6 @@ class InstancePorts:
         )
 
 
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
 class InstanceLock:
     """This process's claim on PX4 instance i (flock; released on close or death)."""
 
@@ -195,7 +186,9 @@ class InstanceLock:
         except OSError:
             os.close(fd)
             return None
-        if not all(_udp_free(p) for p in InstancePorts(instance).all()) or _px4_running(instance):
+        if not all(udp_port_free(p) for p in InstancePorts(instance).all()) or _px4_running(
+            instance
+        ):
             fcntl.flock(fd, fcntl.LOCK_UN)
             os.close(fd)
             return None
@@ -394,8 +387,8 @@ class Px4Instance:
     def position_valid(self) -> bool:
         """EKF2 has a horizontal and a vertical position (`vehicle_local_position`'s xy_valid
         and z_valid, read with `px4-listener`). Under GPS on the multilift physics PX4 says
-        "home set" about a second before (measured: 2.1 s and 3.1 s after start), and a
-        fleet that connected at once found a vehicle not armable at its preflight."""
+        "home set" before that, and a fleet that connected at once found a vehicle not
+        armable at its preflight (`docs/DECISIONS.md`, 2026-12-20, GPS fleets)."""
         out = subprocess.run(
             [
                 str(self._bin / "px4-listener"),
