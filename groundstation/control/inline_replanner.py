@@ -1,8 +1,8 @@
 """The re-planner solving in this process, on a thread, timed by the flight's clock.
 
-:class:`InlineReplanner` has :class:`~groundstation.control.replanner.Replanner`'s interface
-(`check_ready`, `request`, `poll`, `forget`, `close`) and its solver: the worker's own
-`_Worker` (the same NLP, warm start from the previous re-plan, sweep and feedback table),
+:class:`InlineReplanner` is a :class:`~groundstation.control.replanner.Replanning`, as the
+worker process's :class:`~groundstation.control.replanner.Replanner` is, with its solver: the worker's own
+`ReplanWorker` (the same NLP, warm start from the previous re-plan, sweep and feedback table),
 run on one thread through the running loop's `run_in_executor`. For simulated time
 (:mod:`groundstation.simtime`): the virtual loop holds its time still while the thread
 works, so the NLP's build and every solve take no simulated time. In real time a solve on a
@@ -33,11 +33,11 @@ from groundstation.control.replanner import (
     DEFAULT_SOLVE_LIMIT_S,
     GainSettings,
     ReplanAnswer,
+    ReplanRequest,
     ReplanSummary,
-    _late,
-    _Request,
-    _with_latency,
-    _Worker,
+    ReplanWorker,
+    late_answer,
+    with_latency,
 )
 from groundstation.planning.mission import Mission
 from groundstation.planning.state import PayloadState
@@ -46,7 +46,7 @@ WALL_LIMIT_S = 60.0  # IPOPT's wall-time guard on a solve (the planner's own def
 
 
 class InlineReplanner:
-    """`Replanner`'s interface, solving on a thread; see the module docstring. Made on the
+    """A `Replanning` solving on a thread; see the module docstring. Made on the
     running loop (the runner's `run`), which its threads are handed to."""
 
     def __init__(
@@ -64,7 +64,7 @@ class InlineReplanner:
         self.wall_summaries: list[ReplanSummary] = []  # each answer's summary, wall times
         self._loop = asyncio.get_running_loop()
         self._executor = ThreadPoolExecutor(1, thread_name_prefix="inline-replanner")
-        self._worker: _Worker | None = None  # the thread's, set by the build on it
+        self._worker: ReplanWorker | None = None  # the thread's, set by the build on it
         self._ready = False
         self._started_s = clock.now_s()
         settings = gains or GainSettings()
@@ -121,7 +121,7 @@ class InlineReplanner:
         if not deadline_s > 0:
             raise ValueError(f"deadline_s {deadline_s}: allowed > 0")
         request_id, self._next_id = self._next_id, self._next_id + 1
-        job = _Request(request_id, state, to, duration_s, warm_from_s)
+        job = ReplanRequest(request_id, state, to, duration_s, warm_from_s)
         future = self._loop.run_in_executor(self._executor, self._answer, job)
         now = self.clock.now_s()
         self._pending = (request_id, now, now + deadline_s, future)
@@ -130,7 +130,7 @@ class InlineReplanner:
     def poll(self, timeout_s: float = 0.0) -> ReplanAnswer | None:
         """The pending request's answer (at a later clock time than it was asked at), its
         "late" verdict at the deadline, or None yet. Never waits: `timeout_s` is accepted
-        for `Replanner`'s interface (a thread waiting here would hold the loop)."""
+        for the `Replanning` interface (a thread waiting here would hold the loop)."""
         if self._pending is None:
             return None
         request_id, sent, deadline, future = self._pending
@@ -138,11 +138,11 @@ class InlineReplanner:
         if future.done() and now > sent:
             self._pending = None
             if now > deadline:
-                return _late(request_id, now - sent, deadline - sent)
-            return _with_latency(future.result(), now - sent)
+                return late_answer(request_id, now - sent, deadline - sent)
+            return with_latency(future.result(), now - sent)
         if now >= deadline:
             self._pending = None
-            return _late(request_id, now - sent, deadline - sent)
+            return late_answer(request_id, now - sent, deadline - sent)
         return None
 
     def close(self) -> None:
@@ -152,9 +152,9 @@ class InlineReplanner:
 
     def _built(self, mission: Mission, settings: GainSettings, wall_limit_s: float) -> None:
         """On the thread: build the worker (its NLP, compiled functions, a first solve)."""
-        self._worker = _Worker(mission, settings, wall_limit_s)
+        self._worker = ReplanWorker(mission, settings, wall_limit_s)
 
-    def _answer(self, job: _Request) -> ReplanAnswer:
+    def _answer(self, job: ReplanRequest) -> ReplanAnswer:
         """On the thread: the worker's answer, its times on the flight's clock."""
         if self._worker is None:  # the build failed (check_ready says why)
             return ReplanAnswer(job.request_id, False, "re-planner failed to start", False, 0.0)

@@ -28,6 +28,7 @@ import time
 import traceback
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
+from typing import Protocol
 
 import numpy as np
 
@@ -91,8 +92,37 @@ class ReplanAnswer:
     summary: ReplanSummary | None = None
 
 
+class Replanning(Protocol):
+    """What the mission asks of a re-planner: :class:`Replanner` (a worker process) and
+    :class:`~groundstation.control.inline_replanner.InlineReplanner` (a thread, on the
+    flight's clock) both are one. Made as `maker(mission, gains, solve_limit_s=…)`."""
+
+    @property
+    def busy(self) -> bool: ...
+
+    def check_ready(self) -> bool: ...
+
+    def request(
+        self,
+        state: PayloadState,
+        to: str | None = None,
+        *,
+        duration_s: float | None = None,
+        warm_from_s: float | None = None,
+        deadline_s: float = DEFAULT_DEADLINE_S,
+    ) -> int: ...
+
+    def poll(self, timeout_s: float = 0.0) -> ReplanAnswer | None: ...
+
+    def forget(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
 @dataclass(frozen=True)
-class _Request:
+class ReplanRequest:
+    """One request to the solver: from `state` to waypoint `to` (None: the mission's goal)."""
+
     request_id: int
     state: PayloadState
     to: str | None
@@ -176,7 +206,7 @@ class Replanner:
         now = time.monotonic()
         self._pending = (request_id, now, now + deadline_s)
         try:
-            self._conn.send(_Request(request_id, state, to, duration_s, warm_from_s))
+            self._conn.send(ReplanRequest(request_id, state, to, duration_s, warm_from_s))
         except (BrokenPipeError, OSError):
             self._unsent = True  # poll() answers with the worker's exit
         return request_id
@@ -206,14 +236,14 @@ class Replanner:
                 now = time.monotonic()
                 self._pending = None
                 if now > deadline:
-                    return _late(request_id, now - sent, deadline - sent)
-                return _with_latency(message, now - sent)
+                    return late_answer(request_id, now - sent, deadline - sent)
+                return with_latency(message, now - sent)
             if not self._process.is_alive():
                 return self._failed(request_id, sent, self._exit_reason())
             now = time.monotonic()
             if now >= deadline:
                 self._pending = None
-                return _late(request_id, now - sent, deadline - sent)
+                return late_answer(request_id, now - sent, deadline - sent)
             if now >= until:
                 return None
 
@@ -248,7 +278,8 @@ class Replanner:
         return f"re-planner worker exited (code {self._process.exitcode})"
 
 
-def _late(request_id: int, latency_s: float, deadline_s: float) -> ReplanAnswer:
+def late_answer(request_id: int, latency_s: float, deadline_s: float) -> ReplanAnswer:
+    """The answer to a request not answered by its deadline."""
     return ReplanAnswer(
         request_id,
         False,
@@ -258,7 +289,8 @@ def _late(request_id: int, latency_s: float, deadline_s: float) -> ReplanAnswer:
     )
 
 
-def _with_latency(answer: ReplanAnswer, latency_s: float) -> ReplanAnswer:
+def with_latency(answer: ReplanAnswer, latency_s: float) -> ReplanAnswer:
+    """`answer`, its latency measured on the caller's clock."""
     return ReplanAnswer(
         answer.request_id,
         answer.ok,
@@ -324,7 +356,7 @@ def _serve(
 ) -> None:
     """The worker: build once, then answer requests until None or the pipe closes."""
     try:
-        worker = _Worker(mission, settings, solve_limit_s)
+        worker = ReplanWorker(mission, settings, solve_limit_s)
     except Exception as exc:  # reported to the caller, which refuses to use the worker
         conn.send(f"{type(exc).__name__}: {exc}")
         return
@@ -339,7 +371,7 @@ def _serve(
         conn.send(worker.answer(request))
 
 
-class _Worker:
+class ReplanWorker:
     """The worker's state: the planner (NLP built), the gain settings, the last solution."""
 
     def __init__(self, mission: Mission, settings: GainSettings, solve_limit_s: float) -> None:
@@ -357,11 +389,11 @@ class _Worker:
         self.planner = Planner(first, max_wall_time_s=solve_limit_s)
         self.planner.collocation.warm_solver()
         try:
-            self.answer(_Request(0, probe, None, None, None))
+            self.answer(ReplanRequest(0, probe, None, None, None))
         finally:
             self.last = None
 
-    def answer(self, request: _Request) -> ReplanAnswer:
+    def answer(self, request: ReplanRequest) -> ReplanAnswer:
         started = time.perf_counter()
         try:
             segment = segment_mission(self.mission, request.state, request.to, request.duration_s)

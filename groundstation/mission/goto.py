@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from groundstation.control.replanner import GainSettings, ReplanAnswer, Replanner
+from groundstation.control.replanner import GainSettings, ReplanAnswer, Replanner, Replanning
 from groundstation.control.response import SectorResponse
 from groundstation.planning.mission import Mission
 from groundstation.planning.planner import FROM_STATE
@@ -80,14 +80,14 @@ class GotoPlanner:
         weights: str,
         deadline_s: float,
         response: SectorResponse | None = None,
-        worker: Callable[..., Replanner] = Replanner,
+        worker: Callable[..., Replanning] = Replanner,
     ) -> None:
         self.mission = mission
         self._worker = worker  # the re-planner's class (a stand-in solving inline in tests)
         self.deadline_s = deadline_s
         self.targets = goto_targets(mission)
         self._gains = GainSettings(weights=weights, response=response)
-        self._replanner: Replanner | None = None
+        self._replanner: Replanning | None = None
         self._failure = ""  # why the worker cannot be used
         self._announced = False  # startup_news() has said ready or failed
         self.current: Replan | None = None

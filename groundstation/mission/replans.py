@@ -8,7 +8,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from groundstation.control.replanner import Replanner
+from groundstation.control.replanner import Replanner, Replanning
 from groundstation.fleet.snapshot import FleetSnapshot
 from groundstation.mission.config import RunnerConfig
 from groundstation.mission.goto import MAX_SOLVES, GotoPlanner, Replan
@@ -32,7 +32,7 @@ class Replans:
         params: PayloadParams,
         memory: Memory,
         bus: Publisher,
-        worker: Callable[..., Replanner] = Replanner,
+        worker: Callable[..., Replanning] = Replanner,
     ) -> None:
         self.planner = planner
         self._worker = worker  # the re-planner's class (tests: one solving inline)

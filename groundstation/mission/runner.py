@@ -30,7 +30,7 @@ from collections.abc import Callable
 import numpy as np
 
 from groundstation.clock import Clock
-from groundstation.control.replanner import Replanner
+from groundstation.control.replanner import Replanner, Replanning
 from groundstation.fleet.fleet import Fleet
 from groundstation.flightlog.recorder import FlightRecorder
 from groundstation.mission import monitors
@@ -68,7 +68,7 @@ class MissionRunner:
         fleet: Fleet,
         plan: Plan,
         config: RunnerConfig | None = None,
-        replanner: Callable[..., Replanner] = Replanner,
+        replanner: Callable[..., Replanning] = Replanner,
     ) -> None:
         self.fleet = fleet
         self.plan = plan
