@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from groundstation.mission.config import RunnerConfig
 from groundstation.mission.machine import State
+from groundstation.mission.recording import open_flight_log
 from groundstation.mission.records import EventKind, MissionEvent, TickRecord
 from groundstation.mission.script import load_script, parse_script
 from groundstation.simtime.flight import SimFlight, fly_simulated, load_inputs
@@ -19,6 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 FLEET = ROOT / "missions" / "fleet.toml"
 PLAN = ROOT / "missions" / "plans" / "hardware.plan.json"
 PERIOD_S = 1 / 50
+# payload tracking error over the hardware mission's FOLLOW_TRAJ, (max, rms) m: every flight
+# of it is held to these, with either controller, in simulated time and in real time
+TRACKING_BOUNDS_M = {"ldp": (0.4, 0.15), "baseline": (0.4, 0.15)}
 
 
 def fly(script: str | None = None, plan_path: Path = PLAN, **kwargs) -> SimFlight:
@@ -27,6 +32,32 @@ def fly(script: str | None = None, plan_path: Path = PLAN, **kwargs) -> SimFligh
     config, plan = load_inputs(FLEET, plan_path)
     steps = parse_script(script, "test script") if script else load_script(None)
     return fly_simulated(config, plan, steps, **kwargs)
+
+
+def fly_recorded(
+    log_dir: Path,
+    script: str | None = None,
+    plan_path: Path = PLAN,
+    runner_config: RunnerConfig | None = None,
+    **kwargs,
+) -> tuple[SimFlight, Path]:
+    """:func:`fly`, recorded into a new log in `log_dir` as the flight software records it
+    (the runner watching the recorder); returns the flight and the log's path."""
+    config, plan = load_inputs(FLEET, plan_path)
+    controller = (runner_config or RunnerConfig()).controller
+    recorder, listener = open_flight_log(log_dir, plan, plan_path, controller, config, 50.0)
+    try:
+        flight = fly(
+            script,
+            plan_path,
+            runner_config=runner_config,
+            listeners=[listener],
+            recorder=recorder,
+            **kwargs,
+        )
+    finally:
+        recorder.close()
+    return flight, recorder.path
 
 
 def transitions(records) -> list[State]:

@@ -3,8 +3,9 @@
 The flight goes through every state (GROUND, TAKE_OFF, HOVER, FOLLOW_TRAJ, HOVER by HOLD,
 LANDING, then SAFETY when the payload's link is cut while landing, and GROUND), flown once
 through `groundstation fly --headless --mock --foxglove` with a WebSocket client on the live
-view. Every message of every channel of its log is checked (tests/log_validation.py); the
-recorder's own conversions are checked on generated input.
+view. Every message of every channel of its log is checked (tests/log_validation.py), and
+what the command line says of the payload's SAFETY; the recorder's own conversions are
+checked on generated input. The flight's tests run on one xdist worker: it flies once.
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ LAYOUT = ROOT / "foxglove" / "multilift.json"
 LAYOUT_SCRIPT = ROOT / "scripts" / "foxglove_layout.py"
 PAYLOAD_CUT_WHILE_LANDING = "link-loss:vehicle=100,at=LANDING+1"
 META = FlightMetadata("m", "c", "0" * 16, (1, 2, 3, 4))
+pytestmark = pytest.mark.xdist_group("every_state_flight")
 
 
 @dataclass(frozen=True)
@@ -135,6 +137,20 @@ def test_the_flight_visits_every_state(every_state_flight):
         "GROUND",
     ], alarms
     assert any(a.fields["monitor"] == "PAYLOAD_STALE" for a in log.alarms)
+
+
+def test_the_command_line_says_the_stale_payloads_safety_and_every_vehicle_ends_down(
+    every_state_flight,
+):
+    out = every_state_flight.output
+    assert "LANDING → SAFETY" in out and "PAYLOAD_STALE" in out, out
+    assert "SAFETY: payload estimate" in out, out
+    log = read_flight(every_state_flight.log)
+    for battery in log.batteries.values():  # the fleet asked for 10 Hz, PX4's default is 0.5
+        span_s = (battery.utc_ns[-1] - battery.utc_ns[0]) / 1e9
+        assert len(battery.utc_ns) / span_s > 8.0
+    assert all(not series.armed[-1] for series in log.vehicles.values())  # all disarmed
+    assert all(series.pos_ned_m[-1, 2] > -0.05 for series in log.vehicles.values())  # down
 
 
 def test_every_message_of_every_channel_is_valid(every_state_flight):

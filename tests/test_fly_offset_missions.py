@@ -20,7 +20,8 @@ from groundstation.mission.script import load_script
 from groundstation.mock.process import MockProcess
 from groundstation.planning.planfile import load_plan
 
-from .test_fly_mock import FLEET, ROOT, TRACKING_BOUNDS_M
+from .simtime_support import TRACKING_BOUNDS_M
+from .test_fly_mock import FLEET, ROOT
 
 MISSION = """\
 name = "{name}"

@@ -32,7 +32,7 @@ from .links_held import (
     hover_script,
     summary_figures,
 )
-from .test_fly_mock import TRACKING_BOUNDS_M
+from .simtime_support import TRACKING_BOUNDS_M
 
 FLEET = ROOT / "missions" / "fleet.toml"
 

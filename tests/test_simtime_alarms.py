@@ -1,10 +1,10 @@
-"""The monitors' and the operator side's alarms in simulated time, each a flight of the
-default script: the payload estimate gone stale in FOLLOW_TRAJ (its link cut), the gamepad
-lost in HOVER (GAMEPAD_LOST from the gamepad's reader), a critically low battery in HOVER
-(the mock's battery-low fault). Each is SAFETY: a hold of COM_OF_LOSS_T with every link
-alive, then down together, disarmed, landed in SAFETY; none reaches PX4's own failsafes.
-The outcomes asserted by the real-time flights (`tests/test_fly_mock.py`,
-`tests/test_tui_gamepad.py`), and more.
+"""The monitors', the runner's and the operator side's alarms in simulated time, each a flight
+of the default script: the payload estimate gone stale in FOLLOW_TRAJ (its link cut), the
+gamepad lost in HOVER (GAMEPAD_LOST from the gamepad's reader), a critically low battery in
+HOVER (the mock's battery-low fault), the hover's control tick failing every tick. Each is
+SAFETY: a hold of COM_OF_LOSS_T with every link alive, then down together, disarmed, landed
+in SAFETY; none reaches PX4's own failsafes. The outcomes asserted by the real-time flights
+(`tests/test_fly_mock.py`, `tests/test_tui_gamepad.py`), and more.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import pytest
 
 from groundstation.mission.machine import Event, State
 from groundstation.mission.records import EventKind
+from groundstation.mission.shaping import SetpointShaper
 from groundstation.simtime.flight import ExternalEvent
 from tests.simtime_support import (
     PERIOD_S,
@@ -23,10 +24,6 @@ from tests.simtime_support import (
     ticks,
     transitions,
 )
-
-pytestmark = (
-    pytest.mark.alone
-)  # CPU-bound for tens of seconds: beside a real-time flight it starves it
 
 # CPU-bound for tens of seconds: beside a real-time flight it starves it
 pytestmark = pytest.mark.alone
@@ -98,3 +95,23 @@ def test_a_critical_battery_is_safety_before_the_scripts_follow(low_battery):
     assert safety[0].battery_remaining_frac == pytest.approx(0.1, abs=0.01)
     assert all(v.battery_remaining_frac > 0.9 for v in safety[1:])
     assert low_battery.truth["vehicles"][0]["soc"] < 0.1  # it went on draining
+
+
+@pytest.fixture(scope="module")
+def failing_tick():
+    def broken(self, cmd):  # the hover's setpoint computation fails, every tick
+        raise FloatingPointError("controller blew up")
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(SetpointShaper, "controlled", broken)
+        return fly("TAKE_OFF\nwait HOVER\nsleep 30\n")
+
+
+def test_a_failing_control_tick_is_safety_and_the_descent_keeps_streaming(failing_tick):
+    _lands_in_safety(failing_tick, [State.TAKE_OFF, State.HOVER])
+    (reason,) = failing_tick.result.safety_reasons
+    assert "control tick failed" in reason and "controller blew up" in reason, reason
+    said = events(failing_tick.records, EventKind.INFO, "control tick failed (1 so far)")
+    assert len(said) == 1 and not said[0].ok
+    safety = ticks(failing_tick.records, State.SAFETY)
+    assert all(r.setpoints is not None for r in safety[:-1])  # the descent kept streaming

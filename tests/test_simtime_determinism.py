@@ -20,9 +20,7 @@ import pytest
 from mcap.reader import make_reader
 
 from groundstation.mission.machine import State
-from groundstation.mission.recording import open_flight_log
-from groundstation.simtime.flight import load_inputs
-from tests.simtime_support import FLEET, PLAN, fly, ticks
+from tests.simtime_support import fly_recorded, ticks
 
 # CPU-bound for tens of seconds: beside a real-time flight it starves it
 pytestmark = pytest.mark.alone
@@ -33,13 +31,7 @@ LOG_SPACE = re.compile(r"(log space: ok |log space: |\"reason\":\")\S+: \d+ byte
 
 
 def _fly_recorded(log_dir, seed: int):
-    config, plan = load_inputs(FLEET, PLAN)
-    recorder, listener = open_flight_log(log_dir, plan, PLAN, "ldp", config, 50.0)
-    try:
-        flight = fly(SCRIPT, faults=FAULTS, listeners=[listener], recorder=recorder, seed=seed)
-    finally:
-        recorder.close()
-    return flight, recorder.path
+    return fly_recorded(log_dir, SCRIPT, faults=FAULTS, seed=seed)
 
 
 def _messages(path) -> list[tuple]:
