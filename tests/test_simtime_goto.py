@@ -1,6 +1,6 @@
-"""GOTO in simulated time: the flight of `tests/test_goto_flight.py` (A → B, a gust in the hold
-at B, GOTO C re-planned from the pushed state, flown, landed) on the mock's world with the
-re-planner solving inline; its log asserted as that test asserts it. A GOTO while a stronger
+"""GOTO in simulated time: A → B, a gust in the hold at B, GOTO C re-planned from the pushed
+state (C in no segment of the plan), flown, landed, on the mock's world with the re-planner
+solving inline; its log and the report of it (each plan flown a row). A GOTO while a stronger
 gust swings the payload: each answer comes stale and is asked for again up to MAX_SOLVES,
 FOLLOW refuses the last; once the payload is calm a GOTO again is flown. The first flight
 twice gives the same records and log messages.
@@ -13,20 +13,20 @@ directory and free bytes, as in `tests/test_simtime_determinism.py`).
 
 from __future__ import annotations
 
+import json
 import pickle
 
 import numpy as np
 import pytest
 
+from groundstation.cli import main as groundstation_main
 from groundstation.flightlog import read_flight
+from groundstation.flightlog.schemas import PAYLOAD_STATE_FIELDS
 from groundstation.mission.config import RunnerConfig
 from groundstation.mission.goto import MAX_SOLVES, STALE_POSITION_M, STALE_SPEED_MPS
 from groundstation.mission.machine import State
-from groundstation.mission.recording import open_flight_log
 from groundstation.planning.planfile import load_plan
-from groundstation.simtime.flight import load_inputs
-from tests.simtime_support import FLEET, ROOT, events, fly, ticks, transitions
-from tests.test_goto_flight import GUST, SCRIPT, _state12
+from tests.simtime_support import ROOT, events, fly_recorded, ticks, transitions
 from tests.test_simtime_determinism import _messages, _without_log_space
 
 # CPU-bound for tens of seconds: beside a real-time flight it starves it
@@ -34,6 +34,25 @@ pytestmark = pytest.mark.alone
 
 PLAN = ROOT / "missions" / "plans" / "goto-demo.plan.json"
 REPLAN = RunnerConfig(replan=True)
+# The gust starts 1.5 s into the hold at B (the plan lasts 5.5 s) and blows east for 12 s:
+# through the re-plan and the flight to C, a steady push the re-plan starts from.
+GUST = "gust:value=2.5,dir=90,at=FOLLOW_TRAJ+7,duration=12"
+SCRIPT = """\
+TAKE_OFF
+wait HOVER
+wait replanner 120
+FOLLOW
+wait FOLLOW_TRAJ
+wait HOVER      # at B
+sleep 4         # the gust has pushed the payload east of B
+goto C
+wait replan 20
+FOLLOW
+wait FOLLOW_TRAJ
+wait HOVER      # at C
+LAND
+wait GROUND
+"""
 # 4 m/s east from 1.5 s into the hold at B: the payload swings east faster than FOLLOW takes
 # a re-plan's start (0.3 m/s) from about 1.8 s to 2.7 s into the hold, peaking at 0.43 m/s.
 STRONG_GUST = "gust:value=4,dir=90,at=FOLLOW_TRAJ+7,duration=12"
@@ -60,14 +79,11 @@ wait GROUND
 
 
 def _fly_goto(log_dir, script: str = SCRIPT, gust: str = GUST):
-    config, plan = load_inputs(FLEET, PLAN)
-    recorder, listener = open_flight_log(log_dir, plan, PLAN, "ldp", config, 50.0)
-    try:
-        flight = fly(script, PLAN, runner_config=REPLAN, faults=[gust],
-                     listeners=[listener], recorder=recorder)  # fmt: skip
-    finally:
-        recorder.close()
-    return flight, recorder.path
+    return fly_recorded(log_dir, script, PLAN, REPLAN, faults=[gust])
+
+
+def _state12(obj: dict) -> np.ndarray:
+    return np.array([v for f in PAYLOAD_STATE_FIELDS for v in obj[f]], dtype=float)
 
 
 @pytest.fixture(scope="module")
@@ -129,6 +145,27 @@ def test_a_re_plan_to_c_from_the_gust_pushed_state_is_flown_and_logged(goto_flig
     held_at_c = p.state[-1, 0:3]  # landed below C
     c_ned = np.array(plan.waypoints_ned_m["C"]) + origin
     assert np.linalg.norm(held_at_c[0:2] - c_ned[0:2]) < 0.3
+
+
+def test_the_report_has_a_row_for_each_plan_flown(goto_flights, tmp_path, capsys):
+    """`groundstation report` of the GOTO flight's log: the loaded plan, then the re-plan,
+    in its table, its markdown, its HTML and its JSON."""
+    _, log_path = goto_flights[0]
+    replan = read_flight(log_path).plans[1]
+    report_dir = tmp_path / "report"
+    assert groundstation_main(["report", str(log_path), "--out", str(report_dir)]) == 0
+    shown = capsys.readouterr().out
+    assert "Plans flown (one row per FOLLOW_TRAJ)" in shown, shown
+    table = shown.split("Plans flown (one row per FOLLOW_TRAJ)")[1]
+    assert 0 < table.index("plan goto-demo") < table.index("re-plan to C"), table
+    assert "re-plan to C" in (report_dir / "report.md").read_text()
+    assert "re-plan to C" in (report_dir / "report.html").read_text()
+    args = ["report", str(log_path), "--json", "--out", str(report_dir)]
+    assert groundstation_main(args) == 0
+    plans = json.loads(capsys.readouterr().out)["plans"]
+    assert [p["segment"] for p in plans] == ["plan goto-demo", "re-plan to C"]
+    assert plans[1]["duration_s"] == pytest.approx(replan.fields["duration_s"], abs=0.2)
+    assert plans[1]["avg_tension_variance_n2"] >= 0.0
 
 
 def test_follow_flies_the_re_plan_to_its_end_at_c(goto_flights):
