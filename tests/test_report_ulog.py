@@ -72,6 +72,12 @@ def flight(synthetic) -> Path:
 
 
 @pytest.fixture(scope="module")
+def flight_log(flight):
+    """The synthetic flight's log, read once for every example of the properties below."""
+    return read_flight(flight)
+
+
+@pytest.fixture(scope="module")
 def gapped_flight(tmp_path_factory) -> Path:
     """The same flight, the radio having dropped vehicle 3's battery telemetry from 10 to
     22 s (most of FOLLOW_TRAJ, 9–24 s)."""
@@ -210,10 +216,10 @@ def test_unusable_ulogs_are_refused_naming_the_file_and_field(content, says, tmp
     clock_rate=st.sampled_from([1.0, 1.0 + 50e-6, 1.0 - 50e-6, 0.995, 0.98]),
     rate_hz=st.sampled_from([5.0, 10.0, 20.0, 50.0]),
 )
-def test_a_ulog_is_placed_on_the_flight_clock_within_5_ms(flight, boot_s, clock_rate, rate_hz):
+def test_a_ulog_is_placed_on_the_flight_clock_within_5_ms(flight_log, boot_s, clock_rate, rate_hz):
     """Whatever its boot time and clock rate (a crystal's ppm, a lockstep simulator below
     real time), each ULog sample lands within 5 ms of the UTC it was taken at."""
-    log = read_flight(flight)
+    log = flight_log
     for slot in (0, 3):
         t, v, i = flight_ulog(slot, boot_s, clock_rate, rate_hz)
         tmp, path = scratch("v.ulg", ulog_bytes((t, v, i), sysid=slot + 1))
@@ -236,13 +242,13 @@ def test_a_ulog_is_placed_on_the_flight_clock_within_5_ms(flight, boot_s, clock_
     seed=st.integers(0, 2**32 - 1),
 )
 def test_telemetry_samples_that_are_the_ulogs_own_pin_its_clock(
-    synthetic, boot_s, clock_rate, jitter_ms, seed
+    synthetic, flight_log, boot_s, clock_rate, jitter_ms, seed
 ):
     """A ULog that logged every sample the telemetry carried (and more between them), on
     a clock down to half of UTC's rate (a lockstep simulator at real-time factor 0.48, as
     one PX4 flight here) and with the radio's latency jittering: each telemetry sample is
     paired with its own, and the ULog lands within 3 ms + the jitter of the truth."""
-    log = read_flight(synthetic.path)
+    log = flight_log
     rng = np.random.default_rng(seed)
     slot = 1
     utc = synthetic.battery_utc_ns[slot]
