@@ -26,10 +26,12 @@ PERIOD_S = 1 / 50
 TRACKING_BOUNDS_M = {"ldp": (0.4, 0.15), "baseline": (0.4, 0.15)}
 
 
-def fly(script: str | None = None, plan_path: Path = PLAN, **kwargs) -> SimFlight:
+def fly(
+    script: str | None = None, plan_path: Path = PLAN, fleet_path: Path = FLEET, **kwargs
+) -> SimFlight:
     """Fly `script` (default: the default script) of `plan_path` (default: the hardware
-    plan) in simulated time."""
-    config, plan = load_inputs(FLEET, plan_path)
+    plan) on `fleet_path`'s fleet (default: the project's four) in simulated time."""
+    config, plan = load_inputs(fleet_path, plan_path)
     steps = parse_script(script, "test script") if script else load_script(None)
     return fly_simulated(config, plan, steps, **kwargs)
 
@@ -39,17 +41,19 @@ def fly_recorded(
     script: str | None = None,
     plan_path: Path = PLAN,
     runner_config: RunnerConfig | None = None,
+    fleet_path: Path = FLEET,
     **kwargs,
 ) -> tuple[SimFlight, Path]:
     """:func:`fly`, recorded into a new log in `log_dir` as the flight software records it
     (the runner watching the recorder); returns the flight and the log's path."""
-    config, plan = load_inputs(FLEET, plan_path)
+    config, plan = load_inputs(fleet_path, plan_path)
     controller = (runner_config or RunnerConfig()).controller
     recorder, listener = open_flight_log(log_dir, plan, plan_path, controller, config, 50.0)
     try:
         flight = fly(
             script,
             plan_path,
+            fleet_path,
             runner_config=runner_config,
             listeners=[listener],
             recorder=recorder,

@@ -1,6 +1,8 @@
-"""A fleet of three vehicles on a three-cable payload, flown with `fly --mock`: the mock
-starts the fleet's own vehicles and payload, messages count three, the log and the report
-have three vehicles; a plan for the four-cable payload is refused before anything starts."""
+"""A fleet of three vehicles on a three-cable payload. Flown with `fly --mock` in real time
+(take-off, hover, landing): the mock starts the fleet's own vehicles and payload, messages
+count three, the log and the whole flight's report have three vehicles. The whole mission
+(FOLLOW_TRAJ too) in simulated time, logged: its report's FOLLOW_TRAJ figures have three. A
+plan for the four-cable payload is refused before anything starts."""
 
 from __future__ import annotations
 
@@ -16,11 +18,13 @@ from groundstation.mission.machine import State
 from groundstation.model import PayloadParams
 from groundstation.report.cli import report_for
 
+from .simtime_support import assert_all_down_and_disarmed, fly_recorded, transitions
 from .test_model import ring_attachments_params
 
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = ROOT / "missions" / "fleet.toml"
 PLAN4 = ROOT / "missions" / "plans" / "hardware.plan.json"
+HOVER_AND_LAND = "TAKE_OFF\nwait HOVER\nsleep 1\nLAND\nwait GROUND\n"
 
 
 def _toml(value) -> str:
@@ -85,10 +89,12 @@ def test_a_four_cable_plan_for_three_vehicles_is_refused(three, tmp_path, capsys
 
 
 @pytest.mark.timeout(150)
-def test_three_vehicle_fleet_flies_the_mission_with_mock(three, tmp_path, capsys):
-    """`fly --mock --mock-fleet FLEET3`: three mock vehicles and the three-cable payload, the
-    whole default script; the events count three; the log and its report have three."""
+def test_three_vehicle_fleet_flies_with_mock(three, tmp_path, capsys):
+    """`fly --mock --mock-fleet FLEET3`: three mock vehicles and the three-cable payload,
+    take-off, hover, landing; the events count three; the log and its report have three."""
     fleet, plan = three
+    script = tmp_path / "hover_and_land.txt"
+    script.write_text(HOVER_AND_LAND)
     argv = [
         "fly",
         "--headless",
@@ -97,6 +103,8 @@ def test_three_vehicle_fleet_flies_the_mission_with_mock(three, tmp_path, capsys
         str(fleet),
         "--plan",
         str(plan),
+        "--script",
+        str(script),
         "--log-dir",
         str(tmp_path),
     ]
@@ -109,19 +117,37 @@ def test_three_vehicle_fleet_flies_the_mission_with_mock(three, tmp_path, capsys
     log = read_flight(log_path)
     assert log.complete and log.metadata.vehicle_sysids == (1, 2, 3)
     assert [e.fields["to_state"] for e in log.transitions] == [
-        s.value
-        for s in (
-            State.TAKE_OFF,
-            State.HOVER,
-            State.FOLLOW_TRAJ,
-            State.HOVER,
-            State.LANDING,
-            State.GROUND,
-        )
+        s.value for s in (State.TAKE_OFF, State.HOVER, State.LANDING, State.GROUND)
     ]
     assert sorted(log.vehicles) == [0, 1, 2] and log.cable.tensions_n.shape[1] == 3
     assert all(not series.armed[-1] for series in log.vehicles.values())
     assert all(series.pos_ned_m[:, 2].min() < -1.0 for series in log.vehicles.values())
+    figures = report_for(str(log_path), True, 0.02).figures
+    assert figures.n_vehicles == 3 and len(figures.energy_per_vehicle_wh) == 3
+    assert all(e > 0 for e in figures.energy_per_vehicle_wh) and figures.avg_total_power_w > 0
+
+
+@pytest.mark.alone  # CPU-bound for seconds: beside a real-time flight it starves it
+def test_three_vehicle_fleet_flies_the_whole_mission_in_simulated_time(three, tmp_path):
+    """The default script on the three-vehicle fleet's mock world, logged: every phase,
+    three disarmed on the ground, and the report's FOLLOW_TRAJ figures for three."""
+    fleet, plan = three
+    flight, log_path = fly_recorded(tmp_path, plan_path=plan, fleet_path=fleet)
+    assert flight.result.ok, flight.result
+    assert transitions(flight.records) == [
+        State.TAKE_OFF,
+        State.HOVER,
+        State.FOLLOW_TRAJ,
+        State.HOVER,
+        State.LANDING,
+        State.GROUND,
+    ]
+    assert len(flight.truth["vehicles"]) == 3
+    assert_all_down_and_disarmed(flight.truth)
+    log = read_flight(log_path)
+    assert log.complete and log.metadata.vehicle_sysids == (1, 2, 3)
+    assert log.cable.tensions_n.shape[1] == 3
     figures = report_for(str(log_path), False, 0.02).figures
+    assert figures.segment == "FOLLOW_TRAJ", figures.segment
     assert figures.n_vehicles == 3 and len(figures.energy_per_vehicle_wh) == 3
     assert figures.avg_total_power_w > 0 and figures.avg_tension_variance_n2 >= 0
