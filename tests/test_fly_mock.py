@@ -130,13 +130,15 @@ def test_double_ctrl_c_in_the_air_is_one_safety_landing(tmp_path, capsys):
 
 @pytest.mark.timeout(120)
 def test_a_third_signal_stops_the_ground_station_in_the_air(tmp_path):
-    """SIGTERM in the air is SAFETY; a second one at once is ignored, a third 0.3 s later
-    stops the ground station at once, and says so."""
+    """SIGTERM in the air (4 s into the climb, as the double Ctrl-C) is SAFETY; a second one
+    at once is ignored, a third 0.3 s later stops the ground station at once, in the SAFETY
+    hold, and says so."""
 
     def three_sigterms(proc, line) -> bool:
-        if "TAKE_OFF → HOVER" in line:
+        if "offboard: all four ok" in line:
+            time.sleep(4.0)  # off the ground: 1 s was not, and SAFETY disarmed them at once
             proc.send_signal(signal.SIGTERM)
-        if "HOVER → SAFETY" in line:
+        if "TAKE_OFF → SAFETY" in line:
             proc.send_signal(signal.SIGTERM)
             time.sleep(0.3)
             proc.send_signal(signal.SIGTERM)
@@ -150,7 +152,7 @@ def test_a_third_signal_stops_the_ground_station_in_the_air(tmp_path):
     (log_path,) = tmp_path.glob("*_hardware_ldp.mcap")
     log = read_flight(log_path)
     assert log.complete  # the log is closed even when the flight is abandoned
-    assert [e.fields["to_state"] for e in log.transitions] == ["TAKE_OFF", "HOVER", "SAFETY"]
+    assert [e.fields["to_state"] for e in log.transitions] == ["TAKE_OFF", "SAFETY"]
 
 
 @pytest.mark.timeout(60)

@@ -1,6 +1,6 @@
 """The gamepad flies the mock through the UI with real pygame joystick events (an SDL virtual
-joystick): A takes off, the D-pad is refused in the air, pulling the pad while airborne is
-SAFETY, and plugging it back in resumes nothing."""
+joystick): A takes off, the D-pad is refused in the air, pulling the pad while airborne (in
+the take-off's climb) is SAFETY, and plugging it back in resumes nothing."""
 
 from __future__ import annotations
 
@@ -109,7 +109,10 @@ async def _fly(pilot, app, session, pad_thread, plans, hardware, events):
     await wait_for(pilot, lambda: any("plan: fixed" in t for t in log_texts(app)), 5, "refusal")
     assert session.loaded == plans[hardware]
 
-    await wait_state(pilot, State.HOVER, 40)
+    # airborne: 4 s after the four armed, in the take-off's climb (1 s after, still on the
+    # ground, SAFETY disarms them at once)
+    await wait_for(pilot, lambda: panel(app, "fleet").count("ARMED") == 4, 15, "four armed")
+    await pilot.pause(4.0)
     pad.detach()
     lost_s = time.monotonic()
     screen = await wait_state(pilot, State.SAFETY, 5)
