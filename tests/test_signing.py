@@ -74,8 +74,9 @@ def test_key_files_are_private_never_overwritten_and_checked(tmp_path):
 
 def test_timestamps_only_grow_across_restarts_even_with_the_clock_behind(tmp_path):
     key_path = tmp_path / "k.key"
+    before = timestamp_now()
     first = SigningClock(key_path)
-    assert first.start >= timestamp_now() - 100
+    assert before <= first.start <= timestamp_now()  # the clock's, as it was made
     ahead = timestamp_now() + 10 * TIMESTAMP_SAVE_TICKS  # signed by a clock running fast
     first.reserve(ahead)
     second = SigningClock(key_path)  # a restart: the file is ahead of what was signed
