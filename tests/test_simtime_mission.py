@@ -1,9 +1,9 @@
 """The hardware mission's default script in simulated time: preflight, arming, take-off and
 the payload's settle, HOVER, FOLLOW_TRAJ, HOVER, LANDING to disarmed on the ground.
 
-Flown once; the bounds are the real-time mock flight's (`tests/test_fly_mock.py`): payload
-tracking error over FOLLOW_TRAJ (max, rms) ≤ (0.4, 0.15) m, B reached and the payload back
-within 0.45 m.
+Flown once; the bounds are the hardware mission's (`tests/simtime_support.TRACKING_BOUNDS_M`):
+payload tracking error over FOLLOW_TRAJ (max, rms) ≤ (0.4, 0.15) m, B reached and the payload
+back within 0.45 m.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from groundstation.mission.machine import State
 from groundstation.mission.records import EventKind
 from tests.simtime_support import (
     PERIOD_S,
+    TRACKING_BOUNDS_M,
     assert_all_down_and_disarmed,
     events,
     first_event,
@@ -99,8 +100,9 @@ def test_follow_tracks_the_whole_plan_within_bounds(flight):
     assert follow[-1].plan_time_s >= 10.5 - PERIOD_S
     assert len(follow) >= 10.5 * 50 - 1  # every tick, none skipped
     errors = np.array([t.command.position_error_m for t in follow])
-    assert errors.max() <= 0.4, errors.max()
-    assert np.sqrt(np.mean(errors**2)) <= 0.15
+    max_bound, rms_bound = TRACKING_BOUNDS_M["ldp"]
+    assert errors.max() <= max_bound, errors.max()
+    assert np.sqrt(np.mean(errors**2)) <= rms_bound
     assert flight.result.max_tracking_error_m == pytest.approx(errors.max())
     origin = follow[0].command.x_ref[0:3]
     pos = np.array([t.snapshot.payload.pos_ned_m for t in follow])
