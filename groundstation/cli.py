@@ -17,6 +17,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "report": ("groundstation.report.cli", "energy report of flight logs: Table 5, plots, compare"),
     "mock": ("groundstation.mock.cli", "run the SITL-mock: PX4-like vehicles and the payload"),
     "sitl": ("groundstation.sitl.cli", "run PX4 SITL vehicles with the virtual payload"),
+    "response": (
+        "groundstation.response.cli",
+        "measure one vehicle's response: steps, chirps, a fitted model",
+    ),
     "params": ("groundstation.fleet.cli", "check, diff or apply the fleet's PX4 parameter files"),
     "keys": ("groundstation.fleet.keys", "make, provision or check the links' signing keys"),
     "fly": ("groundstation.tui.cli", "fly a plan with the fleet's vehicles (or the mock)"),

@@ -26,7 +26,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("mission", "mock"),
     ("operator", "sim", "simtime", "sitl", "report"),
     ("study", "fly"),
-    ("tui",),
+    ("tui", "response"),
     ("demo", "cli"),
     ("__main__",),
 )

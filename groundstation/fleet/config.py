@@ -9,12 +9,13 @@ from __future__ import annotations
 import json
 import os
 import re
+import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 from groundstation import px4
 from groundstation.model import PayloadParams
-from groundstation.tomlfile import is_finite_number, read_toml
+from groundstation.tomlfile import is_finite_number, read_text, read_toml
 
 GAMEPAD_TIMEOUT_MIN_S = 0.1
 _URL_SCHEMES = ("udpin://", "udpout://", "udp://", "tcpin://", "tcpout://", "tcp://", "serial://")
@@ -23,7 +24,17 @@ _SERIAL_URL = re.compile(r"^serial://(/[^\s:]+)(?::([0-9]{1,7}))?$")
 _VEHICLE_KEYS = {"cable", "url", "system_id", "params", "signing"}
 _PAYLOAD_KEYS = {"url", "system_id", "model", "virtual", "signing"}
 _SIGNING_KEYS = {"key", "link_id", "required"}
-_AIRFRAME_KEYS = {"mass_kg", "drag_n_per_mps"}
+_AIRFRAME_KEYS = {"mass_kg", "drag_n_per_mps", "response"}
+RESPONSE_AXES = ("north", "east", "down")
+# [airframe.response.AXIS] fields: (low, high, unit), both ends allowed.
+RESPONSE_FIELDS = {
+    "natural_frequency_radps": (0.3, 60.0, "rad/s"),
+    "damping_ratio": (0.05, 3.0, ""),
+    "delay_s": (0.0, 0.5, "s"),
+    "fit_percent": (-100.0, 100.0, "%"),
+    "rise_time_s": (0.01, 30.0, "s"),
+    "overshoot_percent": (0.0, 500.0, "%"),
+}
 
 
 _COUNT_WORDS = (
@@ -149,6 +160,30 @@ class Limits:
 
 
 @dataclass(frozen=True)
+class AxisResponse:
+    """One axis's closed-loop response to the ground station's setpoints, as measured by
+    `groundstation response`: second order plus delay (ω_n, ζ, τ) and how well it fits the
+    chirp, and the step's rise time (10–90 %) and overshoot."""
+
+    natural_frequency_radps: float
+    damping_ratio: float
+    delay_s: float
+    fit_percent: float
+    rise_time_s: float
+    overshoot_percent: float
+
+
+@dataclass(frozen=True)
+class VehicleResponse:
+    """`[airframe.response]`: the response per NED axis and where it was measured."""
+
+    north: AxisResponse
+    east: AxisResponse
+    down: AxisResponse
+    measured_on: str = ""
+
+
+@dataclass(frozen=True)
 class FleetConfig:
     """The whole fleet: vehicles in cable order, payload source, model, limits."""
 
@@ -160,6 +195,7 @@ class FleetConfig:
     vehicle_mass_kg: float = 1.5
     frames: Frames = field(default_factory=Frames)
     vehicle_drag_n_per_mps: float = 0.0  # linear drag of one vehicle, N per m/s of airspeed
+    vehicle_response: VehicleResponse | None = None
 
     def slot_for(self, system_id: int) -> VehicleSlot:
         return next(v for v in self.vehicles if v.system_id == system_id)
@@ -330,6 +366,9 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
         raise FleetConfigError(
             f"{source}: airframe.drag_n_per_mps = {str(drag)[:40]!r}: allowed [0, 20) N per m/s"
         )
+    response = None
+    if "response" in airframe:
+        response = parse_response(airframe["response"], f"{source}: airframe.response")
     frames_doc = doc.get("frames", {})
     if not isinstance(frames_doc, dict) or sorted(set(frames_doc) - {"origins", "heights"}):
         raise FleetConfigError(f"{source}: [frames] allows only the fields origins and heights")
@@ -357,7 +396,74 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
         float(mass),
         Frames(origins, heights),
         float(drag),
+        response,
     )
+
+
+def parse_response(table, where: str) -> VehicleResponse:
+    """`[airframe.response]` (tables north, east, down of :data:`RESPONSE_FIELDS`, and an
+    optional text `measured_on`); FleetConfigError naming the field and its range."""
+    _check_known(table, {*RESPONSE_AXES, "measured_on"}, where)
+    measured_on = table.get("measured_on", "")
+    if not isinstance(measured_on, str) or not measured_on.isprintable():
+        raise FleetConfigError(f"{where}.measured_on = {str(measured_on)[:40]!r}: allowed text")
+    axes = {}
+    for axis in RESPONSE_AXES:
+        if axis not in table:
+            raise FleetConfigError(
+                f"{where}: missing table {axis}; needs {', '.join(RESPONSE_AXES)}"
+            )
+        sub = table[axis]
+        _check_known(sub, set(RESPONSE_FIELDS), f"{where}.{axis}")
+        values = {}
+        for name, (lo, hi, unit) in RESPONSE_FIELDS.items():
+            if name not in sub:
+                raise FleetConfigError(f"{where}.{axis}: missing field {name}")
+            v = sub[name]
+            if not (is_finite_number(v) and lo <= v <= hi):
+                allowed = f"[{lo:g}, {hi:g}] {unit}".rstrip()
+                raise FleetConfigError(
+                    f"{where}.{axis}.{name} = {str(v)[:40]!r}: allowed {allowed}"
+                )
+            values[name] = float(v)
+        axes[axis] = AxisResponse(**values)
+    return VehicleResponse(**axes, measured_on=measured_on)
+
+
+def response_toml(response: VehicleResponse) -> list[str]:
+    """The `[airframe.response]` tables of `response`, as TOML lines."""
+    lines = ["[airframe.response]", f"measured_on = {json.dumps(response.measured_on)}"]
+    for axis in RESPONSE_AXES:
+        values = getattr(response, axis)
+        lines += ["", f"[airframe.response.{axis}]"]
+        lines += [f"{f.name} = {round(getattr(values, f.name), 4)!r}" for f in fields(values)]
+    return lines
+
+
+_RESPONSE_HEADER = re.compile(r"^\s*\[\s*airframe\s*\.\s*response\s*(\.[^\]]*)?\]")
+_ANY_HEADER = re.compile(r"^\s*\[")
+
+
+def write_response(path: str | Path, response: VehicleResponse) -> FleetConfig:
+    """Put `response` into the fleet file at `path` as its `[airframe.response]` (any earlier
+    one replaced, the rest of the file kept as it was); the file as read back."""
+    path = Path(path)
+    kept, skipping = [], False
+    for line in read_text(path, "fleet file", FleetConfigError).splitlines():
+        if _ANY_HEADER.match(line):
+            skipping = bool(_RESPONSE_HEADER.match(line))
+        if not skipping:
+            kept.append(line)
+    while kept and not kept[-1].strip():
+        kept.pop()
+    text = "\n".join([*kept, "", *response_toml(response)]) + "\n"
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise FleetConfigError(f"{path}: not valid TOML: {exc}") from exc
+    parse_fleet(doc, str(path), path.parent)  # refused before anything is written
+    path.write_text(text)
+    return load_fleet(path)
 
 
 def load_fleet(path: str | Path) -> FleetConfig:
@@ -409,8 +515,10 @@ def dump_fleet(config: FleetConfig, base_dir: Path) -> str:
         f"mass_kg = {config.vehicle_mass_kg!r}",
         f"drag_n_per_mps = {config.vehicle_drag_n_per_mps!r}",
         "",
-        "[limits]",
     ]
+    if config.vehicle_response is not None:
+        lines += [*response_toml(config.vehicle_response), ""]
+    lines += ["[limits]"]
     lines += [f"{f.name} = {getattr(config.limits, f.name)!r}" for f in fields(Limits)]
     for v in config.vehicles:
         lines += [

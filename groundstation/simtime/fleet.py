@@ -13,6 +13,7 @@ then what reached the ground station goes to its links. The world's time is the 
 from __future__ import annotations
 
 import asyncio
+import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -41,8 +42,11 @@ class SimFleet:
         clock: VirtualClock,
         seed: int = 0,
         odometry_rate_hz: float = ODOMETRY_RATE_HZ,
+        payload: bool = True,
     ) -> None:
-        if [v.system_id for v in config.vehicles] != world.sysids or not world.has_payload:
+        if [v.system_id for v in config.vehicles] != world.sysids or (
+            payload and not world.has_payload
+        ):
             raise FleetError(
                 f"{config.source}: the world's systems {world.sysids} (payload "
                 f"{world.has_payload}) are not the fleet's"
@@ -52,28 +56,41 @@ class SimFleet:
         self.world = world
         n = len(config.vehicles)
         self._links = [InProcessLink(seed * 1000 + i) for i in range(n)]
-        self._payload_transport = InProcessLink(seed * 1000 + n)
-        world.attach_links(self._links, self._payload_transport)
         self.vehicles = tuple(
             SimVehicleLink(slot, link, clock)
             for slot, link in zip(config.vehicles, self._links, strict=True)
         )
-        self.payload = SimPayloadLink(config.payload, self._payload_transport, clock)
-        self._payload_system = PayloadLink(
-            0, 0, config.payload.system_id, odometry_rate_hz, link=self._payload_transport
-        )
-        self._payload_system.geo_origin = world.autopilots[0].origin
+        self.payload: SimPayloadLink | None = None
+        self._payload_transport: InProcessLink | None = None
+        self._payload_system: PayloadLink | None = None
+        if payload:
+            self._payload_transport = InProcessLink(seed * 1000 + n)
+            self.payload = SimPayloadLink(config.payload, self._payload_transport, clock)
+            self._payload_system = PayloadLink(
+                0, 0, config.payload.system_id, odometry_rate_hz, link=self._payload_transport
+            )
+            self._payload_system.geo_origin = world.autopilots[0].origin
+        world.attach_links(self._links, self._payload_transport)
         self._driver: asyncio.Task | None = None
 
     @classmethod
     async def connect(
-        cls, config: FleetConfig, world: MockWorld, clock: VirtualClock, seed: int = 0
+        cls,
+        config: FleetConfig,
+        world: MockWorld,
+        clock: VirtualClock,
+        seed: int = 0,
+        payload: bool = True,
     ) -> SimFleet:
         """Start the world's stepping, reconcile the frames as :meth:`Fleet.connect` does
-        and ask every vehicle for BATTERY_STATUS at the fleet's rate."""
-        fleet = cls(config, world, clock, seed)
+        and ask every vehicle for BATTERY_STATUS at the fleet's rate. `payload=False`
+        connects the vehicles only, each in its own frame, as :meth:`Fleet.connect` does;
+        such a fleet has no snapshots."""
+        fleet = cls(config, world, clock, seed, payload=payload)
         fleet.start()
         try:
+            if fleet.payload is None:
+                return await fleet._battery_rates()
             origins = await asyncio.gather(
                 *(v.gps_origin() for v in fleet.vehicles), fleet.payload.gps_origin()
             )
@@ -83,13 +100,16 @@ class SimFleet:
             raise FleetError(f"{exc}; refusing to fly") from exc
         for vehicle, offset in zip(fleet.vehicles, offsets, strict=True):
             vehicle.set_frame_offset(offset)
+        return await fleet._battery_rates()
+
+    async def _battery_rates(self) -> SimFleet:
         await asyncio.gather(
             *(
                 v.request_message_rate(mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, BATTERY_RATE_HZ)
-                for v in fleet.vehicles
+                for v in self.vehicles
             )
         )
-        return fleet
+        return self
 
     # ------------------------------------------------------------------ the world's steps
 
@@ -127,12 +147,12 @@ class SimFleet:
         """(world time from which a round has more to do than its physics step, loop time
         from which something reaches the ground station), as of now; nothing outside the
         world changes either until the loop runs something else (which ends the skip)."""
-        links = (*self._links, self._payload_transport)
+        links = (*self._links, *filter(None, (self._payload_transport,)))
         quiet = min(
             min(link.next_up_s() for link in links),
             min(ap.next_update_s() for ap in self.world.autopilots),
             self.world.next_faults_s(),
-            self._payload_system.next_update_s(),
+            self._payload_system.next_update_s() if self._payload_system else math.inf,
         )
         return quiet, min(link.next_down_s() for link in links)
 
@@ -150,16 +170,18 @@ class SimFleet:
                         link.send(out, now)
             for out in world.telemetry(i):
                 link.send(out, now)
-        self._payload_system.poll(now)
-        self._payload_system.update(now, world.physics.state.payload_x)
+        if self._payload_system is not None:
+            self._payload_system.poll(now)
+            self._payload_system.update(now, world.physics.state.payload_x)
         world.step()
         ground_now = self.clock.now_s()
         for vehicle, link in zip(self.vehicles, self._links, strict=True):
             if link.next_down_s() <= ground_now:
                 for msg in link.deliver(ground_now):
                     vehicle.on_message(msg, ground_now)
-        for msg in self._payload_transport.deliver(ground_now):
-            self.payload.on_message(msg, ground_now)
+        if self.payload is not None:
+            for msg in self._payload_transport.deliver(ground_now):
+                self.payload.on_message(msg, ground_now)
 
     # ------------------------------------------------------------------ the fleet
 
@@ -187,4 +209,5 @@ class SimFleet:
             self._driver.cancel()
         for v in self.vehicles:
             v.close()
-        self.payload.close()
+        if self.payload is not None:
+            self.payload.close()
