@@ -10,12 +10,13 @@ its quality is the normalised fit 100·(1 − ‖y − ŷ‖ / ‖y − ȳ‖) %
 
 from __future__ import annotations
 
+import cmath
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.signal import cont2discrete, lfilter
+from scipy.signal import lfilter
 
 OMEGA_RANGE_RADPS = (0.3, 60.0)
 DAMPING_RANGE = (0.05, 3.0)
@@ -44,11 +45,46 @@ def simulate(
 ) -> np.ndarray:
     """ŷ on the uniform grid `t_s`, at rest at `y0` at t_s[0] (r linear between samples,
     r[0] before t_s[0])."""
-    w, z = model.natural_frequency_radps, model.damping_ratio
     dt = float(t_s[1] - t_s[0])
     u = np.interp(t_s - model.delay_s, t_s, r) - y0
-    num, den, _ = cont2discrete(([w * w], [1.0, 2.0 * z * w, w * w]), dt, method="foh")
-    return y0 + lfilter(np.ravel(num), den, u)
+    num, den = _first_order_hold(model, dt)
+    return y0 + lfilter(num, den, u)
+
+
+def _first_order_hold(model: SecondOrderDelay, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The model's discrete transfer function for an input linear between samples: the
+    first-order hold of `scipy.signal.cont2discrete`, in closed form for two states (the
+    fit evaluates it a thousand times; a general matrix exponential takes most of a loaded
+    machine's time there). Φ = e^(A·dt) by Cayley–Hamilton, Γ₁ = A⁻¹(Φ − I)B,
+    Γ₂ = A⁻²(Φ − I − A·dt)B / dt."""
+    w, z, dt = model.natural_frequency_radps, model.damping_ratio, dt_s
+    a = ((0.0, 1.0), (-w * w, -2.0 * z * w))
+    sigma, mu2 = -z * w, w * w * (z * z - 1.0)
+    mu = cmath.sqrt(mu2)
+    if abs(mu * dt) < 1e-4:  # critically damped: the series of cosh and sinh(μt)/μ
+        c, s = 1.0 + 0.5 * mu2 * dt * dt, dt * (1.0 + mu2 * dt * dt / 6.0)
+    else:
+        c, s = cmath.cosh(mu * dt).real, (cmath.sinh(mu * dt) / mu).real
+    e = math.exp(sigma * dt)
+    phi = [[e * ((c - sigma * s) * (i == j) + s * a[i][j]) for j in range(2)] for i in range(2)]
+    b = (0.0, w * w)
+
+    def a_inv(v):  # A⁻¹ = [[−2ζ/ω, −1/ω²], [1, 0]]
+        return (-2.0 * z / w * v[0] - v[1] / (w * w), v[0])
+
+    def times_b(m):
+        return (m[0][0] * b[0] + m[0][1] * b[1], m[1][0] * b[0] + m[1][1] * b[1])
+
+    p = [[phi[i][j] - (i == j) for j in range(2)] for i in range(2)]
+    q = [[p[i][j] - a[i][j] * dt for j in range(2)] for i in range(2)]
+    g1 = a_inv(times_b(p))
+    g2 = tuple(v / dt for v in a_inv(a_inv(times_b(q))))
+    bd = [g1[k] - g2[k] + phi[k][0] * g2[0] + phi[k][1] * g2[1] for k in range(2)]
+    dd = g2[0]  # C·Γ₂, C = [1, 0]
+    trace = phi[0][0] + phi[1][1]
+    det = phi[0][0] * phi[1][1] - phi[0][1] * phi[1][0]
+    num = [dd, bd[0] - dd * trace, phi[0][1] * bd[1] - phi[1][1] * bd[0] + dd * det]
+    return np.array(num), np.array([1.0, -trace, det])
 
 
 def fit_second_order_delay(t_s, setpoint_m, measured_m) -> Fit:
