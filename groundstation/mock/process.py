@@ -167,9 +167,12 @@ class MockProcess(MockChild):
 
     @classmethod
     def for_fleet(cls, fleet: FleetConfig, faults: list[str] | tuple[str, ...] = ()) -> MockProcess:
-        """The mock standing in for `fleet`: its vehicle count, system IDs and payload model,
-        and the vehicles provisioned with the keys of the links it signs."""
+        """The mock standing in for `fleet`: its vehicle count, system IDs and payload model
+        (a fleet of another vehicle count than the model's cables flies its vehicles alone, as
+        `groundstation response` flies one), and the vehicles provisioned with the keys of
+        the links it signs."""
         sysids = tuple(v.system_id for v in fleet.vehicles)
+        model = fleet.model if fleet.model.n_cables == len(sysids) else None
         links = [*fleet.vehicles, fleet.payload]
         keys = [
             f"--signing-key={v.system_id}={v.signing.key_path}"
@@ -177,7 +180,7 @@ class MockProcess(MockChild):
             if v.signing is not None
         ]
         return cls(
-            len(fleet.vehicles), faults=faults, sysids=sysids, payload=fleet.model, extra_args=keys
+            len(fleet.vehicles), faults=faults, sysids=sysids, payload=model, extra_args=keys
         )
 
     @property
