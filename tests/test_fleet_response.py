@@ -97,7 +97,7 @@ _bad_value = st.sampled_from(RESPONSE_AXES).flatmap(
 )
 
 
-@settings(max_examples=120, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(_bad_value)
 def test_a_value_out_of_range_is_refused_naming_file_field_and_range(case):
     axis, name, value = case

@@ -11,6 +11,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 import tomllib
 from pathlib import Path
 
@@ -161,7 +162,8 @@ def test_ctrl_c_on_the_command_lands_and_disarms():
     out = []
     for line in proc.stdout:
         out.append(line)
-        if "north: step" in line:
+        if "climbing to" in line:  # in the air by the signal: the land is what it shows
+            time.sleep(1.0)
             proc.send_signal(signal.SIGINT)
             break
     rest, _ = proc.communicate(timeout=120)
@@ -169,6 +171,7 @@ def test_ctrl_c_on_the_command_lands_and_disarms():
     assert proc.returncode == 1, text
     assert "vehicle1: landing" in text and "vehicle1: landed and disarmed" in text
     assert "groundstation response: stopped by signal" in text
+    assert "north: step" not in text
 
 
 @pytest.mark.px4
