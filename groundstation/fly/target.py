@@ -55,13 +55,15 @@ class SitlRequest:
     """PX4 SITL vehicles to start for the flight and stop after it (`fly --sitl`), standing
     in for the fleet file's vehicles: `px4_dir` ("" = $GROUNDSTATION_PX4), where they spawn
     (`formation` or `same`), how they navigate (`mocap` or `gps`), on what physics (`sih` or
-    `multilift`), and where their working folders are kept (None: a temporary one)."""
+    `multilift`), where their working folders are kept (None: a temporary one), and whether
+    the multilift physics hangs the payload on their cables."""
 
     px4_dir: str = ""
     spawn: str = "formation"
     navigation: str = "mocap"
     physics: str = "sih"
     run_dir: str | None = None
+    cables: bool = True
 
 
 Target = MockTarget | MockRequest | SitlRequest | None  # None: the fleet file's vehicles
@@ -125,6 +127,7 @@ def start_vehicles(
             target.run_dir,
             navigation=target.navigation,
             physics=target.physics,
+            cables=target.cables,
         )
         say.sitl_starting(len(fleet_config.vehicles), target.spawn, sitl.run_dir)
         owned.callback(sitl.stop)

@@ -232,13 +232,15 @@ def target(args: argparse.Namespace) -> Target:
     if args.mock:
         return MockRequest()
     if args.sitl is not None:
-        return SitlRequest(args.sitl, physics=args.sitl_physics)
+        # one vehicle flown, the others on the ground: no cable to the grounded payload
+        return SitlRequest(args.sitl, physics=args.sitl_physics, cables=False)
     return None
 
 
 def stand_in(args: argparse.Namespace, template: FleetConfig) -> FleetConfig:
     """The fleet the target stands in for: the mock flies the one vehicle alone (a vehicle
-    count no payload has: no cables), PX4 SITL the whole fleet as `fly --sitl` does."""
+    count no payload has: no cables), PX4 SITL the whole fleet as `fly --sitl` does (on the
+    multilift physics without the payload's cables: :func:`target`)."""
     return one_vehicle(template, args.vehicle) if args.mock else template
 
 

@@ -89,7 +89,9 @@ class SitlFleet:
     limits) or `gps` (PX4's own GPS: `frames.origins = "gps"`, the tracking bound of GPS
     navigation). `run_dir` holds each instance's working folder, the parameter copies and the
     fleet file; by default a fresh temporary folder, removed on :meth:`stop` unless `keep` is
-    set. `apply_params=False` leaves PX4's own defaults (to try `params apply` by hand)."""
+    set. `apply_params=False` leaves PX4's own defaults (to try `params apply` by hand).
+    `cables=False` flies the multilift physics' vehicles alone, no payload on cables (SIH's
+    vehicles feel no cables anyway)."""
 
     def __init__(
         self,
@@ -103,12 +105,14 @@ class SitlFleet:
         navigation: str = "mocap",
         physics: str = "sih",
         radios: bool = False,
+        cables: bool = True,
     ) -> None:
         if navigation not in NAVIGATION_PARAMS:
             raise ValueError(f"navigation {navigation!r}: allowed {', '.join(NAVIGATION_PARAMS)}")
         if physics not in PHYSICS:
             raise ValueError(f"physics {physics!r}: allowed {', '.join(PHYSICS)}")
         self.physics = physics
+        self.cables = cables
         self.build = build
         self.template = template
         self.navigation = navigation
@@ -254,8 +258,11 @@ class SitlFleet:
             f"{o.lat_deg!r},{o.lon_deg!r},{o.alt_m!r}",
             "--navigation",
             self.navigation,
-            "--payload-model",
-            json.dumps(t.model.to_dict()),
+            *(
+                ["--payload-model", json.dumps(t.model.to_dict())]
+                if self.cables
+                else ["--no-payload"]
+            ),
             "--payload-port",
             str(send_port),
             "--payload-listen-port",
