@@ -94,8 +94,12 @@ def test_the_summary_is_timed_on_the_flight_clock_and_the_wall_times_kept_aside(
     s, wall = seen["answer"].summary, seen["wall"][0]
     assert (s.solve_time_s, s.gains_time_s, s.worker_time_s) == (0.0, 0.0, 0.0)
     assert 0 < wall.solve_time_s < wall.worker_time_s  # IPOPT did run, in wall time
-    assert (s.to, s.iterations, s.cost_n2, s.warm) == (wall.to, wall.iterations, wall.cost_n2,
-                                                       wall.warm)  # fmt: skip
+    assert (s.to, s.iterations, s.cost_n2, s.warm) == (
+        wall.to,
+        wall.iterations,
+        wall.cost_n2,
+        wall.warm,
+    )
     warm = seen["warm"]
     assert warm.ok and warm.summary.warm
 

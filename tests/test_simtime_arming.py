@@ -1,7 +1,6 @@
 """A vehicle refusing to arm once the take-off has passed its preflight, in simulated time:
 the take-off ends on the ground naming the vehicle and PX4's reason, every vehicle is sent
-a disarm, and none is left armed or off the ground (the real-time flight's outcomes,
-`tests/test_fly_mock.py`, where the refusal shows at the preflight instead)."""
+a disarm, and none is left armed or off the ground."""
 
 from __future__ import annotations
 

@@ -140,8 +140,15 @@ def test_a_re_plan_to_c_from_the_gust_pushed_state_is_flown_and_logged(goto_flig
     k = int(np.searchsorted(p.utc_ns, replan.utc_ns))
     assert np.linalg.norm(p.reference[k, 0:3] - first[0:3]) < 0.02
     assert [e.fields["to_state"] for e in log.transitions] == [
-        "TAKE_OFF", "HOVER", "FOLLOW_TRAJ", "HOVER", "FOLLOW_TRAJ", "HOVER", "LANDING", "GROUND",
-    ]  # fmt: skip
+        "TAKE_OFF",
+        "HOVER",
+        "FOLLOW_TRAJ",
+        "HOVER",
+        "FOLLOW_TRAJ",
+        "HOVER",
+        "LANDING",
+        "GROUND",
+    ]
     held_at_c = p.state[-1, 0:3]  # landed below C
     c_ned = np.array(plan.waypoints_ned_m["C"]) + origin
     assert np.linalg.norm(held_at_c[0:2] - c_ned[0:2]) < 0.3
@@ -210,18 +217,25 @@ def test_answers_stale_while_the_payload_swings_are_asked_for_again(swinging_fli
     assert [f.label for f in follows] == ["plan goto-demo", "re-plan to C"]
     assert follows[1].handover_gap_m <= STALE_POSITION_M
     assert transitions(flight.records) == [
-        State.TAKE_OFF, State.HOVER, State.FOLLOW_TRAJ, State.HOVER, State.FOLLOW_TRAJ,
-        State.HOVER, State.LANDING, State.GROUND,
-    ]  # fmt: skip
+        State.TAKE_OFF,
+        State.HOVER,
+        State.FOLLOW_TRAJ,
+        State.HOVER,
+        State.FOLLOW_TRAJ,
+        State.HOVER,
+        State.LANDING,
+        State.GROUND,
+    ]
 
 
 def test_the_same_goto_flight_publishes_the_same_records_and_log_messages(goto_flights):
     (a, path_a), (b, path_b) = goto_flights
     assert len(a.records) == len(b.records) > 1000
     differing = [
-        k for k, (x, y) in enumerate(zip(a.records, b.records, strict=True))
+        k
+        for k, (x, y) in enumerate(zip(a.records, b.records, strict=True))
         if pickle.dumps(x) != pickle.dumps(y)
-    ]  # fmt: skip
+    ]
     assert len(differing) == 1  # the log-space check, and nothing else: the re-plan repeats
     x, y = a.records[differing[0]], b.records[differing[0]]
     assert x.text.startswith("log space:")

@@ -2,8 +2,6 @@
 plus two ticks of its last message, the SAFETY hold until its own offboard-loss Land starts
 (its last message + COM_OF_LOSS_T), then the others down together and disarmed; the lost
 one lands by PX4's failsafe (COM_OBL_RC_ACT = 4: Land) and is left to it.
-
-The outcomes asserted by the real-time flight (`tests/test_fly_mock.py`), and more.
 """
 
 from __future__ import annotations

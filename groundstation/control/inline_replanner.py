@@ -1,13 +1,13 @@
 """The re-planner solving in this process, on a thread, timed by the flight's clock.
 
 :class:`InlineReplanner` is a :class:`~groundstation.control.replanner.Replanning`, as the
-worker process's :class:`~groundstation.control.replanner.Replanner` is, with its solver: the worker's own
-`ReplanWorker` (the same NLP, warm start from the previous re-plan, sweep and feedback table),
-run on one thread through the running loop's `run_in_executor`. For simulated time
-(:mod:`groundstation.simtime`): the virtual loop holds its time still while the thread
-works, so the NLP's build and every solve take no simulated time. In real time a solve on a
-thread would hold the interpreter beside the control loop: flights there keep the worker
-process.
+worker process's :class:`~groundstation.control.replanner.Replanner` is, with its solver:
+the worker's own `ReplanWorker` (the same NLP, warm start from the previous re-plan, sweep
+and feedback table), run on one thread through the running loop's `run_in_executor`. For
+simulated time (:mod:`groundstation.simtime`): the virtual loop holds its time still while
+the thread works, so the NLP's build and every solve take no simulated time. In real time a
+solve on a thread would hold the interpreter beside the control loop: flights there keep the
+worker process.
 
 Deterministic on a virtual clock: an answer (and the build) is taken only at a later time of
 the flight's clock than it was asked at, when the thread has surely finished (the virtual
