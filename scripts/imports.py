@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1] / "groundstation"
 
 # Lowest first; a package may import only from layers below its own.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("px4", "tomlfile", "clock", "flagtypes", "compiled", "geo"),
+    ("px4", "tomlfile", "atomicfile", "clock", "flagtypes", "compiled", "geo"),
     ("paramfile", "model"),
     ("planning", "flightlog"),
     ("control", "fleet"),

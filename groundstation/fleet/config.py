@@ -9,11 +9,13 @@ from __future__ import annotations
 import json
 import os
 import re
+import stat
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 from groundstation import px4
+from groundstation.atomicfile import write_atomic
 from groundstation.model import PayloadParams
 from groundstation.tomlfile import is_finite_number, read_text, read_toml
 
@@ -459,7 +461,7 @@ def write_response(path: str | Path, response: VehicleResponse) -> FleetConfig:
     except tomllib.TOMLDecodeError as exc:
         raise FleetConfigError(f"{path}: not valid TOML: {exc}") from exc
     parse_fleet(doc, str(path), path.parent)  # refused before anything is written
-    path.write_text(text)
+    write_atomic(path, text, stat.S_IMODE(path.stat().st_mode))
     return load_fleet(path)
 
 

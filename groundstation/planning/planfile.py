@@ -11,13 +11,12 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from groundstation.atomicfile import write_atomic
 from groundstation.model import STATE_SIZE, PayloadParams
 from groundstation.planning.mission import MAX_NAME_CHARS, MAX_NODES, MAX_SEGMENTS, MAX_WAYPOINTS
 from groundstation.planning.state import PayloadState
@@ -126,17 +125,7 @@ def plan_document(plan: Plan) -> dict:
 
 def save_plan(plan: Plan, path: str | Path) -> None:
     """Write atomically (a reader never sees a half-written plan), mode 0666 less the umask."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(plan_document(plan), fh, indent=1)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_atomic(path, json.dumps(plan_document(plan), indent=1))
 
 
 def _jsonable(obj):

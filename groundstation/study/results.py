@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from groundstation.atomicfile import write_atomic
 from groundstation.study.spec import Cell, Study
 from groundstation.study.tasks import RunRow
 
@@ -164,17 +163,5 @@ def write_results(study: Study, rows: Sequence[RunRow], out_dir: Path) -> list[P
     ]
     out_dir.mkdir(parents=True, exist_ok=True)
     for path, data in files:
-        _write_atomic(path, data)
+        write_atomic(path, data, 0o644)
     return [p for p, _ in files]
-
-
-def _write_atomic(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
