@@ -43,9 +43,10 @@ def _short(axis: str, **over) -> AxisTest:
     return AxisTest(axis, step, 4.0, 1, chirp_start_hz=0.25, chirp_s=8.0, **over)
 
 
-def _fly_sim(tests, faults=(), stop_at_s=None, hover_m=1.0):
+def _fly_sim(tests, faults=(), stop_at_s=None, hover_m=1.0, send_fails_at_s=None):
     """Fly `tests` on one mock vehicle alone in simulated time; (records or the exception
-    raised, what was said, the world after, the simulated seconds)."""
+    raised, what was said, the world after, the simulated seconds). From `send_fails_at_s`
+    on, sending a setpoint raises OSError (a socket gone)."""
     said: list[str] = []
 
     async def flight():
@@ -55,13 +56,23 @@ def _fly_sim(tests, faults=(), stop_at_s=None, hover_m=1.0):
         clock = VirtualClock(loop)
         fleet = await SimFleet.connect(config, world, clock, payload=False)
         stop = asyncio.Event()
+        vehicle = fleet.vehicles[0]
+        if send_fails_at_s is not None:
+            send = vehicle.send_setpoint
+
+            def failing_send(sp):
+                if clock.now_s() >= send_fails_at_s:
+                    raise OSError("socket closed")
+                send(sp)
+
+            vehicle.send_setpoint = failing_send
         if stop_at_s is not None:
             loop.call_later(stop_at_s, stop.set)
         try:
             await apply_fleet(fleet)
             try:
                 out = await fly_response(
-                    fleet.vehicles[0], clock, tests, hover_m, 50.0, 0.5, stop, said.append
+                    vehicle, clock, tests, hover_m, 50.0, 0.5, stop, said.append
                 )
             except (ResponseAborted, CommandError) as exc:
                 out = exc
@@ -141,6 +152,14 @@ def test_a_lost_link_aborts_the_test_and_the_vehicle_is_landed():
     )
     assert isinstance(out, ResponseAborted) and "vehicle1: link lost" in str(out)
     assert said[-1] == "vehicle1: landed and disarmed" and _landed(world)
+
+
+def test_a_setpoint_stream_that_breaks_aborts_the_test_and_the_vehicle_is_landed():
+    out, said, world, _ = _fly_sim([_short("north")], send_fails_at_s=12.0)
+    assert isinstance(out, ResponseAborted), out
+    assert "the setpoint stream stopped: OSError('socket closed')" in str(out)
+    assert said[-2:] == ["vehicle1: landing", "vehicle1: landed and disarmed"]
+    assert _landed(world)
 
 
 def test_a_refused_arm_arms_nothing_and_ends_disarmed():

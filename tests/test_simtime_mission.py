@@ -1,9 +1,9 @@
 """The hardware mission's default script in simulated time: preflight, arming, take-off and
 the payload's settle, HOVER, FOLLOW_TRAJ, HOVER, LANDING to disarmed on the ground.
 
-Flown once; the bounds are the hardware mission's (`tests/simtime_support.TRACKING_BOUNDS_M`):
-payload tracking error over FOLLOW_TRAJ (max, rms) ≤ (0.4, 0.15) m, B reached and the payload
-back within 0.45 m.
+Flown once; the payload's tracking error over FOLLOW_TRAJ (max, rms) is held to the hardware
+mission's bounds (`tests/simtime_support.TRACKING_BOUNDS_M`), B reached and the payload back
+within 0.45 m.
 """
 
 from __future__ import annotations

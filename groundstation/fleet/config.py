@@ -448,7 +448,7 @@ def write_response(path: str | Path, response: VehicleResponse) -> FleetConfig:
     one replaced, the rest of the file kept as it was); the file as read back."""
     path = Path(path)
     kept, skipping = [], False
-    for line in read_text(path, "fleet file", FleetConfigError).splitlines():
+    for line in read_text(path, "fleet file", FleetConfigError).split("\n"):
         if _ANY_HEADER.match(line):
             skipping = bool(_RESPONSE_HEADER.match(line))
         if not skipping:

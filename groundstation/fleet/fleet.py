@@ -228,7 +228,10 @@ class Fleet:
         try:
             for name, url, _ in slots:
                 link_url = guard.mavsdk_url(name) if guard.guards(name) else url
-                await loop.run_in_executor(None, sdk.add_any_connection_with_handle, link_url)
+                try:
+                    await loop.run_in_executor(None, sdk.add_any_connection_with_handle, link_url)
+                except ConnectionError as exc:  # MAVSDK's: the URL could not be opened
+                    raise FleetError(f"{name}: {link_url}: {exc}; refusing to fly") from exc
             wanted = {v.system_id for v in config.vehicles}
             wanted |= {config.payload.system_id} if payload else set()
             systems = {}

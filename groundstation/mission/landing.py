@@ -132,8 +132,9 @@ class Disarming:
                 late = now - self.descent_end_s
                 ctx.bus.info(f"still armed {late:.0f} s after the descent: {armed}", ok=False)
                 self.report_at_s = now + ctx.config.landed_timeout_s
+            slept_from = ctx.clock.now_s()  # the disarms' own waits are not a stall
             await ctx.clock.sleep(PERIOD_S)
-            if ctx.clock.now_s() - now > PERIOD_S + ctx.limits.stall_timeout_s:
+            if ctx.clock.now_s() - slept_from > PERIOD_S + ctx.limits.stall_timeout_s:
                 ctx.memory.stalled_at_s = ctx.clock.now_s()  # woke this late: stalled
 
     def _given_up(self, v, now_s: float) -> bool:

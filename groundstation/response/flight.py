@@ -71,6 +71,7 @@ class _Stream:
         self.profile: Callable[[float], Setpoint] | None = None
         self.samples: list[tuple[float, tuple, tuple]] = []
         self.failure = ""
+        self.task: asyncio.Task | None = None  # run(), once started: never ends by itself
 
     def telemetry(self):
         return self.vehicle.telemetry(self.clock.now_s(), self.link_timeout_s)
@@ -97,6 +98,9 @@ class _Stream:
             raise ResponseAborted("stopped by signal")
         if self.failure:
             raise ResponseAborted(self.failure)
+        if self.task is not None and self.task.done():
+            why = "cancelled" if self.task.cancelled() else repr(self.task.exception())
+            raise ResponseAborted(f"the setpoint stream stopped: {why}")
 
     async def follow(
         self,
@@ -163,7 +167,7 @@ async def fly_response(
     ground = np.array(tel.pos_ned_m, dtype=float)
     hover = ground - np.array([0.0, 0.0, hover_height_m])
     stream = _Stream(vehicle, clock, rate_hz, link_timeout_s, stop)
-    task = asyncio.create_task(stream.run())
+    task = stream.task = asyncio.create_task(stream.run())
     armed = False
     try:
         await stream.follow(_hold(ground), px4.OFFBOARD_PRESTREAM_S)
