@@ -39,17 +39,19 @@ from groundstation.clock import ClockWriter
 writer = ClockWriter(Path(sys.argv[1]))
 writer.publish(1.0)
 print("ready", flush=True)
-k = 1
+k = 0
 while True:
     k += 1
-    writer.publish(k * 0.004)
+    writer.publish(1.0 + k * 0.004)
 """
 
 
 def test_reads_beside_a_busy_writer_are_never_torn_or_backwards(tmp_path):
     """A writer process publishing as fast as it can (as the simulators do, every step):
     every read of the file is a value it wrote, and they only grow. struct.pack_into's zero
-    fill was once read as 0 s (748 times in 200000 reads)."""
+    fill was once read as 0 s (748 times in 200000 reads). The writer goes on from the 1.0 s
+    it published first (it had started again at 0.008 s: a reader that got in before the
+    writer's next step read that, in a loaded CI run)."""
     path = tmp_path / "clock"
     writer = subprocess.Popen(
         [sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True
@@ -63,7 +65,8 @@ def test_reads_beside_a_busy_writer_are_never_torn_or_backwards(tmp_path):
         writer.wait()
     assert min(reads) >= 1.0
     assert all(b >= a for a, b in itertools.pairwise(reads))
-    assert all(abs(r / 0.004 - round(r / 0.004)) < 1e-6 for r in reads[1:] if r != 1.0)
+    steps = [(r - 1.0) / 0.004 for r in reads]
+    assert all(abs(k - round(k)) < 1e-6 for k in steps)  # each one a value it wrote
     assert reads[-1] > reads[0]  # it was writing all along
 
 
