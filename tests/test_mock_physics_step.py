@@ -19,6 +19,7 @@ from groundstation.mock.battery import (
 )
 from groundstation.mock.payload_link import odometry_message
 from groundstation.mock.physics import (
+    PX4_LIKE_VEHICLE,
     MultiliftPhysics,
     VehicleCommand,
     attitude_quaternion,
@@ -33,11 +34,17 @@ PHYSICS = {
     "payload": MultiliftPhysics(N, PARAMS),
     "alone": MultiliftPhysics(N, None),
     "200 Hz": MultiliftPhysics(N, PARAMS, dt_s=1.0 / 200.0),
+    "PX4-like": MultiliftPhysics(N, PARAMS, PX4_LIKE_VEHICLE),
+    "PX4-like alone": MultiliftPhysics(N, None, PX4_LIKE_VEHICLE),
 }
 FIELDS = (
     "veh_pos_ned_m",
     "veh_vel_ned_mps",
     "veh_thrust_ned_n",
+    "veh_thrust_rate_ned_nps",
+    "est_pos_ned_m",
+    "est_vel_ned_mps",
+    "est_acc_ned_mps2",
     "payload_x",
     "vel_integral_mps2",
     "yaw_rad",
@@ -89,6 +96,12 @@ def scenes(draw):
     s.veh_pos_ned_m = pos
     s.veh_vel_ned_mps = np.array(draw(st.lists(vec3(-5.0, 5.0), min_size=N, max_size=N)))
     s.veh_thrust_ned_n = np.array(draw(st.lists(vec3(-36.0, 10.0), min_size=N, max_size=N)))
+    s.veh_thrust_rate_ned_nps = (
+        np.array(draw(st.lists(vec3(-50.0, 50.0), min_size=N, max_size=N)))
+        * [1.0, 1.0, 0.0]
+        * (physics.vehicle.attitude_loop is not None)
+    )
+    physics.settle_estimate()
     s.vel_integral_mps2 = np.array(draw(st.lists(vec3(-6.0, 6.0), min_size=N, max_size=N)))
     s.yaw_rad = np.array(draw(st.lists(floats(-3.2, 3.2), min_size=N, max_size=N)))
     physics.wind_ned_mps = np.array([*draw(vec3(-10.0, 10.0))[:2], 0.0])

@@ -134,6 +134,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "required on its link, as PX4 with a key); repeat per vehicle",
     )
     parser.add_argument(
+        "--dynamics",
+        choices=("ideal", "px4"),
+        default="ideal",
+        help="the vehicles' dynamics: ideal (the thrust follows the position controller "
+        "through the rotors' lag alone) or px4 (PX4's attitude loop and estimator delay, as "
+        "measured on PX4; default ideal)",
+    )
+    parser.add_argument(
         "--exit-with-parent",
         action="store_true",
         help="stop when the process that started this one dies (MockProcess sets it)",
@@ -218,6 +226,7 @@ def run(args: argparse.Namespace) -> int:
         return run_virtual_payload(args)
     from groundstation.mock.control import ControlServer, serve_until_stopped
     from groundstation.mock.fleet import MockConfig, MockFleet, MockPorts
+    from groundstation.mock.physics import VEHICLE_DYNAMICS
 
     n = args.vehicles
     sitl = MockPorts.px4_sitl(n, args.base_port)
@@ -245,6 +254,7 @@ def run(args: argparse.Namespace) -> int:
                 own_origins=args.local_origins == "own",
                 clock_path=args.clock_file,
                 signing_keys=dict(args.signing_key),
+                vehicle=VEHICLE_DYNAMICS[args.dynamics],
             )
         )
     except (OSError, ValueError) as exc:

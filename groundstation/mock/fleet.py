@@ -31,7 +31,7 @@ from groundstation.mock.autopilot import Autopilot
 from groundstation.mock.faults import Fault
 from groundstation.mock.link import MavlinkLink, free_udp_ports
 from groundstation.mock.payload_link import PAYLOAD_SYSID, PayloadLink
-from groundstation.mock.physics import MultiliftPhysics
+from groundstation.mock.physics import MultiliftPhysics, VehicleParams
 from groundstation.mock.world import MockWorld, WorldConfig
 from groundstation.model import PayloadParams
 
@@ -100,6 +100,7 @@ class MockConfig:
     own_origins: bool = True
     clock_path: Path | None = None  # where to publish the simulated time (None: nowhere)
     signing_keys: dict[int, bytes] = field(default_factory=dict)  # system ID → its key
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
 
     @property
     def n_vehicles(self) -> int:
@@ -121,6 +122,7 @@ class MockConfig:
             self.faults,
             self.params,
             self.own_origins,
+            self.vehicle,
         )
 
 

@@ -34,14 +34,41 @@ _DOWN = np.array([0.0, 0.0, 1.0])
 
 
 @dataclass(frozen=True)
+class AttitudeLoop:
+    """How a PX4 vehicle's horizontal thrust and its estimate lag what its position
+    controller asks: PX4's attitude and rate loops as one second-order loop on the
+    horizontal thrust, ẍ = ω²(x_cmd − x) − 2ζω ẋ (small tilts), and the estimate the
+    controller and the telemetry see `estimator_delay_s` late (EKF and link latency).
+
+    With it the velocity loop also has PX4's D term (`MPC_XY_VEL_D_ACC`) on the estimated
+    acceleration. :data:`PX4_ATTITUDE_LOOP` holds the values measured against PX4
+    (docs/DECISIONS.md, 2026-12-21, the mock's PX4-like vehicles).
+    """
+
+    natural_frequency_radps: float = 10.0
+    damping_ratio: float = 0.7
+    estimator_delay_s: float = 0.06
+
+
+PX4_ATTITUDE_LOOP = AttitudeLoop()
+
+
+@dataclass(frozen=True)
 class VehicleParams:
-    """IRIS-like quadrotor with companion computer: mass, thrust lag, thrust limit, drag."""
+    """IRIS-like quadrotor with companion computer: mass, thrust lag, thrust limit, drag;
+    `attitude_loop` None: the thrust vector follows the command through the rotors' lag
+    alone, and the controller sees the true state."""
 
     mass_kg: float = 1.5
     thrust_time_constant_s: float = 0.05
     max_thrust_n: float = 36.0
     min_thrust_fraction: float = 0.1  # idle thrust while armed, of the vehicle's weight
     drag_ns_per_m: float = 0.3  # linear rotor drag on air-relative velocity
+    attitude_loop: AttitudeLoop | None = None
+
+
+PX4_LIKE_VEHICLE = VehicleParams(attitude_loop=PX4_ATTITUDE_LOOP)
+VEHICLE_DYNAMICS = {"ideal": VehicleParams(), "px4": PX4_LIKE_VEHICLE}  # the mock's --dynamics
 
 
 @dataclass(frozen=True)
@@ -91,6 +118,7 @@ class ControlLimits:
     acc_up_max_mps2: float = 4.0
     acc_down_max_mps2: float = 3.0
     tilt_max_rad: float = math.radians(45.0)
+    xy_vel_d: float = 0.2  # on the estimated acceleration, s (only with an attitude loop)
 
     @classmethod
     def from_params(cls, p) -> ControlLimits:
@@ -109,6 +137,7 @@ class ControlLimits:
             p["MPC_ACC_UP_MAX"],
             p["MPC_ACC_DOWN_MAX"],
             math.radians(p["MPC_TILTMAX_AIR"]),
+            p["MPC_XY_VEL_D_ACC"],
         )
 
 
@@ -135,10 +164,12 @@ def position_control(
     lim: ControlLimits,
     mass_kg: float,
     dt_s: float,
+    acc: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """PX4-like cascade for one vehicle → (thrust force NED in N, new velocity integral).
 
-    The integral (m/s²) is what holds a steady external pull, such as the cable's.
+    The integral (m/s²) is what holds a steady external pull, such as the cable's; `acc`,
+    the estimated acceleration (m/s²), feeds the horizontal velocity loop's D term.
     """
     vel_sp = np.zeros(3) if cmd.vel_ned_mps is None else np.array(cmd.vel_ned_mps, float)
     if cmd.pos_ned_m is not None:
@@ -161,6 +192,8 @@ def position_control(
             np.array([lim.xy_vel_p * verr[0], lim.xy_vel_p * verr[1], lim.z_vel_p * verr[2]])
             + integral
         )
+        if acc is not None:
+            acc_fb[:2] -= lim.xy_vel_d * acc[:2]
     hor = math.hypot(acc_fb[0], acc_fb[1])
     if hor > lim.acc_hor_max_mps2:
         acc_fb[:2] *= lim.acc_hor_max_mps2 / hor
@@ -202,7 +235,9 @@ def hover_formation_ned(
 
 @dataclass
 class PhysicsState:
-    """Mutable integrator state (NED): vehicles (n, 3) arrays and the payload's 12-state."""
+    """Mutable integrator state (NED): vehicles (n, 3) arrays and the payload's 12-state;
+    the thrust's rate (N/s) moves only with an attitude loop, and the estimate (what the
+    vehicles' controllers and telemetry see) is the true state unless it lags."""
 
     veh_pos_ned_m: np.ndarray
     veh_vel_ned_mps: np.ndarray
@@ -212,6 +247,10 @@ class PhysicsState:
     yaw_rad: np.ndarray
     time_s: float = 0.0
     tension_n: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    veh_thrust_rate_ned_nps: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    est_pos_ned_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    est_vel_ned_mps: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    est_acc_ned_mps2: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 class MultiliftPhysics:
@@ -276,9 +315,16 @@ class MultiliftPhysics:
             np.zeros((self.n, 3)),
             np.zeros(self.n),
             tension_n=np.zeros(self.n),
+            veh_thrust_rate_ned_nps=np.zeros((self.n, 3)),
+            est_acc_ned_mps2=np.zeros((self.n, 3)),
         )
         self._force_cmd = np.zeros((self.n, 3))
         self._compiled: CompiledStep | None = None
+        lag = vehicle.attitude_loop
+        delay_steps = 1 if lag is None else max(1, round(lag.estimator_delay_s / dt_s) + 1)
+        self._history = np.zeros((delay_steps, 2, self.n, 3))  # oldest at `_history_k`
+        self._history_k = 0
+        self.settle_estimate()
 
     def __getstate__(self) -> dict:
         # copies and pickles rebuild their CasADi buffers (which do not copy)
@@ -362,7 +408,7 @@ class MultiliftPhysics:
         drag = -0.5 * AIR_DENSITY_KGPM3 * d.area_m2 * d.drag_coefficient * np.linalg.norm(va) * va
         return self._payload_xdot(x, forces_body, drag), pull_ned
 
-    def _deriv(self, pos, vel, thrust, x):
+    def _deriv(self, pos, vel, thrust, thrust_rate, x):
         v = self.vehicle
         wind = self.wind_ned_mps
         acc = (thrust - v.drag_ns_per_m * (vel - wind)) / v.mass_kg + GRAVITY_MPS2 * _DOWN
@@ -375,7 +421,14 @@ class MultiliftPhysics:
         acc[grounded] = 0.0
         vdot = np.where(grounded[:, None], 0.0, vel)
         thrust_dot = (self._force_cmd - thrust) / v.thrust_time_constant_s
-        return vdot, acc, thrust_dot, xdot
+        rate_dot = np.zeros_like(thrust_rate)
+        lag = v.attitude_loop
+        if lag is not None:  # the horizontal thrust through the attitude loop
+            w, z = lag.natural_frequency_radps, lag.damping_ratio
+            thrust_dot[:, :2] = thrust_rate[:, :2]
+            rate_dot[:, :2] = w * w * (self._force_cmd[:, :2] - thrust[:, :2])
+            rate_dot[:, :2] -= 2.0 * z * w * thrust_rate[:, :2]
+        return vdot, acc, thrust_dot, rate_dot, xdot
 
     def prepare(self) -> None:
         """Build the compiled step now (a C compile of seconds on a fresh cache), not on
@@ -391,11 +444,17 @@ class MultiliftPhysics:
         c, s, n = self._compiled, self.state, self.n
         c.set_commands(commands)
         c.set_limits(self.limits)  # a no-op while they are the ones set
-        c.p[LIMITS_SIZE * n :] = self.wind_ned_mps
+        w = LIMITS_SIZE * n
+        c.p[w : w + 3] = self.wind_ned_mps
+        if self.vehicle.attitude_loop is not None:
+            c.p[w + 3 : w + 3 + 3 * n] = s.est_pos_ned_m.ravel()
+            c.p[w + 3 + 3 * n : w + 3 + 6 * n] = s.est_vel_ned_mps.ravel()
+            c.p[w + 3 + 6 * n :] = s.est_acc_ned_mps2.ravel()
         views = (
             s.veh_pos_ned_m,
             s.veh_vel_ned_mps,
             s.veh_thrust_ned_n,
+            s.veh_thrust_rate_ned_nps,
             s.payload_x,
             s.vel_integral_mps2,
             s.yaw_rad,
@@ -406,9 +465,10 @@ class MultiliftPhysics:
             c.y[: 3 * n] = s.veh_pos_ned_m.ravel()
             c.y[3 * n : 6 * n] = s.veh_vel_ned_mps.ravel()
             c.y[6 * n : 9 * n] = s.veh_thrust_ned_n.ravel()
-            c.y[9 * n : 9 * n + 12] = s.payload_x
-            c.y[9 * n + 12 : 12 * n + 12] = s.vel_integral_mps2.ravel()
-            c.y[12 * n + 12 :] = s.yaw_rad
+            c.y[9 * n : 12 * n] = s.veh_thrust_rate_ned_nps.ravel()
+            c.y[12 * n : 12 * n + 12] = s.payload_x
+            c.y[12 * n + 12 : 15 * n + 12] = s.vel_integral_mps2.ravel()
+            c.y[15 * n + 12 :] = s.yaw_rad
         c()
         out = c.y_new.copy()  # a new array each step: earlier states held elsewhere stay
         c.views_base = out
@@ -416,14 +476,16 @@ class MultiliftPhysics:
             out[: 3 * n].reshape(n, 3),
             out[3 * n : 6 * n].reshape(n, 3),
             out[6 * n : 9 * n].reshape(n, 3),
-            out[9 * n : 9 * n + 12],
-            out[9 * n + 12 : 12 * n + 12].reshape(n, 3),
-            out[12 * n + 12 :],
+            out[9 * n : 12 * n].reshape(n, 3),
+            out[12 * n : 12 * n + 12],
+            out[12 * n + 12 : 15 * n + 12].reshape(n, 3),
+            out[15 * n + 12 :],
         )
         (
             s.veh_pos_ned_m,
             s.veh_vel_ned_mps,
             s.veh_thrust_ned_n,
+            s.veh_thrust_rate_ned_nps,
             s.payload_x,
             s.vel_integral_mps2,
             s.yaw_rad,
@@ -431,10 +493,13 @@ class MultiliftPhysics:
         s.time_s += self.dt_s
         if self.payload is not None:
             s.tension_n = c.tension.copy()
+        self._remember()
 
     def step_reference(self, commands: list[VehicleCommand]) -> None:
         """:meth:`step` in numpy, the formulation the compiled step is held to."""
         s, dt, v = self.state, self.dt_s, self.vehicle
+        lagging = v.attitude_loop is not None
+        seen_pos, seen_vel = self.estimate()
         for i, cmd in enumerate(commands):
             on_ground = s.veh_pos_ned_m[i, 2] >= -0.02
             if not cmd.armed:
@@ -442,13 +507,14 @@ class MultiliftPhysics:
                 s.vel_integral_mps2[i] = 0.0
                 continue
             force, integ = position_control(
-                s.veh_pos_ned_m[i],
-                s.veh_vel_ned_mps[i],
+                seen_pos[i],
+                seen_vel[i],
                 cmd,
                 s.vel_integral_mps2[i],
                 self.limits[i],
                 v.mass_kg,
                 dt,
+                s.est_acc_ned_mps2[i] if lagging else None,
             )
             if on_ground and not _wants_climb(cmd, s.veh_pos_ned_m[i]):
                 integ = np.zeros(3)  # PX4 resets the integrators while landed
@@ -457,7 +523,13 @@ class MultiliftPhysics:
             mag = np.linalg.norm(force)
             self._force_cmd[i] = force * min(1.0, v.max_thrust_n / max(mag, 1e-9))
             s.yaw_rad[i] += (cmd.yaw_rad - s.yaw_rad[i]) * min(1.0, dt / 0.3)
-        y = (s.veh_pos_ned_m, s.veh_vel_ned_mps, s.veh_thrust_ned_n, s.payload_x)
+        y = (
+            s.veh_pos_ned_m,
+            s.veh_vel_ned_mps,
+            s.veh_thrust_ned_n,
+            s.veh_thrust_rate_ned_nps,
+            s.payload_x,
+        )
         k1 = self._deriv(*y)
         k2 = self._deriv(*(a + 0.5 * dt * b for a, b in zip(y, k1, strict=True)))
         k3 = self._deriv(*(a + 0.5 * dt * b for a, b in zip(y, k2, strict=True)))
@@ -466,14 +538,46 @@ class MultiliftPhysics:
             a + dt / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4)
             for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4, strict=True)
         ]
-        pos, vel, thrust, x = new
+        pos, vel, thrust, thrust_rate, x = new
         below = pos[:, 2] > 0.0
         pos[below, 2] = 0.0
         vel[below] = 0.0
         s.veh_pos_ned_m, s.veh_vel_ned_mps, s.veh_thrust_ned_n, s.payload_x = pos, vel, thrust, x
+        s.veh_thrust_rate_ned_nps = thrust_rate
         s.time_s += dt
         if self.payload is not None:
             s.tension_n = self.cable_state(pos, vel, x)[0]
+        self._remember()
+
+    def estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """The vehicles' positions and velocities (n, 3) as their controllers and telemetry
+        see them: `estimator_delay_s` old with an attitude loop, else the true state."""
+        s = self.state
+        if self.vehicle.attitude_loop is None:
+            return s.veh_pos_ned_m, s.veh_vel_ned_mps
+        return s.est_pos_ned_m, s.est_vel_ned_mps
+
+    def settle_estimate(self) -> None:
+        """The estimate is the state as it is now, with no past (after the state is set)."""
+        s = self.state
+        if self.vehicle.attitude_loop is None:
+            return
+        self._history[:, 0], self._history[:, 1] = s.veh_pos_ned_m, s.veh_vel_ned_mps
+        s.est_pos_ned_m, s.est_vel_ned_mps = s.veh_pos_ned_m.copy(), s.veh_vel_ned_mps.copy()
+        s.est_acc_ned_mps2 = np.zeros((self.n, 3))
+
+    def _remember(self) -> None:
+        """Push this step's state; the estimate becomes the one `estimator_delay_s` old,
+        its acceleration the change of its velocity over the step."""
+        s, h = self.state, self._history
+        if self.vehicle.attitude_loop is None:
+            return
+        k = self._history_k
+        h[k, 0], h[k, 1] = s.veh_pos_ned_m, s.veh_vel_ned_mps
+        k = (k + 1) % len(h)
+        self._history_k = k
+        s.est_acc_ned_mps2 = (h[k, 1] - s.est_vel_ned_mps) / self.dt_s
+        s.est_pos_ned_m, s.est_vel_ned_mps = h[k, 0].copy(), h[k, 1].copy()
 
     def step_payload(self, veh_pos_ned_m: np.ndarray, veh_vel_ned_mps: np.ndarray) -> None:
         """Advance the payload alone on cables hung from vehicles moving at the given

@@ -10,10 +10,13 @@ evaluates the same expression). The numpy formulation is the reference:
 
 Layout (flat vectors, vehicle i's rows in order):
 
-- state `y`: pos (3n), vel (3n), thrust (3n), payload x (12), velocity integral (3n), yaw (n);
+- state `y`: pos (3n), vel (3n), thrust (3n), thrust rate (3n), payload x (12), velocity
+  integral (3n), yaw (n);
 - command `u`, per vehicle :data:`CMD_SIZE`: armed, has_pos, pos (3), has_vel, vel (3),
   has_acc, acc (3), yaw setpoint;
-- parameters `p`: per vehicle the :class:`ControlLimits` (:data:`LIMITS_SIZE`), then wind (3);
+- parameters `p`: per vehicle the :class:`ControlLimits` (:data:`LIMITS_SIZE`), then wind (3),
+  then the vehicles' estimated positions, velocities and accelerations (3n each; read only
+  by vehicles with an attitude loop, the others control on their true state);
 - result: the new `y`, then the cable tensions (n; zeros without a payload).
 """
 
@@ -29,7 +32,7 @@ from groundstation.compiled import compiled
 from groundstation.model import GRAVITY_MPS2, PayloadModel, PayloadParams, rotation_body_to_ned
 
 CMD_SIZE = 14
-LIMITS_SIZE = 13
+LIMITS_SIZE = 14
 LIMIT_FIELDS = (
     "xy_p",
     "z_p",
@@ -44,6 +47,7 @@ LIMIT_FIELDS = (
     "acc_up_max_mps2",
     "acc_down_max_mps2",
     "tilt_max_rad",
+    "xy_vel_d",
 )
 INTEGRAL_LIMIT_MPS2 = 6.0
 YAW_TIME_CONSTANT_S = 0.3
@@ -51,7 +55,11 @@ AIR_DENSITY_KGPM3 = 1.225
 
 
 def state_size(n: int) -> int:
-    return 13 * n + 12
+    return 16 * n + 12
+
+
+def params_size(n: int) -> int:
+    return LIMITS_SIZE * n + 3 + 9 * n
 
 
 def payload_geometry(payload: PayloadParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -83,7 +91,7 @@ def _clamp(v, lo, hi):
     return ca.fmin(ca.fmax(v, lo), hi)
 
 
-def _position_control(pos, vel, u, integral, lim, mass_kg: float, dt_s: float):
+def _position_control(pos, vel, u, integral, lim, mass_kg: float, dt_s: float, acc=None):
     """Symbolic :func:`~groundstation.mock.physics.position_control`: (force NED, integral)."""
     has_pos, has_vel, has_acc = u[1], u[5], u[9]
     cmd_pos, cmd_vel, cmd_acc = u[2:5], u[6:9], u[10:13]
@@ -99,7 +107,10 @@ def _position_control(pos, vel, u, integral, lim, mass_kg: float, dt_s: float):
     new_integral = _clamp(integral + dt_s * (gains_vi * verr), -lim_i, lim_i)
     tracking = ca.logic_or(has_pos, has_vel)
     integral = ca.if_else(tracking, new_integral, integral)
-    acc_fb = ca.if_else(tracking, gains_vp * verr + new_integral, integral)
+    fb = gains_vp * verr + new_integral
+    if acc is not None:
+        fb = fb - ca.vertcat(lim[13] * acc[0], lim[13] * acc[1], 0.0)
+    acc_fb = ca.if_else(tracking, fb, integral)
     acc_fb = _limit_hor(acc_fb, lim[9])
     acc_fb = ca.vertcat(acc_fb[0], acc_fb[1], _clamp(acc_fb[2], -lim[10], lim[11]))
     force = mass_kg * (acc_ff + acc_fb - ca.vertcat(0.0, 0.0, GRAVITY_MPS2))
@@ -140,23 +151,32 @@ def build_step(physics) -> ca.Function:
     n, dt = physics.n, physics.dt_s
     v, cab, con, drg = physics.vehicle, physics.cable, physics.contact, physics.drag
     y, u = ca.SX.sym("y", state_size(n)), ca.SX.sym("u", CMD_SIZE * n)
-    p = ca.SX.sym("p", LIMITS_SIZE * n + 3)
-    wind = p[LIMITS_SIZE * n :]
+    p = ca.SX.sym("p", params_size(n))
+    wind = p[LIMITS_SIZE * n : LIMITS_SIZE * n + 3]
+    est = p[LIMITS_SIZE * n + 3 :]
     down = ca.DM([0.0, 0.0, 1.0])
+    lag = v.attitude_loop
 
     def split(yy):
         pos = [yy[3 * i : 3 * i + 3] for i in range(n)]
         vel = [yy[3 * n + 3 * i : 3 * n + 3 * i + 3] for i in range(n)]
         thr = [yy[6 * n + 3 * i : 6 * n + 3 * i + 3] for i in range(n)]
-        return pos, vel, thr, yy[9 * n : 9 * n + 12]
+        rate = [yy[9 * n + 3 * i : 9 * n + 3 * i + 3] for i in range(n)]
+        return pos, vel, thr, rate, yy[12 * n : 12 * n + 12]
 
-    pos0, vel0, _, _ = split(y)
-    integ0 = [y[9 * n + 12 + 3 * i : 9 * n + 15 + 3 * i] for i in range(n)]
-    yaw0 = [y[12 * n + 12 + i] for i in range(n)]
+    pos0, vel0, _, _, _ = split(y)
+    integ0 = [y[12 * n + 12 + 3 * i : 12 * n + 15 + 3 * i] for i in range(n)]
+    yaw0 = [y[15 * n + 12 + i] for i in range(n)]
     force_cmd, integ1, yaw1 = [], [], []
     for i in range(n):
         ui, lim = u[CMD_SIZE * i : CMD_SIZE * (i + 1)], p[LIMITS_SIZE * i : LIMITS_SIZE * (i + 1)]
-        force, integ = _position_control(pos0[i], vel0[i], ui, integ0[i], lim, v.mass_kg, dt)
+        if lag is None:
+            seen = (pos0[i], vel0[i], None)
+        else:
+            seen = tuple(est[3 * (k * n + i) : 3 * (k * n + i) + 3] for k in range(3))
+        force, integ = _position_control(
+            seen[0], seen[1], ui, integ0[i], lim, v.mass_kg, dt, seen[2]
+        )
         idle = ca.logic_and(pos0[i][2] >= -0.02, ca.logic_not(_wants_climb(ui, pos0[i])))
         integ = ca.if_else(idle, ca.DM.zeros(3), integ)
         idle_force = ca.DM([0.0, 0.0, -v.min_thrust_fraction * v.mass_kg * GRAVITY_MPS2])
@@ -209,7 +229,7 @@ def build_step(physics) -> ca.Function:
         return ca.reshape(wrench_pinv @ ca.vertcat(net, moment), 3, n)
 
     def deriv(yy):
-        pos, vel, thr, x = split(yy)
+        pos, vel, thr, rate, x = split(yy)
         acc = [
             (thr[i] - v.drag_ns_per_m * (vel[i] - wind)) / v.mass_kg + GRAVITY_MPS2 * down
             for i in range(n)
@@ -223,27 +243,35 @@ def build_step(physics) -> ca.Function:
             acc = [acc[i] - pulls[i] / v.mass_kg for i in range(n)]
         else:
             xdot = ca.SX.zeros(12)
-        vdot, vel_dot, thr_dot = [], [], []
+        vdot, vel_dot, thr_dot, rate_dot = [], [], [], []
         for i in range(n):
             grounded = ca.logic_and(pos[i][2] >= 0.0, acc[i][2] > 0.0)
             vel_dot.append(ca.if_else(grounded, ca.DM.zeros(3), acc[i]))
             vdot.append(ca.if_else(grounded, ca.DM.zeros(3), vel[i]))
-            thr_dot.append((force_cmd[i] - thr[i]) / v.thrust_time_constant_s)
-        return ca.vertcat(*vdot, *vel_dot, *thr_dot, xdot)
+            lagged = (force_cmd[i] - thr[i]) / v.thrust_time_constant_s
+            if lag is None:
+                thr_dot.append(lagged)
+                rate_dot.append(ca.DM.zeros(3))
+            else:  # the horizontal thrust through the attitude loop
+                w, z = lag.natural_frequency_radps, lag.damping_ratio
+                thr_dot.append(ca.vertcat(rate[i][0], rate[i][1], lagged[2]))
+                hor = w * w * (force_cmd[i][0:2] - thr[i][0:2]) - 2.0 * z * w * rate[i][0:2]
+                rate_dot.append(ca.vertcat(hor, 0.0))
+        return ca.vertcat(*vdot, *vel_dot, *thr_dot, *rate_dot, xdot)
 
-    y9 = y[: 9 * n + 12]
+    y9 = y[: 12 * n + 12]
     k1 = deriv(y9)
     k2 = deriv(y9 + 0.5 * dt * k1)
     k3 = deriv(y9 + 0.5 * dt * k2)
     k4 = deriv(y9 + dt * k3)
     new = y9 + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    pos, vel, thr, x = split(new)
+    pos, vel, thr, rate, x = split(new)
     for i in range(n):
         below = pos[i][2] > 0.0
         pos[i] = ca.vertcat(pos[i][0], pos[i][1], ca.if_else(below, 0.0, pos[i][2]))
         vel[i] = ca.if_else(below, ca.DM.zeros(3), vel[i])
     tension = cables(pos, vel, x)[0] if payload is not None else [ca.SX(0.0)] * n
-    y_new = ca.vertcat(*pos, *vel, *thr, x, *integ1, *yaw1)
+    y_new = ca.vertcat(*pos, *vel, *thr, *rate, x, *integ1, *yaw1)
     name = f"mock_step_{n}"
     return ca.Function(
         name, [y, u, p], [y_new, ca.vertcat(*tension)], ["y", "u", "p"], ["y_new", "tension"]
@@ -273,7 +301,7 @@ class CompiledStep:
         )
         self.y = np.zeros(state_size(n))
         self.u = np.zeros(CMD_SIZE * n)
-        self.p = np.zeros(LIMITS_SIZE * n + 3)
+        self.p = np.zeros(params_size(n))
         self.y_new = np.zeros(state_size(n))
         self.tension = np.zeros(n)
         self._limits_key: tuple | None = None

@@ -27,7 +27,7 @@ from groundstation.mock.autopilot import Autopilot
 from groundstation.mock.faults import Fault, FaultSchedule
 from groundstation.mock.link import LinkCondition
 from groundstation.mock.payload_link import PAYLOAD_SYSID
-from groundstation.mock.physics import ControlLimits, MultiliftPhysics
+from groundstation.mock.physics import ControlLimits, MultiliftPhysics, VehicleParams
 from groundstation.mock.px4_params import ParamStore
 from groundstation.mock.telemetry import VehicleSnapshot
 from groundstation.model import PayloadParams
@@ -46,7 +46,8 @@ class FaultableLink(Protocol):
 class WorldConfig:
     """The world's vehicles (system IDs), payload (`None`: vehicles without cables, as is a
     payload whose cable count is not the vehicle count), physics rate, faults, parameter
-    overrides and frames (`own_origins`: each vehicle's local frame starts where it stands)."""
+    overrides, frames (`own_origins`: each vehicle's local frame starts where it stands) and
+    the vehicles' airframe and dynamics (`vehicle`: PX4-like with an attitude loop, or not)."""
 
     sysids: tuple[int, ...]
     payload: PayloadParams | None = field(default_factory=PayloadParams)
@@ -55,6 +56,7 @@ class WorldConfig:
     faults: tuple[Fault, ...] = ()
     params: dict[str, float | int] = field(default_factory=dict)
     own_origins: bool = True
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
 
     @property
     def n_vehicles(self) -> int:
@@ -75,6 +77,7 @@ class MockWorld:
         self.physics = MultiliftPhysics(
             n,
             payload,
+            config.vehicle,
             dt_s=1.0 / config.physics_rate_hz,
             limits=[ControlLimits.from_params(p) for p in self.param_stores],
         )
@@ -211,14 +214,15 @@ class MockWorld:
         self.steps += 1
 
     def snapshot(self, i: int, now: float) -> VehicleSnapshot:
-        """Vehicle i's ground truth as its autopilot sees it, stamped `now`."""
+        """Vehicle i as its autopilot sees it (its estimate), stamped `now`."""
         s = self.physics.state
         tension = float(s.tension_n[i]) if s.tension_n.size else 0.0
-        pos = tuple(s.veh_pos_ned_m[i].tolist())  # Python floats: cheaper to use than numpy's
+        seen_pos, seen_vel = self.physics.estimate()
+        pos = tuple(seen_pos[i].tolist())  # Python floats: cheaper to use than numpy's
         return VehicleSnapshot(
             now,
             pos,
-            tuple(s.veh_vel_ned_mps[i].tolist()),
+            tuple(seen_vel[i].tolist()),
             self.physics.vehicle_quaternion(i),
             pos[2] >= -0.02,
             self.batteries[i],

@@ -130,3 +130,4 @@ def _hang(physics: MultiliftPhysics, pos_ned_m: np.ndarray) -> None:
     s.veh_pos_ned_m[:] = formation + units * (tension / physics.cable.stiffness_npm)[:, None]
     weight = np.array([0.0, 0.0, -physics.vehicle.mass_kg * GRAVITY_MPS2])
     s.veh_thrust_ned_n[:] = weight + units * tension[:, None]
+    physics.settle_estimate()
