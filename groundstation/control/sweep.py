@@ -119,21 +119,15 @@ class Weights:
     @classmethod
     def vehicles(cls, n_cables: int) -> Weights:
         """For the design on the vehicles as they fly (:mod:`groundstation.control.response`):
-        position weighted 1000 times the paper's, tensions 30 times. Placed vehicles hold the
-        payload by its cables' own pendulum stiffness, which Q = I leaves the error to; the
-        tension weight keeps the cables even against it. On the mock's physics
-        (`groundstation.sim.on_physics`, the hardware plan, calm | σ 2.5 m/s gust, seed 0;
-        FOLLOW_TRAJ max error m, max |T − T*| N, ∫var(T)dt N²·s of the true tensions):
-
-        - paper design, Q = I, R = 3I:  0.076, 0.38, 0.037 | 0.152, 0.65, 0.195
-        - position ×300:                0.051, 0.23, 0.094 | 0.087, 0.73, 0.470
-        - position ×300, tensions ×10:  0.081, 0.14, 0.013 | 0.132, 0.62, 0.203
-        - position ×1000, tensions ×10: 0.058, 0.12, 0.007 | 0.097, 0.60, 0.178
-        - position ×1000, tensions ×30: 0.063, 0.18, 0.006 | 0.106, 0.61, 0.146 (this set)
-        - position ×3000, tensions ×30: 0.047, 0.19, 0.009 | 0.083, 0.70, 0.145
+        position weighted 3000 times the paper's, tensions 30 times and sector angles 33
+        times. Placed vehicles hold the payload by its cables' own pendulum stiffness, which
+        Q = I leaves the error to; the tension weight keeps the cables even against it, and
+        the sector-angle weight keeps the law off the payload's yaw, which it drove into
+        ringing under a payload estimate 50 ms late (the sweeps: docs/DECISIONS.md,
+        2026-12-20 and 2026-12-21).
         """
-        q = (1000.0,) * 3 + (1.0,) * (STATE_SIZE - 3)
-        return cls("vehicles", q, (90.0, 3.0) * n_cables)
+        q = (3000.0,) * 3 + (1.0,) * (STATE_SIZE - 3)
+        return cls("vehicles", q, (90.0, 100.0) * n_cables)
 
     @classmethod
     def named(cls, name: str, n_cables: int) -> Weights:
