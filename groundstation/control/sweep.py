@@ -119,7 +119,7 @@ class Weights:
     @classmethod
     def vehicles(cls, n_cables: int) -> Weights:
         """For the design on the vehicles as they fly (:mod:`groundstation.control.response`):
-        position weighted 3000 times the paper's, tensions 30 times and sector angles 33
+        position weighted 3000 times the paper's, tensions 100 times and sector angles 33
         times. Placed vehicles hold the payload by its cables' own pendulum stiffness, which
         Q = I leaves the error to; the tension weight keeps the cables even against it, and
         the sector-angle weight keeps the law off the payload's yaw, which it drove into
@@ -127,7 +127,7 @@ class Weights:
         2026-12-20 and 2026-12-21).
         """
         q = (3000.0,) * 3 + (1.0,) * (STATE_SIZE - 3)
-        return cls("vehicles", q, (90.0, 100.0) * n_cables)
+        return cls("vehicles", q, (300.0, 100.0) * n_cables)
 
     @classmethod
     def named(cls, name: str, n_cables: int) -> Weights:
