@@ -117,14 +117,14 @@ def test_px4_like_steps_rise_and_overshoot_as_px4_on_the_multilift_physics():
     assert 0.04 <= results["north"].step_fit.model.delay_s <= 0.12, results["north"]
 
 
-def _mission(controller: str, design: str, vehicle: VehicleParams) -> dict:
+def _mission(controller: str, design: str, vehicle: VehicleParams, faults=()) -> dict:
     config, plan = load_inputs(FLEET, PLAN)
     flight = fly_simulated(
         config,
         plan,
         load_script(None),
         RunnerConfig(controller=controller, design=design),
-        world=world_for(config, vehicle=vehicle),
+        world=world_for(config, faults, vehicle=vehicle),
     )
     assert flight.result.ok, flight.result
     follow = ticks(flight.records, State.FOLLOW_TRAJ)
@@ -136,7 +136,9 @@ def _mission(controller: str, design: str, vehicle: VehicleParams) -> dict:
     ]
     swing = sector_swing(np.array([t.command.betas_rad for t in after]), 50.0)
     worst = int(np.argmax(swing.spread_deg))
+    attitude_error = [t.snapshot.payload.state[3:6] - t.command.x_ref[3:6] for t in follow]
     return {
+        "attitude_std_deg": np.degrees(np.std(attitude_error, axis=0)),
         "max_m": float(errors.max()),
         "rms_m": float(np.sqrt(np.mean(errors**2))),
         "swing_deg": swing.spread_deg[worst],
@@ -159,3 +161,13 @@ def test_px4_like_vehicles_show_the_limit_cycle_and_the_vehicles_design_does_not
         vehicles = _mission(controller, "vehicles", PX4_LIKE_VEHICLE)
         assert vehicles["swing_deg"] <= 3.0, (controller, vehicles)
         assert vehicles["max_m"] <= 0.10 and vehicles["rms_m"] <= 0.05, (controller, vehicles)
+
+
+@pytest.mark.alone  # CPU-bound for seconds: beside a real-time flight it starves it
+def test_the_vehicles_design_keeps_off_the_payload_yaw_with_its_estimate_50_ms_late():
+    """PX4 on the multilift physics rang the payload's yaw under the vehicles design's
+    earlier weights (6.2° std, 0.34 m); so did these vehicles with the payload's ODOMETRY
+    50 ms late (6.5°, 0.14 m). The weights now keep the yaw still and the error in bounds."""
+    late = _mission("ldp", "vehicles", PX4_LIKE_VEHICLE, ["latency:value=50,vehicle=100"])
+    assert late["attitude_std_deg"][2] < 1.5, late
+    assert late["max_m"] <= 0.10 and late["rms_m"] <= 0.05 and late["swing_deg"] <= 3.0, late
