@@ -12,18 +12,16 @@ from __future__ import annotations
 import argparse
 import asyncio
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 from groundstation.fleet.config import load_fleet
-from groundstation.fly.assembly import fly_mock
+from groundstation.fly.assembly import FlightSpec
 from groundstation.fly.flags import DEFAULT_FLEET
-from groundstation.fly.headless import close_log, event_printer, flight_summary
+from groundstation.fly.headless import fly_headless
+from groundstation.fly.target import MockRequest
 from groundstation.mission.config import RunnerConfig
-from groundstation.mission.recording import open_flight_log
 from groundstation.mission.result import FlightResult
 from groundstation.mission.script import load_script
-from groundstation.mock.process import MockProcess
 from groundstation.planning.planfile import load_plan
 from groundstation.report.cli import report_for
 from groundstation.report.render import text_table, write_report
@@ -41,30 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 async def _fly(controller: str, plan_path: str, log_dir: str) -> tuple[FlightResult, Path]:
+    """One flight of the default script on a fresh mock (`fly --headless --mock`'s)."""
     fleet_config = load_fleet(DEFAULT_FLEET)
     plan = load_plan(plan_path, fleet_config.model)
-    recorder, log_listener = open_flight_log(
-        log_dir, plan, plan_path, controller, fleet_config, 50.0
-    )
-    print(f"\n=== {controller}: flying {plan.mission_name!r}, log {recorder.path}", flush=True)
-    try:
-        with MockProcess() as mock:
-            result = await fly_mock(
-                mock,
-                fleet_config,
-                plan,
-                load_script(None),
-                RunnerConfig(controller=controller),
-                [event_printer(), log_listener],
-                recorder=recorder,
-            )
-    finally:
-        log_failure = close_log(recorder)
-    print(flight_summary(result), flush=True)
-    if log_failure:
-        print(f"groundstation demo: {log_failure}", file=sys.stderr)
-        result = replace(result, ok=False)
-    return result, recorder.path
+    spec = FlightSpec(fleet_config, MockRequest(), RunnerConfig(controller=controller), log_dir)
+    print(f"\n=== {controller}: flying {plan.mission_name!r}", flush=True)
+    return await fly_headless(spec, plan, plan_path, load_script(None), "groundstation demo")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -5,7 +5,7 @@ log opened; and all of it closed again, whatever happened (:class:`Flight`).
 `groundstation fly --headless` (:mod:`groundstation.fly.headless`) and the UI's flight side
 (:mod:`groundstation.fly.side`) each take the steps in their own order and word them to
 their operator in their own way. :func:`fly_mock` and :func:`fly_fleet` fly a script
-against a running mock or a fleet file's vehicles in one call (tests, the demo).
+against a running mock or a fleet file's vehicles in one call (tests).
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""`groundstation fly --headless`: fly a scripted sequence of operator commands.
+"""`groundstation fly --headless`: fly a scripted sequence of operator commands
+(:func:`fly_headless`, which the demo's flights go through too).
 
 Exit status: 0 the flight landed through LANDING; 1 it ended in SAFETY, was refused
 (preflight, arming) or killed, or its log failed; 2 bad input (fleet file, plan, script,
@@ -11,19 +12,20 @@ import argparse
 import asyncio
 import logging
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from groundstation.fleet.config import FleetConfigError, load_fleet
 from groundstation.fleet.fleet import FleetError
 from groundstation.flightlog.recorder import FlightRecorder, RecorderError
-from groundstation.fly.assembly import Flight
+from groundstation.fly.assembly import Flight, FlightSpec
 from groundstation.fly.flags import check_inputs, fleet_path, flight_spec
 from groundstation.mission.flight import fly
 from groundstation.mission.goto import goto_targets
 from groundstation.mission.records import MissionEvent
 from groundstation.mission.result import FlightResult
-from groundstation.mission.script import ScriptError, check_waypoints, load_script
-from groundstation.planning.planfile import PlanError, load_plan
+from groundstation.mission.script import ScriptError, ScriptStep, check_waypoints, load_script
+from groundstation.planning.planfile import Plan, PlanError, load_plan
 from groundstation.planning.planner import mission_of_plan
 from groundstation.sitl.px4 import Px4Error
 
@@ -73,6 +75,19 @@ async def _run(args: argparse.Namespace) -> int:
     check_waypoints(steps, targets, args.script or "default script")
     check_inputs(args, fleet_config)
     spec = flight_spec(args, fleet_config)
+    result, _ = await fly_headless(spec, plan, args.plan, steps, "groundstation fly")
+    return 0 if result.ok else 1
+
+
+async def fly_headless(
+    spec: FlightSpec,
+    plan: Plan,
+    plan_path: str | Path,
+    steps: tuple[ScriptStep, ...],
+    command: str,
+) -> tuple[FlightResult, Path]:
+    """Fly `steps` of `plan` as `spec` asks, the events and the summary on stdout; the
+    result (not ok if the log failed, which `command` says on stderr) and the log's path."""
     with Flight(spec, _Terminal()) as flight:
         # A fleet file's ports first, then the live view's, before anything flies or is
         # written: a fleet another command holds is refused, naming the holder.
@@ -80,7 +95,7 @@ async def _run(args: argparse.Namespace) -> int:
         live = flight.serve_live()
         vehicles = await asyncio.to_thread(flight.start_vehicles)
         fleet = await flight.connect()  # a fleet that cannot be flown is refused before any log
-        recorder, log_listener = flight.open_log(plan, args.plan, fleet)
+        recorder, log_listener = flight.open_log(plan, plan_path, fleet)
         print(f"flight log: {recorder.path}", flush=True)
         if live is not None:
             print(f"Foxglove live view: {live.url}", flush=True)
@@ -95,10 +110,10 @@ async def _run(args: argparse.Namespace) -> int:
                 flush=True,
             )
     print(flight_summary(result), flush=True)
-    if log_failure := close_log(recorder):
-        print(f"groundstation fly: {log_failure}", file=sys.stderr)
-        return 1
-    return 0 if result.ok else 1
+    if log_failure := _close_log(recorder):
+        print(f"{command}: {log_failure}", file=sys.stderr)
+        result = replace(result, ok=False)
+    return result, recorder.path
 
 
 class _Terminal:
@@ -114,7 +129,7 @@ class _Terminal:
         pass
 
 
-def close_log(recorder: FlightRecorder) -> str:
+def _close_log(recorder: FlightRecorder) -> str:
     """Close the flight's log; "" if it was written whole, else one line naming the log and
     its error (what was written before the failure stays readable)."""
     try:
