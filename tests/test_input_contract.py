@@ -694,6 +694,38 @@ def test_mock_signing_key_flag(sysid, path, capsys, tmp_path_factory):
     assert 1 <= got_id <= 255 and key == bytes(range(32)) and given_path == str(good)
 
 
+# what each command flies against (`fly.flags.add_target_flags`), and its own alternatives
+TARGETS = {"fly": (["--plan", "p"], ["--analyse=r.json"]), "response": ([], [])}
+# each target's flag as given → (args.fleet, args.mock, args.sitl)
+TARGET_FLAGS = {
+    "--fleet=f.toml": ("f.toml", False, None),
+    "--mock": (None, True, None),
+    "--sitl": (None, False, ""),
+    "--sitl=DIR": (None, False, "DIR"),
+    "--analyse=r.json": (None, False, None),
+}
+
+
+@PROPERTY
+@given(
+    command=st.sampled_from(sorted(TARGETS)),
+    chosen=st.lists(
+        st.sampled_from(sorted(TARGET_FLAGS)), unique_by=lambda f: f.split("=")[0], max_size=3
+    ),
+)
+def test_fly_and_response_take_exactly_one_target(command, chosen, capsys):
+    required, foreign = TARGETS[command]
+    try:
+        args = parser_for(command).parse_args([*required, *chosen])
+    except SystemExit as exc:
+        err = capsys.readouterr().err
+        assert exc.code == 2 and "Traceback" not in err, err
+        assert len(chosen) != 1 or chosen[0] in foreign, err
+        return
+    assert len(chosen) == 1 and chosen[0] not in foreign
+    assert (args.fleet, args.mock, args.sitl) == TARGET_FLAGS[chosen[0]]
+
+
 # ---------------------------------------------------------------- named cases
 
 

@@ -24,17 +24,11 @@ DEFAULT_FLEET = Path(__file__).resolve().parents[2] / "missions" / "fleet.toml"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flight's flags of `groundstation fly` (the UI adds its own)."""
     parser.add_argument("--plan", required=True, help="plan file (missions/plans/*.plan.json)")
-    src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--fleet", help="fleet file (missions/fleet.toml)")
-    src.add_argument(
-        "--mock", action="store_true", help="start the SITL-mock on free ports and fly against it"
-    )
-    src.add_argument(
-        "--sitl",
-        nargs="?",
-        const="",
-        metavar="PX4_DIR",
-        help="start PX4 SITL vehicles (SIH) with the virtual payload and fly against them; "
+    add_target_flags(
+        parser,
+        fleet="fleet file (missions/fleet.toml)",
+        mock="start the SITL-mock on free ports and fly against it",
+        sitl="start PX4 SITL vehicles (SIH) with the virtual payload and fly against them; "
         "PX4_DIR is a PX4 SITL build (default: $GROUNDSTATION_PX4)",
     )
     parser.add_argument(
@@ -110,6 +104,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="HOST:PORT",
         help=f"serve the flight live to Foxglove over WebSocket (default {DEFAULT_ADDRESS})",
     )
+
+
+def add_target_flags(
+    parser: argparse.ArgumentParser, fleet: str, mock: str, sitl: str
+) -> argparse._MutuallyExclusiveGroup:
+    """What to fly against, one of them required: `--fleet FLEET`, `--mock`, `--sitl
+    [PX4_DIR]`, helped in the command's own words; the group, for a command's own
+    alternatives."""
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("--fleet", help=fleet)
+    src.add_argument("--mock", action="store_true", help=mock)
+    src.add_argument("--sitl", nargs="?", const="", metavar="PX4_DIR", help=sitl)
+    return src
 
 
 def _live_address(text: str) -> LiveAddress:

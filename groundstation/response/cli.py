@@ -33,6 +33,7 @@ from groundstation.fleet.errors import FleetError
 from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import apply_fleet, check_param_files
 from groundstation.fleet.vehicle import CommandError
+from groundstation.fly.flags import DEFAULT_FLEET, add_target_flags
 from groundstation.fly.target import MockRequest, SitlRequest, Target, start_vehicles
 from groundstation.response.analysis import analyse, result_table
 from groundstation.response.flight import ResponseAborted, fly_response
@@ -40,7 +41,6 @@ from groundstation.response.record import WIDEST_LIMITS, load_records, save_reco
 from groundstation.response.signals import AXES, AxisTest, SignalError, SignalLimits
 from groundstation.sitl.px4 import PHYSICS, Px4Error
 
-DEFAULT_FLEET = Path(__file__).resolve().parents[2] / "missions" / "fleet.toml"
 MIN_HEIGHT_M = 0.5  # the lowest a test may take the vehicle above where it took off
 # the flag of each quantity AxisTest.check names (the step's depends on the axis)
 FLAG_OF = {
@@ -57,17 +57,11 @@ FLAG_OF = {
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--fleet", help="fleet file of the vehicle to measure")
-    src.add_argument(
-        "--mock", action="store_true", help="measure a mock vehicle alone (no payload, no cables)"
-    )
-    src.add_argument(
-        "--sitl",
-        nargs="?",
-        const="",
-        metavar="PX4_DIR",
-        help="start the --mock-fleet's PX4 SITL vehicles and measure one (PX4_DIR default: "
+    src = add_target_flags(
+        parser,
+        fleet="fleet file of the vehicle to measure",
+        mock="measure a mock vehicle alone (no payload, no cables)",
+        sitl="start the --mock-fleet's PX4 SITL vehicles and measure one (PX4_DIR default: "
         "$GROUNDSTATION_PX4)",
     )
     src.add_argument("--analyse", metavar="JSON", help="no flight: the figures of a --record")
