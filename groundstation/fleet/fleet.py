@@ -12,6 +12,7 @@ latest telemetry of all of them into one immutable :class:`FleetSnapshot`.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import time
@@ -157,6 +158,54 @@ class MavsdkLogRouter:
         return True
 
 
+async def _systems(
+    sdk: mavsdk.Mavsdk, config: FleetConfig, guard: LinkGuard, payload: bool, timeout_s: float
+) -> dict[int, mavsdk.System]:
+    """Every link handed to `sdk` (through the guard where it holds the slot) and every
+    expected system found within `timeout_s`, by system ID; FleetError naming what is not."""
+    loop = asyncio.get_running_loop()
+    for name, url, _ in _slots(config, payload):
+        link_url = guard.mavsdk_url(name) if guard.guards(name) else url
+        try:
+            await loop.run_in_executor(None, sdk.add_any_connection_with_handle, link_url)
+        except ConnectionError as exc:  # MAVSDK's: the URL could not be opened
+            raise FleetError(f"{name}: {link_url}: {exc}; refusing to fly") from exc
+    wanted = {v.system_id for v in config.vehicles}
+    wanted |= {config.payload.system_id} if payload else set()
+    deadline = time.monotonic() + timeout_s
+    while True:
+        found = await loop.run_in_executor(None, sdk.get_systems)
+        systems = {s.get_system_id(): s for s in found}
+        if wanted <= set(systems) or time.monotonic() > deadline:
+            break
+        await asyncio.sleep(0.1)
+    if missing := sorted(wanted - set(systems)):
+        names = [v.name for v in config.vehicles if v.system_id in missing]
+        names += ["payload"] if config.payload.system_id in missing else []
+        raise FleetError(
+            f"no MAVLink system {missing} ({', '.join(names)}) within "
+            f"{timeout_s:g} s; refusing to fly"
+        )
+    return {sid: systems[sid] for sid in sorted(wanted)}
+
+
+async def _place_frames(
+    config: FleetConfig, vehicles: list[VehicleLink], payload: PayloadLink
+) -> None:
+    """Each vehicle's frame offset from the GPS origins (and, for `ground` heights, the
+    grounded heights) its links report; FleetError if the frames do not agree."""
+    origins = await asyncio.gather(*(v.gps_origin() for v in vehicles), payload.gps_origin())
+    grounded = None
+    if config.frames.heights == "ground":
+        grounded = await asyncio.gather(*(v.grounded_down_m() for v in vehicles))
+    try:
+        offsets = frame_offsets_ned_m(config, list(origins[:-1]), origins[-1], grounded)
+    except FrameError as exc:
+        raise FleetError(f"{exc}; refusing to fly") from exc
+    for vehicle, offset in zip(vehicles, offsets, strict=True):
+        vehicle.set_frame_offset(offset)
+
+
 class Fleet:
     """Connected vehicles in cable order plus the payload link; see :meth:`connect`."""
 
@@ -192,8 +241,8 @@ class Fleet:
         slot's vehicle, connect all through one Mavsdk, wait for every expected system, and
         reconcile their frames; `clock` times what they hear (:mod:`groundstation.clock`).
         `payload=False` connects the vehicles only (parameters need
-        no payload estimate); such a fleet has no snapshots. On failure every port is
-        released."""
+        no payload estimate); such a fleet has no snapshots. On any failure nothing stays
+        open: MAVSDK, its plugins and the command pool are closed, every port released."""
         guard = guard if guard is not None else claim_ports(config, payload)
         try:
             return await cls._connect(config, guard, timeout_s, probe_s, payload, clock)
@@ -216,73 +265,42 @@ class Fleet:
         # their waits must never queue behind each other or behind the control path.
         loop.set_default_executor(ThreadPoolExecutor(DEFAULT_EXECUTOR_THREADS, "mavsdk"))
         mavsdk.log_subscribe(MavsdkLogRouter())
-        slots = _slots(config, payload)
         start_signing(config, guard, payload)
         pinned = check_identified(config, await guard.identify(probe_s))
         for name, source in pinned.items():
             guard.pin(name, source)
         # MAVSDK's own (synchronous) classes, whose blocking calls go to the pool: the
         # vehicle links run its synchronous plugins on the systems it returns
-        ground_station = mavsdk.ComponentType.GROUND_STATION
-        sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(ground_station))
-        try:
-            for name, url, _ in slots:
-                link_url = guard.mavsdk_url(name) if guard.guards(name) else url
-                try:
-                    await loop.run_in_executor(None, sdk.add_any_connection_with_handle, link_url)
-                except ConnectionError as exc:  # MAVSDK's: the URL could not be opened
-                    raise FleetError(f"{name}: {link_url}: {exc}; refusing to fly") from exc
-            wanted = {v.system_id for v in config.vehicles}
-            wanted |= {config.payload.system_id} if payload else set()
-            systems = {}
-            deadline = time.monotonic() + timeout_s
-            while True:
-                found = await loop.run_in_executor(None, sdk.get_systems)
-                systems = {s.get_system_id(): s for s in found}
-                if wanted <= set(systems) or time.monotonic() > deadline:
-                    break
-                await asyncio.sleep(0.1)
-            if missing := sorted(wanted - set(systems)):
-                names = [v.name for v in config.vehicles if v.system_id in missing]
-                names += ["payload"] if config.payload.system_id in missing else []
-                raise FleetError(
-                    f"no MAVLink system {missing} ({', '.join(names)}) within "
-                    f"{timeout_s:g} s; refusing to fly"
-                )
+        with contextlib.ExitStack() as opened:  # all of it undone on any failure
+            ground_station = mavsdk.ComponentType.GROUND_STATION
+            sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(ground_station))
+            opened.callback(sdk.destroy)
+            systems = await _systems(sdk, config, guard, payload, timeout_s)
             pool = ThreadPoolExecutor(COMMAND_THREADS, "fleet-cmd")
-            vehicles = tuple(
-                VehicleLink(v, systems[v.system_id], pool, clock) for v in config.vehicles
-            )
+            opened.callback(pool.shutdown, wait=False, cancel_futures=True)
+            vehicles = []
+            for v in config.vehicles:
+                vehicles.append(VehicleLink(v, systems[v.system_id], pool, clock))
+                opened.callback(vehicles[-1].close)
             payload_link = None
             if payload:
                 payload_link = PayloadLink(
                     config.payload, systems[config.payload.system_id], pool, clock
                 )
-                origins = await asyncio.gather(
-                    *(v.gps_origin() for v in vehicles), payload_link.gps_origin()
-                )
-                grounded = None
-                if config.frames.heights == "ground":
-                    grounded = await asyncio.gather(*(v.grounded_down_m() for v in vehicles))
-                offsets = frame_offsets_ned_m(config, list(origins[:-1]), origins[-1], grounded)
-                for vehicle, offset in zip(vehicles, offsets, strict=True):
-                    vehicle.set_frame_offset(offset)
-        except FrameError as exc:
-            sdk.destroy()
-            raise FleetError(f"{exc}; refusing to fly") from exc
-        except BaseException:
-            sdk.destroy()
-            raise
-        LOG.info("fleet connected: systems %s", sorted(wanted))
-        results = await asyncio.gather(
-            *(v.request_battery_rate(BATTERY_RATE_HZ) for v in vehicles), return_exceptions=True
-        )
-        for result in results:
-            if isinstance(result, CommandError):  # the report then works from PX4's default
-                LOG.warning("%s", result)
-            elif isinstance(result, BaseException):
-                raise result
-        return cls(config, sdk, vehicles, payload_link, pool, guard, clock)
+                opened.callback(payload_link.close)
+                await _place_frames(config, vehicles, payload_link)
+            LOG.info("fleet connected: systems %s", sorted(systems))
+            results = await asyncio.gather(
+                *(v.request_battery_rate(BATTERY_RATE_HZ) for v in vehicles),
+                return_exceptions=True,
+            )
+            for result in results:
+                if isinstance(result, CommandError):  # the report then works from PX4's default
+                    LOG.warning("%s", result)
+                elif isinstance(result, BaseException):
+                    raise result
+            opened.pop_all()
+        return cls(config, sdk, tuple(vehicles), payload_link, pool, guard, clock)
 
     def signatures(self) -> dict[str, tuple[LinkSigning, tuple[int, int, int]]]:
         """Each signed link's signing and what its vehicle's frames showed so far: (signed
