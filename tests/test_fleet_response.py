@@ -62,9 +62,16 @@ def test_a_fleet_without_response_has_none_and_one_with_it_reads_it():
     assert response.measured_on == "the mock"
 
 
+def _within(name: str):
+    """Every finite value of field `name`'s range (a fit % has no lower bound)."""
+    lo, hi, _ = RESPONSE_FIELDS[name]
+    low = None if lo == -math.inf else lo
+    return st.floats(low, hi, allow_nan=False, allow_infinity=False)
+
+
 _in_range = st.sampled_from(RESPONSE_AXES).flatmap(
     lambda axis: st.sampled_from(list(RESPONSE_FIELDS)).flatmap(
-        lambda name: st.floats(*RESPONSE_FIELDS[name][:2]).map(lambda v: (axis, name, v))
+        lambda name: _within(name).map(lambda v: (axis, name, v))
     )
 )
 
@@ -80,8 +87,13 @@ def test_every_value_in_range_is_read_as_written(case):
 
 def _out_of_range(name: str):
     lo, hi, _ = RESPONSE_FIELDS[name]
+    below = (
+        st.just(-math.inf)
+        if lo == -math.inf
+        else st.floats(max_value=lo, exclude_max=True, allow_nan=False)
+    )
     return st.one_of(
-        st.floats(max_value=lo, exclude_max=True, allow_nan=False),
+        below,
         st.floats(min_value=hi, exclude_min=True, allow_nan=False),
         st.just(math.nan),
         st.text(max_size=5),
@@ -103,12 +115,25 @@ def test_a_value_out_of_range_is_refused_naming_file_field_and_range(case):
     axis, name, value = case
     doc = _good()
     doc[axis][name] = value
-    lo, hi, _ = RESPONSE_FIELDS[name]
+    lo, hi, unit = RESPONSE_FIELDS[name]
     with pytest.raises(FleetConfigError) as err:
         _parse(doc)
     text = str(err.value)
     assert text.startswith(f"{SOURCE}: airframe.response.{axis}.{name} = ")
-    assert f"allowed [{lo:g}, {hi:g}]" in text
+    allowed = f"(-∞, {hi:g}]" if lo == -math.inf else f"[{lo:g}, {hi:g}]"
+    assert text.endswith(f"allowed {allowed} {unit}".rstrip()), text
+
+
+def test_a_fit_has_no_lower_bound_but_no_more_than_100_percent():
+    doc = _good()
+    doc["north"]["fit_percent"] = -1234.5  # a chirp the model explains worse than its mean
+    assert _parse(doc).vehicle_response.north.fit_percent == -1234.5
+    doc["north"]["fit_percent"] = 100.5
+    with pytest.raises(
+        FleetConfigError,
+        match=r"^fleet.toml: airframe.response.north.fit_percent = '100.5': allowed \(-∞, 100\] %$",
+    ):
+        _parse(doc)
 
 
 @settings(max_examples=40, deadline=None)
@@ -164,6 +189,15 @@ def test_write_response_replaces_only_that_table_and_round_trips(tmp_path):
     again = fleet.with_name("again.toml")
     again.write_text(dump_fleet(written, fleet.parent))
     assert load_fleet(again).vehicle_response == second
+
+
+def test_write_response_writes_a_very_poor_fit(tmp_path):
+    fleet = _copy_fleet(tmp_path)
+    poor = AxisResponse(0.3, 3.0, 0.5, -412.3456, 2.0, 0.0)  # a chirp that did not fit at all
+    response = VehicleResponse(poor, poor, poor, "PX4 SIH")
+    written = write_response(fleet, response)
+    assert written.vehicle_response.north.fit_percent == -412.3456
+    assert load_fleet(fleet).vehicle_response == response
 
 
 def test_write_response_refuses_values_out_of_range_and_leaves_the_file(tmp_path):

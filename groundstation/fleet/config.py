@@ -7,6 +7,7 @@ file are relative to the file. Errors name the file, the field and what is allow
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import stat
@@ -28,12 +29,13 @@ _PAYLOAD_KEYS = {"url", "system_id", "model", "virtual", "signing"}
 _SIGNING_KEYS = {"key", "link_id", "required"}
 _AIRFRAME_KEYS = {"mass_kg", "drag_n_per_mps", "response"}
 RESPONSE_AXES = ("north", "east", "down")
-# [airframe.response.AXIS] fields: (low, high, unit), both ends allowed.
+# [airframe.response.AXIS] fields: (low, high, unit), both ends allowed, finite values only
+# (−∞: no lower bound; a fit 100·(1 − ‖y − ŷ‖/‖y − ȳ‖) % has none).
 RESPONSE_FIELDS = {
     "natural_frequency_radps": (0.3, 60.0, "rad/s"),
     "damping_ratio": (0.05, 3.0, ""),
     "delay_s": (0.0, 0.5, "s"),
-    "fit_percent": (-100.0, 100.0, "%"),
+    "fit_percent": (-math.inf, 100.0, "%"),
     "rise_time_s": (0.01, 30.0, "s"),
     "overshoot_percent": (0.0, 500.0, "%"),
 }
@@ -399,6 +401,13 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
     )
 
 
+def response_range(name: str) -> str:
+    """The allowed range of `[airframe.response.AXIS]`'s field `name`, as errors say it."""
+    lo, hi, unit = RESPONSE_FIELDS[name]
+    low = "(-∞" if lo == -math.inf else f"[{lo:g}"
+    return f"{low}, {hi:g}] {unit}".rstrip()
+
+
 def parse_response(table, where: str) -> VehicleResponse:
     """`[airframe.response]` (tables north, east, down of :data:`RESPONSE_FIELDS`, and an
     optional text `measured_on`); FleetConfigError naming the field and its range."""
@@ -415,14 +424,13 @@ def parse_response(table, where: str) -> VehicleResponse:
         sub = table[axis]
         _check_known(sub, set(RESPONSE_FIELDS), f"{where}.{axis}")
         values = {}
-        for name, (lo, hi, unit) in RESPONSE_FIELDS.items():
+        for name, (lo, hi, _) in RESPONSE_FIELDS.items():
             if name not in sub:
                 raise FleetConfigError(f"{where}.{axis}: missing field {name}")
             v = sub[name]
             if not (is_finite_number(v) and lo <= v <= hi):
-                allowed = f"[{lo:g}, {hi:g}] {unit}".rstrip()
                 raise FleetConfigError(
-                    f"{where}.{axis}.{name} = {str(v)[:40]!r}: allowed {allowed}"
+                    f"{where}.{axis}.{name} = {str(v)[:40]!r}: allowed {response_range(name)}"
                 )
             values[name] = float(v)
         axes[axis] = AxisResponse(**values)
