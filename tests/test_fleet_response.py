@@ -21,6 +21,7 @@ from groundstation.fleet.config import (
     dump_fleet,
     load_fleet,
     parse_fleet,
+    response_toml,
     write_response,
 )
 
@@ -189,6 +190,38 @@ def test_write_response_replaces_only_that_table_and_round_trips(tmp_path):
     again = fleet.with_name("again.toml")
     again.write_text(dump_fleet(written, fleet.parent))
     assert load_fleet(again).vehicle_response == second
+
+
+def test_write_response_keeps_the_comments_over_the_table_after_the_old_one(tmp_path):
+    fleet = _copy_fleet(tmp_path)
+    old = VehicleResponse(*(AxisResponse(4.0, 0.7, 0.05, 80.0, 1.5, 8.0),) * 3, "mock")
+    text = fleet.read_text()
+    tables = "\n".join(
+        [
+            "[airframe.response]",
+            "# the old measurement's own note",
+            'measured_on = "mock"',
+            "",
+            "# over the old north table",
+            *response_toml(old)[2:],
+            "",
+            "# Safety limits: over [limits],",
+            "",
+            "# and its second paragraph",
+            "[limits]",
+        ]
+    )
+    fleet.write_text(text.replace("[limits]", tables, 1))
+    new = VehicleResponse(*(AxisResponse(3.0, 0.9, 0.1, 60.0, 2.0, 12.5),) * 3, "PX4 SIH")
+    assert write_response(fleet, new).vehicle_response == new
+    written = fleet.read_text()
+    before_limits = text[: text.index("[limits]")]
+    kept = "# Safety limits: over [limits],\n\n# and its second paragraph\n[limits]"
+    assert written.startswith(before_limits + kept), written
+    for gone in ("the old measurement's own note", "over the old north table"):
+        assert gone not in written
+    assert written.count("[airframe.response]") == 1
+    assert write_response(fleet, new) and fleet.read_text() == written  # stable
 
 
 def test_write_response_writes_a_very_poor_fit(tmp_path):

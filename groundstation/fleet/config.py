@@ -451,16 +451,32 @@ _RESPONSE_HEADER = re.compile(r"^\s*\[\s*airframe\s*\.\s*response\s*(\.[^\]]*)?\
 _ANY_HEADER = re.compile(r"^\s*\[")
 
 
+def _leading_comments(lines: list[str]) -> list[str]:
+    """The comment lines that end `lines` (a table's), with the blank lines between them:
+    they stand over the next header, so they are the next table's."""
+    start = len(lines)
+    while start > 0 and (not lines[start - 1].strip() or lines[start - 1].lstrip().startswith("#")):
+        start -= 1
+    while start < len(lines) and not lines[start].strip():
+        start += 1
+    return lines[start:]
+
+
 def write_response(path: str | Path, response: VehicleResponse) -> FleetConfig:
     """Put `response` into the fleet file at `path` as its `[airframe.response]` (any earlier
-    one replaced, the rest of the file kept as it was); the file as read back."""
+    one replaced, the comments over the table after it kept, the rest of the file kept as it
+    was); the file as read back."""
     path = Path(path)
-    kept, skipping = [], False
+    kept, skipped = [], None  # skipped: the old response's lines, while in it
     for line in read_text(path, "fleet file", FleetConfigError).split("\n"):
         if _ANY_HEADER.match(line):
-            skipping = bool(_RESPONSE_HEADER.match(line))
-        if not skipping:
+            if skipped is not None and not _RESPONSE_HEADER.match(line):
+                kept += _leading_comments(skipped)
+            skipped = [] if _RESPONSE_HEADER.match(line) else None
+        if skipped is None:
             kept.append(line)
+        else:
+            skipped.append(line)
     while kept and not kept[-1].strip():
         kept.pop()
     text = "\n".join([*kept, "", *response_toml(response)]) + "\n"
