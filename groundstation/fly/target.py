@@ -45,9 +45,11 @@ class MockTarget:
 @dataclass(frozen=True)
 class MockRequest:
     """A mock to start for the flight and stop after it (`fly --mock`), with the mock's
-    `--fault` specs (`at=STATE+s` allowed)."""
+    `--fault` specs (`at=STATE+s` allowed), and with the fleet's payload or (not `payload`)
+    its vehicles alone."""
 
     faults: tuple[str, ...] = ()
+    payload: bool = True
 
 
 @dataclass(frozen=True)
@@ -114,7 +116,9 @@ def start_vehicles(
         from groundstation.mock.process import MockProcess
 
         say.mock_starting(target.faults)
-        mock = owned.enter_context(MockProcess.for_fleet(fleet_config, list(target.faults)))
+        mock = owned.enter_context(
+            MockProcess.for_fleet(fleet_config, list(target.faults), target.payload)
+        )
         return on_mock(mock, fleet_config)
     if isinstance(target, SitlRequest):
         from groundstation.sitl.fleet import SitlFleet

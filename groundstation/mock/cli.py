@@ -79,6 +79,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(default: the paper's four-cable payload); its cable count must be --vehicles",
     )
     parser.add_argument(
+        "--no-payload",
+        action="store_true",
+        help="the vehicles alone: no payload, no cables (whatever their count)",
+    )
+    parser.add_argument(
         "--virtual-payload",
         nargs="+",
         metavar="URL",
@@ -166,6 +171,9 @@ def check_arguments(args: argparse.Namespace) -> None:
         values = getattr(args, flag)
         if values is not None and len(values) != n:
             raise ValueError(f"--{flag.replace('_', '-')}: {len(values)} values for {n} vehicles")
+    if args.no_payload and (args.payload_model is not None or args.virtual_payload):
+        other = "--payload-model" if args.payload_model is not None else "--virtual-payload"
+        raise ValueError(f"--no-payload: not allowed with {other}")
     model = args.payload_model
     if model is not None and model.n_cables != n:
         given = f"{n} --virtual-payload URLs" if args.virtual_payload else f"--vehicles {n}"
@@ -238,7 +246,7 @@ def run(args: argparse.Namespace) -> int:
             MockConfig(
                 ports,
                 sysids=args.sysids or (),
-                payload=args.payload_model or PayloadParams(),
+                payload=None if args.no_payload else args.payload_model or PayloadParams(),
                 faults=faults,
                 physics_rate_hz=args.physics_rate,
                 odometry_rate_hz=args.odometry_rate,

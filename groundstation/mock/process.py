@@ -166,13 +166,14 @@ class MockProcess(MockChild):
         super().__init__([*args, *extra_args], ready_timeout_s)
 
     @classmethod
-    def for_fleet(cls, fleet: FleetConfig, faults: list[str] | tuple[str, ...] = ()) -> MockProcess:
+    def for_fleet(
+        cls, fleet: FleetConfig, faults: list[str] | tuple[str, ...] = (), payload: bool = True
+    ) -> MockProcess:
         """The mock standing in for `fleet`: its vehicle count, system IDs and payload model
-        (a fleet of another vehicle count than the model's cables flies its vehicles alone, as
-        `groundstation response` flies one), and the vehicles provisioned with the keys of
-        the links it signs."""
+        (one cable per vehicle; not `payload`: the vehicles alone, as `groundstation
+        response` flies one), and the vehicles provisioned with the keys of the links it
+        signs."""
         sysids = tuple(v.system_id for v in fleet.vehicles)
-        model = fleet.model if fleet.model.n_cables == len(sysids) else None
         links = [*fleet.vehicles, fleet.payload]
         keys = [
             f"--signing-key={v.system_id}={v.signing.key_path}"
@@ -180,7 +181,11 @@ class MockProcess(MockChild):
             if v.signing is not None
         ]
         return cls(
-            len(fleet.vehicles), faults=faults, sysids=sysids, payload=model, extra_args=keys
+            len(fleet.vehicles),
+            faults=faults,
+            sysids=sysids,
+            payload=fleet.model if payload else None,
+            extra_args=keys if payload else ["--no-payload", *keys],
         )
 
     @property

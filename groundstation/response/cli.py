@@ -224,7 +224,7 @@ def one_vehicle(config: FleetConfig, cable: int) -> FleetConfig:
 def target(args: argparse.Namespace) -> Target:
     """What the flags fly against: the mock, PX4 SITL, or (None) the fleet file's vehicles."""
     if args.mock:
-        return MockRequest()
+        return MockRequest(payload=False)  # the vehicle alone
     if args.sitl is not None:
         # one vehicle flown, the others on the ground: no cable to the grounded payload
         return SitlRequest(args.sitl, physics=args.sitl_physics, cables=False)
@@ -232,9 +232,9 @@ def target(args: argparse.Namespace) -> Target:
 
 
 def stand_in(args: argparse.Namespace, template: FleetConfig) -> FleetConfig:
-    """The fleet the target stands in for: the mock flies the one vehicle alone (a vehicle
-    count no payload has: no cables), PX4 SITL the whole fleet as `fly --sitl` does (on the
-    multilift physics without the payload's cables: :func:`target`)."""
+    """The fleet the target stands in for: the mock flies the one vehicle (alone, no payload:
+    :func:`target`), PX4 SITL the whole fleet as `fly --sitl` does (on the multilift
+    physics without the payload's cables)."""
     return one_vehicle(template, args.vehicle) if args.mock else template
 
 
