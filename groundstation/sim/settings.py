@@ -73,9 +73,8 @@ CONTROL_HZ = Bound(0.0, 2000.0, "Hz, a divisor of the integration rate", lo_open
 TERMINAL_WEIGHT = Bound(1.0, 1e6)
 
 
-# A flight holds its whole history until its figures are taken: 330–390 bytes per integration
-# step (measured with tracemalloc, batches of 10 and 40, both controllers). One call
-# integrates at most this many flight-steps, about 1 GB.
+# One call integrates at most this many flight-steps, about 1 GB of flight history (the
+# measurement: docs/DECISIONS.md, 2026-12-15).
 BATCH_FLIGHT_STEPS_MAX = 2_500_000
 
 
