@@ -7,6 +7,7 @@ file are relative to the file. Errors name the file, the field and what is allow
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import stat
@@ -28,12 +29,13 @@ _PAYLOAD_KEYS = {"url", "system_id", "model", "virtual", "signing"}
 _SIGNING_KEYS = {"key", "link_id", "required"}
 _AIRFRAME_KEYS = {"mass_kg", "drag_n_per_mps", "response"}
 RESPONSE_AXES = ("north", "east", "down")
-# [airframe.response.AXIS] fields: (low, high, unit), both ends allowed.
+# [airframe.response.AXIS] fields: (low, high, unit), both ends allowed, finite values only
+# (−∞: no lower bound; a fit 100·(1 − ‖y − ŷ‖/‖y − ȳ‖) % has none).
 RESPONSE_FIELDS = {
     "natural_frequency_radps": (0.3, 60.0, "rad/s"),
     "damping_ratio": (0.05, 3.0, ""),
     "delay_s": (0.0, 0.5, "s"),
-    "fit_percent": (-100.0, 100.0, "%"),
+    "fit_percent": (-math.inf, 100.0, "%"),
     "rise_time_s": (0.01, 30.0, "s"),
     "overshoot_percent": (0.0, 500.0, "%"),
 }
@@ -399,6 +401,13 @@ def parse_fleet(doc: dict, source: str = "fleet", base_dir: Path | None = None) 
     )
 
 
+def response_range(name: str) -> str:
+    """The allowed range of `[airframe.response.AXIS]`'s field `name`, as errors say it."""
+    lo, hi, unit = RESPONSE_FIELDS[name]
+    low = "(-∞" if lo == -math.inf else f"[{lo:g}"
+    return f"{low}, {hi:g}] {unit}".rstrip()
+
+
 def parse_response(table, where: str) -> VehicleResponse:
     """`[airframe.response]` (tables north, east, down of :data:`RESPONSE_FIELDS`, and an
     optional text `measured_on`); FleetConfigError naming the field and its range."""
@@ -415,14 +424,13 @@ def parse_response(table, where: str) -> VehicleResponse:
         sub = table[axis]
         _check_known(sub, set(RESPONSE_FIELDS), f"{where}.{axis}")
         values = {}
-        for name, (lo, hi, unit) in RESPONSE_FIELDS.items():
+        for name, (lo, hi, _) in RESPONSE_FIELDS.items():
             if name not in sub:
                 raise FleetConfigError(f"{where}.{axis}: missing field {name}")
             v = sub[name]
             if not (is_finite_number(v) and lo <= v <= hi):
-                allowed = f"[{lo:g}, {hi:g}] {unit}".rstrip()
                 raise FleetConfigError(
-                    f"{where}.{axis}.{name} = {str(v)[:40]!r}: allowed {allowed}"
+                    f"{where}.{axis}.{name} = {str(v)[:40]!r}: allowed {response_range(name)}"
                 )
             values[name] = float(v)
         axes[axis] = AxisResponse(**values)
@@ -443,16 +451,32 @@ _RESPONSE_HEADER = re.compile(r"^\s*\[\s*airframe\s*\.\s*response\s*(\.[^\]]*)?\
 _ANY_HEADER = re.compile(r"^\s*\[")
 
 
+def _leading_comments(lines: list[str]) -> list[str]:
+    """The comment lines that end `lines` (a table's), with the blank lines between them:
+    they stand over the next header, so they are the next table's."""
+    start = len(lines)
+    while start > 0 and (not lines[start - 1].strip() or lines[start - 1].lstrip().startswith("#")):
+        start -= 1
+    while start < len(lines) and not lines[start].strip():
+        start += 1
+    return lines[start:]
+
+
 def write_response(path: str | Path, response: VehicleResponse) -> FleetConfig:
     """Put `response` into the fleet file at `path` as its `[airframe.response]` (any earlier
-    one replaced, the rest of the file kept as it was); the file as read back."""
+    one replaced, the comments over the table after it kept, the rest of the file kept as it
+    was); the file as read back."""
     path = Path(path)
-    kept, skipping = [], False
+    kept, skipped = [], None  # skipped: the old response's lines, while in it
     for line in read_text(path, "fleet file", FleetConfigError).split("\n"):
         if _ANY_HEADER.match(line):
-            skipping = bool(_RESPONSE_HEADER.match(line))
-        if not skipping:
+            if skipped is not None and not _RESPONSE_HEADER.match(line):
+                kept += _leading_comments(skipped)
+            skipped = [] if _RESPONSE_HEADER.match(line) else None
+        if skipped is None:
             kept.append(line)
+        else:
+            skipped.append(line)
     while kept and not kept[-1].strip():
         kept.pop()
     text = "\n".join([*kept, "", *response_toml(response)]) + "\n"
