@@ -66,12 +66,14 @@ def fly_sitl(
     physics: str = "sih",
     after: Callable[[SitlFleet], None] | None = None,
     radios: bool = False,
+    design: str = "paper",
 ) -> SitlFlight:
     """Fly `script` (default: the default script) on PX4 SITL (`physics`: SIH or the
     multilift simulator); `during(event, sitl)` sees every mission event as it happens (e.g.
     to kill a vehicle on a transition); `after(sitl)` runs once the flight is over, before
     the vehicles stop (e.g. to watch PX4's own failsafe land one); `radios`: each API link
-    through a :class:`~groundstation.sitl.radio.Radio`, for `sitl.cut_link`."""
+    through a :class:`~groundstation.sitl.radio.Radio`, for `sitl.cut_link`; `design`: what
+    the controller is designed for (`fly --design`)."""
     template = load_fleet(FLEET)
     events: list[MissionEvent] = []
     with SitlFleet(
@@ -88,7 +90,7 @@ def fly_sitl(
         recorder, log_listener = open_flight_log(log_dir, plan, PLAN, controller, sitl.config, 50.0)
         steps = parse_script(script, "test script") if script else load_script(None)
         try:
-            runner_config = RunnerConfig(controller=controller)
+            runner_config = RunnerConfig(controller=controller, design=design)
             flight = fly_fleet(
                 sitl.config,
                 plan,

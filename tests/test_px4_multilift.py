@@ -33,7 +33,10 @@ from .px4_flights import FLEET, PLAN, ROOT, figures, fly_sitl, last_disarm
 
 pytestmark = [pytest.mark.px4, pytest.mark.xdist_group("px4"), pytest.mark.timeout(420)]
 
-TRACKING_MAX_M = 0.8  # the hardware fleet's bound: SAFETY beyond it
+# issue 21's bounds for the controllers designed for the vehicles: FOLLOW_TRAJ max and rms
+# error (m), every cable's swing over FOLLOW_TRAJ and the HOVER after (deg); flown 0.048 and
+# 0.062 m max, 1.1 and 1.5° (docs/DECISIONS.md, 2026-12-21)
+VEHICLES_DESIGN_BOUNDS = (0.10, 0.05, 3.0)
 LIFT_M = (0.4, 0.6)  # the issue's 0.5 m ± 0.1 m
 HOVER_THRUST_TOLERANCE = 0.10  # PX4's estimate against the weight it carries
 
@@ -59,9 +62,10 @@ def _hover_thrust(sitl, instance: int) -> float:
 
 
 def test_the_hardware_mission_flies_on_px4_feeling_the_cables(px4_build, tmp_path):
-    """The proposed controller flies the hardware mission on four PX4 instances on the
-    multilift physics: exit OK, all four disarmed by the ground station, the payload lifted
-    0.5 m ± 0.1 m and tracked within the hardware bound; 3 s into HOVER each PX4's own
+    """The proposed controller, designed for the vehicles as they fly, flies the hardware
+    mission on four PX4 instances on the multilift physics: exit OK, all four disarmed by
+    the ground station, the payload lifted 0.5 m ± 0.1 m and tracked within issue 21's
+    bounds, its sector angles swinging no more than 3°; 3 s into HOVER each PX4's own
     hover-thrust estimate carries its cable: its ratio to the unloaded hover thrust (the
     airframe's weight over its rotors' thrust) is within 10 % of (m_v g + pull_down) / (m_v g);
     and the log's batteries are PX4's reports of the simulated packs: current measured,
@@ -84,13 +88,14 @@ def test_the_hardware_mission_flies_on_px4_feeling_the_cables(px4_build, tmp_pat
             seen["timer"] = threading.Timer(3.0, read)
             seen["timer"].start()
 
-    flight = fly_sitl(px4_build, tmp_path, physics="multilift", during=in_hover)
+    flight = fly_sitl(px4_build, tmp_path, physics="multilift", during=in_hover, design="vehicles")
     f = figures(flight)
     print(f"PX4 multilift flight figures: {json.dumps(f, default=str)}")
     assert f["ok"] and f["final"] == "GROUND", f
     assert all(d == "external command" for d in f["disarmed_by"]), f
     assert LIFT_M[0] < f["lift_m"] < LIFT_M[1], f
-    assert f["max_err_m"] < TRACKING_MAX_M, f
+    max_m, rms_m, swing_deg = VEHICLES_DESIGN_BOUNDS
+    assert f["max_err_m"] <= max_m and f["rms_err_m"] <= rms_m, f
 
     seen["timer"].join()
     assert "error" not in seen, seen["error"]
@@ -147,6 +152,9 @@ def test_the_hardware_mission_flies_on_px4_feeling_the_cables(px4_build, tmp_pat
     )
     for key in ("avg_total_power_w", "avg_power_std_w"):
         assert ulog[key] == pytest.approx(mcap[key], rel=0.02), (key, table)
+    tracking = mcap["tracking"]
+    print(f"swing: {tracking['swing_deg']} deg at {tracking['swing_peak_hz']} Hz")
+    assert max(tracking["swing_deg"]) <= swing_deg, tracking
 
 
 def test_the_sitl_command_runs_px4_on_the_multilift_physics_and_stops_clean(px4_build, tmp_path):
