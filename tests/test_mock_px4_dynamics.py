@@ -25,8 +25,10 @@ from groundstation.mission.machine import State
 from groundstation.mission.script import load_script
 from groundstation.mock import cli as mock_cli
 from groundstation.mock.physics import (
+    CORD_STIFFNESS_NPM,
     PX4_LIKE_VEHICLE,
     VEHICLE_DYNAMICS,
+    CableParams,
     MultiliftPhysics,
     VehicleCommand,
     VehicleParams,
@@ -117,14 +119,14 @@ def test_px4_like_steps_rise_and_overshoot_as_px4_on_the_multilift_physics():
     assert 0.04 <= results["north"].step_fit.model.delay_s <= 0.12, results["north"]
 
 
-def _mission(controller: str, design: str, vehicle: VehicleParams, faults=()) -> dict:
+def _mission(controller: str, design: str, vehicle: VehicleParams, faults=(), cable=None) -> dict:
     config, plan = load_inputs(FLEET, PLAN)
     flight = fly_simulated(
         config,
         plan,
         load_script(None),
         RunnerConfig(controller=controller, design=design),
-        world=world_for(config, faults, vehicle=vehicle),
+        world=world_for(config, faults, vehicle=vehicle, cable=cable),
     )
     assert flight.result.ok, flight.result
     follow = ticks(flight.records, State.FOLLOW_TRAJ)
@@ -171,3 +173,15 @@ def test_the_vehicles_design_keeps_off_the_payload_yaw_with_its_estimate_50_ms_l
     late = _mission("ldp", "vehicles", PX4_LIKE_VEHICLE, ["latency:value=50,vehicle=100"])
     assert late["attitude_std_deg"][2] < 1.5, late
     assert late["max_m"] <= 0.10 and late["rms_m"] <= 0.05 and late["swing_deg"] <= 3.0, late
+
+
+@pytest.mark.alone  # CPU-bound for seconds: beside a real-time flight it starves it
+@pytest.mark.parametrize("cord", sorted(CORD_STIFFNESS_NPM))
+def test_the_vehicles_design_holds_the_bounds_on_cables_as_stiff_as_real_cords(cord):
+    """The mock's 500 N/m is a modelling choice; cords of the paper's kind are 8–27 times as
+    stiff. The controllers' model has rigid cables: they must not need the stretch."""
+    cable = CableParams(stiffness_npm=CORD_STIFFNESS_NPM[cord])
+    for controller in ("ldp", "baseline"):
+        flight = _mission(controller, "vehicles", PX4_LIKE_VEHICLE, cable=cable)
+        assert flight["max_m"] <= 0.10 and flight["rms_m"] <= 0.05, (controller, flight)
+        assert flight["swing_deg"] <= 3.0, (controller, flight)

@@ -71,6 +71,13 @@ PX4_LIKE_VEHICLE = VehicleParams(attitude_loop=PX4_ATTITUDE_LOOP)
 VEHICLE_DYNAMICS = {"ideal": VehicleParams(), "px4": PX4_LIKE_VEHICLE}  # the mock's --dynamics
 
 
+# Axial stiffness (N/m) of cords of the paper's kind over the mock's 2.1 m cable, secant to
+# the break (minimum breaking load over elongation at break, over the length), as the
+# makers state them: nylon 550 paracord (MIL-C-5040H type III) 2450 N at ≥ 30 %; a 1 mm
+# Dyneema braid about 1000 N at 3–4 %.
+CORD_STIFFNESS_NPM = {"nylon paracord": 2450.0 / 0.30 / 2.1, "Dyneema 1 mm": 1000.0 / 0.035 / 2.1}
+
+
 @dataclass(frozen=True)
 class CableParams:
     """Elastic cable: rest length (m), stiffness (N/m), damping along the cable (N·s/m).

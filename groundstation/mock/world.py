@@ -27,7 +27,12 @@ from groundstation.mock.autopilot import Autopilot
 from groundstation.mock.faults import Fault, FaultSchedule
 from groundstation.mock.link import LinkCondition
 from groundstation.mock.payload_link import PAYLOAD_SYSID
-from groundstation.mock.physics import ControlLimits, MultiliftPhysics, VehicleParams
+from groundstation.mock.physics import (
+    CableParams,
+    ControlLimits,
+    MultiliftPhysics,
+    VehicleParams,
+)
 from groundstation.mock.px4_params import ParamStore
 from groundstation.mock.telemetry import VehicleSnapshot
 from groundstation.model import PayloadParams
@@ -47,7 +52,8 @@ class WorldConfig:
     """The world's vehicles (system IDs), payload (`None`: vehicles without cables, as is a
     payload whose cable count is not the vehicle count), physics rate, faults, parameter
     overrides, frames (`own_origins`: each vehicle's local frame starts where it stands) and
-    the vehicles' airframe and dynamics (`vehicle`: PX4-like with an attitude loop, or not)."""
+    the vehicles' airframe and dynamics (`vehicle`: PX4-like with an attitude loop, or not)
+    and the cables (`cable`)."""
 
     sysids: tuple[int, ...]
     payload: PayloadParams | None = field(default_factory=PayloadParams)
@@ -57,6 +63,7 @@ class WorldConfig:
     params: dict[str, float | int] = field(default_factory=dict)
     own_origins: bool = True
     vehicle: VehicleParams = field(default_factory=VehicleParams)
+    cable: CableParams = field(default_factory=CableParams)
 
     @property
     def n_vehicles(self) -> int:
@@ -78,6 +85,7 @@ class MockWorld:
             n,
             payload,
             config.vehicle,
+            config.cable,
             dt_s=1.0 / config.physics_rate_hz,
             limits=[ControlLimits.from_params(p) for p in self.param_stores],
         )

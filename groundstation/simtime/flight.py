@@ -39,7 +39,7 @@ from groundstation.mission.result import FlightResult
 from groundstation.mission.runner import MissionRunner
 from groundstation.mission.script import ScriptStep, play
 from groundstation.mock.faults import parse_fault
-from groundstation.mock.physics import VehicleParams
+from groundstation.mock.physics import CableParams, VehicleParams
 from groundstation.mock.world import MockWorld, WorldConfig
 from groundstation.planning.planfile import Plan, load_plan
 from groundstation.simtime.fleet import SimFleet
@@ -78,9 +78,11 @@ def world_for(
     physics_rate_hz: float = 500.0,
     vehicle_params: dict[int, dict] | None = None,
     vehicle: VehicleParams | None = None,
+    cable: CableParams | None = None,
 ) -> MockWorld:
     """The mock's world standing in for `config`'s fleet, with `faults` (mock syntax), PX4
-    parameters set per system ID (`vehicle_params`) and the vehicles' dynamics (`vehicle`)."""
+    parameters set per system ID (`vehicle_params`), the vehicles' dynamics (`vehicle`) and
+    the cables (`cable`)."""
     world = MockWorld(
         WorldConfig(
             tuple(v.system_id for v in config.vehicles),
@@ -90,6 +92,7 @@ def world_for(
             tuple(parse_fault(f) for f in faults),
             own_origins=True,
             vehicle=vehicle or VehicleParams(),
+            cable=cable or CableParams(),
         )
     )
     for sysid, params in (vehicle_params or {}).items():
