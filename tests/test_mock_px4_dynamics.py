@@ -168,8 +168,9 @@ def test_px4_like_vehicles_show_the_limit_cycle_and_the_vehicles_design_does_not
 @pytest.mark.alone  # CPU-bound for seconds: beside a real-time flight it starves it
 def test_the_vehicles_design_keeps_off_the_payload_yaw_with_its_estimate_50_ms_late():
     """PX4 on the multilift physics rang the payload's yaw under the vehicles design's
-    earlier weights (6.2° std, 0.34 m); so did these vehicles with the payload's ODOMETRY
-    50 ms late (6.5°, 0.14 m). The weights now keep the yaw still and the error in bounds."""
+    earlier weights (6.2° std, 0.34 m); so did these vehicles with the loop delayed, e.g.
+    the payload's ODOMETRY 50 ms late (6.5°, 0.14 m). The weights now keep the yaw still
+    and the error in bounds."""
     late = _mission("ldp", "vehicles", PX4_LIKE_VEHICLE, ["latency:value=50,vehicle=100"])
     assert late["attitude_std_deg"][2] < 1.5, late
     assert late["max_m"] <= 0.10 and late["rms_m"] <= 0.05 and late["swing_deg"] <= 3.0, late

@@ -123,8 +123,8 @@ class Weights:
         times. Placed vehicles hold the payload by its cables' own pendulum stiffness, which
         Q = I leaves the error to; the tension weight keeps the cables even against it, and
         the sector-angle weight keeps the law off the payload's yaw, which it drove into
-        ringing under a payload estimate 50 ms late (the sweeps: docs/DECISIONS.md,
-        2026-12-20 and 2026-12-21).
+        ringing with some tens of milliseconds of delay in the loop, as on PX4 (the sweeps:
+        docs/DECISIONS.md, 2026-12-20 and 2026-12-21).
         """
         q = (3000.0,) * 3 + (1.0,) * (STATE_SIZE - 3)
         return cls("vehicles", q, (300.0, 100.0) * n_cables)
