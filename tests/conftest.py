@@ -1,5 +1,5 @@
 """Shared fixtures: solved paper plans (solved once per session and worker), and the PX4
-SITL build the `px4` tests fly (named by GROUNDSTATION_PX4)."""
+SITL build the `px4` tests fly (named by GROUNDSTATION_PX4); the longest tests first."""
 
 import os
 from pathlib import Path
@@ -11,6 +11,20 @@ from groundstation.planning.planner import Planner
 from groundstation.sitl.px4 import ENV_PX4, Px4Build
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+
+
+def pytest_collection_modifyitems(config, items):
+    """The tests marked `wall_s(N)` (about N s each) first, the longest first, the rest in
+    their own order: xdist hands the two workers their tests in this order, so the long
+    flights start at once and the short tests fill the end, where both workers then finish
+    together (collected last, the longest flights ran alone on a worker for the last
+    minute). The order is the same in every worker, as xdist requires."""
+    items.sort(key=_wall_s, reverse=True)  # stable: equal marks keep their order
+
+
+def _wall_s(item) -> float:
+    mark = item.get_closest_marker("wall_s")
+    return float(mark.args[0]) if mark else 0.0
 
 
 @pytest.fixture(scope="session")

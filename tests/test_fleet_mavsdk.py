@@ -25,6 +25,7 @@ def _config(mock: MockProcess, vehicle_urls=None):
     return fleet_on_mock(load_fleet(FLEET), [*(vehicle_urls or urls[:4]), urls[4]], "own")
 
 
+@pytest.mark.wall_s(12)
 @pytest.mark.timeout(90)
 async def test_telemetry_setpoints_and_parameters_against_the_mock():
     with MockProcess() as mock:

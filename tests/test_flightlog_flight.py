@@ -121,6 +121,7 @@ def every_state_flight(tmp_path_factory) -> Flight:
     return Flight(rc, log, "".join(out), client)
 
 
+@pytest.mark.wall_s(35)
 @pytest.mark.timeout(180)
 def test_the_flight_visits_every_state(every_state_flight):
     log = read_flight(every_state_flight.log)

@@ -136,6 +136,7 @@ def test_the_log_space_check_names_the_directory_the_bytes_and_the_rule(tmpfs):
     )
 
 
+@pytest.mark.wall_s(12)
 @pytest.mark.timeout(60)
 def test_a_full_disk_stops_the_recorder_cleanly_and_leaves_a_readable_log(tmpfs):
     """The writer's ENOSPC is its error (no traceback from its thread); close() says it in
@@ -158,6 +159,7 @@ def test_a_full_disk_stops_the_recorder_cleanly_and_leaves_a_readable_log(tmpfs)
     assert len(log.payload.utc_ns) > 0 and len(log.cable.utc_ns) > 0
 
 
+@pytest.mark.wall_s(8)
 @pytest.mark.timeout(120)
 def test_short_space_refuses_the_take_off_naming_the_space(tmpfs, tmp_path):
     needed = _needed_bytes()
@@ -197,6 +199,7 @@ def test_short_space_refuses_the_take_off_naming_the_space(tmpfs, tmp_path):
     assert report.stderr.count("\n") == 1 and str(log_path) in report.stderr, report.stderr
 
 
+@pytest.mark.wall_s(45)
 @pytest.mark.timeout(180)
 def test_a_disk_filling_in_flight_is_an_alarm_and_the_flight_goes_on(tmpfs, tmp_path):
     """The disk is filled once FOLLOW_TRAJ has begun and two flushes have reached the log:

@@ -38,6 +38,7 @@ def kill_writer_mid_flight(path, run_s: float) -> int:
     return kill_ns
 
 
+@pytest.mark.wall_s(9)
 @pytest.mark.timeout(120)
 def test_killed_writer_loses_at_most_about_a_second(tmp_path):
     path = tmp_path / "killed.mcap"

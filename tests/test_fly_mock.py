@@ -80,6 +80,7 @@ def _hover_through_the_command_line(tmp_path, on_line, own_session=False) -> str
     return "".join(out)
 
 
+@pytest.mark.wall_s(21)
 @pytest.mark.timeout(120)
 def test_double_ctrl_c_in_the_air_is_one_safety_landing(tmp_path, capsys):
     """`groundstation fly --headless --mock`, two Ctrl-C 0.3 s apart while the vehicles
@@ -128,6 +129,7 @@ def test_double_ctrl_c_in_the_air_is_one_safety_landing(tmp_path, capsys):
     assert any("never reached HOVER" in n for n in figures["notes"]), figures["notes"]
 
 
+@pytest.mark.wall_s(13)
 @pytest.mark.timeout(120)
 def test_a_third_signal_stops_the_ground_station_in_the_air(tmp_path):
     """SIGTERM in the air (4 s into the climb, as the double Ctrl-C) is SAFETY; a second one
@@ -155,6 +157,7 @@ def test_a_third_signal_stops_the_ground_station_in_the_air(tmp_path):
     assert [e.fields["to_state"] for e in log.transitions] == ["TAKE_OFF", "SAFETY"]
 
 
+@pytest.mark.wall_s(5)
 @pytest.mark.timeout(60)
 def test_parameter_mismatch_refuses_take_off():
     """The fleet's parameter files not written to the vehicles: the preflight refuses."""

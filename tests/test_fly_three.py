@@ -88,6 +88,7 @@ def test_a_four_cable_plan_for_three_vehicles_is_refused(three, tmp_path, capsys
     assert "--payload-model: 4 cables for --vehicles 3" in capsys.readouterr().err
 
 
+@pytest.mark.wall_s(30)
 @pytest.mark.timeout(150)
 def test_three_vehicle_fleet_flies_with_mock(three, tmp_path, capsys):
     """`fly --mock --mock-fleet FLEET3`: three mock vehicles and the three-cable payload,

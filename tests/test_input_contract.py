@@ -259,6 +259,7 @@ def same_json(a: dict, b: dict) -> bool:
     return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
 
 
+@pytest.mark.wall_s(8)
 @PROPERTY
 @given(doc=plan_documents())
 def test_plan_files(doc, capsys):
@@ -536,6 +537,7 @@ FAULT_VALUES = st.sampled_from(
 )
 
 
+@pytest.mark.wall_s(6)
 @PROPERTY
 @given(
     kind=st.sampled_from([*KINDS, "nope"]),

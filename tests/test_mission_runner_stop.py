@@ -44,6 +44,7 @@ class HeldPreflight:
         return PreflightResult(checks=())  # every check passed: the take-off would go on
 
 
+@pytest.mark.wall_s(7)
 @pytest.mark.timeout(90)
 def test_a_take_off_in_preflight_is_called_off_by_a_stop_or_safety(monkeypatch):
     config = load_fleet(ROOT / "missions" / "fleet.toml")

@@ -81,6 +81,7 @@ def received(proc: MockProcess) -> list[int]:
     return [v["rx_datagrams"] for v in truth["vehicles"]] + [truth["payload"]["rx_datagrams"]]
 
 
+@pytest.mark.wall_s(20)
 def test_hostile_datagrams_are_ignored(mock_fuzzed):
     ports = mock_fuzzed.ports
     targets = [*ports.listen_ports, ports.payload_listen_port]

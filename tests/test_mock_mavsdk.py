@@ -127,6 +127,7 @@ def mock_process():
         yield proc
 
 
+@pytest.mark.wall_s(27)
 async def test_mavsdk_flight_against_the_mock(mock_process):
     loop = asyncio.get_running_loop()
     loop.set_default_executor(ThreadPoolExecutor(max_workers=32))

@@ -23,6 +23,7 @@ def mock_autopilots():
         yield proc
 
 
+@pytest.mark.wall_s(8)
 def test_virtual_payload_lifts_with_the_vehicles_and_publishes_odometry(mock_autopilots):
     ports = mock_autopilots.ports
     send_port, listen_port = free_udp_ports(2)

@@ -204,6 +204,7 @@ def test_infeasible_mission_exits_nonzero_and_writes_no_plan(tmp_path, capsys):
     assert not list(tmp_path.glob("*.tmp"))
 
 
+@pytest.mark.wall_s(15)
 def test_min_time_names_the_first_binding_bound(missions_dir, tmp_path, capsys):
     out = tmp_path / "min.plan.json"
     args = ["plan", str(missions_dir / "paper-tf5.toml"), "--min-time", "--json", "-o", str(out)]

@@ -187,6 +187,7 @@ def test_whole_flight_that_never_reached_hover(tmp_path, capsys):
     assert (tmp_path / "o" / "tensions.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.wall_s(7)
 def test_the_tracking_rows_give_the_error_and_swing_written(tmp_path, capsys):
     """A flight whose payload stood 0.12 m off its reference in FOLLOW_TRAJ and whose sector
     angles swung by 5° at 1.5 Hz: the report's rows give that error, the sine's swing (its

@@ -210,6 +210,7 @@ def test_unusable_ulogs_are_refused_naming_the_file_and_field(content, says, tmp
 # ---------------------------------------------------------------- alignment and the report
 
 
+@pytest.mark.wall_s(16)
 @settings(PROPERTY, max_examples=min(EXAMPLES, 25))
 @given(
     boot_s=st.floats(5.0, 5000.0),
@@ -368,6 +369,7 @@ def _refused(capsys, argv: list[str], scratch_dir: Path, *says: str) -> None:
         assert s in err, (s, err)
 
 
+@pytest.mark.wall_s(7)
 def test_refusals_name_the_file_the_vehicle_and_the_field(flight, tmp_path, capsys):
     sd = ulog_dir(tmp_path / "sd")
     v1 = sd / "vehicle1.ulg"

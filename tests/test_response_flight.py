@@ -169,6 +169,7 @@ def test_a_refused_arm_arms_nothing_and_ends_disarmed():
     assert said[-1] == "vehicle1: landed and disarmed" and _landed(world)
 
 
+@pytest.mark.wall_s(15)
 @pytest.mark.timeout(180)
 def test_ctrl_c_on_the_command_lands_and_disarms():
     """The real path: the mock process, MAVSDK, the signal handler."""

@@ -73,6 +73,7 @@ def _logged_messages(path: Path) -> dict[tuple[str, int], list[bytes]]:
     return logged
 
 
+@pytest.mark.wall_s(32)
 @pytest.mark.timeout(180)
 def test_the_tui_flight_path_flies_the_hardware_mission_on_signed_links_and_serves_it_live(
     tmp_path,
@@ -145,6 +146,7 @@ def test_the_tui_flight_path_flies_the_hardware_mission_on_signed_links_and_serv
     assert not stray, stray[:3]
 
 
+@pytest.mark.wall_s(5)
 @pytest.mark.timeout(120)
 def test_a_vehicle_answering_unsigned_is_refused_at_the_preflight(tmp_path):
     fleet, _ = _signed_fleet(tmp_path)

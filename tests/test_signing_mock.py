@@ -107,6 +107,7 @@ def test_unsigned_other_key_replayed_and_armed_setup_signing_are_refused(tmp_pat
         assert not refused_more(before)["armed"]
 
 
+@pytest.mark.wall_s(9)
 @pytest.mark.timeout(90)
 def test_keys_new_provision_and_check_on_the_mock(tmp_path, capsys):
     """`groundstation keys` on a fleet whose links are signed: make the keys, give vehicle

@@ -61,6 +61,7 @@ def without_dask(study_file: Path) -> str:
     return table_csv(rows)
 
 
+@pytest.mark.wall_s(40)
 @pytest.mark.timeout(900)  # 72 flights, a mission planned twice, two clusters started
 def test_the_same_study_gives_the_same_table_locally_on_a_cluster_and_without_dask(
     study_file, tmp_path, capsys

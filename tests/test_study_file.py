@@ -290,6 +290,7 @@ def write_study(tmp_path: Path, doc: dict | bytes) -> Path:
     return path
 
 
+@pytest.mark.wall_s(18)
 @PROPERTY
 @given(doc=good_studies())
 def test_a_good_study_file_is_read_as_written(doc, tmp_path):
@@ -317,6 +318,7 @@ def test_a_good_study_file_is_read_as_written(doc, tmp_path):
     assert study.runs == len(study.cells()) * study.seeds <= RUNS_MAX
 
 
+@pytest.mark.wall_s(7)
 @PROPERTY
 @given(data=st.data())
 def test_a_broken_study_file_exits_2_naming_file_and_field(data, tmp_path):

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import pyte
+import pytest
 
 from .procfs import alive, descendants, parent
 from .tui_support import fleet_rows
@@ -90,6 +91,7 @@ def _ready(term: Terminal) -> str | None:
     return term.ready_at if len(fleet_rows(lines)) >= 4 and len(log) >= 4 else None
 
 
+@pytest.mark.wall_s(8)
 def test_fly_mock_ui_at_80x24_shows_ground_commands_fleet_and_log_then_quits(tmp_path):
     leader, follower = pty.openpty()
     fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", ROWS, COLS, 0, 0))

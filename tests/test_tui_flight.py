@@ -29,6 +29,7 @@ FLEET = ROOT / "missions" / "fleet.toml"
 SIZE = (150, 50)
 
 
+@pytest.mark.wall_s(55)
 @pytest.mark.timeout(240)
 async def test_keys_fly_every_state_and_the_screen_shows_it(tmp_path):
     plans = list_plans(ROOT / "missions" / "plans")

@@ -43,6 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 A, HAT_DOWN, HAT_UP, CENTRE = 0, (0, -1), (0, 1), (0, 0)
 
 
+@pytest.mark.wall_s(24)
 @pytest.mark.timeout(240)
 async def test_gamepad_flies_loss_is_safety_and_reconnect_resumes_nothing(tmp_path):
     plans = list_plans(ROOT / "missions" / "plans")

@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FLEET = ROOT / "missions" / "fleet.toml"
 
 
+@pytest.mark.wall_s(19)
 @pytest.mark.timeout(180)
 def test_a_killed_ui_is_safety_and_the_flight_side_lands_disarmed(tmp_path):
     with MockProcess() as mock:
