@@ -157,7 +157,9 @@ def test_a_failing_task_is_an_error_naming_it_and_nothing_is_written(
     assert "no results written" in err and not out.exists()
 
 
-def test_a_scheduler_that_does_not_answer_is_refused(study_file, tmp_path, capsys):
+def test_a_scheduler_that_does_not_answer_is_refused(study_file, tmp_path, capsys, monkeypatch):
+    # Dask retries a refused connection until the timeout: 1 s here, not the command's 10
+    monkeypatch.setattr(schedule, "CONNECT_TIMEOUT_S", 1)
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]  # closed again: nothing listens there
