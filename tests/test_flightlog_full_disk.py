@@ -21,12 +21,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from groundstation.cli import main as groundstation_main
 from groundstation.fleet.config import load_fleet
 from groundstation.flightlog import read_flight
 from groundstation.flightlog.recorder import RecorderError
 from groundstation.flightlog.synthetic import write_synthetic_flight
 from groundstation.mission.preflight import check_log_space, log_bytes_needed
 from groundstation.planning.planfile import load_plan
+from tests.simtime_support import TRACKING_BOUNDS_M
 
 ROOT = Path(__file__).resolve().parents[1]
 PLAN = ROOT / "missions" / "plans" / "hardware.plan.json"
@@ -136,17 +138,20 @@ def test_the_log_space_check_names_the_directory_the_bytes_and_the_rule(tmpfs):
     )
 
 
-@pytest.mark.wall_s(12)
+@pytest.mark.wall_s(6)
 @pytest.mark.timeout(60)
 def test_a_full_disk_stops_the_recorder_cleanly_and_leaves_a_readable_log(tmpfs):
     """The writer's ENOSPC is its error (no traceback from its thread); close() says it in
     one line naming the log; the file reads up to the last chunk written."""
-    path = tmpfs(256 * 1024) / "synthetic.mcap"
+    # 128 KiB: full about 3.5 s into the paced flight (256 KiB: 7.5 s); the writer goes on
+    # failing to the flight's end, and close() raises
+    path = tmpfs(128 * 1024) / "synthetic.mcap"
+    duration_s = 6.0
     thread_errors = []
     hook, threading.excepthook = threading.excepthook, thread_errors.append
     try:
         with pytest.raises(RecorderError) as failed:
-            write_synthetic_flight(path, duration_s=12.0, paced=True)
+            write_synthetic_flight(path, duration_s=duration_s, paced=True)
     finally:
         threading.excepthook = hook
     assert not thread_errors, thread_errors
@@ -155,13 +160,13 @@ def test_a_full_disk_stops_the_recorder_cleanly_and_leaves_a_readable_log(tmpfs)
     log = read_flight(path)
     assert not log.complete and log.metadata is not None
     span_s = (log.end_utc_ns - log.start_utc_ns) / 1e9
-    assert 0.5 < span_s < 12.0, span_s  # some flushes made it, the flight's end did not
+    assert 0.5 < span_s < duration_s, span_s  # some flushes made it, the flight's end did not
     assert len(log.payload.utc_ns) > 0 and len(log.cable.utc_ns) > 0
 
 
 @pytest.mark.wall_s(8)
 @pytest.mark.timeout(120)
-def test_short_space_refuses_the_take_off_naming_the_space(tmpfs, tmp_path):
+def test_short_space_refuses_the_take_off_naming_the_space(tmpfs, tmp_path, capsys):
     needed = _needed_bytes()
     log_dir = tmpfs(needed // 4)
     rc, lines = _fly(log_dir, tmp_path / "stderr.txt")
@@ -180,31 +185,20 @@ def test_short_space_refuses_the_take_off_naming_the_space(tmpfs, tmp_path):
     assert log.complete  # the recorder did not fail: the take-off was refused in time
     assert [e.fields["check"] for e in log.preflight if not e.fields["ok"]] == ["log space"]
     assert not any(v.armed.any() for v in log.vehicles.values())
-    report = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "groundstation",
-            "report",
-            str(log_path),
-            "--out",
-            str(tmp_path / "report"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert report.returncode == 2 and "Traceback" not in report.stderr, report.stderr
-    assert report.stderr.count("\n") == 1 and str(log_path) in report.stderr, report.stderr
+    # the report's command in this process (as `fly`'s tests call it): no interpreter to start
+    code = groundstation_main(["report", str(log_path), "--out", str(tmp_path / "report")])
+    report_err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in report_err, report_err
+    assert report_err.count("\n") == 1 and str(log_path) in report_err, report_err
 
 
 @pytest.mark.wall_s(45)
 @pytest.mark.timeout(180)
-def test_a_disk_filling_in_flight_is_an_alarm_and_the_flight_goes_on(tmpfs, tmp_path):
+def test_a_disk_filling_in_flight_is_an_alarm_and_the_flight_goes_on(tmpfs, tmp_path, capsys):
     """The disk is filled once FOLLOW_TRAJ has begun and two flushes have reached the log:
-    an alarm within 1 s of the failed write, the flight flown to its landing, the summary,
-    one clean line about the log, exit 1, and a log that reads and reports."""
+    an alarm within 1 s of the failed write, the flight flown to its landing (the whole plan,
+    tracked within the hardware mission's bounds: the real-time flight that holds them), the
+    summary, one clean line about the log, exit 1, and a log that reads and reports."""
     log_dir = tmpfs(_needed_bytes() + (2 << 20))
     seen: dict[str, float] = {}
 
@@ -236,6 +230,10 @@ def test_a_disk_filling_in_flight_is_an_alarm_and_the_flight_goes_on(tmpfs, tmp_
         assert f"transition: {transition}" in after, out
     assert "SAFETY" not in out, out
     assert "flight: OK — landed" in out and "ticks: " in out, out  # the summary
+    tracking = re.search(r"tracking error over FOLLOW_TRAJ: max (\S+) m, rms (\S+) m", out)
+    max_bound, rms_bound = TRACKING_BOUNDS_M["ldp"]
+    assert tracking, out
+    assert float(tracking[1]) <= max_bound and float(tracking[2]) <= rms_bound, tracking[0]
     assert rc == 1, out + err
     assert err.strip() == (
         f"groundstation fly: {log_path}: flight recorder failed: {NO_SPACE}; "
@@ -249,23 +247,12 @@ def test_a_disk_filling_in_flight_is_an_alarm_and_the_flight_goes_on(tmpfs, tmp_
     in_follow = log.cable.utc_ns >= follow
     assert in_follow.any() and np.isfinite(log.cable.tensions_n[in_follow]).all()
 
-    report = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "groundstation",
-            "report",
-            str(log_path),
-            "--json",
-            "--out",
-            str(tmp_path / "report"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
+    capsys.readouterr()  # the alarm's delay printed above
+    code = groundstation_main(
+        ["report", str(log_path), "--json", "--out", str(tmp_path / "report")]
     )
-    assert report.returncode == 0 and "Traceback" not in report.stderr, report.stderr
-    figures = json.loads(report.stdout)
+    report_out, report_err = capsys.readouterr()
+    assert code == 0 and "Traceback" not in report_err, report_err
+    figures = json.loads(report_out)
     assert figures["complete"] is False and figures["segment"] == "FOLLOW_TRAJ", figures
     assert 0.0 < figures["duration_s"] <= (log.end_utc_ns - follow) / 1e9 + 1e-6, figures

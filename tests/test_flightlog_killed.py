@@ -17,7 +17,7 @@ from groundstation.report.energy import analyse
 CHILD = """
 import sys
 from groundstation.flightlog.synthetic import write_synthetic_flight
-write_synthetic_flight(sys.argv[1], duration_s=20.0, paced=True)
+write_synthetic_flight(sys.argv[1], duration_s=10.0, paced=True)
 """
 
 
@@ -38,11 +38,11 @@ def kill_writer_mid_flight(path, run_s: float) -> int:
     return kill_ns
 
 
-@pytest.mark.wall_s(9)
+@pytest.mark.wall_s(6)
 @pytest.mark.timeout(120)
 def test_killed_writer_loses_at_most_about_a_second(tmp_path):
     path = tmp_path / "killed.mcap"
-    kill_ns = kill_writer_mid_flight(path, run_s=8.3)  # FOLLOW_TRAJ starts at 6 s
+    kill_ns = kill_writer_mid_flight(path, run_s=5.3)  # FOLLOW_TRAJ from 3 s to 8 s
     log = read_flight(path)
     assert not log.complete
     assert log.end_utc_ns is not None and log.start_utc_ns is not None
