@@ -1,17 +1,21 @@
 """The keyboard drives one whole mock flight through every state, in real time, and the screen
-shows it: GROUND (plan picking) → TAKE_OFF → HOVER → FOLLOW_TRAJ → HOVER → LANDING → SAFETY →
-GROUND, then a confirmed kill on the ground; in the hover at the plan's end, a GOTO re-plan
-asked for and shown. One flight (~50 s); every step asserts what the operator sees, and the
-flight side (a child process) wrote the flight's MCAP log."""
+shows it: GROUND (plan picking) → TAKE_OFF → HOVER → FOLLOW_TRAJ → HOVER (HOLD) → LANDING →
+SAFETY → GROUND, then a confirmed kill on the ground; in the hover HOLD stopped in, a GOTO
+re-plan asked for and shown. One flight (~45 s); every step asserts what the operator sees,
+and the flight side (a child process) wrote the flight's MCAP log. It flies on signed links
+(every link with a key of its own; no key material in anything it wrote) and serves the
+Foxglove live view (`fly --foxglove` with the operator's UI): a WebSocket client receives
+the scene and the batteries, each message as the logs have it."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
 
-from groundstation.fleet.config import load_fleet
 from groundstation.flightlog import read_flight
+from groundstation.flightlog.live import LiveAddress
 from groundstation.fly.assembly import FlightSpec
 from groundstation.fly.logcapture import captured_logs
 from groundstation.fly.plans import list_plans
@@ -22,38 +26,50 @@ from groundstation.mock.process import MockProcess
 from groundstation.tui.app import GroundStationApp
 from groundstation.tui.link import FlightLink
 
+from .test_signing_flight import URL_NOTE, logged_messages, signed_fleet
 from .tui_support import log_texts, panel, screen_text, wait_for, wait_state, wait_thread
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from foxglove_client import LiveClient
+
 ROOT = Path(__file__).resolve().parents[1]
-FLEET = ROOT / "missions" / "fleet.toml"
 SIZE = (150, 50)
 
 
-@pytest.mark.wall_s(55)
+@pytest.mark.wall_s(50)
 @pytest.mark.timeout(240)
 async def test_keys_fly_every_state_and_the_screen_shows_it(tmp_path):
+    fleet, keys = signed_fleet(tmp_path)
     plans = list_plans(ROOT / "missions" / "plans")
     hardware = next(i for i, c in enumerate(plans) if c.mission == "hardware")
-    with MockProcess() as mock:
+    log_dir = tmp_path / "logs"
+    live: list[LiveClient] = []
+    with MockProcess.for_fleet(fleet) as mock:
         # GOTO's answer is what the screen must show, however long a loaded machine takes
         config = RunnerConfig(replan=True, replan_deadline_s=30.0)
-        spec = FlightSpec(load_fleet(FLEET), MockTarget.of(mock), config, str(tmp_path))
-        session = FlightLink(spec, plans, hardware)
+        spec = FlightSpec(
+            fleet, MockTarget.of(mock), config, str(log_dir), foxglove=LiveAddress("127.0.0.1", 0)
+        )
+        session = FlightLink(spec, plans, hardware, output_path=log_dir / "flight_side.out")
         with captured_logs(session.feed, session.flight_utc_ns):
             session.start()
             app = GroundStationApp(session)
             try:
                 async with app.run_test(size=SIZE) as pilot:
-                    await _fly(pilot, app, session, plans, hardware)
+                    await _fly(pilot, app, session, plans, hardware, live)
+                    texts = log_texts(app)
+                    truth = mock.truth()
             finally:
                 session.stop()
+                for client in live:
+                    client.stop()
     assert session.error is None
     assert [r.final_state for r in session.results] == [State.GROUND, State.GROUND]
     assert session.results[0].safety_reasons == ("SAFETY from keyboard",)
     assert session.results[1].reason == "killed by the operator"
     assert session.exitcode == 0
     # Both flights recorded, in the order flown: the first through every state.
-    assert len(session.log_paths) == 2 and sorted(tmp_path.glob("*.mcap")) == sorted(
+    assert len(session.log_paths) == 2 and sorted(log_dir.glob("*.mcap")) == sorted(
         session.log_paths
     )
     log = read_flight(session.log_paths[0])
@@ -63,11 +79,38 @@ async def test_keys_fly_every_state_and_the_screen_shows_it(tmp_path):
     assert log.payload.utc_ns.size > 1000 and log.setpoints.utc_ns.size > 1000
     commands = [(e.fields["source"], e.fields["command"]) for e in log.operator_commands]
     assert ("keyboard", "SAFETY (move)") in commands, commands
+    assert ("keyboard", "HOLD (move: trajectory stopped by the operator)") in commands, commands
+
+    # Signed links: every frame the ground station sent was signed with the vehicle's key.
+    assert "signing: 5 links signed with their keys" in texts, texts
+    assert all(v["signing"] and v["rx_refused"] == 0 for v in truth["vehicles"]), truth
+    assert all(not v["armed"] for v in truth["vehicles"])
+    # no key material anywhere the flight wrote: logs and the flight side's output
+    written = b"".join(p.read_bytes() for p in log_dir.rglob("*") if p.is_file())
+    assert written
+    for key in keys:
+        assert key not in written and key.hex().encode() not in written
+    # The live view (`fly --foxglove` with the operator's UI): the scene and the batteries,
+    # each message as one of the two flights' logs has it.
+    (client,) = live
+    assert client.error is None, repr(client.error)
+    got = client.topics()
+    for topic in ("/scene", "/tf", "/scene/static", "/vehicle/0/battery", "/vehicle/3/battery"):
+        assert got.get(topic, 0) > 0, (topic, got)
+    logged = logged_messages(*session.log_paths)
+    stray = [m for m in client.messages if m.data not in logged.get((m.topic, m.log_time_ns), ())]
+    assert not stray, stray[:3]
 
 
-async def _fly(pilot, app, session, plans, hardware):
+async def _fly(pilot, app, session, plans, hardware, live):
     assert await wait_thread(session.ready, 60), "the runner never started"
     await wait_for(pilot, lambda: app.view.last_tick is not None, 10, "a first tick")
+    await wait_for(
+        pilot, lambda: any(t.startswith(URL_NOTE) for t in log_texts(app)), 10, "the live view"
+    )
+    (note,) = [t for t in log_texts(app) if t.startswith(URL_NOTE)]
+    live.append(LiveClient(note.removeprefix(URL_NOTE).split()[0]))
+    assert await wait_thread(live[0].connected, 20), live[0].error
     screen = await wait_state(pilot, State.GROUND, 5)
     assert " GROUND " in screen and "allowed now: [t] TAKE_OFF  [k] KILL" in screen
     assert panel(app, "fleet").count("disarmed") == 4 and "SAFETY —" not in screen
@@ -138,7 +181,11 @@ async def _fly(pilot, app, session, plans, hardware):
     # (the runner skips the slots of late ticks: 71 % of them were ticked beside a busy loop)
     assert app.view.ticks - ticks >= 0.6 * 50 * flown_s, "the screen does not follow the records"
 
-    screen = await wait_state(pilot, State.HOVER, 20)  # the plan finished by itself, at A
+    # HOLD from the keyboard, 4 s into the plan (the plan's end by itself, TRAJECTORY_DONE,
+    # is the disk-filling flight's, tests/test_flightlog_full_disk.py, and simulated time's)
+    await pilot.press("h")
+    screen = await wait_state(pilot, State.HOVER, 5)
+    assert "[f] FOLLOW" in screen, screen
     # GOTO before the niced worker has built its NLP is refused (a loaded machine: 30 s)
     await wait_for(
         pilot, lambda: any("re-planner ready" in t for t in log_texts(app)), 120, "the re-planner"
