@@ -115,9 +115,9 @@ def test_keys_new_provision_and_check_on_the_mock(tmp_path, capsys):
     from groundstation.cli import main
     from groundstation.fleet.config import dump_fleet, load_fleet, with_urls
 
-    from .test_signing_flight import _signed_fleet
+    from .test_signing_flight import signed_fleet
 
-    signed, _ = _signed_fleet(tmp_path)
+    signed, _ = signed_fleet(tmp_path)
     ports = MockPorts.free(4)
     urls = ports.urls()
     fleet_path = tmp_path / "fleet.toml"
