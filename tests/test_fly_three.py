@@ -1,8 +1,9 @@
 """A fleet of three vehicles on a three-cable payload. Flown with `fly --mock` in real time
-(take-off, hover, landing): the mock starts the fleet's own vehicles and payload, messages
-count three, the log and the whole flight's report have three vehicles. The whole mission
-(FOLLOW_TRAJ too) in simulated time, logged: its report's FOLLOW_TRAJ figures have three. A
-plan for the four-cable payload is refused before anything starts."""
+(take-off, landing from the climb): the mock starts the fleet's own vehicles and payload,
+messages count three, the log and the whole flight's report have three vehicles. The whole
+mission (FOLLOW_TRAJ too) in simulated time, logged: three cable columns, and its report's
+FOLLOW_TRAJ figures have three. A plan for the four-cable payload is refused before
+anything starts."""
 
 from __future__ import annotations
 
@@ -24,7 +25,11 @@ from .test_model import ring_attachments_params
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = ROOT / "missions" / "fleet.toml"
 PLAN4 = ROOT / "missions" / "plans" / "hardware.plan.json"
-HOVER_AND_LAND = "TAKE_OFF\nwait HOVER\nsleep 1\nLAND\nwait GROUND\n"
+# LAND 5 s into the take-off (arming, then 0.5 m/s up: about 2 m). What only the real path
+# shows needs no HOVER; the payload lifted and held on three cables, the cable commands'
+# three columns (the runner commands tensions in HOVER and FOLLOW_TRAJ only) and FOLLOW_TRAJ
+# are the simulated-time flight's below, through the same recorder.
+CLIMB_AND_LAND = "TAKE_OFF\nwait TAKE_OFF\nsleep 5\nLAND\nwait GROUND\n"
 
 
 def _toml(value) -> str:
@@ -88,14 +93,15 @@ def test_a_four_cable_plan_for_three_vehicles_is_refused(three, tmp_path, capsys
     assert "--payload-model: 4 cables for --vehicles 3" in capsys.readouterr().err
 
 
-@pytest.mark.wall_s(30)
+@pytest.mark.wall_s(18)
 @pytest.mark.timeout(150)
 def test_three_vehicle_fleet_flies_with_mock(three, tmp_path, capsys):
     """`fly --mock --mock-fleet FLEET3`: three mock vehicles and the three-cable payload,
-    take-off, hover, landing; the events count three; the log and its report have three."""
+    take-off, landing from the climb; the events count three; the log and its report (the
+    whole flight) have three."""
     fleet, plan = three
-    script = tmp_path / "hover_and_land.txt"
-    script.write_text(HOVER_AND_LAND)
+    script = tmp_path / "climb_and_land.txt"
+    script.write_text(CLIMB_AND_LAND)
     argv = [
         "fly",
         "--headless",
@@ -118,9 +124,9 @@ def test_three_vehicle_fleet_flies_with_mock(three, tmp_path, capsys):
     log = read_flight(log_path)
     assert log.complete and log.metadata.vehicle_sysids == (1, 2, 3)
     assert [e.fields["to_state"] for e in log.transitions] == [
-        s.value for s in (State.TAKE_OFF, State.HOVER, State.LANDING, State.GROUND)
+        s.value for s in (State.TAKE_OFF, State.LANDING, State.GROUND)
     ]
-    assert sorted(log.vehicles) == [0, 1, 2] and log.cable.tensions_n.shape[1] == 3
+    assert sorted(log.vehicles) == [0, 1, 2] and sorted(log.batteries) == [0, 1, 2]
     assert all(not series.armed[-1] for series in log.vehicles.values())
     assert all(series.pos_ned_m[:, 2].min() < -1.0 for series in log.vehicles.values())
     figures = report_for(str(log_path), True, 0.02).figures
