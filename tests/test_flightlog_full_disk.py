@@ -80,6 +80,17 @@ def _fill(directory: Path) -> None:
             assert exc.errno == errno.ENOSPC, exc
 
 
+def _follow_on_disk(path: Path) -> bool:
+    """The log being written at `path` holds, as far as it reads, the FOLLOW_TRAJ transition
+    and cable commands after it."""
+    try:
+        log = read_flight(path)
+    except Exception:  # read while a chunk is being written: looked at again
+        return False
+    follow = [e.utc_ns for e in log.transitions if e.fields["to_state"] == "FOLLOW_TRAJ"]
+    return bool(follow) and bool((log.cable.utc_ns >= follow[0]).any())
+
+
 def _fly(log_dir: Path, stderr_path: Path, on_line=None) -> tuple[int, list[str]]:
     """`groundstation fly --headless --mock` (the default script) logging to `log_dir`;
     `on_line(line)` sees each stdout line as it comes. Returns (exit code, stdout lines)."""
@@ -195,7 +206,7 @@ def test_short_space_refuses_the_take_off_naming_the_space(tmpfs, tmp_path, caps
 @pytest.mark.wall_s(45)
 @pytest.mark.timeout(180)
 def test_a_disk_filling_in_flight_is_an_alarm_and_the_flight_goes_on(tmpfs, tmp_path, capsys):
-    """The disk is filled once FOLLOW_TRAJ has begun and two flushes have reached the log:
+    """The disk is filled once the log on disk holds FOLLOW_TRAJ's first cable commands:
     an alarm within 1 s of the failed write, the flight flown to its landing (the whole plan,
     tracked within the hardware mission's bounds: the real-time flight that holds them), the
     summary, one clean line about the log, exit 1, and a log that reads and reports."""
@@ -205,11 +216,11 @@ def test_a_disk_filling_in_flight_is_an_alarm_and_the_flight_goes_on(tmpfs, tmp_
     def on_line(line: str) -> None:
         if "transition: HOVER → FOLLOW_TRAJ" in line and "filled_s" not in seen:
             (log,) = log_dir.glob("*.mcap")
-            size, flushes, deadline = log.stat().st_size, 0, time.monotonic() + 10
-            while flushes < 2 and time.monotonic() < deadline:  # the transition is on disk
-                time.sleep(0.02)
-                if log.stat().st_size != size:
-                    size, flushes = log.stat().st_size, flushes + 1
+            deadline = time.monotonic() + 10
+            # FOLLOW_TRAJ's first cable commands on disk (two flushes after the transition's
+            # line were not: a loaded run's writer was behind, its log ended before them)
+            while not _follow_on_disk(log) and time.monotonic() < deadline:
+                time.sleep(0.05)
             _fill(log_dir)
             seen["filled_s"], seen["filled_utc_ns"] = time.monotonic(), time.time_ns()
         elif "alarm: RECORDER_FAILED" in line and "alarm_s" not in seen:
