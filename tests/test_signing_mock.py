@@ -107,6 +107,7 @@ def test_unsigned_other_key_replayed_and_armed_setup_signing_are_refused(tmp_pat
         assert not refused_more(before)["armed"]
 
 
+@pytest.mark.wall_s(9)
 @pytest.mark.timeout(90)
 def test_keys_new_provision_and_check_on_the_mock(tmp_path, capsys):
     """`groundstation keys` on a fleet whose links are signed: make the keys, give vehicle
@@ -114,9 +115,9 @@ def test_keys_new_provision_and_check_on_the_mock(tmp_path, capsys):
     from groundstation.cli import main
     from groundstation.fleet.config import dump_fleet, load_fleet, with_urls
 
-    from .test_signing_flight import _signed_fleet
+    from .test_signing_flight import signed_fleet
 
-    signed, _ = _signed_fleet(tmp_path)
+    signed, _ = signed_fleet(tmp_path)
     ports = MockPorts.free(4)
     urls = ports.urls()
     fleet_path = tmp_path / "fleet.toml"
