@@ -51,9 +51,9 @@ class FaultableLink(Protocol):
 class WorldConfig:
     """The world's vehicles (system IDs), payload (`None`: vehicles without cables, as is a
     payload whose cable count is not the vehicle count), physics rate, faults, parameter
-    overrides, frames (`own_origins`: each vehicle's local frame starts where it stands) and
-    the vehicles' airframe and dynamics (`vehicle`: PX4-like with an attitude loop, or not)
-    and the cables (`cable`)."""
+    overrides, frames (`own_origins`: each vehicle's local frame starts where it stands), the
+    vehicles' airframe and dynamics (`vehicle`: PX4-like with an attitude loop, or not) and
+    the cables (`cable`)."""
 
     sysids: tuple[int, ...]
     payload: PayloadParams | None = field(default_factory=PayloadParams)
