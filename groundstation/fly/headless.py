@@ -88,7 +88,7 @@ async def fly_headless(
 ) -> tuple[FlightResult, Path]:
     """Fly `steps` of `plan` as `spec` asks, the events and the summary on stdout; the
     result (not ok if the log failed, which `command` says on stderr) and the log's path."""
-    with Flight(spec, _Terminal()) as flight:
+    with Flight(spec, Terminal()) as flight:
         # A fleet file's ports first, then the live view's, before anything flies or is
         # written: a fleet another command holds is refused, naming the holder.
         flight.claim_ports()
@@ -116,8 +116,9 @@ async def fly_headless(
     return result, recorder.path
 
 
-class _Terminal:
-    """Starting PX4 SITL said on stdout (a mock starts in a second or two, unannounced)."""
+class Terminal:
+    """Starting PX4 SITL said on stdout (a mock starts in a second or two, unannounced): the
+    start-up listener of the commands that run without a UI."""
 
     def mock_starting(self, faults: tuple[str, ...]) -> None:
         pass

@@ -34,6 +34,7 @@ from groundstation.fleet.fleet import Fleet
 from groundstation.fleet.params import apply_fleet, check_param_files
 from groundstation.fleet.vehicle import CommandError
 from groundstation.fly.flags import DEFAULT_FLEET, add_target_flags
+from groundstation.fly.headless import Terminal
 from groundstation.fly.target import MockRequest, SitlRequest, Target, start_vehicles
 from groundstation.response.analysis import analyse, result_table
 from groundstation.response.flight import ResponseAborted, fly_response
@@ -246,19 +247,6 @@ def measured_on(args: argparse.Namespace) -> str:
     return f"{Path(args.fleet).name} vehicle {args.vehicle}"
 
 
-class _Terminal:
-    """Starting PX4 SITL said on stdout (a mock starts in a second or two, unannounced)."""
-
-    def mock_starting(self, faults: tuple[str, ...]) -> None:
-        pass
-
-    def sitl_starting(self, vehicles: int, spawn: str, run_dir: Path) -> None:
-        print(f"starting {vehicles} PX4 SITL vehicles in {run_dir}", flush=True)
-
-    def sitl_up(self, fleet_path: Path) -> None:
-        pass
-
-
 def _write_target(args: argparse.Namespace) -> Path | None:
     """The fleet file `--write` names (checked readable now), or None."""
     if args.write is None:
@@ -285,7 +273,7 @@ async def _fly(args: argparse.Namespace, template: FleetConfig, tests: list[Axis
     owned = contextlib.ExitStack()
     try:
         config = stand_in(args, template)
-        vehicles = await asyncio.to_thread(start_vehicles, target(args), config, owned, _Terminal())
+        vehicles = await asyncio.to_thread(start_vehicles, target(args), config, owned, Terminal())
         alone = one_vehicle(vehicles.config, args.vehicle)
         fleet = await Fleet.connect(alone, payload=False, clock=clock_at(vehicles.clock_path))
         try:
