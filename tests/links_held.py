@@ -19,9 +19,10 @@ PX4_AUTO_LAND = (4 << 16) | (6 << 24)  # custom_mode of PX4's AUTO.LAND
 DISARMED_BASE_MODE = 29  # PX4's base_mode when disarmed (custom mode enabled)
 
 
-def hover_script(hover_s: float) -> str:
-    """Take off, follow the plan, hover `hover_s` (time for the commands refused beside the
-    flight, and the forged vehicle), land."""
+def hover_script(release: Path, hold_s: float = 300) -> str:
+    """Take off, follow the plan, hover until `release` exists (the commands refused beside
+    the flight, and the forged vehicle, take what time the machine gives them; at most
+    `hold_s`), land."""
     steps = [
         "TAKE_OFF",
         "wait HOVER",
@@ -29,7 +30,7 @@ def hover_script(hover_s: float) -> str:
         "FOLLOW",
         "wait FOLLOW_TRAJ",
         "wait HOVER",
-        f"sleep {hover_s:g}",
+        f"wait file {release} {hold_s:g}",
         "LAND",
         "wait GROUND",
     ]

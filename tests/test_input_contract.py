@@ -475,6 +475,8 @@ SCRIPT_WORDS = st.sampled_from(
         "C",
         "replan",
         "replanner",
+        "file",
+        "release",
     ]
 )
 
@@ -492,8 +494,10 @@ def test_scripts(lines):
         for s in steps or ():
             assert 0 <= s.seconds <= 3600
             assert (s.waypoint is not None) == (s.event is Event.GOTO)
-            assert s.kind in ("command", "wait", "wait_replan", "wait_replanner", "sleep")
+            kinds = ("command", "wait", "wait_replan", "wait_replanner", "wait_file", "sleep")
+            assert s.kind in kinds
             assert (s.state is not None) == (s.kind == "wait")
+            assert (s.path is not None) == (s.kind == "wait_file")
         if steps is not None:  # a goto to a waypoint the plan lacks: refused, naming the line
             try:
                 check_waypoints(steps, ("A", "B"), str(path))

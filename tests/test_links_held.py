@@ -142,7 +142,7 @@ def test_a_forged_vehicle_before_the_flight_is_refused(tmp_path):
 
 
 @pytest.mark.alone  # seven commands start beside the flight: no other flight beside them
-@pytest.mark.timeout(330)
+@pytest.mark.timeout(600)
 def test_a_flight_keeps_its_links_against_every_command_and_a_forged_vehicle(tmp_path):
     """The issue's day: a flight on a fleet file; once FOLLOW_TRAJ has begun, every command
     that opens a fleet port is run beside it and refused naming the flight, while a forged
@@ -151,7 +151,8 @@ def test_a_flight_keeps_its_links_against_every_command_and_a_forged_vehicle(tmp
         fleet = _fleet_file(tmp_path, mock)
         assert groundstation("params", "apply", str(fleet)).returncode == 0
         script = tmp_path / "script.txt"
-        script.write_text(hover_script(20))
+        release = tmp_path / "release"
+        script.write_text(hover_script(release))
         flight = WatchedFlight(
             [
                 "--fleet",
@@ -210,17 +211,21 @@ def test_a_flight_keeps_its_links_against_every_command_and_a_forged_vehicle(tmp
             }
             # all at once, as two engineers at one laptop might, and a forged vehicle 1 from
             # now until the flight is over; niced: on two cores their start-up (1-3 s of CPU
-            # each) would slow the mock's physics, which on a flight line runs on the vehicles
+            # each) would slow the mock's physics, which on a flight line runs on the vehicles.
+            # The flight hovers after the plan until the test releases it, however long a
+            # loaded machine makes the niced commands take.
             with Spoofer(_port(p.urls()[0])) as spoofer:
                 t0 = time.monotonic()
-                refused = all_at_once(commands, nice=19)
+                refused = all_at_once(commands, timeout_s=240, nice=19)
                 print(f"\n{len(refused)} commands refused in {time.monotonic() - t0:.1f} s")
                 assert flight.proc.poll() is None, "refused only once the flight was over"
+                assert "LANDING" not in flight.output, "refused only once the flight was landing"
                 for name, out in refused.items():
                     assert out.returncode == 1, (name, out.stdout, out.stderr)
                     assert holder in out.stderr and "is held by" in out.stderr, (name, out.stderr)
                 assert not second.exists()  # refused before any log was opened
                 assert flight.wait_for("FOREIGN_SOURCE", 10), flight.output
+                release.touch()
                 code = flight.finish(180)
             truth = mock.truth()
         finally:

@@ -311,6 +311,7 @@ def _px4_processes() -> list[int]:
     return [int(p) for p in out.split()]
 
 
+@pytest.mark.timeout(600)  # the commands beside its flight take what a loaded machine gives
 def test_the_sitl_command_s_fleet_is_checked_by_params_and_held_by_its_flight(px4_build, tmp_path):
     """`groundstation sitl --no-params` boots PX4 with its own defaults; `params check` on
     its fleet file names the differences (no payload needed), `params apply` writes them
@@ -375,7 +376,8 @@ def _flight_keeps_its_links(fleet, tmp_path) -> None:
     """Fly `fleet`; once FOLLOW_TRAJ has begun, `params check` and a second `fly` must be
     refused naming the flight (PID and command), and the flight must land, exit 0."""
     script = tmp_path / "hover.txt"
-    script.write_text(hover_script(12))
+    release = tmp_path / "release"
+    script.write_text(hover_script(release))
     flight = WatchedFlight(
         [
             "--fleet",
@@ -405,12 +407,14 @@ def _flight_keeps_its_links(fleet, tmp_path) -> None:
                     str(tmp_path / "second"),
                 ],
             },
+            timeout_s=240,
             nice=19,
         )
         for name, out in refused.items():
             assert out.returncode == 1 and holder in out.stderr, (name, out.stderr)
         assert not (tmp_path / "second").exists()
-        assert "LANDING" not in flight.output, "the commands outlasted the hover"
+        assert "LANDING" not in flight.output, "the flight was landing before the refusals"
+        release.touch()
         code = flight.finish(150)
     finally:
         if flight.proc.poll() is None:

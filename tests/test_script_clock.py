@@ -1,10 +1,11 @@
-"""A script's `wait replan` and `wait replanner` count in the flight's clock: on a virtual
-clock they time out, or return, at the simulated time the script asked for, whatever the
-wall time."""
+"""A script's `wait replan`, `wait replanner` and `wait file` count in the flight's clock: on
+a virtual clock they time out, or return, at the simulated time the script asked for, whatever
+the wall time."""
 
 from __future__ import annotations
 
 import asyncio
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -40,11 +41,16 @@ class _Runner:
         await self.clock.sleep(POLL_S)
 
 
-def _play(line: str, status: str, ready_at_s: float) -> tuple[float, Exception | None]:
-    """Play the one-line script; the virtual time it ended at, and what it raised."""
+def _play(
+    line: str, status: str, ready_at_s: float, release: Path | None = None
+) -> tuple[float, Exception | None]:
+    """Play the one-line script; the virtual time it ended at, and what it raised. `release`,
+    if given, is created at `ready_at_s` on the clock."""
 
     async def main():
         clock = VirtualClock(asyncio.get_running_loop())
+        if release is not None:
+            asyncio.get_running_loop().call_at(ready_at_s, release.touch)
         try:
             await play(_Runner(clock, status, ready_at_s), parse_script(line))
         except ScriptTimeout as exc:
@@ -85,3 +91,18 @@ def test_a_wait_returns_at_the_first_poll_once_ready(what, ready_at_s):
 def test_a_wait_for_what_will_not_come_stops_the_script(what, status):
     _, raised = _play(f"wait {what} 10", status, float("inf"))
     assert isinstance(raised, ScriptTimeout) and f"({status})" in str(raised)
+
+
+@settings(max_examples=20, deadline=None)
+@given(ready_at_s=st.floats(0.0, 100.0), timeout_s=st.floats(0.0, 100.0))
+def test_a_wait_for_a_file_holds_the_script_until_it_appears_or_times_out(
+    tmp_path_factory, ready_at_s, timeout_s
+):
+    release = tmp_path_factory.mktemp("release") / "go"
+    ended_s, raised = _play(f"wait file {release} {timeout_s!r}", "", ready_at_s, release)
+    if raised is None:
+        assert release.exists() and ready_at_s <= ended_s <= ready_at_s + POLL_S + 1e-6
+    else:
+        assert isinstance(raised, ScriptTimeout)
+        assert f"{release} was not there after {timeout_s:g} s" in str(raised)
+        assert timeout_s < ended_s <= timeout_s + POLL_S + 1e-6

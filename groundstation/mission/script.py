@@ -10,6 +10,8 @@ One step a line, `#` starts a comment:
 - `wait replanner [TIMEOUT_S]` — until the re-planner worker has built its NLP and GOTO can
   be asked for (the script stops if the worker is unavailable); on a loaded machine the
   niced worker can take tens of seconds;
+- `wait file PATH [TIMEOUT_S]` — until PATH (no spaces; relative to the working directory)
+  exists: a hold released from outside the flight, by a ground crew's tool or a test;
 - `sleep SECONDS`.
 
 Every sleep and wait counts in the flight's clock (`runner.clock`): the wall clock on
@@ -54,8 +56,8 @@ class ScriptTimeout(RuntimeError):
 
 @dataclass(frozen=True)
 class ScriptStep:
-    """`command` (an Event; GOTO with its `waypoint`); `wait` for `state`, `wait_replan`
-    or `wait_replanner` within `seconds`; or `sleep` `seconds`."""
+    """`command` (an Event; GOTO with its `waypoint`); `wait` for `state`, `wait_replan`,
+    `wait_replanner` or `wait_file` (for `path`) within `seconds`; or `sleep` `seconds`."""
 
     kind: str
     line: int
@@ -63,6 +65,7 @@ class ScriptStep:
     state: State | None = None
     seconds: float = 0.0
     waypoint: str | None = None
+    path: Path | None = None
 
 
 def parse_script(text: str, source: str = "script") -> tuple[ScriptStep, ...]:
@@ -84,6 +87,9 @@ def parse_script(text: str, source: str = "script") -> tuple[ScriptStep, ...]:
             elif head == "wait" and len(words) in (2, 3) and words[1] in ("replan", "replanner"):
                 timeout = _seconds(words[2], where) if len(words) == 3 else DEFAULT_WAIT_TIMEOUT_S
                 steps.append(ScriptStep(f"wait_{words[1]}", lineno, seconds=timeout))
+            elif head == "wait" and len(words) in (3, 4) and words[1] == "file":
+                timeout = _seconds(words[3], where) if len(words) == 4 else DEFAULT_WAIT_TIMEOUT_S
+                steps.append(ScriptStep("wait_file", lineno, seconds=timeout, path=Path(words[2])))
             elif head == "wait" and len(words) in (2, 3):
                 timeout = _seconds(words[2], where) if len(words) == 3 else DEFAULT_WAIT_TIMEOUT_S
                 steps.append(
@@ -99,7 +105,8 @@ def parse_script(text: str, source: str = "script") -> tuple[ScriptStep, ...]:
             raise ScriptError(
                 f"{where}: {raw.strip()!r}: expected one of {sorted(names)}, 'goto WAYPOINT', "
                 f"'wait STATE [TIMEOUT_S]' with STATE in {[s.value for s in State]}, "
-                f"'wait replan [TIMEOUT_S]', 'wait replanner [TIMEOUT_S]', or 'sleep SECONDS'"
+                f"'wait replan [TIMEOUT_S]', 'wait replanner [TIMEOUT_S]', "
+                f"'wait file PATH [TIMEOUT_S]', or 'sleep SECONDS'"
             ) from None
     return tuple(steps)
 
@@ -136,53 +143,48 @@ async def play(runner: MissionRunner, steps: tuple[ScriptStep, ...]) -> None:
     for s in steps:
         if runner.flight_over.is_set():
             return
-        if s.kind == "command":
-            runner.submit(s.event, source="script", waypoint=s.waypoint)
-        elif s.kind == "sleep":
-            await runner.clock.sleep(s.seconds)
-        elif s.kind == "wait_replan":
-            await _replan_ready(runner, s)
-        elif s.kind == "wait_replanner":
-            await _replanner_ready(runner, s)
-        else:
-            deadline = runner.clock.now_s() + s.seconds
-            while runner.state is not s.state:
-                if runner.flight_over.is_set():
-                    return
-                if runner.clock.now_s() > deadline:
-                    raise ScriptTimeout(
-                        f"script line {s.line}: still {runner.state.value} after "
-                        f"{s.seconds:g} s waiting for {s.state.value}"
-                    )
-                await runner.clock.sleep(0.02)
+        await _play_step(runner, s)
 
 
-async def _replan_ready(runner: MissionRunner, s: ScriptStep) -> None:
-    """Wait for the re-plan asked for: ready, or ScriptTimeout (failed, dropped, too late)."""
-    await runner.next_tick()  # the GOTO before this line has been applied
+async def _play_step(runner: MissionRunner, s: ScriptStep) -> None:
+    if s.kind == "command":
+        runner.submit(s.event, source="script", waypoint=s.waypoint)
+    elif s.kind == "sleep":
+        await runner.clock.sleep(s.seconds)
+    elif s.kind == "wait_replan":
+        await runner.next_tick()  # the GOTO before this line has been applied
+        late = f"the re-plan was not ready after {s.seconds:g} s"
+        if await _until(runner, s, lambda: runner.replan_status != "pending", late):
+            _refuse_unless_ready(s, "re-plan", runner.replan_status)
+    elif s.kind == "wait_replanner":
+        late = f"the re-planner was still starting after {s.seconds:g} s"
+        if await _until(runner, s, lambda: runner.replanner_status != "starting", late):
+            _refuse_unless_ready(s, "re-planner", runner.replanner_status)
+    elif s.kind == "wait_file":
+        await _until(runner, s, s.path.exists, f"{s.path} was not there after {s.seconds:g} s")
+    else:
+
+        def late() -> str:
+            return f"still {runner.state.value} after {s.seconds:g} s waiting for {s.state.value}"
+
+        await _until(runner, s, lambda: runner.state is s.state, late)
+
+
+async def _until(runner: MissionRunner, s: ScriptStep, done, late) -> bool:
+    """Poll `done()` in the flight's clock: True once it holds, False if the flight is over
+    first; past `s.seconds`, ScriptTimeout saying `late` (a text, or a function giving it)."""
     deadline = runner.clock.now_s() + s.seconds
-    while (status := runner.replan_status) == "pending":
+    while not done():
         if runner.flight_over.is_set():
-            return
+            return False
         if runner.clock.now_s() > deadline:
-            raise ScriptTimeout(
-                f"script line {s.line}: the re-plan was not ready after {s.seconds:g} s"
-            )
+            said = late() if callable(late) else late
+            raise ScriptTimeout(f"script line {s.line}: {said}")
         await runner.clock.sleep(0.02)
-    if status != "ready":
-        raise ScriptTimeout(f"script line {s.line}: no re-plan ready ({status})")
+    return True
 
 
-async def _replanner_ready(runner: MissionRunner, s: ScriptStep) -> None:
-    """Wait for the re-planner worker: ready, or ScriptTimeout (unavailable, too late)."""
-    deadline = runner.clock.now_s() + s.seconds
-    while (status := runner.replanner_status) == "starting":
-        if runner.flight_over.is_set():
-            return
-        if runner.clock.now_s() > deadline:
-            raise ScriptTimeout(
-                f"script line {s.line}: the re-planner was still starting after {s.seconds:g} s"
-            )
-        await runner.clock.sleep(0.02)
+def _refuse_unless_ready(s: ScriptStep, what: str, status: str) -> None:
+    """A wait whose re-plan (re-planner) came to anything but ready stops the script."""
     if status != "ready":
-        raise ScriptTimeout(f"script line {s.line}: no re-planner ({status})")
+        raise ScriptTimeout(f"script line {s.line}: no {what} ready ({status})")
