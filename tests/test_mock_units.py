@@ -3,6 +3,7 @@ the battery, and a loopback link with injected loss."""
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
 import socket
 from pathlib import Path
@@ -215,3 +216,18 @@ def test_free_ports_are_distinct_bindable_and_outside_the_ephemeral_range():
     finally:
         for s in socks:
             s.close()
+
+
+def _draw_ports(count: int) -> list[int]:
+    return free_udp_ports(count)
+
+
+def test_ports_drawn_together_by_many_processes_are_never_shared():
+    """Two mocks started together drew their ports before either was bound (a mock's
+    ground-station ports stay unbound until the ground station connects): a drawn port is
+    promised, so 16 processes drawing 40 ports each at once get 640 distinct ports (unpromised,
+    random draws from the range would share one with a probability of about 1 − 10⁻⁷)."""
+    with concurrent.futures.ProcessPoolExecutor(8) as pool:
+        drawn = list(pool.map(_draw_ports, [40] * 16))
+    ports = [p for d in drawn for p in d]
+    assert len(set(ports)) == len(ports) == 640

@@ -21,10 +21,15 @@ ADSB_VEHICLE, COLLISION). The others are dropped and counted (`rx_refused`).
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import heapq
+import os
 import random
 import socket
+import tempfile
+import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -259,15 +264,39 @@ def udp_port_free(port: int, host: str = "127.0.0.1") -> bool:
     return True
 
 
+#: How long a port drawn by :func:`free_udp_ports` stays promised to its caller: no other
+#: caller on this machine is given it meanwhile, though nothing may hold it bound yet (a
+#: mock's ground-station ports stay unbound until the ground station connects, seconds later).
+PORT_PROMISE_S = 600.0
+
+
 def free_udp_ports(count: int, host: str = "127.0.0.1") -> list[int]:
     """`count` distinct UDP ports free right now (:func:`udp_port_free`), drawn at random from
-    :data:`FREE_PORT_RANGE`."""
+    :data:`FREE_PORT_RANGE`, none promised to another caller in the last
+    :data:`PORT_PROMISE_S` (the promises are files in the temporary directory, drawn under one
+    lock, so two mocks starting together never share a port)."""
     lo, hi = FREE_PORT_RANGE
+    promises = Path(tempfile.gettempdir()) / "groundstation-udp-ports"
+    promises.mkdir(exist_ok=True)
     ports: list[int] = []
-    for port in random.SystemRandom().sample(range(lo, hi), min(hi - lo, 50 * count)):
-        if not udp_port_free(port, host):
-            continue
-        ports.append(port)
-        if len(ports) == count:
-            return ports
+    with open(promises / "lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        now_s = time.time()
+        for port in random.SystemRandom().sample(range(lo, hi), min(hi - lo, 50 * count)):
+            promise = promises / str(port)
+            if _promised_since(promise) > now_s - PORT_PROMISE_S or not udp_port_free(port, host):
+                continue
+            promise.touch()
+            os.utime(promise, (now_s, now_s))
+            ports.append(port)
+            if len(ports) == count:
+                return ports
     raise OSError(f"no {count} free UDP ports on {host} in {lo}–{hi - 1}")
+
+
+def _promised_since(promise: Path) -> float:
+    """When the port was last promised (epoch s; -inf: never)."""
+    try:
+        return promise.stat().st_mtime
+    except FileNotFoundError:
+        return float("-inf")
