@@ -208,3 +208,47 @@ def test_the_tracking_rows_give_the_error_and_swing_written(tmp_path, capsys):
     data = json.loads(capsys.readouterr().out)
     assert data["tracking"]["max_error_m"] == pytest.approx(0.12)
     assert data["tracking"]["swing_deg"] == pytest.approx([expected_deg] * 4, rel=0.05)
+
+
+def test_the_phase_table_gives_each_phase_its_own_error_and_swing(tmp_path, capsys):
+    """A flight whose sector angles swung 1° at 0.8 Hz in HOVER, 6° at 1.5 Hz in FOLLOW_TRAJ
+    and 4° at 2 Hz in LANDING, the payload 0.12 m off its
+    reference in FOLLOW_TRAJ only: the per-phase rows give each phase its own, in the order
+    the flight entered them, in the text, Markdown and JSON."""
+    swings = {"HOVER": (np.radians(1.0), 0.8), "FOLLOW_TRAJ": (np.radians(6.0), 1.5)}
+    swings["LANDING"] = (np.radians(4.0), 2.0)
+    flight = write_synthetic_flight(
+        tmp_path / "phases.mcap", duration_s=60.0, swings=swings, follow_error_m=0.12
+    )
+    report = analyse(read_flight(flight.path))
+    by_state = {f.state: f for f in report.phases}
+    assert [f.state for f in report.phases] == ["TAKE_OFF", "HOVER", "FOLLOW_TRAJ", "LANDING"]
+    assert by_state["HOVER"].stays == 2 and by_state["FOLLOW_TRAJ"].stays == 1
+    assert by_state["HOVER"].duration_s == pytest.approx(0.25 * 60.0, abs=0.05)
+    assert by_state["FOLLOW_TRAJ"].max_error_m == pytest.approx(0.12)
+    assert by_state["HOVER"].max_error_m == pytest.approx(0.0, abs=1e-9)
+    w, rate = 100, 50.0
+    for state, (amp_rad, freq_hz) in swings.items():
+        f = by_state[state]
+        boxcar = np.sin(np.pi * freq_hz * w / rate) / (w * np.sin(np.pi * freq_hz / rate))
+        expected_deg = np.degrees(amp_rad) / np.sqrt(2) * abs(1 - boxcar)
+        assert f.swing_deg == pytest.approx(expected_deg, rel=0.1), state
+        assert f.swing_peak_hz == pytest.approx(freq_hz, abs=0.1), state
+        assert f.worst_cable is not None
+    # TAKE_OFF's angles are still: no swing, and no reference to err against
+    take_off = by_state["TAKE_OFF"]
+    assert take_off.swing_deg == pytest.approx(0.0, abs=1e-9)
+
+    assert main(["report", str(flight.path), "--out", str(tmp_path / "r")]) == 0
+    text = capsys.readouterr().out
+    table = text[text.index("Per phase: payload error and sector-angle swing") :].splitlines()
+    follow = next(line for line in table if " FOLLOW_TRAJ " in line)
+    assert "0.120" in follow and f"{by_state['FOLLOW_TRAJ'].swing_deg:.2f}" in follow
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert "## Per phase: payload error and sector-angle swing" in md
+    assert "| 1 | LANDING |" in md
+    assert "<h2>Per phase: payload error" in (tmp_path / "r" / "report.html").read_text()
+    assert main(["report", str(flight.path), "--json", "--out", str(tmp_path / "r")]) == 0
+    phases = json.loads(capsys.readouterr().out)["phases"]
+    assert [p["state"] for p in phases] == ["TAKE_OFF", "HOVER", "FOLLOW_TRAJ", "LANDING"]
+    assert phases[2]["swing_deg"] == pytest.approx(by_state["FOLLOW_TRAJ"].swing_deg)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -77,6 +77,7 @@ def write_synthetic_flight(
     scene: bool = True,
     battery_gaps: dict[int, tuple[float, float]] | None = None,
     swing: tuple[float, float] | None = None,
+    swings: Mapping[str, tuple[float, float]] | None = None,
     follow_error_m: float = 0.0,
 ) -> SyntheticFlight:
     """Write a four-vehicle flight of `duration_s` at `rate_hz` ticks.
@@ -91,7 +92,8 @@ def write_synthetic_flight(
     path. `battery_gaps` {slot: (from_s, to_s)}: that vehicle's battery samples in the span are
     taken but not logged, as a radio that dropped them (the returned samples leave them out;
     :func:`battery_sample` gives any instant's). `swing` (amplitude rad, frequency Hz): every
-    commanded sector angle oscillates so in HOVER and FOLLOW_TRAJ; `follow_error_m`: the
+    commanded sector angle oscillates so in HOVER and FOLLOW_TRAJ, and `swings` {state: (amplitude
+    rad, frequency Hz)} so in the states it names; `follow_error_m`: the
     payload estimate stands that far north of its reference in FOLLOW_TRAJ."""
     n = len(battery_rates_hz)
     slots = range(n) if battery_slots is None else battery_slots
@@ -116,6 +118,8 @@ def write_synthetic_flight(
     samples: dict[int, list[tuple[int, float, float]]] = {slot: [] for slot in slots}
     tension_t, tension_rows = [], []
     t_mono0 = time.monotonic()
+    swing_in = {"HOVER": swing, "FOLLOW_TRAJ": swing} if swing is not None else {}
+    swing_in.update(swings or {})
     model = SceneModel.of(PayloadParams(), [(0.0, 0.0, 0.0), (1.5, 1.8, -0.9)]) if scene else None
     with FlightRecorder(path, meta, scene=model) as rec:
         for k in range(n_ticks):
@@ -145,8 +149,9 @@ def write_synthetic_flight(
             tensions = [2.0 + 0.05 * slot + 0.1 * math.sin(t_s + slot) for slot in range(n)]
             if tensions_in is None or state in tensions_in:
                 betas = np.array([0.6, 2.5, -2.5, -0.6][:n])
-                if swing is not None and state in ("HOVER", "FOLLOW_TRAJ"):
-                    betas = betas + swing[0] * math.sin(2 * math.pi * swing[1] * t_s)
+                if state in swing_in:
+                    amp_rad, freq_hz = swing_in[state]
+                    betas = betas + amp_rad * math.sin(2 * math.pi * freq_hz * t_s)
                 rec.cable_command(utc, tensions, betas.tolist())
                 tension_t.append(utc)
                 tension_rows.append(tensions)

@@ -26,7 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.flightlog.reader import FlightLog
-from groundstation.report.tracking import TrackingFigures, tracking_figures
+from groundstation.report.tracking import (
+    PhaseFigures,
+    TrackingFigures,
+    phase_figures,
+    tracking_figures,
+)
 
 FOLLOW_TRAJ = "FOLLOW_TRAJ"
 WHOLE_FLIGHT = "whole flight"
@@ -71,6 +76,7 @@ class EnergyReport:
     plans: tuple[EnergyFigures, ...] = ()  # one per FOLLOW_TRAJ stay, named by its plan
     source: str = ""  # where the battery samples came from, when not only the MCAP's
     tracking: TrackingFigures | None = None  # payload error and swing (FOLLOW_TRAJ reports)
+    phases: tuple[PhaseFigures, ...] = ()  # error and swing per mission state
 
     @property
     def power_measured(self) -> bool:
@@ -287,6 +293,7 @@ def analyse(log: FlightLog, whole_flight: bool = False, grid_dt_s: float = 0.02)
         notes=tuple(notes),
         plans=plans,
         tracking=None if whole_flight else tracking_figures(log, intervals),
+        phases=phase_figures(log),
     )
 
 

@@ -103,12 +103,54 @@ def plan_rows(reports: Sequence[EnergyReport]) -> list[list[str]]:
     return rows
 
 
-def _aligned(rows: list[list[str]]) -> list[str]:
+# (label, field of a PhaseFigures, format) of the per-phase table's figures; the swing's are
+# the worst cable's (its slot has a column of its own, after them)
+PHASE_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("Stays", "stays", "d"),
+    ("Time (s)", "duration_s", ".1f"),
+    ("Error max (m)", "max_error_m", ".3f"),
+    ("Error rms (m)", "rms_error_m", ".3f"),
+    ("Swing (deg)", "swing_deg", ".2f"),
+    ("Peak (Hz)", "swing_peak_hz", ".2f"),
+    ("Peak / median", "swing_peak_ratio", ".1f"),
+)
+
+
+def phase_rows(reports: Sequence[EnergyReport]) -> list[list[str]]:
+    """Header and one row per mission state of each report: the payload's error against its
+    reference and the commanded sector angles' swing, as they were in that phase."""
+    rows = [["Report", "Phase", *(label for label, _, _ in PHASE_COLUMNS), "Worst cable"]]
+    for i, r in enumerate(reports):
+        for f in r.phases:
+            cable = "—" if f.worst_cable is None else str(f.worst_cable + 1)
+            cells = [_cell(getattr(f, k), fmt) for _, k, fmt in PHASE_COLUMNS]
+            rows.append([str(i + 1), f.state, *cells, cable])
+    return rows
+
+
+# The tables after the main one: (title, rows of the reports, leading text columns).
+SIDE_TABLES: tuple[tuple[str, Callable[[Sequence[EnergyReport]], list[list[str]]], int], ...] = (
+    ("Plans flown (one row per FOLLOW_TRAJ)", plan_rows, 2),
+    ("Per phase: payload error and sector-angle swing", phase_rows, 2),
+)
+
+
+def _side_tables(reports: Sequence[EnergyReport]):
+    """(title, rows, leading text columns) of each side table that has a row."""
+    for title, rows_of, text_cols in SIDE_TABLES:
+        rows = rows_of(reports)
+        if len(rows) > 1:
+            yield title, rows, text_cols
+
+
+def _aligned(rows: list[list[str]], text_cols: int = 1) -> list[str]:
+    """Columns padded to their widths: the first `text_cols` to the left, the rest right."""
     widths = [max(len(r[c]) for r in rows) for c in range(len(rows[0]))]
     lines = []
     for k, row in enumerate(rows):
-        cells = [row[0].ljust(widths[0])] + [
-            c.rjust(w) for c, w in zip(row[1:], widths[1:], strict=True)
+        cells = [
+            c.ljust(w) if j < text_cols else c.rjust(w)
+            for j, (c, w) in enumerate(zip(row, widths, strict=True))
         ]
         lines.append("  ".join(cells))
         if k == 0:
@@ -119,6 +161,22 @@ def _aligned(rows: list[list[str]]) -> list[str]:
 def _cell(value: float, fmt: str) -> str:
     """A figure, or "not measured" where it is NaN (no power without battery current)."""
     return format(value, fmt) if math.isfinite(value) else "not measured"
+
+
+def _markdown_table(rows: list[list[str]], text_cols: int = 1) -> list[str]:
+    align = [":---"] * text_cols + ["---:"] * (len(rows[0]) - text_cols)
+    return [
+        "| " + " | ".join(rows[0]) + " |",
+        "|" + "|".join(align) + "|",
+        *("| " + " | ".join(r) + " |" for r in rows[1:]),
+    ]
+
+
+def _html_table(rows: list[list[str]]) -> str:
+    esc = html.escape
+    head = "".join(f"<th>{esc(c)}</th>" for c in rows[0])
+    body = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>\n" for r in rows[1:])
+    return f"<table><thead><tr>{head}</tr></thead><tbody>\n{body}</tbody></table>\n"
 
 
 def fleet_note(reports: Sequence[EnergyReport]) -> list[str]:
@@ -137,9 +195,8 @@ def text_table(reports: Sequence[EnergyReport]) -> str:
     """Aligned plain-text table with a title line per report."""
     lines = [_title(r, i + 1) for i, r in enumerate(reports)] + fleet_note(reports) + [""]
     lines += _aligned(table_rows(reports))
-    plans = plan_rows(reports)
-    if len(plans) > 1:
-        lines += ["", "Plans flown (one row per FOLLOW_TRAJ)", *_aligned(plans)]
+    for title, rows, text_cols in _side_tables(reports):
+        lines += ["", title, *_aligned(rows, text_cols)]
     return "\n".join(lines) + "\n"
 
 
@@ -160,15 +217,9 @@ def markdown(reports: Sequence[EnergyReport]) -> str:
     out = ["# Energy report", ""]
     out += [f"- {_title(r, i + 1)}" for i, r in enumerate(reports)] + [""]
     out += [*fleet_note(reports), ""] if fleet_note(reports) else []
-    out.append("| " + " | ".join(rows[0]) + " |")
-    out.append("|" + "|".join([":---"] + ["---:"] * (len(rows[0]) - 1)) + "|")
-    out += ["| " + " | ".join(r) + " |" for r in rows[1:]]
-    plans = plan_rows(reports)
-    if len(plans) > 1:
-        out += ["", "## Plans flown (one row per FOLLOW_TRAJ)", ""]
-        out.append("| " + " | ".join(plans[0]) + " |")
-        out.append("|" + "|".join([":---", ":---"] + ["---:"] * (len(plans[0]) - 2)) + "|")
-        out += ["| " + " | ".join(r) + " |" for r in plans[1:]]
+    out += _markdown_table(rows)
+    for title, side, text_cols in _side_tables(reports):
+        out += ["", f"## {title}", "", *_markdown_table(side, text_cols)]
     out += [
         "",
         "## Total power and power spread (Fig. 18)",
@@ -185,32 +236,20 @@ def markdown(reports: Sequence[EnergyReport]) -> str:
 
 def html_page(reports: Sequence[EnergyReport]) -> str:
     """The report as a standalone HTML page."""
-    rows = table_rows(reports)
     esc = html.escape
-    head = "".join(f"<th>{esc(c)}</th>" for c in rows[0])
-    body = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>\n" for r in rows[1:])
     titles = "".join(f"<li>{esc(_title(r, i + 1))}</li>" for i, r in enumerate(reports))
     titles += "".join(f"</ul><p>{esc(line)}</p><ul>" for line in fleet_note(reports))
-    plans = plan_rows(reports)
-    plan_table = ""
-    if len(plans) > 1:
-        plan_head = "".join(f"<th>{esc(c)}</th>" for c in plans[0])
-        plan_body = "".join(
-            "<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>\n" for r in plans[1:]
-        )
-        plan_table = (
-            "<h2>Plans flown (one row per FOLLOW_TRAJ)</h2><table><thead><tr>"
-            f"{plan_head}</tr></thead><tbody>\n{plan_body}</tbody></table>\n"
-        )
+    side = "".join(
+        f"<h2>{esc(title)}</h2>{_html_table(rows)}" for title, rows, _ in _side_tables(reports)
+    )
     return f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>Energy report</title>
 <style>body{{font-family:sans-serif;max-width:70em;margin:auto}}
 table{{border-collapse:collapse}}td,th{{border:1px solid #bbb;padding:.2em .6em}}
 td:not(:first-child){{text-align:right}}</style></head>
 <body><h1>Energy report</h1><ul>{titles}</ul>
-<table><thead><tr>{head}</tr></thead><tbody>
-{body}</tbody></table>
-{plan_table}<h2>Total power and power spread (Fig. 18)</h2><img src="{POWER_PNG}" alt="power">
+{_html_table(table_rows(reports))}{side}
+<h2>Total power and power spread (Fig. 18)</h2><img src="{POWER_PNG}" alt="power">
 <h2>Commanded cable tensions (Fig. 15)</h2><img src="{TENSIONS_PNG}" alt="tensions">
 </body></html>
 """
@@ -238,6 +277,7 @@ def _figures_dict(r: EnergyReport) -> dict[str, Any]:
         "tracking": None
         if r.tracking is None
         else {k: _json_number(v) for k, v in asdict(r.tracking).items()},
+        "phases": [{k: _json_number(v) for k, v in asdict(f).items()} for f in r.phases],
     }
 
 

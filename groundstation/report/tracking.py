@@ -8,6 +8,9 @@
   and its power over the band's median. A swing of a few tenths of a degree is the plan's
   own motion; several degrees at 1.4–2 Hz is the controller fighting the payload's attitude
   modes (see groundstation/control/response.py).
+- Per phase (:func:`phase_figures`): the same figures for each mission state the flight was
+  in, over all its stays: the error wherever the log has a reference, the swing of the stay
+  that swung most (a stay shorter than two 2 s windows has none).
 """
 
 from __future__ import annotations
@@ -41,16 +44,75 @@ class TrackingFigures:
         return max(finite)[1] if finite else None
 
 
+@dataclass(frozen=True)
+class PhaseFigures:
+    """One mission state over all its stays: time in it (s), the payload's error against its
+    reference (max, rms m) and the worst cable's swing (deg, its 0.5–3 Hz peak in Hz, that
+    peak over the band's median); NaN, and `worst_cable` None, where the log cannot give
+    them."""
+
+    state: str
+    stays: int
+    duration_s: float
+    max_error_m: float
+    rms_error_m: float
+    worst_cable: int | None
+    swing_deg: float
+    swing_peak_hz: float
+    swing_peak_ratio: float
+
+
+def phase_figures(log: FlightLog) -> tuple[PhaseFigures, ...]:
+    """The figures of each state the flight was in but GROUND, in the order first entered."""
+    end_ns = log.end_utc_ns or (log.transitions[-1].utc_ns if log.transitions else 0)
+    stays: dict[str, list[tuple[int, int]]] = {}
+    for e, after in zip(log.transitions, [*log.transitions[1:], None], strict=True):
+        state = e.fields["to_state"]
+        b = after.utc_ns if after is not None else end_ns
+        if state != "GROUND" and b > e.utc_ns:
+            stays.setdefault(state, []).append((e.utc_ns, b))
+    return tuple(_phase(log, state, intervals) for state, intervals in stays.items())
+
+
+def _phase(log: FlightLog, state: str, intervals: list[tuple[int, int]]) -> PhaseFigures:
+    max_m, rms_m = _error_m(log, intervals)
+    swings = [s for s in (_stay_swing(log, a, b) for a, b in intervals) if s is not None]
+    duration_s = sum(b - a for a, b in intervals) / 1e9
+    if not swings:
+        nan = math.nan
+        return PhaseFigures(state, len(intervals), duration_s, max_m, rms_m, None, nan, nan, nan)
+    worst = max(swings, key=lambda s: max(s.spread_deg))
+    k = int(np.argmax(worst.spread_deg))
+    return PhaseFigures(
+        state,
+        len(intervals),
+        duration_s,
+        max_m,
+        rms_m,
+        k,
+        worst.spread_deg[k],
+        worst.peak_hz[k],
+        worst.peak_ratio[k],
+    )
+
+
+def _error_m(log: FlightLog, intervals: list[tuple[int, int]]) -> tuple[float, float]:
+    """Max and rms of ‖p − p_ref‖ over `intervals` ([start, end) UTC ns), where both are
+    logged; NaN if nowhere."""
+    p = log.payload
+    inside = np.zeros(p.utc_ns.shape, dtype=bool)
+    for a, b in intervals:
+        inside |= (p.utc_ns >= a) & (p.utc_ns < b)
+    err = np.linalg.norm(p.state[inside, 0:3] - p.reference[inside, 0:3], axis=1)
+    err = err[np.isfinite(err)]
+    if not err.size:
+        return math.nan, math.nan
+    return float(err.max()), float(np.sqrt(np.mean(err**2)))
+
+
 def tracking_figures(log: FlightLog, follow_intervals: list[tuple[int, int]]) -> TrackingFigures:
     """The figures over the FOLLOW_TRAJ stays `follow_intervals` ([start, end) UTC ns)."""
-    p = log.payload
-    in_follow = np.zeros(p.utc_ns.shape, dtype=bool)
-    for a, b in follow_intervals:
-        in_follow |= (p.utc_ns >= a) & (p.utc_ns < b)
-    err = np.linalg.norm(p.state[in_follow, 0:3] - p.reference[in_follow, 0:3], axis=1)
-    err = err[np.isfinite(err)]
-    max_m = float(err.max()) if err.size else math.nan
-    rms_m = float(np.sqrt(np.mean(err**2))) if err.size else math.nan
+    max_m, rms_m = _error_m(log, follow_intervals)
     swings = [_stay_swing(log, a, _hover_end(log, b)) for a, b in follow_intervals]
     swings = [s for s in swings if s is not None]
     if not swings:
