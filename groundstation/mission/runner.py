@@ -204,7 +204,8 @@ class MissionRunner:
             memory.setpoints = setpoints
             send_setpoints(self.fleet.vehicles, setpoints, memory.handed_over)
         betas = out.command.betas_rad if tracking and out.command is not None else None
-        self._swing.watch(now, betas, self._ctx.bus.info)
+        error_m = None if out.command is None else out.command.position_error_m
+        self._swing.watch(now, self.state.value, betas, error_m, self._ctx.bus.info)
         record = TickRecord(
             index, scheduled, late, self.state, snap, setpoints, out.command, out.t_plan_s
         )

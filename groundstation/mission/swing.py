@@ -3,9 +3,11 @@
 Every second in HOVER and FOLLOW_TRAJ, the swing (:func:`groundstation.control.swing.
 sector_swing`) of the last 4 s of commanded sector angles. Above :data:`SWING_LIMIT_DEG` on
 any cable the operator is told which cable, how much and at what frequency; once every cable
-is back under 80 % of it, that too. A swing is an information, not an alarm: the payload may
-still be on its plan, but several degrees at 1.4–2 Hz are the controller fighting the
-payload's attitude modes (groundstation/control/response.py).
+is back under 80 % of it, that too. At the end of each stay in HOVER or FOLLOW_TRAJ, the
+stay's own figures: its worst cable's swing and the payload's error, max and rms (over the
+stay's last :data:`STAY_MEMORY_S` at most). A swing is an information, not an alarm: the
+payload may still be on its plan, but several degrees at 1.4–2 Hz are the controller
+fighting the payload's attitude modes (groundstation/control/response.py).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ LOG = logging.getLogger("groundstation.mission")
 SWING_LIMIT_DEG = 3.0
 WINDOW_S = 4.0  # two of the measure's 2 s moving-mean windows
 EVERY_S = 1.0
+STAY_MEMORY_S = 600.0  # a stay's figures are of at most its last 10 min
 
 
 class SwingWatch:
@@ -35,6 +38,7 @@ class SwingWatch:
         self._angles: deque[np.ndarray] = deque(maxlen=2 * max(1, round(WINDOW_S / 2 * rate_hz)))
         self._next_s = -math.inf
         self.swinging = False
+        self._stay = _Stay(None, 0.0, round(STAY_MEMORY_S * rate_hz))
 
     def reset(self) -> None:
         """Out of HOVER and FOLLOW_TRAJ: start again (a swing told stays told)."""
@@ -60,16 +64,60 @@ class SwingWatch:
             return f"sector angles settled: every cable within {max(swing.spread_deg):.1f}°"
         return None
 
-    def watch(self, now_s: float, betas_rad: np.ndarray | None, say: Callable[[str, bool], None]):
-        """Each tick: the angles sent while tracking (None: not tracking); `say(text, ok)` what
-        to tell. Information only: a defect here never costs the flight its tick."""
-        if betas_rad is None:
-            self.reset()
-            return
+    def watch(
+        self,
+        now_s: float,
+        state: str,
+        betas_rad: np.ndarray | None,
+        error_m: float | None,
+        say: Callable[[str, bool], None],
+    ) -> None:
+        """Each tick: the mission state, the angles sent while tracking (None: not tracking)
+        and the payload's error then (m); `say(text, ok)` what to tell. Information only: a
+        defect here never costs the flight its tick."""
         try:
+            tracked = state if betas_rad is not None else None
+            if tracked != self._stay.state:
+                self._end_stay(now_s, say)
+                self._stay = _Stay(tracked, now_s, self._stay.angles.maxlen)
+            if betas_rad is None:
+                self.reset()
+                return
+            self._stay.add(betas_rad, error_m)
             note = self.update(now_s, betas_rad)
         except Exception:
             LOG.exception("swing watch failed")
             return
         if note is not None:
             say(note, not self.swinging)
+
+    def _end_stay(self, now_s: float, say: Callable[[str, bool], None]) -> None:
+        stay = self._stay
+        if stay.state is None or len(stay.angles) < self._angles.maxlen:
+            return  # not tracking, or too short for the measure
+        swing = sector_swing(np.stack(stay.angles), self.rate_hz)
+        k = int(np.argmax(swing.spread_deg))
+        errors = np.array([e for e in stay.errors if e is not None and math.isfinite(e)])
+        error = (
+            f"payload error max {errors.max():.3f} m, rms {np.sqrt(np.mean(errors**2)):.3f} m"
+            if errors.size
+            else "payload error not measured"
+        )
+        say(
+            f"{stay.state} for {now_s - stay.start_s:.1f} s: sector angles swung at most "
+            f"{swing.spread_deg[k]:.1f}° (vehicle{k + 1}, {swing.peak_hz[k]:.2f} Hz); {error}",
+            swing.spread_deg[k] <= self.limit_deg,
+        )
+
+
+class _Stay:
+    """One stay's commanded angles and payload errors (the last `memory` ticks of each)."""
+
+    def __init__(self, state: str | None, start_s: float, memory: int) -> None:
+        self.state, self.start_s = state, start_s
+        self.angles: deque[np.ndarray] = deque(maxlen=memory)
+        self.errors: deque[float | None] = deque(maxlen=memory)
+
+    def add(self, betas_rad: np.ndarray, error_m: float | None) -> None:
+        self.angles.append(np.array(betas_rad, dtype=float))
+        self.errors.append(error_m)
