@@ -23,7 +23,11 @@ def hardware(missions_dir):
 
 @pytest.fixture(scope="module")
 def replanner(hardware):
-    with Replanner(hardware[0]) as worker:
+    # IPOPT's own wall-time limit well above a solve's: beside two busy loops the niced
+    # worker's 0.15 s solve took past the default 1 s, and a feasible re-plan came back
+    # "no feasible plan" (IPOPT gives up at its limit). An infeasible one is still told as
+    # such: IPOPT says so on its own, after 1.5–6 s here.
+    with Replanner(hardware[0], solve_limit_s=30.0) as worker:
         worker.wait_ready()
         yield worker
 

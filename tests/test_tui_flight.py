@@ -228,9 +228,12 @@ async def _fly(pilot, app, session, plans, hardware, live):
         return any("re-planner ready" in t for t in texts[over:])
 
     await wait_for(pilot, next_replanner_ready, 120, "the next runner's re-planner")
+    # The second y follows the screen's own prompt, as an operator's does: waiting for the
+    # runner's answer first spent the window on the round trip (beside two busy loops the
+    # KILLs then came more than 3 s apart).
     await pilot.press("k", "y")
-    await wait_for(pilot, lambda: any("kill requested" in t for t in log_texts(app)), 5, "ask")
-    assert "Press y again" in screen_text(app)
+    await wait_for(pilot, lambda: "Press y again" in screen_text(app), 5, "the prompt")
     await pilot.press("y")
-    await wait_for(pilot, lambda: any("kill confirmed" in t for t in log_texts(app)), 5, "kill")
+    await wait_for(pilot, lambda: any("kill requested" in t for t in log_texts(app)), 10, "ask")
+    await wait_for(pilot, lambda: any("kill confirmed" in t for t in log_texts(app)), 10, "kill")
     await wait_for(pilot, lambda: len(session.results) == 2, 10, "the killed flight's result")
