@@ -269,6 +269,14 @@ SIMULATOR_PARAMS: dict[str, float | int] = {"SIM_BAT_MIN_PCT": 80}
 drains to SIM_BAT_MIN_PCT within a minute, and PX4's default 50 % would sit exactly on the
 preflight's battery reserve."""
 
+SIH_PARAMS: dict[str, float | int] = {"EKF2_ACC_NOISE": 1.0, "EKF2_GYR_NOISE": 0.09}
+"""Boot settings on SIH: EKF2 told how noisy SIH's IMU is. SIH adds white noise to every IMU
+sample while the motors thrust (`sih.cpp`, `reconstruct_sensors_signals`: 0.5/1.7/1.4 m/s²
+and 0.14/0.07/0.03 rad/s, x/y/z), against EKF2's defaults of 0.35 m/s² and 0.015 rad/s; set
+here near the largest allowed (1.0 and 0.1). On the defaults EKF2's tilt erred 0.5–1.4° (std)
+against SIH's truth and each vehicle's own position hold wandered 0.09–0.21 m (std); the
+figures: `docs/DECISIONS.md`, 2026-12-21, "SIH's IMU noise"."""
+
 NAVIGATION_PARAMS: dict[str, dict[str, float | int]] = {
     "mocap": {
         "EKF2_EV_CTRL": 15,

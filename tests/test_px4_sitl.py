@@ -25,7 +25,7 @@ import pytest
 from groundstation.flightlog.ulog import read_ulog_battery
 from groundstation.mission.machine import State
 from groundstation.mission.records import EventKind
-from groundstation.px4 import NAVIGATION_PARAMS, SIMULATOR_PARAMS
+from groundstation.px4 import NAVIGATION_PARAMS, SIH_PARAMS, SIMULATOR_PARAMS
 from groundstation.sitl.fleet import spawn_points_ned_m
 
 from .links_held import WatchedFlight, all_at_once, hover_script, summary_figures
@@ -40,7 +40,7 @@ TRACKING_MAX_M = 0.8  # the hardware fleet's limits.tracking_error_max_m: SAFETY
 # the lift 0.1–0.2 m off their height setpoints, and the payload bounces on soft cables:
 # lifts of 0.24–0.78 m measured.
 LIFT_RANGE_M = (0.15, 0.8)
-BOOT_PARAMS = {**SIMULATOR_PARAMS, **NAVIGATION_PARAMS["mocap"]}  # `groundstation sitl`'s
+BOOT_PARAMS = {**SIMULATOR_PARAMS, **NAVIGATION_PARAMS["mocap"], **SIH_PARAMS}  # `sitl`'s
 
 
 def _event_time(out: str, text: str) -> float:

@@ -33,6 +33,7 @@ from groundstation.px4 import (
     MULTILIFT_MOCAP_PARAMS,
     MULTILIFT_PARAMS,
     NAVIGATION_PARAMS,
+    SIH_PARAMS,
     SIMULATOR_PARAMS,
 )
 
@@ -252,11 +253,12 @@ class Px4Instance:
     """PX4 instance `lock.instance` in `work_dir` on `physics` (:data:`PHYSICS`: SIH's
     quadrotor at `home` (lat, lon deg), or the multilift simulator's, which must listen first),
     navigating by `navigation` (:data:`NAVIGATION_PARAMS`), with PX4's own parameter defaults
-    otherwise (but :data:`SIMULATOR_PARAMS`), logging the topics of `logger_topics` (a
-    :data:`LOGGER_TOPICS_FILE`; None: PX4's SDLOG_PROFILE) from boot until the first disarm
-    (SITL's SDLOG_MODE 1) into :attr:`log_dir`. PX4 runs in a session of
-    its own, so a Ctrl-C at the terminal reaches only the ground station, whose SAFETY landing
-    the vehicle must still fly; it gets SIGTERM if the thread that started it dies.
+    otherwise (but :data:`SIMULATOR_PARAMS`, and :data:`SIH_PARAMS` on SIH), logging the
+    topics of `logger_topics` (a :data:`LOGGER_TOPICS_FILE`; None: PX4's SDLOG_PROFILE) from
+    boot until the first disarm (SITL's SDLOG_MODE 1) into :attr:`log_dir`. PX4 runs in a
+    session of its own, so a Ctrl-C at the terminal reaches only the ground station, whose
+    SAFETY landing the vehicle must still fly; it gets SIGTERM if the thread that started it
+    dies.
     """
 
     def __init__(
@@ -283,6 +285,8 @@ class Px4Instance:
         self._bin = bin_dir
         self._home = home_lat_lon_deg
         self._boot_params = {**SIMULATOR_PARAMS, **NAVIGATION_PARAMS[navigation]}
+        if physics == "sih":
+            self._boot_params |= SIH_PARAMS
         if physics == "multilift":
             self._boot_params |= MULTILIFT_PARAMS
             if navigation == "mocap":
