@@ -234,6 +234,7 @@ class LinkGuard:
                     f.datagrams,
                     f.first_s,
                     f.last_s,
+                    s.pinned,
                 )
                 for s in self._slots.values()
                 for addr, f in s.foreign.items()

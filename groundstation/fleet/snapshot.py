@@ -22,7 +22,8 @@ Address = tuple[str, int]  # a UDP source: host, port
 class ForeignSource:
     """A sender on a fleet port other than the slot's own vehicle: its datagrams are dropped.
 
-    `system_ids` are the MAVLink systems its messages claim to be; times are monotonic s."""
+    `system_ids` are the MAVLink systems its messages claim to be; `vehicle` is the source the
+    slot was pinned to (its vehicle's, as identified); times are monotonic s."""
 
     slot: str
     url: str
@@ -31,13 +32,19 @@ class ForeignSource:
     datagrams: int
     first_s: float
     last_s: float
+    vehicle: Address | None = None
 
     def describe(self) -> str:
         claims = ", ".join(map(str, self.system_ids)) or "no MAVLink system"
+        own = "" if self.vehicle is None else f"; the vehicle's own: {_address(self.vehicle)}"
         return (
-            f"{self.slot} ({self.url}): a second source {self.address[0]}:{self.address[1]} "
-            f"sends as system {claims}; dropped ({self.datagrams} datagrams so far)"
+            f"{self.slot} ({self.url}): a second source {_address(self.address)} "
+            f"sends as system {claims}; dropped ({self.datagrams} datagrams so far){own}"
         )
+
+
+def _address(address: Address) -> str:
+    return f"{address[0]}:{address[1]}"
 
 
 @dataclass(frozen=True)
