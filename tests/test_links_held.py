@@ -240,7 +240,7 @@ def test_a_flight_keeps_its_links_against_every_command_and_a_forged_vehicle(tmp
         f"vehicle1 (udpin://127.0.0.1:{p.send_ports[0]}): a second source {host}:{sport}"
         " sends as system 1" in alarm
     )
-    assert f"the vehicle's own: 127.0.0.1:{p.listen_ports[0]}" in alarm, alarm
+    assert f"the slot's pinned source: 127.0.0.1:{p.listen_ports[0]}" in alarm, alarm
     peak_m, rms_m = summary_figures(out)
     print(f"\nFOLLOW_TRAJ beside every refused command: max {peak_m:.3f} m, rms {rms_m:.3f} m")
     # the bounds the undisturbed flights of this suite are held to (test_fly_mock), the peak

@@ -68,3 +68,18 @@ def test_a_failing_measure_never_reaches_the_tick():
     watch, said = SwingWatch(50.0), []
     watch.watch(0.0, "HOVER", np.array([0.6, "x", 1.0, 2.0]), 0.0, lambda *a: said.append(a))
     assert said == []
+
+
+def test_a_stay_whose_telling_fails_is_not_told_again_every_tick():
+    watch, calls = SwingWatch(50.0), []
+
+    def say(text, ok):
+        calls.append(text)
+        raise RuntimeError("the bus is gone")
+
+    base = np.array([0.6, 2.5, -2.5, -0.6])
+    for k in range(300):  # 6 s of HOVER, then LANDING
+        watch.watch(k / 50.0, "HOVER", base, 0.01, say)
+    for k in range(300, 350):
+        watch.watch(k / 50.0, "LANDING", None, None, say)
+    assert len(calls) == 1 and calls[0].startswith("HOVER for 6.0 s")

@@ -14,7 +14,13 @@ from pymavlink.dialects.v20 import common as mavlink
 from groundstation.mock.autopilot import Autopilot
 from groundstation.mock.battery import BatteryState, LipoParams, battery_step
 from groundstation.mock.faults import FaultSchedule, parse_fault
-from groundstation.mock.link import FREE_PORT_RANGE, LinkCondition, MavlinkLink, free_udp_ports
+from groundstation.mock.link import (
+    FREE_PORT_RANGE,
+    LinkCondition,
+    MavlinkLink,
+    free_udp_ports,
+    udp_port_free,
+)
 from groundstation.mock.px4_params import PX4_PARAMS, decode_param_value, encode_param_value
 from groundstation.mock.telemetry import VehicleSnapshot
 
@@ -231,3 +237,15 @@ def test_ports_drawn_together_by_many_processes_are_never_shared():
         drawn = list(pool.map(_draw_ports, [40] * 16))
     ports = [p for d in drawn for p in d]
     assert len(set(ports)) == len(ports) == 640
+
+
+def test_ports_are_still_drawn_where_no_promise_can_be_kept(tmp_path, monkeypatch, caplog):
+    """A temporary directory that cannot hold the promises (here: a file) costs the promise,
+    said in a warning, not the mock."""
+    not_a_dir = tmp_path / "file"
+    not_a_dir.write_text("")
+    monkeypatch.setattr("tempfile.gettempdir", lambda: str(not_a_dir))
+    with caplog.at_level("WARNING", logger="groundstation.mock.link"):
+        ports = free_udp_ports(6)
+    assert len(set(ports)) == 6 and all(udp_port_free(p) for p in ports)
+    assert "drawing unpromised" in caplog.text and str(not_a_dir) in caplog.text

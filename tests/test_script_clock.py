@@ -8,7 +8,7 @@ import asyncio
 from pathlib import Path
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from groundstation.mission.script import ScriptTimeout, parse_script, play
@@ -98,8 +98,10 @@ def test_a_wait_for_what_will_not_come_stops_the_script(what, status):
 def test_a_wait_for_a_file_holds_the_script_until_it_appears_or_times_out(
     tmp_path_factory, ready_at_s, timeout_s
 ):
+    assume(abs(ready_at_s - timeout_s) > 2 * POLL_S)  # which comes first is clear
     release = tmp_path_factory.mktemp("release") / "go"
     ended_s, raised = _play(f"wait file {release} {timeout_s!r}", "", ready_at_s, release)
+    assert (raised is None) == (ready_at_s < timeout_s), (raised, ended_s)
     if raised is None:
         assert release.exists() and ready_at_s <= ended_s <= ready_at_s + POLL_S + 1e-6
     else:

@@ -22,7 +22,7 @@ Address = tuple[str, int]  # a UDP source: host, port
 class ForeignSource:
     """A sender on a fleet port other than the slot's own vehicle: its datagrams are dropped.
 
-    `system_ids` are the MAVLink systems its messages claim to be; `vehicle` is the source the
+    `system_ids` are the MAVLink systems its messages claim to be; `pinned` is the source the
     slot was pinned to (its vehicle's, as identified); times are monotonic s."""
 
     slot: str
@@ -32,11 +32,11 @@ class ForeignSource:
     datagrams: int
     first_s: float
     last_s: float
-    vehicle: Address | None = None
+    pinned: Address | None = None
 
     def describe(self) -> str:
         claims = ", ".join(map(str, self.system_ids)) or "no MAVLink system"
-        own = "" if self.vehicle is None else f"; the vehicle's own: {_address(self.vehicle)}"
+        own = "" if self.pinned is None else f"; the slot's pinned source: {_address(self.pinned)}"
         return (
             f"{self.slot} ({self.url}): a second source {_address(self.address)} "
             f"sends as system {claims}; dropped ({self.datagrams} datagrams so far){own}"

@@ -11,7 +11,8 @@ One step a line, `#` starts a comment:
   be asked for (the script stops if the worker is unavailable); on a loaded machine the
   niced worker can take tens of seconds;
 - `wait file PATH [TIMEOUT_S]` — until PATH (no spaces; relative to the working directory)
-  exists: a hold released from outside the flight, by a ground crew's tool or a test;
+  exists (at once if it already does): a hold released from outside the flight, by a ground
+  crew's tool or a test; in simulated time nothing outside can release it in time;
 - `sleep SECONDS`.
 
 Every sleep and wait counts in the flight's clock (`runner.clock`): the wall clock on
@@ -22,6 +23,8 @@ A script stops early when the flight is over (landed, refused, killed).
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -147,6 +150,7 @@ async def play(runner: MissionRunner, steps: tuple[ScriptStep, ...]) -> None:
 
 
 async def _play_step(runner: MissionRunner, s: ScriptStep) -> None:
+    """One step: a command sent, or a sleep or wait in the flight's clock."""
     if s.kind == "command":
         runner.submit(s.event, source="script", waypoint=s.waypoint)
     elif s.kind == "sleep":
@@ -161,7 +165,8 @@ async def _play_step(runner: MissionRunner, s: ScriptStep) -> None:
         if await _until(runner, s, lambda: runner.replanner_status != "starting", late):
             _refuse_unless_ready(s, "re-planner", runner.replanner_status)
     elif s.kind == "wait_file":
-        await _until(runner, s, s.path.exists, f"{s.path} was not there after {s.seconds:g} s")
+        late = f"{s.path} was not there after {s.seconds:g} s"
+        await _until(runner, s, lambda: os.path.exists(s.path), late)  # False if unreadable
     else:
 
         def late() -> str:
@@ -170,7 +175,9 @@ async def _play_step(runner: MissionRunner, s: ScriptStep) -> None:
         await _until(runner, s, lambda: runner.state is s.state, late)
 
 
-async def _until(runner: MissionRunner, s: ScriptStep, done, late) -> bool:
+async def _until(
+    runner: MissionRunner, s: ScriptStep, done: Callable[[], bool], late: str | Callable[[], str]
+) -> bool:
     """Poll `done()` in the flight's clock: True once it holds, False if the flight is over
     first; past `s.seconds`, ScriptTimeout saying `late` (a text, or a function giving it)."""
     deadline = runner.clock.now_s() + s.seconds

@@ -4,8 +4,9 @@ Every second in HOVER and FOLLOW_TRAJ, the swing (:func:`groundstation.control.s
 sector_swing`) of the last 4 s of commanded sector angles. Above :data:`SWING_LIMIT_DEG` on
 any cable the operator is told which cable, how much and at what frequency; once every cable
 is back under 80 % of it, that too. At the end of each stay in HOVER or FOLLOW_TRAJ, the
-stay's own figures: its worst cable's swing and the payload's error, max and rms (over the
-stay's last :data:`STAY_MEMORY_S` at most). A swing is an information, not an alarm: the
+stay's own figures: its worst cable's swing (over the stay's last :data:`STAY_MEMORY_S` at
+most, so that telling it costs the tick about a millisecond) and the payload's error over the
+whole stay, max and rms. A swing is an information, not an alarm: the
 payload may still be on its plan, but several degrees at 1.4–2 Hz are the controller
 fighting the payload's attitude modes (groundstation/control/response.py).
 """
@@ -25,7 +26,7 @@ LOG = logging.getLogger("groundstation.mission")
 SWING_LIMIT_DEG = 3.0
 WINDOW_S = 4.0  # two of the measure's 2 s moving-mean windows
 EVERY_S = 1.0
-STAY_MEMORY_S = 600.0  # a stay's figures are of at most its last 10 min
+STAY_MEMORY_S = 60.0  # a stay's swing is told of at most its last minute
 
 
 class SwingWatch:
@@ -38,7 +39,7 @@ class SwingWatch:
         self._angles: deque[np.ndarray] = deque(maxlen=2 * max(1, round(WINDOW_S / 2 * rate_hz)))
         self._next_s = -math.inf
         self.swinging = False
-        self._stay = _Stay(None, 0.0, round(STAY_MEMORY_S * rate_hz))
+        self._stay = _Stay(None, 0.0, round(STAY_MEMORY_S * rate_hz))  # told at its end
 
     def reset(self) -> None:
         """Out of HOVER and FOLLOW_TRAJ: start again (a swing told stays told)."""
@@ -78,8 +79,8 @@ class SwingWatch:
         try:
             tracked = state if betas_rad is not None else None
             if tracked != self._stay.state:
-                self._end_stay(now_s, say)
-                self._stay = _Stay(tracked, now_s, self._stay.angles.maxlen)
+                ended, self._stay = self._stay, _Stay(tracked, now_s, self._stay.memory)
+                self._tell_stay(ended, now_s, say)
             if betas_rad is None:
                 self.reset()
                 return
@@ -91,33 +92,51 @@ class SwingWatch:
         if note is not None:
             say(note, not self.swinging)
 
-    def _end_stay(self, now_s: float, say: Callable[[str, bool], None]) -> None:
-        stay = self._stay
-        if stay.state is None or len(stay.angles) < self._angles.maxlen:
+    def _tell_stay(self, stay: _Stay, now_s: float, say: Callable[[str, bool], None]) -> None:
+        if stay.state is None or stay.count < self._angles.maxlen:
             return  # not tracking, or too short for the measure
-        swing = sector_swing(np.stack(stay.angles), self.rate_hz)
+        swing = sector_swing(stay.recent_angles(), self.rate_hz)
         k = int(np.argmax(swing.spread_deg))
-        errors = np.array([e for e in stay.errors if e is not None and math.isfinite(e)])
         error = (
-            f"payload error max {errors.max():.3f} m, rms {np.sqrt(np.mean(errors**2)):.3f} m"
-            if errors.size
+            f"payload error max {stay.error_max_m:.3f} m, rms {stay.error_rms_m:.3f} m"
+            if stay.errors
             else "payload error not measured"
         )
+        over = f" over its last {STAY_MEMORY_S:g} s" if stay.count > stay.memory else ""
         say(
             f"{stay.state} for {now_s - stay.start_s:.1f} s: sector angles swung at most "
-            f"{swing.spread_deg[k]:.1f}° (vehicle{k + 1}, {swing.peak_hz[k]:.2f} Hz); {error}",
+            f"{swing.spread_deg[k]:.1f}°{over} (vehicle{k + 1}, {swing.peak_hz[k]:.2f} Hz); "
+            f"{error}",
             swing.spread_deg[k] <= self.limit_deg,
         )
 
 
 class _Stay:
-    """One stay's commanded angles and payload errors (the last `memory` ticks of each)."""
+    """One stay: its last `memory` ticks of commanded angles (a ring), and the payload's
+    error over all of it (max and sum of squares, m), kept at a few operations a tick."""
 
     def __init__(self, state: str | None, start_s: float, memory: int) -> None:
-        self.state, self.start_s = state, start_s
-        self.angles: deque[np.ndarray] = deque(maxlen=memory)
-        self.errors: deque[float | None] = deque(maxlen=memory)
+        self.state, self.start_s, self.memory = state, start_s, memory
+        self._angles: np.ndarray | None = None  # (memory, n) once the first tick is in
+        self.count = 0  # ticks added
+        self.errors, self.error_max_m, self._error_sq_m2 = 0, 0.0, 0.0
 
     def add(self, betas_rad: np.ndarray, error_m: float | None) -> None:
-        self.angles.append(np.array(betas_rad, dtype=float))
-        self.errors.append(error_m)
+        if self._angles is None:
+            self._angles = np.zeros((self.memory, len(betas_rad)))
+        self._angles[self.count % self.memory] = betas_rad
+        self.count += 1
+        if error_m is not None and math.isfinite(error_m):
+            self.errors += 1
+            self.error_max_m = max(self.error_max_m, error_m)
+            self._error_sq_m2 += error_m * error_m
+
+    @property
+    def error_rms_m(self) -> float:
+        return math.sqrt(self._error_sq_m2 / self.errors)
+
+    def recent_angles(self) -> np.ndarray:
+        """The angles kept, oldest first."""
+        if self.count <= self.memory:
+            return self._angles[: self.count]
+        return np.roll(self._angles, -(self.count % self.memory), axis=0)

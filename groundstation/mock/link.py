@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import heapq
+import logging
 import os
 import random
 import socket
@@ -36,6 +37,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from groundstation import px4
 from groundstation.fleet.signing import timestamp_now
+
+LOG = logging.getLogger(__name__)
 
 PEER_TIMEOUT_S = 10.0
 MAX_PEERS = 8
@@ -273,25 +276,42 @@ PORT_PROMISE_S = 600.0
 def free_udp_ports(count: int, host: str = "127.0.0.1") -> list[int]:
     """`count` distinct UDP ports free right now (:func:`udp_port_free`), drawn at random from
     :data:`FREE_PORT_RANGE`, none promised to another caller in the last
-    :data:`PORT_PROMISE_S` (the promises are files in the temporary directory, drawn under one
-    lock, so two mocks starting together never share a port)."""
+    :data:`PORT_PROMISE_S` (the promises are files in this user's directory of promises,
+    drawn under one lock, so two mocks starting together never share a port). Where the
+    directory cannot be written, the ports are drawn unpromised, with a warning."""
+    promises = Path(tempfile.gettempdir()) / f"groundstation-udp-ports-{os.getuid()}"
+    try:
+        promises.mkdir(mode=0o700, exist_ok=True)
+        with open(promises / "lock", "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            return _draw_ports(count, host, promises)
+    except OSError as exc:
+        if isinstance(exc, NoFreePortsError):
+            raise
+        LOG.warning("port promises in %s unavailable (%s): drawing unpromised", promises, exc)
+        return _draw_ports(count, host, None)
+
+
+class NoFreePortsError(OSError):
+    """Not enough free UDP ports in :data:`FREE_PORT_RANGE`."""
+
+
+def _draw_ports(count: int, host: str, promises: Path | None) -> list[int]:
     lo, hi = FREE_PORT_RANGE
-    promises = Path(tempfile.gettempdir()) / "groundstation-udp-ports"
-    promises.mkdir(exist_ok=True)
+    now_s = time.time()
     ports: list[int] = []
-    with open(promises / "lock", "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        now_s = time.time()
-        for port in random.SystemRandom().sample(range(lo, hi), min(hi - lo, 50 * count)):
-            promise = promises / str(port)
-            if _promised_since(promise) > now_s - PORT_PROMISE_S or not udp_port_free(port, host):
-                continue
+    for port in random.SystemRandom().sample(range(lo, hi), min(hi - lo, 50 * count)):
+        promise = None if promises is None else promises / str(port)
+        if promise is not None and _promised_since(promise) > now_s - PORT_PROMISE_S:
+            continue
+        if not udp_port_free(port, host):
+            continue
+        if promise is not None:
             promise.touch()
-            os.utime(promise, (now_s, now_s))
-            ports.append(port)
-            if len(ports) == count:
-                return ports
-    raise OSError(f"no {count} free UDP ports on {host} in {lo}–{hi - 1}")
+        ports.append(port)
+        if len(ports) == count:
+            return ports
+    raise NoFreePortsError(f"no {count} free UDP ports on {host} in {lo}–{hi - 1}")
 
 
 def _promised_since(promise: Path) -> float:

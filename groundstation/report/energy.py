@@ -30,6 +30,7 @@ from groundstation.report.tracking import (
     PhaseFigures,
     TrackingFigures,
     phase_figures,
+    stay_intervals,
     tracking_figures,
 )
 
@@ -89,23 +90,6 @@ class EnergyReport:
     @property
     def power_std_w(self) -> np.ndarray:
         return self.power_w.std(axis=1)
-
-
-def follow_traj_intervals(
-    transitions: Sequence[tuple[int, str, str]], end_utc_ns: int
-) -> list[tuple[int, int]]:
-    """[start, end) UTC ns of each stay in FOLLOW_TRAJ, from (utc_ns, from, to) in time order."""
-    intervals: list[tuple[int, int]] = []
-    start: int | None = None
-    for t, _, to_state in transitions:
-        if to_state == FOLLOW_TRAJ and start is None:
-            start = t
-        elif to_state != FOLLOW_TRAJ and start is not None:
-            intervals.append((start, t))
-            start = None
-    if start is not None:
-        intervals.append((start, end_utc_ns))
-    return [(a, b) for a, b in intervals if b > a]
 
 
 def resample_power(
@@ -228,7 +212,7 @@ def analyse(log: FlightLog, whole_flight: bool = False, grid_dt_s: float = 0.02)
         transitions = [
             (e.utc_ns, e.fields["from_state"], e.fields["to_state"]) for e in log.transitions
         ]
-        segment, intervals = FOLLOW_TRAJ, follow_traj_intervals(transitions, log.end_utc_ns)
+        segment, intervals = FOLLOW_TRAJ, stay_intervals(transitions, log.end_utc_ns, FOLLOW_TRAJ)
         if not intervals:
             seen = sorted({to for _, _, to in transitions}) or "none"
             raise ReportError(

@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,16 +63,33 @@ class PhaseFigures:
     swing_peak_ratio: float
 
 
+def stay_intervals(
+    transitions: Sequence[tuple[int, str, str]], end_utc_ns: int, state: str
+) -> list[tuple[int, int]]:
+    """[start, end) UTC ns of each stay in `state`, from (utc_ns, from, to) in time order:
+    from the transition into it to the next one out (or `end_utc_ns`)."""
+    intervals: list[tuple[int, int]] = []
+    start: int | None = None
+    for t, _, to_state in transitions:
+        if to_state == state and start is None:
+            start = t
+        elif to_state != state and start is not None:
+            intervals.append((start, t))
+            start = None
+    if start is not None:
+        intervals.append((start, end_utc_ns))
+    return [(a, b) for a, b in intervals if b > a]
+
+
 def phase_figures(log: FlightLog) -> tuple[PhaseFigures, ...]:
     """The figures of each state the flight was in but GROUND, in the order first entered."""
-    end_ns = log.end_utc_ns or (log.transitions[-1].utc_ns if log.transitions else 0)
-    stays: dict[str, list[tuple[int, int]]] = {}
-    for e, after in zip(log.transitions, [*log.transitions[1:], None], strict=True):
-        state = e.fields["to_state"]
-        b = after.utc_ns if after is not None else end_ns
-        if state != "GROUND" and b > e.utc_ns:
-            stays.setdefault(state, []).append((e.utc_ns, b))
-    return tuple(_phase(log, state, intervals) for state, intervals in stays.items())
+    transitions = [
+        (e.utc_ns, e.fields["from_state"], e.fields["to_state"]) for e in log.transitions
+    ]
+    end_ns = log.end_utc_ns or (transitions[-1][0] if transitions else 0)
+    states = dict.fromkeys(to for _, _, to in transitions if to != "GROUND")
+    stays = {state: stay_intervals(transitions, end_ns, state) for state in states}
+    return tuple(_phase(log, state, intervals) for state, intervals in stays.items() if intervals)
 
 
 def _phase(log: FlightLog, state: str, intervals: list[tuple[int, int]]) -> PhaseFigures:
