@@ -14,6 +14,7 @@ import threading
 import time
 from collections import Counter
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
+import groundstation.sitl.hil.lockstep as lockstep_module
 from groundstation.geo import GeoOrigin
 from groundstation.mock.process import MockChild
 from groundstation.model import GRAVITY_MPS2
@@ -193,13 +195,22 @@ def test_a_hitl_px4_on_a_serial_port_flies_its_vehicle(px4_on_pty):
 
 
 def test_the_lockstep_never_waits_for_a_serial_px4_and_its_motors_stop_when_it_stalls(
-    px4_on_pty,
+    px4_on_pty, monkeypatch
 ):
     """A SITL PX4 on TCP (answering each step) beside a HITL PX4 on a pty. The step waits
-    for the SITL answer every time and never for the HITL one; the HITL PX4 silent for
-    STALL_TIMEOUT_S loses its motor outputs and armed state (as ESCs whose signal stops)
-    while the SITL one stays in lockstep; answering again, it is back."""
+    for the SITL answer every time and never for the HITL one (every wait of the step's is
+    on the SITL link alone); the HITL PX4 silent for STALL_TIMEOUT_S loses its motor outputs
+    and armed state (as ESCs whose signal stops) while the SITL one stays in lockstep;
+    answering again, it is back."""
     px4, device = px4_on_pty([0.625] * 4)
+    waits_on: list[list] = []  # the links of each of the step's waits (a select with a timeout)
+
+    def recorded_select(rlist, wlist, xlist, timeout):
+        if timeout:
+            waits_on.append(list(rlist))
+        return select.select(rlist, wlist, xlist, timeout)
+
+    monkeypatch.setattr(lockstep_module, "select", SimpleNamespace(select=recorded_select))
     tcp = Px4SimLink(45)
     serial = Px4SimLink(46, transport=SerialPort(device))
     lockstep = Lockstep([tcp, serial])
@@ -238,12 +249,13 @@ def test_the_lockstep_never_waits_for_a_serial_px4_and_its_motors_stop_when_it_s
         assert serial.motor_cmd.tolist() == [0.625] * 4 and serial.armed
         px4.answering = False  # the flight controller stalls
         stalled_at, before = time.monotonic(), tcp.answers
-        waits, steps = [], 0
+        waits_on.clear()
+        steps = 0
         while time.monotonic() - stalled_at < 3 * STALL_TIMEOUT_S:
-            waits.append(step())
+            step()
             steps += 1
             assert not serial.waited_for()
-        assert max(waits) < STALL_TIMEOUT_S  # never held up by the silent one
+        assert waits_on and all(links == [tcp] for links in waits_on)  # never held up by it
         assert tcp.answers - before >= steps - 1 and tcp.in_lockstep  # SITL waited for each
         assert not serial.in_lockstep and not serial.armed
         assert serial.motor_cmd.tolist() == [0.0] * 4 and serial.connected
