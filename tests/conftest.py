@@ -1,16 +1,25 @@
 """Shared fixtures: solved paper plans (solved once per session and worker), and the PX4
-SITL build the `px4` tests fly (named by GROUNDSTATION_PX4); the longest tests first."""
+SITL build the `px4` tests fly (named by GROUNDSTATION_PX4); the longest tests first; the
+hypothesis profile."""
 
 import os
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 from groundstation.planning.mission import load_mission
 from groundstation.planning.planner import Planner
 from groundstation.sitl.px4 import ENV_PX4, Px4Build
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+
+# No test's verdict is its speed (benchmarks/ measure that): no per-example deadline and no
+# check of how fast examples are drawn, both on the wall clock a loaded machine stretches.
+settings.register_profile(
+    "groundstation", deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
+settings.load_profile("groundstation")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -4,19 +4,22 @@ cables and batteries, the sensor messages and the lockstep over TCP."""
 from __future__ import annotations
 
 import math
+import select
 import socket
 import threading
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+import groundstation.sitl.hil.lockstep as lockstep_module
 from groundstation.geo import GeoOrigin
 from groundstation.mock.battery import LipoParams
 from groundstation.mock.physics import hover_formation_ned
 from groundstation.model import GRAVITY_MPS2, PayloadParams
-from groundstation.sitl.hil.lockstep import STALL_TIMEOUT_S, Lockstep, Px4SimLink
+from groundstation.sitl.hil.lockstep import Lockstep, Px4SimLink
 from groundstation.sitl.hil.quadrotor import QuadrotorParams, Quadrotors, quaternion_to_rotation
 from groundstation.sitl.hil.sensors import GaussMarkov, GpsNoise, Sensors
 from groundstation.sitl.hil.simulator import battery_message
@@ -107,10 +110,21 @@ def test_battery_status_carries_cells_current_and_time_left():
     assert msg.battery_remaining == round(b.soc * 100) and msg.time_remaining > 600
 
 
-def test_the_lockstep_waits_for_each_answer_and_not_for_a_silent_client():
+def test_the_lockstep_waits_for_each_answer_and_not_for_a_silent_client(monkeypatch):
     """Over real TCP on port 4560 + i: a client that answers every HIL_SENSOR with
-    HIL_ACTUATOR_CONTROLS gets its motor outputs into the step; a client that has never
-    answered is not waited for."""
+    HIL_ACTUATOR_CONTROLS gets its motor outputs into the step, each step waiting for its
+    answer; a client that has never answered is not waited for (every wait of the step's is on
+    the answering link alone). The stall timeout is long here: an answer late on a loaded
+    machine is waited for, and the silent client is left out whatever the timeout."""
+    monkeypatch.setattr(lockstep_module, "STALL_TIMEOUT_S", 60.0)
+    waits_on: list[list] = []  # the links of each of the step's waits (a select with a timeout)
+
+    def recorded_select(rlist, wlist, xlist, timeout):
+        if timeout:
+            waits_on.append(list(rlist))
+        return select.select(rlist, wlist, xlist, timeout)
+
+    monkeypatch.setattr(lockstep_module, "select", SimpleNamespace(select=recorded_select))
     instances = [41, 42]
     links = [Px4SimLink(i) for i in instances]
     lockstep = Lockstep(links)
@@ -153,12 +167,15 @@ def test_the_lockstep_waits_for_each_answer_and_not_for_a_silent_client():
             step(k)
             k += 1
             time.sleep(0.01)
-        time.sleep(0.2)  # answers to the steps before it joined the lockstep arrive
-        links[0].read()
-        before = links[0].answers
+        while links[0].answers < k and time.monotonic() < deadline:  # one per step sent
+            time.sleep(0.01)
+            links[0].read()
+        assert links[0].answers == k
+        waits_on.clear()
         for j in range(20):
-            assert step(k + j) < STALL_TIMEOUT_S  # the silent client is never waited for
-        assert links[0].answers == before + 20  # each step waited for its answer
+            step(k + j)
+        assert links[0].answers == k + 20  # each step waited for its answer
+        assert waits_on and all(w == [links[0]] for w in waits_on)  # never for the silent one
         assert links[0].armed and links[0].motor_cmd.tolist() == [0.5] * 4
         assert links[1].answers == 0 and not links[1].in_lockstep
     finally:

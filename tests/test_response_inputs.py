@@ -58,7 +58,9 @@ def _outside(lo: float, hi: float):
 
 
 @settings(
-    max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=80,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
 @given(
     case=st.sampled_from(sorted(RANGES)).flatmap(
@@ -77,7 +79,9 @@ def test_a_number_out_of_its_range_is_refused_naming_the_flag(case, nothing_flie
 
 
 @settings(
-    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=30,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
 @given(
     case=st.sampled_from(sorted(INTEGERS)).flatmap(

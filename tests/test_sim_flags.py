@@ -37,7 +37,9 @@ FLAGS: dict[str, Bound] = {
     "--terminal-weight": TERMINAL_WEIGHT,
 }
 PROPERTY = settings(
-    max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=300,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
 
 

@@ -35,7 +35,9 @@ DURATIONS_S = {p: load_plan(p).duration_s for p in PLANS} | {
     m: load_mission(m).duration_s for m in MISSION_FILES
 }
 PROPERTY = settings(
-    max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=300,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
 
 
