@@ -48,7 +48,13 @@ async def test_telemetry_setpoints_and_parameters_against_the_mock():
                 assert np.allclose(v.pos_ned_m, t["pos_ned_m"], atol=0.05)
                 assert 0.9 < v.battery_remaining_frac <= 1.0 and v.battery_voltage_v > 11
             assert np.allclose(snap.payload.pos_ned_m, truth["payload"]["pos_ned_m"], atol=0.02)
-            assert snap.payload.age_s < 0.1
+            # streamed (ODOMETRY at 100 Hz): an estimate newer than this snapshot arrives
+            for _ in range(100):
+                await asyncio.sleep(0.05)
+                later = fleet.snapshot()
+                if later.payload.age_s < later.t_mono_s - snap.t_mono_s:
+                    break
+            assert later.payload.age_s < later.t_mono_s - snap.t_mono_s
 
             # A fresh mock has PX4's defaults: the check names what differs ...
             before = await compare_fleet(fleet)

@@ -10,7 +10,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from groundstation.mock.link import free_udp_ports
-from groundstation.mock.process import MockProcess
+from groundstation.mock.process import VIRTUAL_PAYLOAD_RATE_HZ, MockProcess
 from groundstation.mock.virtual_payload import VirtualPayload
 
 pytestmark = pytest.mark.timeout(90)
@@ -29,7 +29,10 @@ def test_virtual_payload_lifts_with_the_vehicles_and_publishes_odometry(mock_aut
     send_port, listen_port = free_udp_ports(2)
     odom = mavutil.mavlink_connection(f"udpin:127.0.0.1:{send_port}", dialect="common")
     urls = [f"udpout:127.0.0.1:{p}" for p in ports.listen_ports]
-    with VirtualPayload(urls, send_port, listen_port) as vp:
+    # at the rate the SITL fleet runs it (`mock/process.py`): it keeps up beside the vehicles
+    with VirtualPayload(
+        urls, send_port, listen_port, physics_rate_hz=VIRTUAL_PAYLOAD_RATE_HZ
+    ) as vp:
         deadline = time.monotonic() + 5
         while not vp.truth()["ready"] and time.monotonic() < deadline:
             time.sleep(0.1)

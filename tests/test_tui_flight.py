@@ -44,6 +44,7 @@ async def test_keys_fly_every_state_and_the_screen_shows_it(tmp_path):
     hardware = next(i for i, c in enumerate(plans) if c.mission == "hardware")
     log_dir = tmp_path / "logs"
     live: list[LiveClient] = []
+    shown: list[tuple[int, int, int]] = []  # (first, last tick's UTC ns, ticks taken)
     with MockProcess.for_fleet(fleet) as mock:
         # GOTO's answer is what the screen must show, however long a loaded machine takes
         config = RunnerConfig(replan=True, replan_deadline_s=30.0)
@@ -56,7 +57,7 @@ async def test_keys_fly_every_state_and_the_screen_shows_it(tmp_path):
             app = GroundStationApp(session)
             try:
                 async with app.run_test(size=SIZE) as pilot:
-                    await _fly(pilot, app, session, plans, hardware, live)
+                    await _fly(pilot, app, session, plans, hardware, live, shown)
                     texts = log_texts(app)
                     truth = mock.truth()
             finally:
@@ -77,6 +78,11 @@ async def test_keys_fly_every_state_and_the_screen_shows_it(tmp_path):
     moves = [(e.fields["from_state"], e.fields["to_state"]) for e in log.transitions]
     assert ("HOVER", "FOLLOW_TRAJ") in moves and moves[-1] == ("SAFETY", "GROUND"), moves
     assert log.payload.utc_ns.size > 1000 and log.setpoints.utc_ns.size > 1000
+    # The screen follows the records: every tick of that second in FOLLOW_TRAJ (one payload
+    # message each in the log) reached the view.
+    ((first_utc_ns, last_utc_ns, taken),) = shown
+    logged = int(((log.payload.utc_ns > first_utc_ns) & (log.payload.utc_ns <= last_utc_ns)).sum())
+    assert taken == logged > 0, (taken, logged)
     commands = [(e.fields["source"], e.fields["command"]) for e in log.operator_commands]
     assert ("keyboard", "SAFETY (move)") in commands, commands
     assert ("keyboard", "HOLD (move: trajectory stopped by the operator)") in commands, commands
@@ -102,7 +108,7 @@ async def test_keys_fly_every_state_and_the_screen_shows_it(tmp_path):
     assert not stray, stray[:3]
 
 
-async def _fly(pilot, app, session, plans, hardware, live):
+async def _fly(pilot, app, session, plans, hardware, live, shown):
     assert await wait_thread(session.ready, 60), "the runner never started"
     await wait_for(pilot, lambda: app.view.last_tick is not None, 10, "a first tick")
     await wait_for(
@@ -174,12 +180,10 @@ async def _fly(pilot, app, session, plans, hardware, live):
     assert " FOLLOW_TRAJ " in screen and "allowed now: [h] HOLD  [s] SAFETY  [k] KILL" in screen
     assert "|Δp| m" in screen and "plan t " in screen and "T1 " in screen and "ΔP " in screen
     assert all(any(v == v for v in s) for s in app.view.tension_n), "tension plots stay empty"
-    ticks, flight_s = app.view.ticks, app.view.now_s
+    ticks, first_utc_ns = app.view.ticks, app.view.last_tick.snapshot.t_utc_ns
     await pilot.pause(1.0)
-    flown_s = app.view.now_s - flight_s  # in the flight's clock, the mock's simulated time
-    assert flown_s > 0.3, flown_s
-    # (the runner skips the slots of late ticks: 71 % of them were ticked beside a busy loop)
-    assert app.view.ticks - ticks >= 0.6 * 50 * flown_s, "the screen does not follow the records"
+    # the ticks the screen took over this second, checked against the log's after the flight
+    shown.append((first_utc_ns, app.view.last_tick.snapshot.t_utc_ns, app.view.ticks - ticks))
 
     # HOLD from the keyboard, 4 s into the plan (the plan's end by itself, TRAJECTORY_DONE,
     # is the disk-filling flight's, tests/test_flightlog_full_disk.py, and simulated time's)
