@@ -26,6 +26,8 @@ from groundstation.mock.physics import (
     hover_formation_ned,
     rotation_to_quaternion,
 )
+from groundstation.mock.process import VIRTUAL_PAYLOAD_RATE_HZ
+from groundstation.mock.virtual_payload import VIRTUAL_CABLE
 from groundstation.model import PayloadParams, rotation_body_to_ned
 
 N = 4
@@ -135,6 +137,33 @@ def test_compiled_step_flies_the_same_lift_off():
     for name in FIELDS:
         new, old = getattr(physics.state, name), getattr(reference.state, name)
         np.testing.assert_allclose(new, old, rtol=1e-8, atol=1e-8, err_msg=name)
+
+
+VIRTUAL = MultiliftPhysics(  # the virtual payload's: its soft cables, at the SITL fleet's rate
+    N, PARAMS, cable=VIRTUAL_CABLE, dt_s=1.0 / VIRTUAL_PAYLOAD_RATE_HZ
+)
+PAYLOAD_FIELDS = ("veh_pos_ned_m", "veh_vel_ned_mps", "payload_x", "tension_n")
+
+
+@settings(max_examples=200)
+@given(scenes(), st.sampled_from(["virtual", "payload"]))
+def test_compiled_payload_step_matches_the_numpy_formulation(scene, kind):
+    """The payload alone (virtual-payload mode) on generated states: hung or resting, cables
+    slack to taut, the vehicles moving, in wind."""
+    drawn, _ = scene
+    physics = copy.deepcopy(VIRTUAL if kind == "virtual" else PHYSICS["payload"])
+    physics.state.payload_x = drawn.state.payload_x.copy()
+    physics.wind_ned_mps = drawn.wind_ned_mps
+    reference = copy.deepcopy(physics)
+    pos, vel = drawn.state.veh_pos_ned_m, drawn.state.veh_vel_ned_mps
+    for _ in range(3):
+        physics.step_payload(pos, vel)
+        reference.step_payload_reference(pos, vel)
+        pos = pos + physics.dt_s * vel
+    for name in PAYLOAD_FIELDS:
+        new, old = getattr(physics.state, name), getattr(reference.state, name)
+        np.testing.assert_allclose(new, old, rtol=1e-9, atol=1e-9, err_msg=name)
+    assert physics.state.time_s == reference.state.time_s
 
 
 def _attitude_quaternion_numpy(thrust: np.ndarray, yaw: float) -> np.ndarray:

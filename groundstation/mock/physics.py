@@ -26,7 +26,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from groundstation.mock.physics_step import LIMITS_SIZE, CompiledStep, payload_geometry
+from groundstation.mock.physics_step import (
+    LIMITS_SIZE,
+    CompiledPayloadStep,
+    CompiledStep,
+    payload_geometry,
+)
 from groundstation.model import GRAVITY_MPS2, PayloadModel, PayloadParams, rotation_body_to_ned
 
 AIR_DENSITY_KGPM3 = 1.225
@@ -327,6 +332,7 @@ class MultiliftPhysics:
         )
         self._force_cmd = np.zeros((self.n, 3))
         self._compiled: CompiledStep | None = None
+        self._compiled_payload: CompiledPayloadStep | None = None
         lag = vehicle.attitude_loop
         delay_steps = 1 if lag is None else max(1, round(lag.estimator_delay_s / dt_s) + 1)
         self._history = np.zeros((delay_steps, 2, self.n, 3))  # oldest at `_history_k`
@@ -335,12 +341,13 @@ class MultiliftPhysics:
 
     def __getstate__(self) -> dict:
         # copies and pickles rebuild their CasADi buffers (which do not copy)
-        skip = ("_compiled", "_buf", "_trigger", "_buf_x", "_buf_f", "_buf_ext", "_buf_out")
+        skip = ("_compiled", "_compiled_payload", "_buf", "_trigger", "_buf_x", "_buf_f")
+        skip += ("_buf_ext", "_buf_out")
         return {k: v for k, v in self.__dict__.items() if k not in skip}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        self._compiled = None
+        self._compiled = self._compiled_payload = None
         if self.payload is not None:
             self._init_model_buffer(PayloadModel(self.payload))
 
@@ -588,7 +595,25 @@ class MultiliftPhysics:
 
     def step_payload(self, veh_pos_ned_m: np.ndarray, veh_vel_ned_mps: np.ndarray) -> None:
         """Advance the payload alone on cables hung from vehicles moving at the given
-        positions and velocities over the step (one-way coupling: virtual-payload mode)."""
+        positions and velocities over the step (one-way coupling: virtual-payload mode;
+        compiled: :func:`~groundstation.mock.physics_step.build_payload_step`, the arithmetic
+        of :meth:`step_payload_reference`)."""
+        s, dt = self.state, self.dt_s
+        if self._compiled_payload is None:
+            self._compiled_payload = CompiledPayloadStep(self)
+        veh_pos = np.asarray(veh_pos_ned_m, dtype=float)
+        veh_vel = np.array(veh_vel_ned_mps, dtype=float)
+        s.payload_x, s.tension_n = self._compiled_payload(
+            s.payload_x, veh_pos, veh_vel, self.wind_ned_mps
+        )
+        s.veh_pos_ned_m = veh_pos + dt * veh_vel
+        s.veh_vel_ned_mps = veh_vel
+        s.time_s += dt
+
+    def step_payload_reference(
+        self, veh_pos_ned_m: np.ndarray, veh_vel_ned_mps: np.ndarray
+    ) -> None:
+        """:meth:`step_payload` in numpy, the formulation the compiled one is held to."""
         s, dt = self.state, self.dt_s
 
         def xdot(x, tau):

@@ -145,11 +145,68 @@ class _Config:
     payload: PayloadParams | None
 
 
+class _PayloadTerms:
+    """The payload's side of a step, symbolically: the cables' pulls, the ground's contact
+    and the payload's rate (the same arithmetic for the coupled step and the payload's own)."""
+
+    def __init__(self, physics) -> None:
+        self.cable, self.contact, self.drag = physics.cable, physics.contact, physics.drag
+        self.n = physics.n
+        self.f_forces = PayloadModel(physics.payload).f_forces
+        self.g_body, self.corners_body, pinv = payload_geometry(physics.payload)
+        self.wrench_pinv = ca.DM(pinv)
+
+    def cables(self, pos, vel, x):
+        """(tension, pull on the payload NED, per cable), R_L2e."""
+        cab = self.cable
+        rot = rotation_body_to_ned(x[3:6])
+        tensions, pulls = [], []
+        for i, (g_ned, att_vel) in enumerate(_points_ned(rot, x, self.g_body)):
+            att = x[0:3] + g_ned
+            d = pos[i] - att
+            length = ca.norm_2(d)
+            unit = d / ca.fmax(length, 1e-9)
+            stretch = length - cab.length_m
+            rate = ca.dot(unit, vel[i] - att_vel)
+            t = ca.if_else(stretch > 0.0, cab.stiffness_npm * stretch + cab.damping_nspm * rate, 0)
+            t = ca.fmax(t, 0.0)
+            tensions.append(t)
+            pulls.append(t * unit)
+        return tensions, pulls, rot
+
+    def contact_body(self, x, rot):
+        """The ground's forces at the attachment points, body frame, (3, n)."""
+        con = self.contact
+        net, moment = ca.SX.zeros(3), ca.SX.zeros(3)
+        for c_body, (c_ned, cv) in zip(
+            self.corners_body, _points_ned(rot, x, self.corners_body), strict=True
+        ):
+            depth = x[2] + c_ned[2]
+            touching = depth > 0.0
+            normal = ca.fmax(
+                ca.if_else(touching, con.stiffness_npm * depth + con.damping_nspm * cv[2], 0.0), 0.0
+            )
+            fric = ca.if_else(touching, -con.friction_nspm * cv[0:2], ca.DM.zeros(2))
+            f_body = rot.T @ ca.vertcat(fric, -normal)
+            net += f_body
+            moment += ca.cross(ca.DM(c_body), f_body)
+        return ca.reshape(self.wrench_pinv @ ca.vertcat(net, moment), 3, self.n)
+
+    def rate(self, pos, vel, x, wind):
+        """(ẋ of the payload, each cable's pull on it NED) on cables hung from vehicles at
+        `pos`, `vel` (per vehicle), in `wind`."""
+        _, pulls, rot = self.cables(pos, vel, x)
+        forces_body = ca.horzcat(*[rot.T @ f for f in pulls]) + self.contact_body(x, rot)
+        va = x[6:9] - wind
+        drag = -0.5 * AIR_DENSITY_KGPM3 * self.drag.area_m2 * self.drag.drag_coefficient
+        return self.f_forces(x, forces_body, drag * ca.norm_2(va) * va), pulls
+
+
 def build_step(physics) -> ca.Function:
     """The step function `(y, u, p) → (y_new, tension)` of a `MultiliftPhysics` (or of
     anything with its `n`, `dt_s`, `vehicle`, `cable`, `contact`, `drag` and `payload`)."""
     n, dt = physics.n, physics.dt_s
-    v, cab, con, drg = physics.vehicle, physics.cable, physics.contact, physics.drag
+    v = physics.vehicle
     y, u = ca.SX.sym("y", state_size(n)), ca.SX.sym("u", CMD_SIZE * n)
     p = ca.SX.sym("p", params_size(n))
     wind = p[LIMITS_SIZE * n : LIMITS_SIZE * n + 3]
@@ -189,44 +246,7 @@ def build_step(physics) -> ca.Function:
         yaw1.append(ca.if_else(armed, yaw0[i] + (ui[13] - yaw0[i]) * yaw_rate, yaw0[i]))
 
     payload = physics.payload
-    if payload is not None:
-        f_forces = PayloadModel(payload).f_forces
-        g_body, corners_body, pinv = payload_geometry(payload)
-        wrench_pinv = ca.DM(pinv)
-
-    def cables(pos, vel, x):
-        """(tension, pull on the payload NED, per cable), R_L2e."""
-        rot = rotation_body_to_ned(x[3:6])
-        tensions, pulls = [], []
-        for i, (g_ned, att_vel) in enumerate(_points_ned(rot, x, g_body)):
-            att = x[0:3] + g_ned
-            d = pos[i] - att
-            length = ca.norm_2(d)
-            unit = d / ca.fmax(length, 1e-9)
-            stretch = length - cab.length_m
-            rate = ca.dot(unit, vel[i] - att_vel)
-            t = ca.if_else(stretch > 0.0, cab.stiffness_npm * stretch + cab.damping_nspm * rate, 0)
-            t = ca.fmax(t, 0.0)
-            tensions.append(t)
-            pulls.append(t * unit)
-        return tensions, pulls, rot
-
-    def contact_body(x, rot):
-        """The ground's forces at the attachment points, body frame, (3, n)."""
-        net, moment = ca.SX.zeros(3), ca.SX.zeros(3)
-        for c_body, (c_ned, cv) in zip(
-            corners_body, _points_ned(rot, x, corners_body), strict=True
-        ):
-            depth = x[2] + c_ned[2]
-            touching = depth > 0.0
-            normal = ca.fmax(
-                ca.if_else(touching, con.stiffness_npm * depth + con.damping_nspm * cv[2], 0.0), 0.0
-            )
-            fric = ca.if_else(touching, -con.friction_nspm * cv[0:2], ca.DM.zeros(2))
-            f_body = rot.T @ ca.vertcat(fric, -normal)
-            net += f_body
-            moment += ca.cross(ca.DM(c_body), f_body)
-        return ca.reshape(wrench_pinv @ ca.vertcat(net, moment), 3, n)
+    terms = _PayloadTerms(physics) if payload is not None else None
 
     def deriv(yy):
         pos, vel, thr, rate, x = split(yy)
@@ -234,12 +254,8 @@ def build_step(physics) -> ca.Function:
             (thr[i] - v.drag_ns_per_m * (vel[i] - wind)) / v.mass_kg + GRAVITY_MPS2 * down
             for i in range(n)
         ]
-        if payload is not None:
-            _, pulls, rot = cables(pos, vel, x)
-            forces_body = ca.horzcat(*[rot.T @ f for f in pulls]) + contact_body(x, rot)
-            va = x[6:9] - wind
-            drag = -0.5 * AIR_DENSITY_KGPM3 * drg.area_m2 * drg.drag_coefficient
-            xdot = f_forces(x, forces_body, drag * ca.norm_2(va) * va)
+        if terms is not None:
+            xdot, pulls = terms.rate(pos, vel, x, wind)
             acc = [acc[i] - pulls[i] / v.mass_kg for i in range(n)]
         else:
             xdot = ca.SX.zeros(12)
@@ -270,7 +286,7 @@ def build_step(physics) -> ca.Function:
         below = pos[i][2] > 0.0
         pos[i] = ca.vertcat(pos[i][0], pos[i][1], ca.if_else(below, 0.0, pos[i][2]))
         vel[i] = ca.if_else(below, ca.DM.zeros(3), vel[i])
-    tension = cables(pos, vel, x)[0] if payload is not None else [ca.SX(0.0)] * n
+    tension = terms.cables(pos, vel, x)[0] if terms is not None else [ca.SX(0.0)] * n
     y_new = ca.vertcat(*pos, *vel, *thr, *rate, x, *integ1, *yaw1)
     name = f"mock_step_{n}"
     return ca.Function(
@@ -282,6 +298,71 @@ def build_step(physics) -> ca.Function:
 def _compiled_step(n, dt_s, vehicle, cable, contact, drag, payload) -> ca.Function:
     """The compiled step function per physics configuration (frozen parameters)."""
     return compiled(build_step(_Config(n, dt_s, vehicle, cable, contact, drag, payload)))
+
+
+def build_payload_step(physics) -> ca.Function:
+    """The payload's own step `(x, pos, vel, wind) → (x_new, tension)`: RK4 over the step of
+    the payload on cables hung from vehicles moving from `pos` (3n) at `vel` (3n), as
+    :meth:`MultiliftPhysics.step_payload_reference` writes it; the tensions at the step's end."""
+    n, dt = physics.n, physics.dt_s
+    terms = _PayloadTerms(physics)
+    x, wind = ca.SX.sym("x", 12), ca.SX.sym("wind", 3)
+    pos, vel = ca.SX.sym("pos", 3 * n), ca.SX.sym("vel", 3 * n)
+    vels = [vel[3 * i : 3 * i + 3] for i in range(n)]
+
+    def at(tau):
+        return [pos[3 * i : 3 * i + 3] + tau * vels[i] for i in range(n)]
+
+    def xdot(xx, tau):
+        return terms.rate(at(tau), vels, xx, wind)[0]
+
+    k1 = xdot(x, 0.0)
+    k2 = xdot(x + 0.5 * dt * k1, 0.5 * dt)
+    k3 = xdot(x + 0.5 * dt * k2, 0.5 * dt)
+    k4 = xdot(x + dt * k3, dt)
+    x_new = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    tension = terms.cables(at(dt), vels, x_new)[0]
+    return ca.Function(
+        f"mock_payload_step_{n}",
+        [x, pos, vel, wind],
+        [x_new, ca.vertcat(*tension)],
+        ["x", "pos", "vel", "wind"],
+        ["x_new", "tension"],
+    )
+
+
+@lru_cache(maxsize=32)
+def _compiled_payload_step(n, dt_s, cable, contact, drag, payload) -> ca.Function:
+    """The compiled payload step per configuration (frozen parameters)."""
+    return compiled(build_payload_step(_Config(n, dt_s, None, cable, contact, drag, payload)))
+
+
+class CompiledPayloadStep:
+    """The compiled payload step of one `MultiliftPhysics`, through CasADi's zero-copy
+    buffers (converting to and from CasADi's matrices costs more than the step)."""
+
+    def __init__(self, physics) -> None:
+        n = physics.n
+        self.fn = _compiled_payload_step(
+            n, physics.dt_s, physics.cable, physics.contact, physics.drag, physics.payload
+        )
+        self.x, self.wind = np.zeros(12), np.zeros(3)
+        self.pos, self.vel = np.zeros(3 * n), np.zeros(3 * n)
+        self.x_new, self.tension = np.zeros(12), np.zeros(n)
+        self._buf, self._eval = self.fn.buffer()
+        for k, a in enumerate((self.x, self.pos, self.vel, self.wind)):
+            self._buf.set_arg(k, memoryview(a))
+        self._buf.set_res(0, memoryview(self.x_new))
+        self._buf.set_res(1, memoryview(self.tension))
+
+    def __call__(self, x, pos, vel, wind) -> tuple[np.ndarray, np.ndarray]:
+        """(the payload's new state, the cables' tensions), new arrays."""
+        self.x[:] = x
+        self.pos[:] = pos.ravel()
+        self.vel[:] = vel.ravel()
+        self.wind[:] = wind
+        self._eval()
+        return self.x_new.copy(), self.tension.copy()
 
 
 class CompiledStep:
