@@ -197,7 +197,7 @@ class MockProcess(MockChild):
         return self
 
 
-VIRTUAL_PAYLOAD_RATE_HZ = 250.0  # one RK4 step ≈ 1.1 ms on a loaded 2-core VM: 28 % of a core
+VIRTUAL_PAYLOAD_RATE_HZ = 250.0  # its soft cables allow it; the step's cost: DECISIONS 2026-12-21
 
 
 class VirtualPayloadProcess(MockChild):
