@@ -450,6 +450,11 @@ class MultiliftPhysics:
         if self._compiled is None:
             self._compiled = CompiledStep(self)
 
+    def prepare_payload(self) -> None:
+        """Build the compiled payload step now (:meth:`step_payload`), as :meth:`prepare`."""
+        if self._compiled_payload is None:
+            self._compiled_payload = CompiledPayloadStep(self)
+
     def step(self, commands: list[VehicleCommand]) -> None:
         """Advance one fixed step `dt_s` with the vehicles' commands held (compiled:
         :mod:`groundstation.mock.physics_step`, the arithmetic of :meth:`step_reference`)."""
@@ -599,8 +604,7 @@ class MultiliftPhysics:
         compiled: :func:`~groundstation.mock.physics_step.build_payload_step`, the arithmetic
         of :meth:`step_payload_reference`)."""
         s, dt = self.state, self.dt_s
-        if self._compiled_payload is None:
-            self._compiled_payload = CompiledPayloadStep(self)
+        self.prepare_payload()
         veh_pos = np.asarray(veh_pos_ned_m, dtype=float)
         veh_vel = np.array(veh_vel_ned_mps, dtype=float)
         s.payload_x, s.tension_n = self._compiled_payload(

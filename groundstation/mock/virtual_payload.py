@@ -157,14 +157,17 @@ class VirtualPayload:
             self.link.geo_origin = replace(self.origin, alt_m=0.0) if self.vision else self.origin
             self._fix = [(t, p - np.array([0, 0, ground_down]), v) for t, p, v in self._fix]
             centre = first.mean(axis=0)
-            self.physics = MultiliftPhysics(
-                self.params.n_cables,
-                self.params,
-                cable=replace(VIRTUAL_CABLE, length_m=self.params.cable_length_m),
-                dt_s=self.dt_s,
-                payload_start_ned_m=(centre[0], centre[1], 0.0),
-            )
+            self.physics = self._new_physics((centre[0], centre[1], 0.0))
             self._sim_s = now
+
+    def _new_physics(self, payload_start_ned_m) -> MultiliftPhysics:
+        return MultiliftPhysics(
+            self.params.n_cables,
+            self.params,
+            cable=replace(VIRTUAL_CABLE, length_m=self.params.cable_length_m),
+            dt_s=self.dt_s,
+            payload_start_ned_m=payload_start_ned_m,
+        )
 
     def _navigate(self, i: int, conn, msg, now: float, pos_ned_m: np.ndarray) -> None:
         """Motion capture for vehicle i: the frame's geodetic anchor first (SET_GPS_GLOBAL_
@@ -230,6 +233,8 @@ class VirtualPayload:
             select.select(fds, [], [], max(0.0, self._sim_s + self.dt_s - self.now_s()))
 
     def start(self) -> VirtualPayload:
+        # the compiled step built now (seconds on a fresh cache), not in the loop's first step
+        self._new_physics((0.0, 0.0, 0.0)).prepare_payload()
         self._thread = threading.Thread(target=self.run_forever, daemon=True)
         self._thread.start()
         return self
