@@ -14,7 +14,6 @@ import threading
 import time
 from collections import Counter
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -22,7 +21,6 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-import groundstation.sitl.hil.lockstep as lockstep_module
 from groundstation.geo import GeoOrigin
 from groundstation.mock.process import MockChild
 from groundstation.model import GRAVITY_MPS2
@@ -40,6 +38,7 @@ from groundstation.sitl.hil.transport import (
 )
 from groundstation.sitl.hil.world import LOCKSTEP_DT_S, WorldParams
 from tests.test_input_contract import FLAG_TEXT, PROPERTY
+from tests.test_multilift_sim import record_lockstep_waits
 
 P = QuadrotorParams()
 HOVER_CMD = P.vehicle.mass_kg * GRAVITY_MPS2 / P.vehicle.max_thrust_n
@@ -203,14 +202,7 @@ def test_the_lockstep_never_waits_for_a_serial_px4_and_its_motors_stop_when_it_s
     and armed state (as ESCs whose signal stops) while the SITL one stays in lockstep;
     answering again, it is back."""
     px4, device = px4_on_pty([0.625] * 4)
-    waits_on: list[list] = []  # the links of each of the step's waits (a select with a timeout)
-
-    def recorded_select(rlist, wlist, xlist, timeout):
-        if timeout:
-            waits_on.append(list(rlist))
-        return select.select(rlist, wlist, xlist, timeout)
-
-    monkeypatch.setattr(lockstep_module, "select", SimpleNamespace(select=recorded_select))
+    waits_on = record_lockstep_waits(monkeypatch)
     tcp = Px4SimLink(45)
     serial = Px4SimLink(46, transport=SerialPort(device))
     lockstep = Lockstep([tcp, serial])

@@ -110,14 +110,10 @@ def test_battery_status_carries_cells_current_and_time_left():
     assert msg.battery_remaining == round(b.soc * 100) and msg.time_remaining > 600
 
 
-def test_the_lockstep_waits_for_each_answer_and_not_for_a_silent_client(monkeypatch):
-    """Over real TCP on port 4560 + i: a client that answers every HIL_SENSOR with
-    HIL_ACTUATOR_CONTROLS gets its motor outputs into the step, each step waiting for its
-    answer; a client that has never answered is not waited for (every wait of the step's is on
-    the answering link alone). The stall timeout is long here: an answer late on a loaded
-    machine is waited for, and the silent client is left out whatever the timeout."""
-    monkeypatch.setattr(lockstep_module, "STALL_TIMEOUT_S", 60.0)
-    waits_on: list[list] = []  # the links of each of the step's waits (a select with a timeout)
+def record_lockstep_waits(monkeypatch) -> list[list]:
+    """The links of each wait the lockstep's steps make (a select with a timeout), appended
+    as they happen: what a step waited on, whatever the wall time it took."""
+    waits_on: list[list] = []
 
     def recorded_select(rlist, wlist, xlist, timeout):
         if timeout:
@@ -125,6 +121,17 @@ def test_the_lockstep_waits_for_each_answer_and_not_for_a_silent_client(monkeypa
         return select.select(rlist, wlist, xlist, timeout)
 
     monkeypatch.setattr(lockstep_module, "select", SimpleNamespace(select=recorded_select))
+    return waits_on
+
+
+def test_the_lockstep_waits_for_each_answer_and_not_for_a_silent_client(monkeypatch):
+    """Over real TCP on port 4560 + i: a client that answers every HIL_SENSOR with
+    HIL_ACTUATOR_CONTROLS gets its motor outputs into the step, each step waiting for its
+    answer; a client that has never answered is not waited for (every wait of the step's is on
+    the answering link alone). The stall timeout is long here: an answer late on a loaded
+    machine is waited for, and the silent client is left out whatever the timeout."""
+    monkeypatch.setattr(lockstep_module, "STALL_TIMEOUT_S", 60.0)
+    waits_on = record_lockstep_waits(monkeypatch)
     instances = [41, 42]
     links = [Px4SimLink(i) for i in instances]
     lockstep = Lockstep(links)
