@@ -1,7 +1,8 @@
 """How the operator's script ends a flight, in simulated time, each a flight of the hardware
 mission: a script that ends in LAND just lands; one that ends in the air is SAFETY, flown
 down through a 0.7 s glitch of every link (shorter than COM_OF_LOSS_T: the vehicles stay in
-offboard and the runner waits for them); a confirmed KILL in HOVER drops all four disarmed.
+offboard and the runner waits for them); a confirmed KILL in HOVER drops all four disarmed,
+the confirmation timed between the operator's two presses, not their arrivals.
 
 The outcomes the real-time mock flights asserted (`tests/test_fly_mock.py`), and more.
 """
@@ -12,8 +13,9 @@ import re
 
 import pytest
 
-from groundstation.mission.machine import State
+from groundstation.mission.machine import KILL_CONFIRM_WINDOW_S, Event, State
 from groundstation.mission.records import EventKind
+from groundstation.simtime.flight import ExternalEvent
 from tests.simtime_support import (
     assert_all_down_and_disarmed,
     events,
@@ -85,7 +87,11 @@ def test_a_script_that_ends_in_the_air_lands_by_safety_through_a_glitch_of_every
 
 @pytest.fixture(scope="module")
 def killed():
-    return fly("TAKE_OFF\nwait HOVER\nsleep 1\nKILL\nsleep 0.5\nKILL\nsleep 5\n")
+    """Two KILLs 3.5 s apart (the second a new request), then a third pressed 0.5 s after
+    the second that reaches the runner 3.5 s late: 4 s after the second, it confirms."""
+    late = ExternalEvent(State.HOVER, 8.5, Event.KILL, "keyboard", late_s=3.5)
+    script = "TAKE_OFF\nwait HOVER\nsleep 1\nKILL\nsleep 3.5\nKILL\nsleep 9\n"
+    return fly(script, externals=[late])
 
 
 def test_kill_in_hover_drops_all_four_disarmed(killed):
@@ -94,12 +100,15 @@ def test_kill_in_hover_drops_all_four_disarmed(killed):
     assert result.reason == "killed by the operator"
     assert transitions(killed.records) == [State.TAKE_OFF, State.HOVER, State.GROUND]
     kills = [e for e in events(killed.records, EventKind.COMMAND) if e.text.startswith("KILL")]
-    assert len(kills) == 2 and "kill requested" in kills[0].text
-    assert "kill confirmed" in kills[1].text
-    assert kills[1].t_mono_s - kills[0].t_mono_s == pytest.approx(0.5, abs=0.03)
+    assert [k.source for k in kills] == ["script", "script", "keyboard"]
+    assert ["kill requested" in k.text for k in kills] == [True, True, False]
+    assert "kill confirmed" in kills[2].text
+    assert kills[1].t_mono_s - kills[0].t_mono_s == pytest.approx(3.5, abs=0.03)
+    assert kills[2].t_mono_s - kills[1].t_mono_s == pytest.approx(4.0, abs=0.03)  # arrivals
+    assert kills[2].t_mono_s - kills[1].t_mono_s > KILL_CONFIRM_WINDOW_S
     (action,) = [e for e in events(killed.records, EventKind.ACTION) if e.text.startswith("kill:")]
     assert action.ok and action.text == "kill: all four ok"
-    assert 0.0 <= action.t_mono_s - kills[1].t_mono_s < ACK_MAX_S  # four force-disarms ACKed
+    assert 0.0 <= action.t_mono_s - kills[2].t_mono_s < ACK_MAX_S  # four force-disarms ACKed
     assert ticks(killed.records)[-1].setpoints is None  # no setpoint after the kill
     truth = killed.truth
     assert_all_down_and_disarmed(truth)  # fell from the hover: no thrust once disarmed

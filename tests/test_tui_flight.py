@@ -232,9 +232,9 @@ async def _fly(pilot, app, session, plans, hardware, live, shown):
         return any("re-planner ready" in t for t in texts[over:])
 
     await wait_for(pilot, next_replanner_ready, 120, "the next runner's re-planner")
-    # The second y follows the screen's own prompt, as an operator's does: waiting for the
-    # runner's answer first spent the window on the round trip (beside two busy loops the
-    # KILLs then came more than 3 s apart).
+    # The second y follows the screen's own prompt, as an operator's does. The window is
+    # timed between the two presses (each command carries when it was pressed): beside two
+    # busy loops the KILLs once reached the runner more than 3 s apart.
     await pilot.press("k", "y")
     await wait_for(pilot, lambda: "Press y again" in screen_text(app), 5, "the prompt")
     await pilot.press("y")

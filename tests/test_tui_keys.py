@@ -14,7 +14,7 @@ from groundstation.fleet.config import all_of, load_fleet
 from groundstation.fly.assembly import FlightSpec
 from groundstation.fly.logcapture import captured_logs
 from groundstation.fly.plans import list_plans
-from groundstation.fly.wire import SideStatus
+from groundstation.fly.wire import SideStatus, ToSide
 from groundstation.mission.machine import Event, State
 from groundstation.mission.records import MissionEvent
 from groundstation.operator.commands import Command
@@ -184,3 +184,22 @@ def test_lines_are_stamped_in_the_flights_time_not_this_processs():
     link.note("ui", "after the event")
     stamp = link.feed[-1].t_utc_ns
     assert hour_ago_ns <= stamp < hour_ago_ns + 10**9
+
+
+def test_a_command_carries_when_it_was_pressed_in_the_flights_clock():
+    """The runner times a kill's confirmation between the two presses: each command goes to
+    the flight side with its press as the flight's time (None before the first record)."""
+    plans = list_plans(ROOT / "missions" / "plans")
+    link = FlightLink(
+        FlightSpec(load_fleet(ROOT / "missions" / "fleet.toml"), log_dir="/tmp"), plans
+    )
+    link.command(Command.KILL, "keyboard", pressed_s=time.monotonic())
+    assert link._commands_in.recv() == (ToSide.COMMAND, Command.KILL, "keyboard", None)
+    event = next(r for r in recorded(State.HOVER) if isinstance(r, MissionEvent))
+    link._on_batch(SideStatus(), [replace(event, t_mono_s=1000.0)])  # a flight clock far off
+    link.command(Command.KILL, "gamepad", pressed_s=time.monotonic() - 2.0)  # 2 s ago
+    kind, command, source, pressed_s = link._commands_in.recv()
+    assert (kind, command, source) == (ToSide.COMMAND, Command.KILL, "gamepad")
+    assert 998.0 <= pressed_s < 998.5  # 2 s before now, in the record's clock
+    link.command(Command.HOLD, "keyboard")  # now
+    assert 1000.0 <= link._commands_in.recv()[3] < 1000.5

@@ -156,7 +156,7 @@ class FlightSide:
     def _dispatch(self, msg: tuple) -> None:
         kind = msg[0]
         if kind == ToSide.COMMAND:
-            self._on_command(msg[1], msg[2])
+            self._on_command(*msg[1:])
         elif kind == ToSide.GAMEPAD_LOST:
             self._on_gamepad_lost(msg[1])
         elif kind == ToSide.STOP:
@@ -191,7 +191,7 @@ class FlightSide:
             self._log(alarm)
         runner.submit(Event.SAFETY, LINK_SOURCE)
 
-    def _on_command(self, command: Command, source: str) -> None:
+    def _on_command(self, command: Command, source: str, pressed_s: float | None) -> None:
         runner = self.runner
         if command in (Command.PLAN_PREV, Command.PLAN_NEXT):
             self._pick(+1 if command is Command.PLAN_NEXT else -1, source)
@@ -210,7 +210,7 @@ class FlightSide:
         waypoint = None
         if event is Event.GOTO and runner.goto_targets:
             waypoint = runner.goto_targets[self._goto_pick % len(runner.goto_targets)]
-        runner.submit(event, source, waypoint)
+        runner.submit(event, source, waypoint, pressed_s)
 
     def _pick(self, step: int, source: str) -> None:
         """On the ground the plan to fly; once the take-off is commanded, GOTO's waypoint."""

@@ -34,7 +34,8 @@ class LogLine:
 
 
 class ToSide:
-    """The messages the UI sends: ``(COMMAND, Command, source)``, ``(GAMEPAD_LOST, name)``,
+    """The messages the UI sends: ``(COMMAND, Command, source, pressed_s)`` (when it was
+    pressed, in the flight's clock; None before the first record), ``(GAMEPAD_LOST, name)``,
     ``(STOP,)`` (end the session; airborne, that is SAFETY first)."""
 
     COMMAND = "command"

@@ -46,7 +46,8 @@ class Commands:
         self._state = state
         self._finish = finish
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._queue: asyncio.Queue[tuple[Event, str, str | None]] = asyncio.Queue()
+        # (event, source, GOTO's waypoint, when the operator made it on the runner's clock)
+        self._queue: asyncio.Queue[tuple[Event, str, str | None, float | None]] = asyncio.Queue()
         self.stopping = False  # stop() was called: nothing new starts
         self._closed = False  # the last tick has run: everything is refused
         self._preflight: asyncio.Task | None = None
@@ -56,7 +57,13 @@ class Commands:
         """The loop the runner ticks on: commands from other threads are queued through it."""
         self._loop = loop
 
-    def submit(self, event: Event, source: str, waypoint: str | None = None) -> None:
+    def submit(
+        self,
+        event: Event,
+        source: str,
+        waypoint: str | None = None,
+        pressed_s: float | None = None,
+    ) -> None:
         """Queue a command for the next tick; safe to call from any thread."""
         if self._loop is None:
             raise RuntimeError("the runner is not running")
@@ -65,22 +72,28 @@ class Commands:
         except RuntimeError:  # another thread, no loop of its own
             on_loop = False
         if on_loop:  # queued now: the next tick (and next_tick()) sees it
-            self.accept(event, source, waypoint)
+            self.accept(event, source, waypoint, pressed_s)
         else:
-            self._loop.call_soon_threadsafe(self.accept, event, source, waypoint)
+            self._loop.call_soon_threadsafe(self.accept, event, source, waypoint, pressed_s)
 
-    def accept(self, event: Event, source: str, waypoint: str | None = None) -> None:
+    def accept(
+        self,
+        event: Event,
+        source: str,
+        waypoint: str | None = None,
+        pressed_s: float | None = None,
+    ) -> None:
         """On the loop: queue a command for the next tick, or refuse it once closed."""
         if self._closed:
             self._refuse_stopped(event, source)
         else:
-            self._queue.put_nowait((event, source, waypoint))
+            self._queue.put_nowait((event, source, waypoint, pressed_s))
 
     def close(self) -> None:
         """No tick will come: refuse what is queued and everything from now on."""
         self._closed = True
         while not self._queue.empty():
-            event, source, _ = self._queue.get_nowait()
+            event, source, *_ = self._queue.get_nowait()
             self._refuse_stopped(event, source)
 
     def not_done(self, event: Event, source: str, verdict: str, why: str) -> None:
@@ -96,7 +109,9 @@ class Commands:
         while not self._queue.empty():
             self._on_command(*self._queue.get_nowait(), snap)
 
-    def _on_command(self, event: Event, source: str, waypoint: str | None, snap) -> None:
+    def _on_command(
+        self, event: Event, source: str, waypoint: str | None, pressed_s: float | None, snap
+    ) -> None:
         apply, state = self.ctx.apply, self._state()
         if self.stopping:  # the tick after stop(): nothing new starts
             self._refuse_stopped(event, source)
@@ -119,7 +134,7 @@ class Commands:
                 self._call_off_reason = f"called off by {event.label} from {source}"
                 preflight.cancel()
             kind = EventKind.ALARM if event.kind.value == "alarm" else EventKind.COMMAND
-            apply(event, source, kind)
+            apply(event, source, kind, pressed_s=pressed_s)
 
     @staticmethod
     def _running(task: asyncio.Task | None) -> bool:

@@ -117,10 +117,17 @@ class MissionRunner:
         failure is RECORDER_FAILED (an alarm the operator sees; the flight goes on)."""
         self._commands.recorder = recorder
 
-    def submit(self, event: Event, source: str = "script", waypoint: str | None = None) -> None:
+    def submit(
+        self,
+        event: Event,
+        source: str = "script",
+        waypoint: str | None = None,
+        pressed_s: float | None = None,
+    ) -> None:
         """Queue an operator command (or an external alarm such as GAMEPAD_LOST) for the next
-        tick, GOTO with its `waypoint`; safe to call from any thread."""
-        self._commands.submit(event, source, waypoint)
+        tick, GOTO with its `waypoint`, made at `pressed_s` on the runner's clock (when it
+        is applied if None); safe to call from any thread."""
+        self._commands.submit(event, source, waypoint, pressed_s)
 
     @property
     def replan_status(self) -> str:
@@ -246,12 +253,14 @@ class MissionRunner:
         kind: EventKind,
         reason: str = "",
         conditions: Conditions | None = None,
+        pressed_s: float | None = None,
     ) -> Outcome:
-        """Step the machine with `event`, say the outcome, and enter the new phase."""
+        """Step the machine with `event` as of `pressed_s` (when the operator made it; now
+        if None, never later than now), say the outcome, and enter the new phase."""
         before = self._machine.state
-        self._machine, out = step(
-            self._machine, event, self.clock.now_s(), conditions or Conditions()
-        )
+        now = self.clock.now_s()
+        at_s = now if pressed_s is None else min(pressed_s, now)
+        self._machine, out = step(self._machine, event, at_s, conditions or Conditions())
         self._ctx.bus.event(kind, out.describe(source, reason), not out.refused, source, out)
         if out.moved:
             if out.after is State.SAFETY:

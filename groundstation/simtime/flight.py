@@ -52,12 +52,14 @@ ACTIONS_S = 1.0  # after the flight, for the last actions (disarm retries, kill)
 
 @dataclass(frozen=True)
 class ExternalEvent:
-    """`event` from `source` submitted `after_s` seconds after the mission enters `state`."""
+    """`event` from `source` submitted `after_s` seconds after the mission enters `state`,
+    made `late_s` before it reaches the runner (an operator's press crossing a loaded UI)."""
 
     state: State
     after_s: float
     event: Event
     source: str
+    late_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -125,9 +127,13 @@ def _submit_external(runner: MissionRunner, externals: Iterable[ExternalEvent | 
             if isinstance(e, Stall):
                 loop.call_later(e.after_s, loop.advance, e.duration_s)
             else:
-                loop.call_later(e.after_s, runner.submit, e.event, e.source)
+                loop.call_later(e.after_s, _submit_late, runner, e)
 
     return listener
+
+
+def _submit_late(runner: MissionRunner, e: ExternalEvent) -> None:
+    runner.submit(e.event, e.source, None, runner.clock.now_s() - e.late_s)
 
 
 async def _fly_runner(fleet, plan, steps, config, listeners, recorder, externals):

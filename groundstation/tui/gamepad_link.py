@@ -24,7 +24,7 @@ def start_gamepad(link: FlightLink, mapping: GamepadMapping) -> GamepadThread:
 
     thread = GamepadThread(
         mapping,
-        lambda command, _t: link.command(command, "gamepad"),
+        lambda command, pressed_s: link.command(command, "gamepad", pressed_s),
         on_connection,
         timeout_s=link.fleet_config.limits.gamepad_timeout_s,
     )

@@ -101,8 +101,15 @@ class FlightLink:
         status = self.gamepad.status
         if status.last_command_s is None or self._flight_time is None:
             return status
+        return replace(status, last_command_s=self._flight_s_at(status.last_command_s))
+
+    def _flight_s_at(self, monotonic_s: float) -> float | None:
+        """A moment of this process's monotonic clock in the flight's clock: as long before
+        (or after) the latest record's time as it was before that record came."""
+        if self._flight_time is None:
+            return None
         flight_s, _, came_s = self._flight_time
-        return replace(status, last_command_s=flight_s - (came_s - status.last_command_s))
+        return flight_s - (came_s - monotonic_s)
 
     def flight_utc_ns(self) -> int:
         """Now, as the flight's UTC (a simulator's clock may not be this process's): as long
@@ -112,9 +119,13 @@ class FlightLink:
         _, utc_ns, came_s = self._flight_time
         return utc_ns + round((time.monotonic() - came_s) * 1e9)
 
-    def command(self, command: Command, source: str) -> None:
-        """An operator command from the keyboard or the gamepad (any thread)."""
-        self._send((ToSide.COMMAND, command, source))
+    def command(self, command: Command, source: str, pressed_s: float | None = None) -> None:
+        """An operator command from the keyboard or the gamepad (any thread), pressed at
+        `pressed_s` on this process's monotonic clock (now if None). It carries that moment
+        in the flight's clock: the runner times a kill's confirmation between the operator's
+        two presses, not between their arrivals (under load the trip spent the window)."""
+        at_s = time.monotonic() if pressed_s is None else pressed_s
+        self._send((ToSide.COMMAND, command, source, self._flight_s_at(at_s)))
 
     def gamepad_lost(self, name: str) -> None:
         """The active pad disappeared: SAFETY while airborne (the runner's GAMEPAD_LOST),
