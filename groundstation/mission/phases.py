@@ -79,8 +79,7 @@ class PhaseContext:
     """Everything a phase works with: the fleet, the session's configuration, the shaping
     pipeline, the controllers, where to say things, where to run tasks, how to feed the
     machine an event (`apply(event, source, kind, reason="", conditions=None, pressed_s=None)`),
-    and the
-    flight's memory. The controllers are built when the runner starts (None before)."""
+    and the flight's memory. The controllers are built when the runner starts (None before)."""
 
     fleet: Fleet
     config: RunnerConfig
