@@ -299,7 +299,8 @@ class _Fields:
 
 
 class SimPayloadLink:
-    """The payload's state source: ODOMETRY from its mock system, parsed on arrival."""
+    """The payload's state source: ODOMETRY from its mock system, parsed when first read
+    (it arrives at twice the runner's rate; most are never read)."""
 
     def __init__(self, source: PayloadSource, link: InProcessLink, clock: Clock) -> None:
         self.source = source
@@ -307,14 +308,18 @@ class SimPayloadLink:
         self._clock = clock
         self._answers = _Answers()
         self._state = np.full(12, math.nan)
+        self._odometry = None  # the last ODOMETRY, until parsed into `_state`
         self._rx_s = -math.inf
 
     def on_message(self, msg, now_s: float) -> None:
         if msg.get_type() == "ODOMETRY":
-            self._state, self._rx_s = payload_state_from_odometry(_Fields(msg)), now_s
+            self._odometry, self._rx_s = msg, now_s
         self._answers.offer(msg)
 
     def estimate(self, now_s: float) -> PayloadEstimate:
+        if self._odometry is not None:
+            self._state = payload_state_from_odometry(_Fields(self._odometry))
+            self._odometry = None
         return PayloadEstimate(self._state.copy(), now_s - self._rx_s)
 
     async def gps_origin(self, timeout_s: float = 2.0) -> GeoOrigin | None:
