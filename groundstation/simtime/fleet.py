@@ -13,7 +13,6 @@ then what reached the ground station goes to its links. The world's time is the 
 from __future__ import annotations
 
 import asyncio
-import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -22,6 +21,7 @@ from groundstation.fleet.errors import FleetError
 from groundstation.fleet.fleet import BATTERY_RATE_HZ, Fleet
 from groundstation.fleet.frames import FrameError, frame_offsets_ned_m
 from groundstation.fleet.snapshot import FleetSnapshot
+from groundstation.mock.autopilot import Autopilot
 from groundstation.mock.payload_link import PayloadLink
 from groundstation.mock.world import MockWorld
 from groundstation.simtime.loop import VirtualClock
@@ -71,6 +71,7 @@ class SimFleet:
             )
             self._payload_system.geo_origin = world.autopilots[0].origin
         world.attach_links(self._links, self._payload_transport)
+        self._all_links = (*self._links, *filter(None, (self._payload_transport,)))
         self._driver: asyncio.Task | None = None
 
     @classmethod
@@ -125,20 +126,21 @@ class SimFleet:
         skip_to = getattr(loop, "skip_to", None)
         world = self.world
         dt = world.physics.dt_s
-        t0, k = self.clock.now_s() - world.sim_s, world.steps
-        slept_s = self.clock.now_s()
+        now_s = self.clock.now_s
+        t0, k = now_s() - world.sim_s, world.steps
+        slept_s = now_s()
         while True:
             self._round()
             k += 1
             quiet_until, deliver_at = self._quiet_until_s()
             while True:
-                now = self.clock.now_s()
+                now = now_s()
                 delay = t0 + k * dt - now
                 if skip_to is None or now - slept_s >= MAX_SKIP_S or not skip_to(delay):
                     await asyncio.sleep(delay)
-                    slept_s = self.clock.now_s()
+                    slept_s = now_s()
                     break
-                if world.sim_s >= quiet_until or self.clock.now_s() >= deliver_at:
+                if world.sim_s >= quiet_until or now_s() >= deliver_at:
                     break  # something is due in this round: the whole round
                 world.step()  # a round with nothing due but the step
                 k += 1
@@ -147,14 +149,15 @@ class SimFleet:
         """(world time from which a round has more to do than its physics step, loop time
         from which something reaches the ground station), as of now; nothing outside the
         world changes either until the loop runs something else (which ends the skip)."""
-        links = (*self._links, *filter(None, (self._payload_transport,)))
+        links, world = self._all_links, self.world
         quiet = min(
-            min(link.next_up_s() for link in links),
-            min(ap.next_update_s() for ap in self.world.autopilots),
-            self.world.next_faults_s(),
-            self._payload_system.next_update_s() if self._payload_system else math.inf,
+            world.next_faults_s(),
+            *map(InProcessLink.next_up_s, links),
+            *map(Autopilot.next_update_s, world.autopilots),
         )
-        return quiet, min(link.next_down_s() for link in links)
+        if self._payload_system is not None:
+            quiet = min(quiet, self._payload_system.next_update_s())
+        return quiet, min(map(InProcessLink.next_down_s, links))
 
     def _round(self) -> None:
         """One round of the world at its time, then one physics step; deliveries to the
