@@ -130,7 +130,9 @@ class SimVehicleLink(LatestValues):
         """Take one message from the vehicle, received at `now_s`."""
         self._heard_s = now_s
         kind = msg.get_type()
-        self._heard_kinds.add(kind)
+        new_kind = kind not in self._heard_kinds
+        if new_kind:
+            self._heard_kinds.add(kind)
         if kind == "HEARTBEAT":
             self._armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
@@ -159,9 +161,10 @@ class SimVehicleLink(LatestValues):
             self._battery_s = now_s
         elif kind == "STATUSTEXT":
             self._text = _text(msg.text)
-        self._health_missing = self._sensors_missing + tuple(
-            what for what, needed in _POSITION_MESSAGES if needed not in self._heard_kinds
-        )
+        if new_kind or kind == "SYS_STATUS":  # else what is missing stands
+            self._health_missing = self._sensors_missing + tuple(
+                what for what, needed in _POSITION_MESSAGES if needed not in self._heard_kinds
+            )
         self._answers.offer(msg)
 
     # ------------------------------------------------------------------ out
