@@ -18,7 +18,6 @@ compiled call, what the world steps at each physics step.
 from __future__ import annotations
 
 import math
-import operator
 from bisect import bisect_right
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -168,18 +167,11 @@ class CompiledBatteries:
         for k, a in enumerate((self._thrust, self._armed, self._state)):
             self._buf.set_arg(k, memoryview(a))
         self._buf.set_res(0, memoryview(self._out))
-        # where (soc, consumed, energy) of each vehicle lie in `_out`, in `_state`'s order
-        self._state_in_out = np.array([6 * i + k for i in range(n) for k in (0, 4, 5)])
-        self._returned: tuple[BatteryState, ...] = ()  # what the last call made (its own copy)
 
     def __call__(self, thrust_ned_n, armed, states) -> list[BatteryState]:
         self._thrust[:] = thrust_ned_n.ravel()
         self._armed[:] = armed
-        if len(states) == len(self._returned) and all(map(operator.is_, states, self._returned)):
-            np.take(self._out, self._state_in_out, out=self._state)  # the same floats
-        else:  # first call, or a state set from outside (a fault's state of charge)
-            self._state[:] = [v for b in states for v in (b.soc, b.consumed_mah, b.energy_j)]
+        self._state[:] = [v for b in states for v in (b.soc, b.consumed_mah, b.energy_j)]
         self._eval()
         out = iter(self._out.tolist())
-        self._returned = tuple(map(BatteryState._make, zip(*[out] * 6, strict=True)))
-        return list(self._returned)
+        return list(map(BatteryState._make, zip(*[out] * 6, strict=True)))  # 6 fields each
