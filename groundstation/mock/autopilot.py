@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -72,18 +72,19 @@ class OffboardSetpoint:
     yaw_rad: float | None
 
 
+def _setpoint_vector(ignored: int, a, b, c) -> tuple[float, float, float] | None:
+    """One vector of a setpoint; None if its mask bits (`ignored`) are set or it is not finite."""
+    if ignored or not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+        return None
+    return (float(a), float(b), float(c))
+
+
 def decode_setpoint(msg, yaw_now_rad: float) -> OffboardSetpoint | None:
     """Decode a SET_POSITION_TARGET_LOCAL_NED; None if its frame is not supported."""
     mask = msg.type_mask
-
-    def vec(bits, a, b, c):
-        if mask & bits or not all(math.isfinite(v) for v in (a, b, c)):
-            return None
-        return (float(a), float(b), float(c))
-
-    pos = vec(_IGNORE_POS, msg.x, msg.y, msg.z)
-    vel = vec(_IGNORE_VEL, msg.vx, msg.vy, msg.vz)
-    acc = vec(_IGNORE_ACC, msg.afx, msg.afy, msg.afz)
+    pos = _setpoint_vector(mask & _IGNORE_POS, msg.x, msg.y, msg.z)
+    vel = _setpoint_vector(mask & _IGNORE_VEL, msg.vx, msg.vy, msg.vz)
+    acc = _setpoint_vector(mask & _IGNORE_ACC, msg.afx, msg.afy, msg.afz)
     if msg.coordinate_frame == mavlink.MAV_FRAME_BODY_NED:
         c, s = math.cos(yaw_now_rad), math.sin(yaw_now_rad)
 
@@ -427,17 +428,16 @@ class Autopilot:
     # ------------------------------------------------------------------ offboard
 
     def _on_setpoint(self, msg, now_s: float) -> None:
-        yaw_now = tm.euler_from_quaternion(self._snap.quaternion)[2] if self._snap else 0.0
+        body = msg.coordinate_frame == mavlink.MAV_FRAME_BODY_NED  # only it needs the yaw
+        snap = self._snap
+        yaw_now = tm.euler_from_quaternion(snap.quaternion)[2] if snap and body else 0.0
         sp = decode_setpoint(msg, yaw_now)
         if sp is None:
             return
         if sp.pos_ned_m is not None:  # the vehicle's own frame → the world's
-            sp = replace(
-                sp,
-                pos_ned_m=tuple(
-                    p + o for p, o in zip(sp.pos_ned_m, self.local_origin_ned_m, strict=True)
-                ),
-            )
+            (x, y, z), (ox, oy, oz) = sp.pos_ned_m, self.local_origin_ned_m
+            pos = (x + ox, y + oy, z + oz)
+            sp = OffboardSetpoint(pos, sp.vel_ned_mps, sp.acc_ned_mps2, sp.yaw_rad)
         self._sp_times.append(now_s)
         self._sp = sp
         if self.mode == "OFFBOARD" and sp.yaw_rad is not None:
