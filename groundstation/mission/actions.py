@@ -56,8 +56,9 @@ async def px4_land(link, bus: Publisher) -> None:
 
 
 def send_setpoints(vehicles: Sequence, sp: VehicleSetpoints, handed_over: set[int]) -> None:
-    """Vehicle i its row of `sp`, except those handed to PX4's own Land (by cable)."""
+    """Vehicle i its row of `sp`, except those handed to PX4's own Land (by cable); the
+    rows as Python floats (the same values: cheaper to use than numpy's scalars)."""
+    pos, vel, acc = sp.pos_ned_m.tolist(), sp.vel_ned_mps.tolist(), sp.acc_ned_mps2.tolist()
     for i, link in enumerate(vehicles):
         if link.slot.cable not in handed_over:
-            pos, vel, acc = sp.pos_ned_m[i], sp.vel_ned_mps[i], sp.acc_ned_mps2[i]
-            link.send_setpoint(Setpoint(tuple(pos), tuple(vel), tuple(acc)))
+            link.send_setpoint(Setpoint(tuple(pos[i]), tuple(vel[i]), tuple(acc[i])))
