@@ -563,9 +563,12 @@ class Autopilot:
             self.failsafe = reason
 
     def _check_battery(self, now_s: float, snap: tm.VehicleSnapshot) -> None:
-        soc, p = snap.battery.soc, self.params
-        thresholds = (p["BAT_LOW_THR"], p["BAT_CRIT_THR"], p["BAT_EMERGEN_THR"])
-        level = sum(1 for thr in thresholds if px4.battery_below(soc, thr))
+        soc, p, below = snap.battery.soc, self.params, px4.battery_below
+        level = (
+            below(soc, p["BAT_LOW_THR"])
+            + below(soc, p["BAT_CRIT_THR"])
+            + below(soc, p["BAT_EMERGEN_THR"])
+        )  # how many thresholds it is under, 0..3
         if level <= self._battery_level:
             return
         self._battery_level = level
