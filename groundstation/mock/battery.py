@@ -173,5 +173,5 @@ class CompiledBatteries:
         self._armed[:] = armed
         self._state[:] = [v for b in states for v in (b.soc, b.consumed_mah, b.energy_j)]
         self._eval()
-        out = self._out.tolist()
-        return [BatteryState(*out[6 * i : 6 * i + 6]) for i in range(self.n)]
+        out = iter(self._out.tolist())
+        return list(map(BatteryState._make, zip(*[out] * 6, strict=True)))  # 6 fields each

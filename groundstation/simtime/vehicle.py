@@ -130,7 +130,9 @@ class SimVehicleLink(LatestValues):
         """Take one message from the vehicle, received at `now_s`."""
         self._heard_s = now_s
         kind = msg.get_type()
-        self._heard_kinds.add(kind)
+        new_kind = kind not in self._heard_kinds
+        if new_kind:
+            self._heard_kinds.add(kind)
         if kind == "HEARTBEAT":
             self._armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
@@ -159,9 +161,10 @@ class SimVehicleLink(LatestValues):
             self._battery_s = now_s
         elif kind == "STATUSTEXT":
             self._text = _text(msg.text)
-        self._health_missing = self._sensors_missing + tuple(
-            what for what, needed in _POSITION_MESSAGES if needed not in self._heard_kinds
-        )
+        if new_kind or kind == "SYS_STATUS":  # else what is missing stands
+            self._health_missing = self._sensors_missing + tuple(
+                what for what, needed in _POSITION_MESSAGES if needed not in self._heard_kinds
+            )
         self._answers.offer(msg)
 
     # ------------------------------------------------------------------ out
@@ -299,7 +302,8 @@ class _Fields:
 
 
 class SimPayloadLink:
-    """The payload's state source: ODOMETRY from its mock system, parsed on arrival."""
+    """The payload's state source: ODOMETRY from its mock system, parsed when first read
+    (it arrives at twice the runner's rate; most are never read)."""
 
     def __init__(self, source: PayloadSource, link: InProcessLink, clock: Clock) -> None:
         self.source = source
@@ -307,14 +311,18 @@ class SimPayloadLink:
         self._clock = clock
         self._answers = _Answers()
         self._state = np.full(12, math.nan)
+        self._odometry = None  # the last ODOMETRY, until parsed into `_state`
         self._rx_s = -math.inf
 
     def on_message(self, msg, now_s: float) -> None:
         if msg.get_type() == "ODOMETRY":
-            self._state, self._rx_s = payload_state_from_odometry(_Fields(msg)), now_s
+            self._odometry, self._rx_s = msg, now_s
         self._answers.offer(msg)
 
     def estimate(self, now_s: float) -> PayloadEstimate:
+        if self._odometry is not None:
+            self._state = payload_state_from_odometry(_Fields(self._odometry))
+            self._odometry = None
         return PayloadEstimate(self._state.copy(), now_s - self._rx_s)
 
     async def gps_origin(self, timeout_s: float = 2.0) -> GeoOrigin | None:
