@@ -2,8 +2,12 @@
 short, an alarm (and the flight flown on) when the disk fills in the air.
 
 Each case is a tmpfs of a chosen size mounted in the test's temporary directory (root only:
-CI runs as root), flown once through `groundstation fly --headless --mock`; a third writes a
-synthetic flight through the recorder onto a small tmpfs, with no vehicles.
+CI runs as root). The short space is flown once through `groundstation fly --headless
+--mock`; the disk filling in FOLLOW_TRAJ is the whole default script in simulated time (the
+runner and recorder `fly` uses, the simulated clock held while the disk fills and the writer
+fails), and what the command line does with a failed log (the alarm's line, the summary, the
+line on stderr, exit 1) a real-time climb and landing with the disk filled at its take-off;
+a synthetic flight is written through the recorder onto a small tmpfs, with no vehicles.
 """
 
 from __future__ import annotations
@@ -26,9 +30,20 @@ from groundstation.fleet.config import load_fleet
 from groundstation.flightlog import read_flight
 from groundstation.flightlog.recorder import RecorderError
 from groundstation.flightlog.synthetic import write_synthetic_flight
+from groundstation.mission.machine import State
 from groundstation.mission.preflight import check_log_space, log_bytes_needed
+from groundstation.mission.recording import open_flight_log
+from groundstation.mission.records import EventKind, TickRecord
+from groundstation.mission.script import load_script
 from groundstation.planning.planfile import load_plan
-from tests.simtime_support import TRACKING_BOUNDS_M
+from groundstation.simtime.flight import fly_simulated, load_inputs
+from tests.simtime_support import (
+    PERIOD_S,
+    TRACKING_BOUNDS_M,
+    assert_all_down_and_disarmed,
+    events,
+    transitions,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 PLAN = ROOT / "missions" / "plans" / "hardware.plan.json"
@@ -91,9 +106,12 @@ def _follow_on_disk(path: Path) -> bool:
     return bool(follow) and bool((log.cable.utc_ns >= follow[0]).any())
 
 
-def _fly(log_dir: Path, stderr_path: Path, on_line=None) -> tuple[int, list[str]]:
-    """`groundstation fly --headless --mock` (the default script) logging to `log_dir`;
-    `on_line(line)` sees each stdout line as it comes. Returns (exit code, stdout lines)."""
+def _fly(
+    log_dir: Path, stderr_path: Path, on_line=None, script: Path | None = None
+) -> tuple[int, list[str]]:
+    """`groundstation fly --headless --mock` (`script`, default: the default script) logging
+    to `log_dir`; `on_line(line)` sees each stdout line as it comes. Returns (exit code,
+    stdout lines)."""
     with open(stderr_path, "w") as err:
         proc = subprocess.Popen(
             [
@@ -107,6 +125,7 @@ def _fly(log_dir: Path, stderr_path: Path, on_line=None) -> tuple[int, list[str]
                 str(PLAN),
                 "--log-dir",
                 str(log_dir),
+                *(["--script", str(script)] if script else []),
             ],
             cwd=ROOT,
             stdout=subprocess.PIPE,
@@ -203,62 +222,82 @@ def test_short_space_refuses_the_take_off_naming_the_space(tmpfs, tmp_path, caps
     assert report_err.count("\n") == 1 and str(log_path) in report_err, report_err
 
 
-@pytest.mark.wall_s(45)
+def _fly_simulated_filling_the_disk(log_dir: Path, after_s: float) -> dict:
+    """The default script in simulated time, recorded into `log_dir` as `fly` records it; at
+    the first FOLLOW_TRAJ tick `after_s` (flight time) into FOLLOW_TRAJ, with the log on disk
+    holding FOLLOW_TRAJ's first cable commands, the disk is filled and the flight held (the
+    simulated clock still) until the writer has failed. What the flight and the recorder's
+    close() left, and the filling tick's simulated time and UTC."""
+    config, plan = load_inputs(FLEET, PLAN)
+    recorder, log_listener = open_flight_log(log_dir, plan, PLAN, "ldp", config, 50.0)
+    seen: dict = {}
+
+    def fill_once(record) -> None:
+        if not isinstance(record, TickRecord) or record.state is not State.FOLLOW_TRAJ:
+            return
+        seen.setdefault("follow_s", record.snapshot.t_mono_s)
+        if "filled_s" in seen or record.snapshot.t_mono_s < seen["follow_s"] + after_s:
+            return
+        deadline = time.monotonic() + 10  # the writer flushes every 0.5 s of the wall's time
+        while not _follow_on_disk(recorder.path) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        _fill(log_dir)
+        while recorder.error is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        seen["filled_s"], seen["filled_utc_ns"] = record.snapshot.t_mono_s, record.snapshot.t_utc_ns
+
+    steps = load_script(None)
+    try:
+        seen["flight"] = fly_simulated(
+            config, plan, steps, listeners=[log_listener, fill_once], recorder=recorder
+        )
+    finally:
+        try:
+            recorder.close()
+        except RecorderError as exc:
+            seen["close_error"] = exc
+    seen["log_path"] = recorder.path
+    return seen
+
+
+@pytest.mark.alone  # CPU-bound for seconds: beside a real-time flight it starves it
 @pytest.mark.timeout(180)
 def test_a_disk_filling_in_flight_is_an_alarm_and_the_flight_goes_on(tmpfs, tmp_path, capsys):
-    """The disk is filled once the log on disk holds FOLLOW_TRAJ's first cable commands:
-    an alarm within 1 s of the failed write, the flight flown to its landing (the whole plan,
-    tracked within the hardware mission's bounds: the real-time flight that holds them), the
-    summary, one clean line about the log, exit 1, and a log that reads and reports."""
+    """Simulated time, the runner and recorder `fly` uses: the disk is filled 1 s into
+    FOLLOW_TRAJ, once the log on disk holds FOLLOW_TRAJ's first cable commands. RECORDER_FAILED
+    at the first tick after the failed write (its text: within 1 s), in FOLLOW_TRAJ, the
+    state kept; the flight flown to its landing (the whole plan, tracked within the hardware
+    mission's bounds, no SAFETY); close() raises one line naming the log and the OS error;
+    the log reads up to the failure and reports (`complete: false`, FOLLOW_TRAJ)."""
     log_dir = tmpfs(_needed_bytes() + (2 << 20))
-    seen: dict[str, float] = {}
-
-    def on_line(line: str) -> None:
-        if "transition: HOVER → FOLLOW_TRAJ" in line and "filled_s" not in seen:
-            (log,) = log_dir.glob("*.mcap")
-            deadline = time.monotonic() + 10
-            # FOLLOW_TRAJ's first cable commands on disk (two flushes after the transition's
-            # line were not: a loaded run's writer was behind, its log ended before them)
-            while not _follow_on_disk(log) and time.monotonic() < deadline:
-                time.sleep(0.05)
-            _fill(log_dir)
-            seen["filled_s"], seen["filled_utc_ns"] = time.monotonic(), time.time_ns()
-        elif "alarm: RECORDER_FAILED" in line and "alarm_s" not in seen:
-            seen["alarm_s"] = time.monotonic()
-
-    rc, lines = _fly(log_dir, tmp_path / "stderr.txt", on_line)
-    out, err = "".join(lines), (tmp_path / "stderr.txt").read_text()
-    (log_path,) = log_dir.glob("*.mcap")
-    assert "filled_s" in seen and "alarm_s" in seen, out + err
-    (alarm,) = [line for line in lines if "alarm: RECORDER_FAILED" in line]
-    print(f"disk full → alarm line read {seen['alarm_s'] - seen['filled_s']:.3f} s; {alarm}")
-    assert "[FOLLOW_TRAJ" in alarm and "stay (the flight goes on unrecorded)" in alarm, alarm
-    assert f"flight log {log_path} stopped" in alarm and NO_SPACE in alarm, alarm
-    delay_s = float(re.search(r"stopped (\d+\.\d+) s ago", alarm).group(1))
-    assert delay_s <= 1.0, alarm  # the first tick after the failed write; ticks are 20 ms
-    after = out[out.index(alarm) :]
-    for transition in ("FOLLOW_TRAJ → HOVER", "HOVER → LANDING", "LANDING → GROUND"):
-        assert f"transition: {transition}" in after, out
-    assert "SAFETY" not in out, out
-    assert "flight: OK — landed" in out and "ticks: " in out, out  # the summary
-    tracking = re.search(r"tracking error over FOLLOW_TRAJ: max (\S+) m, rms (\S+) m", out)
+    seen = _fly_simulated_filling_the_disk(log_dir, after_s=1.0)
+    flight, log_path = seen["flight"], seen["log_path"]
+    assert "filled_s" in seen, "the disk was not filled in FOLLOW_TRAJ"
+    (alarm,) = events(flight.records, EventKind.ALARM, "RECORDER_FAILED")
+    assert alarm.state is State.FOLLOW_TRAJ and alarm.outcome.after is State.FOLLOW_TRAJ, alarm
+    assert "the flight goes on unrecorded" in alarm.text, alarm.text
+    assert f"flight log {log_path} stopped" in alarm.text and NO_SPACE in alarm.text, alarm
+    delay_s = float(re.search(r"stopped (\d+\.\d+) s ago", alarm.text).group(1))
+    assert delay_s <= 1.0, alarm.text  # the runner's next tick after the failed write
+    assert 0 < alarm.t_mono_s - seen["filled_s"] <= 2 * PERIOD_S, (alarm, seen["filled_s"])
+    after = [r for r in flight.records if getattr(r, "t_mono_s", -1) >= alarm.t_mono_s]
+    assert transitions(after) == [State.HOVER, State.LANDING, State.GROUND]
+    assert State.SAFETY not in transitions(flight.records)
+    assert flight.result.ok and flight.result.reason == "landed", flight.result
     max_bound, rms_bound = TRACKING_BOUNDS_M["ldp"]
-    assert tracking, out
-    assert float(tracking[1]) <= max_bound and float(tracking[2]) <= rms_bound, tracking[0]
-    assert rc == 1, out + err
-    assert err.strip() == (
-        f"groundstation fly: {log_path}: flight recorder failed: {NO_SPACE}; "
-        "the log holds the flight up to the failure"
-    ), err
+    assert flight.result.max_tracking_error_m <= max_bound, flight.result
+    assert flight.result.rms_tracking_error_m <= rms_bound, flight.result
+    assert_all_down_and_disarmed(flight.truth)
+    message = str(seen.get("close_error"))
+    assert message == f"{log_path}: flight recorder failed: {NO_SPACE}", message
 
     log = read_flight(log_path)
     assert not log.complete and log.metadata is not None
     follow = next(e.utc_ns for e in log.transitions if e.fields["to_state"] == "FOLLOW_TRAJ")
-    assert follow < log.end_utc_ns <= seen["filled_utc_ns"]
+    assert follow < log.end_utc_ns <= seen["filled_utc_ns"] + PERIOD_S * 1e9
     in_follow = log.cable.utc_ns >= follow
     assert in_follow.any() and np.isfinite(log.cable.tensions_n[in_follow]).all()
 
-    capsys.readouterr()  # the alarm's delay printed above
     code = groundstation_main(
         ["report", str(log_path), "--json", "--out", str(tmp_path / "report")]
     )
@@ -267,3 +306,43 @@ def test_a_disk_filling_in_flight_is_an_alarm_and_the_flight_goes_on(tmpfs, tmp_
     figures = json.loads(report_out)
     assert figures["complete"] is False and figures["segment"] == "FOLLOW_TRAJ", figures
     assert 0.0 < figures["duration_s"] <= (log.end_utc_ns - follow) / 1e9 + 1e-6, figures
+
+
+# Arm, climb 2 s, land: the disk fills on the take-off's line, after the preflight passed.
+CLIMB_AND_LAND = "TAKE_OFF\nwait TAKE_OFF\nsleep 2\nLAND\nwait GROUND\n"
+
+
+@pytest.mark.wall_s(12)
+@pytest.mark.timeout(120)
+def test_the_command_line_says_a_failed_log_in_one_line_and_exits_1(tmpfs, tmp_path):
+    """`groundstation fly --headless --mock`, the disk filled as the take-off starts: the
+    RECORDER_FAILED alarm's line (the log, the OS error, the state kept), the landing after
+    it, the summary (landed), then one clean line on stderr about the log, and exit 1."""
+    log_dir = tmpfs(_needed_bytes() + (2 << 20))
+    script = tmp_path / "climb_and_land.txt"
+    script.write_text(CLIMB_AND_LAND)
+
+    def on_line(line: str) -> None:
+        if "transition: GROUND → TAKE_OFF" in line:
+            _fill(log_dir)
+
+    rc, lines = _fly(log_dir, tmp_path / "stderr.txt", on_line, script)
+    out, err = "".join(lines), (tmp_path / "stderr.txt").read_text()
+    (log_path,) = log_dir.glob("*.mcap")
+    alarms = [line for line in lines if "alarm: RECORDER_FAILED" in line]
+    assert len(alarms) == 1, out + err
+    (alarm,) = alarms
+    assert "[TAKE_OFF" in alarm and "stay (the flight goes on unrecorded)" in alarm, alarm
+    assert f"flight log {log_path} stopped" in alarm and NO_SPACE in alarm, alarm
+    after = out[out.index(alarm) :]
+    for transition in ("TAKE_OFF → LANDING", "LANDING → GROUND"):
+        assert f"transition: {transition}" in after, out
+    assert "SAFETY" not in out, out
+    assert "flight: OK — landed" in out and "ticks: " in out, out  # the summary
+    assert rc == 1, out + err
+    assert err.strip() == (
+        f"groundstation fly: {log_path}: flight recorder failed: {NO_SPACE}; "
+        "the log holds the flight up to the failure"
+    ), err
+    log = read_flight(log_path)
+    assert not log.complete and log.metadata is not None
