@@ -178,3 +178,22 @@ def _field(path) -> str:
     for p in path:
         out += "[]" if isinstance(p, int) else (f".{p}" if out else str(p))
     return out or "(message)"
+
+
+def log_messages(path) -> dict[tuple[str, int], list[bytes]]:
+    """Every message's bytes in the log at `path`, by (topic, log time)."""
+    out: dict[tuple[str, int], list[bytes]] = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            out.setdefault((channel.topic, message.log_time), []).append(message.data)
+    return out
+
+
+def log_channels(path) -> dict[str, tuple[str, str]]:
+    """The log's channels: topic → (schema name, message encoding)."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    return {
+        c.topic: (summary.schemas[c.schema_id].name, c.message_encoding)
+        for c in summary.channels.values()
+    }

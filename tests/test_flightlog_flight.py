@@ -1,11 +1,13 @@
-"""One mock flight's log: valid against its schemas, its 3D scene right, served live.
+"""One mission's log: valid against its schemas, its 3D scene right, its layout's fields.
 
 The flight goes through every state (GROUND, TAKE_OFF, HOVER, FOLLOW_TRAJ, HOVER by HOLD,
 LANDING, then SAFETY when the payload's link is cut while landing, and GROUND), flown once
-through `groundstation fly --headless --mock --foxglove` with a WebSocket client on the live
-view. Every message of every channel of its log is checked (tests/log_validation.py), and
-what the command line says of the payload's SAFETY; the recorder's own conversions are
-checked on generated input. The flight's tests run on one xdist worker: it flies once.
+in simulated time (the runner, mock world and recorder `groundstation fly --mock` uses;
+marker `alone`: CPU-bound). Every message of every channel of its log is checked
+(tests/log_validation.py), and what the command line's printer and summary say of the
+payload's SAFETY; the recorder's own conversions are checked on generated input. What only
+the real path shows (the live view over WebSocket, the battery rate the fleet asks PX4 for)
+is a real-time flight's (`tests/test_fly_mock.py`, the double Ctrl-C).
 """
 
 from __future__ import annotations
@@ -13,8 +15,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
-import subprocess
-import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,14 +31,13 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoder
 from groundstation.flightlog import FlightMetadata, FlightRecorder, read_flight
 from groundstation.flightlog import scene as sc
 from groundstation.flightlog import schemas as s
+from groundstation.fly.headless import event_printer, flight_summary
 from groundstation.model import PayloadParams, rotation_body_to_ned
-from tests.log_validation import check_log
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from foxglove_client import LiveClient
+from groundstation.simtime.flight import SimFlight
+from tests.log_validation import check_log, log_channels
+from tests.simtime_support import assert_all_down_and_disarmed, fly_recorded
 
 ROOT = Path(__file__).resolve().parents[1]
-PLAN = ROOT / "missions" / "plans" / "hardware.plan.json"
 # FOLLOW_TRAJ for 1 s only, then HOLD: the plan starts at rest, and its fast middle part is
 # where a heavily loaded machine pushed the tracking error over its bound (TRACKING_ERROR:
 # SAFETY before LANDING, twice in runs at load average 10-22 on the 2 cores).
@@ -61,71 +60,26 @@ LAYOUT = ROOT / "foxglove" / "multilift.json"
 LAYOUT_SCRIPT = ROOT / "scripts" / "foxglove_layout.py"
 PAYLOAD_CUT_WHILE_LANDING = "link-loss:vehicle=100,at=LANDING+1"
 META = FlightMetadata("m", "c", "0" * 16, (1, 2, 3, 4))
-pytestmark = pytest.mark.xdist_group("every_state_flight")
 
 
 @dataclass(frozen=True)
 class Flight:
-    rc: int
+    sim: SimFlight
     log: Path
-    output: str
-    live: LiveClient
 
 
 @pytest.fixture(scope="module")
 def every_state_flight(tmp_path_factory) -> Flight:
-    """The one flight, `groundstation fly --headless --mock --foxglove 127.0.0.1:0`, with a
-    WebSocket client subscribed to the live view from the moment the server is up."""
+    """The one flight, in simulated time, recorded as `groundstation fly` records it."""
     tmp = tmp_path_factory.mktemp("every_state")
-    script = tmp / "every_state.txt"
-    script.write_text(EVERY_STATE_SCRIPT)
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "groundstation",
-            "fly",
-            "--headless",
-            "--mock",
-            "--plan",
-            str(PLAN),
-            "--log-dir",
-            str(tmp / "logs"),
-            "--script",
-            str(script),
-            "--mock-fault",
-            PAYLOAD_CUT_WHILE_LANDING,
-            "--foxglove",
-            "127.0.0.1:0",
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    out, client = [], None
-    try:
-        for line in proc.stdout:
-            out.append(line)
-            if line.startswith("Foxglove live view: "):
-                client = LiveClient(line.split(": ", 1)[1].strip())
-        rc = proc.wait(60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        if client is not None:
-            client.stop()
-    assert client is not None, "".join(out)
-    (log,) = (tmp / "logs").glob("*.mcap")
-    return Flight(rc, log, "".join(out), client)
+    flight, log = fly_recorded(tmp / "logs", EVERY_STATE_SCRIPT, faults=[PAYLOAD_CUT_WHILE_LANDING])
+    return Flight(flight, log)
 
 
-@pytest.mark.wall_s(35)
-@pytest.mark.timeout(180)
+@pytest.mark.alone
 def test_the_flight_visits_every_state(every_state_flight):
     log = read_flight(every_state_flight.log)
-    assert every_state_flight.rc == 1, every_state_flight.output  # ended in SAFETY
+    assert not every_state_flight.sim.result.ok, every_state_flight.sim.result  # SAFETY: exit 1
     assert log.complete
     alarms = [a.fields["message"] for a in log.alarms]
     assert [e.fields["to_state"] for e in log.transitions] == [
@@ -140,20 +94,25 @@ def test_the_flight_visits_every_state(every_state_flight):
     assert any(a.fields["monitor"] == "PAYLOAD_STALE" for a in log.alarms)
 
 
-def test_the_command_line_says_the_stale_payloads_safety_and_every_vehicle_ends_down(
-    every_state_flight,
-):
-    out = every_state_flight.output
+@pytest.mark.alone
+def test_the_stale_payloads_safety_is_said_and_every_vehicle_ends_down(every_state_flight, capsys):
+    """The command line's printer and summary on the flight's records and result: the
+    transition to SAFETY in LANDING, the PAYLOAD_STALE alarm, the summary's SAFETY reason;
+    every vehicle disarmed on the ground, in the log and in the world's truth."""
+    sim = every_state_flight.sim
+    show = event_printer()
+    for record in sim.records:
+        show(record)
+    out = capsys.readouterr().out + flight_summary(sim.result)
     assert "LANDING → SAFETY" in out and "PAYLOAD_STALE" in out, out
     assert "SAFETY: payload estimate" in out, out
     log = read_flight(every_state_flight.log)
-    for battery in log.batteries.values():  # the fleet asked for 10 Hz, PX4's default is 0.5
-        span_s = (battery.utc_ns[-1] - battery.utc_ns[0]) / 1e9
-        assert len(battery.utc_ns) / span_s > 8.0
     assert all(not series.armed[-1] for series in log.vehicles.values())  # all disarmed
     assert all(series.pos_ned_m[-1, 2] > -0.05 for series in log.vehicles.values())  # down
+    assert_all_down_and_disarmed(sim.truth)
 
 
+@pytest.mark.alone
 def test_every_message_of_every_channel_is_valid(every_state_flight):
     path = every_state_flight.log
     check = check_log(path)
@@ -165,34 +124,7 @@ def test_every_message_of_every_channel_is_valid(every_state_flight):
     )
 
 
-def test_the_live_view_serves_the_logs_channels_and_bytes(every_state_flight):
-    """A WebSocket client on `--foxglove` during the flight: it is offered every channel of
-    the log (same schema and encoding), and receives the scene and battery channels, each
-    message byte for byte as the log has it at the same log time."""
-    live = every_state_flight.live
-    assert live.error is None, repr(live.error)
-    logged = _log_messages(every_state_flight.log)
-    channels = _log_channels(every_state_flight.log)
-    advertised = {c["topic"]: (c["schemaName"], c["encoding"]) for c in live.channels.values()}
-    assert advertised == channels
-    got = live.topics()
-    for topic in (
-        sc.SCENE_TOPIC,
-        sc.TF_TOPIC,
-        sc.STATIC_TOPIC,
-        "/vehicle/0/battery",
-        "/vehicle/3/battery",
-        s.PAYLOAD_STATE_TOPIC,
-    ):
-        assert got.get(topic, 0) > 0, (topic, got)
-    stray = [m for m in live.messages if m.data not in logged.get((m.topic, m.log_time_ns), ())]
-    assert not stray, stray[:3]
-    first = min(m.log_time_ns for m in live.messages)
-    for topic in (sc.SCENE_TOPIC, "/vehicle/0/battery"):
-        in_log = sum(1 for (t, lt), v in logged.items() if t == topic and lt >= first for _ in v)
-        assert got[topic] >= 0.95 * in_log, (topic, got[topic], in_log)
-
-
+@pytest.mark.alone
 def test_scene_draws_what_the_telemetry_says(every_state_flight):
     """At every FOLLOW_TRAJ tick: each cable runs from its vehicle's logged position to its
     attachment point on the logged payload pose, coloured by the tick's commanded tension;
@@ -235,6 +167,7 @@ def test_scene_draws_what_the_telemetry_says(every_state_flight):
     assert miss.min() < 1e-9, miss
 
 
+@pytest.mark.alone
 def test_the_layout_is_the_scripts_and_names_only_what_the_log_has(every_state_flight):
     """foxglove/multilift.json is what scripts/foxglove_layout.py writes, and every topic and
     message field its panels name is in the flight's log: scene topics with the SDK's
@@ -247,7 +180,7 @@ def test_the_layout_is_the_scripts_and_names_only_what_the_log_has(every_state_f
     panels = list(_panels(json.loads(text)))
     kinds = sorted(p["panelType"] for p in panels)
     assert kinds == ["Log", "Plot", "Plot", "StateTransitions", "ThreeDee"]
-    channels = _log_channels(every_state_flight.log)
+    channels = log_channels(every_state_flight.log)
     decoded = _json_messages(every_state_flight.log)
     for panel in panels:
         config = panel["config"]
@@ -290,23 +223,6 @@ def _json_messages(path) -> dict[str, list[dict]]:
     return out
 
 
-def _log_messages(path) -> dict[tuple[str, int], list[bytes]]:
-    out: dict[tuple[str, int], list[bytes]] = {}
-    with open(path, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages():
-            out.setdefault((channel.topic, message.log_time), []).append(message.data)
-    return out
-
-
-def _log_channels(path) -> dict[str, tuple[str, str]]:
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    return {
-        c.topic: (summary.schemas[c.schema_id].name, c.message_encoding)
-        for c in summary.channels.values()
-    }
-
-
 def _decoded(path, topic):
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[ProtobufDecoder()])
@@ -314,6 +230,7 @@ def _decoded(path, topic):
             yield message.log_time, msg
 
 
+@pytest.mark.alone
 def test_reference_is_null_exactly_while_no_controller_runs(every_state_flight):
     """The README's table: `reference` null in GROUND, TAKE_OFF, LANDING and SAFETY, an
     object in HOVER and FOLLOW_TRAJ. A tick stamps its snapshot before it handles the
@@ -340,7 +257,7 @@ def test_reference_is_null_exactly_while_no_controller_runs(every_state_flight):
 
 
 def _declared_topics(path) -> set[str]:
-    return set(_log_channels(path))
+    return set(log_channels(path))
 
 
 def test_the_check_names_channel_field_and_count(tmp_path):

@@ -1,6 +1,7 @@
 """Whole flights against the mock, in real time, through the operator's command line: what
-only the real process shows (its signals, its exit code and printed lines, its log on disk),
-and the refusals before anything flies.
+only the real process shows (its signals, its exit code and printed lines, its log on disk,
+its live view over WebSocket, the telemetry rates the fleet asks PX4 for), and the refusals
+before anything flies.
 
 Each scenario flies once and asserts everything it shows. The mission's phases and faults
 are flown in simulated time (`tests/test_simtime_*.py`), on the same mock vehicles without
@@ -25,6 +26,8 @@ import pytest
 from groundstation.cli import main as groundstation_main
 from groundstation.fleet.config import load_fleet
 from groundstation.flightlog import read_flight
+from groundstation.flightlog import scene as sc
+from groundstation.flightlog import schemas as s
 from groundstation.fly.assembly import fly_mock
 from groundstation.mission.config import RunnerConfig
 from groundstation.mission.machine import State
@@ -32,16 +35,24 @@ from groundstation.mission.records import EventKind, MissionEvent
 from groundstation.mission.script import load_script
 from groundstation.mock.process import MockProcess
 from groundstation.planning.planfile import load_plan
+from tests.log_validation import log_channels, log_messages
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from foxglove_client import LiveClient
 
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = ROOT / "missions" / "fleet.toml"
 PLAN = ROOT / "missions" / "plans" / "hardware.plan.json"
 
 
-def _hover_through_the_command_line(tmp_path, on_line, own_session=False) -> str:
+def _hover_through_the_command_line(
+    tmp_path, on_line, own_session=False, live: list | None = None
+) -> str:
     """`groundstation fly --headless --mock` with a script that hovers for a minute; each
     output line goes to `on_line(proc, line)` until it returns True. Exit 1 expected; the
-    whole output is returned."""
+    whole output is returned. With `live` (a list), `--foxglove 127.0.0.1:0` too, and a
+    WebSocket client on the live view from the moment the server is up, stopped when the
+    command has exited, is appended to it."""
     script = tmp_path / "hover.txt"
     script.write_text("TAKE_OFF\nwait HOVER\nsleep 60\n")
     proc = subprocess.Popen(
@@ -58,6 +69,7 @@ def _hover_through_the_command_line(tmp_path, on_line, own_session=False) -> str
             str(script),
             "--log-dir",
             str(tmp_path),
+            *(["--foxglove", "127.0.0.1:0"] if live is not None else []),
         ],
         cwd=ROOT,
         stdout=subprocess.PIPE,
@@ -69,6 +81,8 @@ def _hover_through_the_command_line(tmp_path, on_line, own_session=False) -> str
     try:
         for line in proc.stdout:
             out.append(line)
+            if live is not None and line.startswith("Foxglove live view: "):
+                live.append(LiveClient(line.split(": ", 1)[1].strip()))
             if on_line(proc, line):
                 break
         out += proc.stdout.readlines()
@@ -77,6 +91,8 @@ def _hover_through_the_command_line(tmp_path, on_line, own_session=False) -> str
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        for client in live or ():
+            client.stop()
     return "".join(out)
 
 
@@ -86,7 +102,11 @@ def test_double_ctrl_c_in_the_air_is_one_safety_landing(tmp_path, capsys):
     """`groundstation fly --headless --mock`, two Ctrl-C 0.3 s apart while the vehicles
     climb in TAKE_OFF: the first is SAFETY, the second is ignored (said so), and the ground
     station flies the descent and disarms every vehicle itself (none left to PX4's Land);
-    exit 1. The log, which never reached HOVER, reports with --whole-flight."""
+    exit 1. The log, which never reached HOVER, reports with --whole-flight. A WebSocket
+    client on `--foxglove` during the flight: it is offered every channel of the log (same
+    schema and encoding), and receives the scene and battery channels, each message byte
+    for byte as the log has it at the same log time. The batteries came at the 10 Hz the
+    fleet asks PX4 for (its default is 0.5 Hz)."""
 
     def double_ctrl_c_in_the_climb(proc, line) -> bool:
         if "offboard: all four ok" in line:
@@ -97,7 +117,10 @@ def test_double_ctrl_c_in_the_air_is_one_safety_landing(tmp_path, capsys):
             return True
         return False
 
-    text = _hover_through_the_command_line(tmp_path, double_ctrl_c_in_the_climb, own_session=True)
+    live: list = []
+    text = _hover_through_the_command_line(
+        tmp_path, double_ctrl_c_in_the_climb, own_session=True, live=live
+    )
     assert "SIGINT: SAFETY" in text and "SAFETY from sigint: move → SAFETY" in text, text
     assert "SIGINT again" in text and "ignored, the SAFETY descent goes on" in text, text
     assert "stopping the runner" not in text and "runner stopped" not in text, text
@@ -127,6 +150,31 @@ def test_double_ctrl_c_in_the_air_is_one_safety_landing(tmp_path, capsys):
     assert all(e > 0 for e in figures["energy_per_vehicle_wh"])
     assert figures["avg_total_power_w"] > 0 and figures["energy_spread_wh"] >= 0
     assert any("never reached HOVER" in n for n in figures["notes"]), figures["notes"]
+    for battery in log.batteries.values():  # the fleet asked for 10 Hz, PX4's default is 0.5
+        span_s = (battery.utc_ns[-1] - battery.utc_ns[0]) / 1e9
+        assert len(battery.utc_ns) / span_s > 8.0
+
+    (client,) = live
+    assert client.error is None, repr(client.error)
+    logged = log_messages(log_path)
+    advertised = {c["topic"]: (c["schemaName"], c["encoding"]) for c in client.channels.values()}
+    assert advertised == log_channels(log_path)
+    got = client.topics()
+    for topic in (
+        sc.SCENE_TOPIC,
+        sc.TF_TOPIC,
+        sc.STATIC_TOPIC,
+        "/vehicle/0/battery",
+        "/vehicle/3/battery",
+        s.PAYLOAD_STATE_TOPIC,
+    ):
+        assert got.get(topic, 0) > 0, (topic, got)
+    stray = [m for m in client.messages if m.data not in logged.get((m.topic, m.log_time_ns), ())]
+    assert not stray, stray[:3]
+    first = min(m.log_time_ns for m in client.messages)
+    for topic in (sc.SCENE_TOPIC, "/vehicle/0/battery"):
+        in_log = sum(1 for (t, lt), v in logged.items() if t == topic and lt >= first for _ in v)
+        assert got[topic] >= 0.95 * in_log, (topic, got[topic], in_log)
 
 
 @pytest.mark.wall_s(13)
