@@ -34,8 +34,10 @@ MISSION_FILES = sorted(str(p) for p in MISSIONS.glob("*.toml") if p.name != "fle
 DURATIONS_S = {p: load_plan(p).duration_s for p in PLANS} | {
     m: load_mission(m).duration_s for m in MISSION_FILES
 }
+# hypothesis's default count: each example reads (or refuses) one file through the real
+# loader, and 300 took three times as long for the same properties
 PROPERTY = settings(
-    max_examples=300,
+    max_examples=100,
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
