@@ -40,7 +40,9 @@ FLEET = ROOT / "missions" / "fleet.toml"
 PLAN = ROOT / "missions" / "plans" / "hardware.plan.json"
 PARAMS = ROOT / "firmware_params" / "vehicle1.params"
 
-EXAMPLES = int(os.environ.get("GS_HYPOTHESIS_EXAMPLES", "200"))
+# hypothesis's default count; GS_HYPOTHESIS_EXAMPLES=1000 for a deeper run. 200 showed the
+# same properties in twice the time (plan, fault, MCAP and fleet files: 28.5 s against 13 s)
+EXAMPLES = int(os.environ.get("GS_HYPOTHESIS_EXAMPLES", "100"))
 PROPERTY = settings(
     max_examples=EXAMPLES,
     deadline=None,
