@@ -5,10 +5,11 @@ the wall time."""
 from __future__ import annotations
 
 import asyncio
+import time
 from pathlib import Path
 
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from groundstation.mission.script import ScriptTimeout, parse_script, play
@@ -95,6 +96,7 @@ def test_a_wait_for_what_will_not_come_stops_the_script(what, status):
 
 @settings(max_examples=20, deadline=None)
 @given(ready_at_s=st.floats(0.0, 100.0), timeout_s=st.floats(0.0, 100.0))
+@example(ready_at_s=5.0, timeout_s=6.0)  # made at the poll at 4.999999999999981
 def test_a_wait_for_a_file_holds_the_script_until_it_appears_or_times_out(
     tmp_path_factory, ready_at_s, timeout_s
 ):
@@ -103,7 +105,10 @@ def test_a_wait_for_a_file_holds_the_script_until_it_appears_or_times_out(
     ended_s, raised = _play(f"wait file {release} {timeout_s!r}", "", ready_at_s, release)
     assert (raised is None) == (ready_at_s < timeout_s), (raised, ended_s)
     if raised is None:
-        assert release.exists() and ready_at_s <= ended_s <= ready_at_s + POLL_S + 1e-6
+        # asyncio runs a timer due within its clock's resolution of now: the file can be
+        # made at a poll 2e-14 s before `ready_at_s` (the polls' sum of 0.02 s steps)
+        early_s = time.get_clock_info("monotonic").resolution  # asyncio's resolution
+        assert release.exists() and ready_at_s - early_s <= ended_s <= ready_at_s + POLL_S + 1e-6
     else:
         assert isinstance(raised, ScriptTimeout)
         assert f"{release} was not there after {timeout_s:g} s" in str(raised)
