@@ -238,7 +238,9 @@ def _fly_simulated_filling_the_disk(log_dir: Path, after_s: float) -> dict:
         seen.setdefault("follow_s", record.snapshot.t_mono_s)
         if "filled_s" in seen or record.snapshot.t_mono_s < seen["follow_s"] + after_s:
             return
-        deadline = time.monotonic() + 10  # the writer flushes every 0.5 s of the wall's time
+        # the writer flushes every 0.5 s of the wall's time: held as long as a loaded
+        # machine could need, the verdict is the writer's, not the machine's speed
+        deadline = time.monotonic() + 60
         while not _follow_on_disk(recorder.path) and time.monotonic() < deadline:
             time.sleep(0.05)
         _fill(log_dir)
@@ -308,10 +310,6 @@ def test_a_disk_filling_in_flight_is_an_alarm_and_the_flight_goes_on(tmpfs, tmp_
     assert 0.0 < figures["duration_s"] <= (log.end_utc_ns - follow) / 1e9 + 1e-6, figures
 
 
-# Arm, climb 2 s, land: the disk fills on the take-off's line, after the preflight passed.
-CLIMB_AND_LAND = "TAKE_OFF\nwait TAKE_OFF\nsleep 2\nLAND\nwait GROUND\n"
-
-
 @pytest.mark.wall_s(12)
 @pytest.mark.timeout(120)
 def test_the_command_line_says_a_failed_log_in_one_line_and_exits_1(tmpfs, tmp_path):
@@ -319,12 +317,15 @@ def test_the_command_line_says_a_failed_log_in_one_line_and_exits_1(tmpfs, tmp_p
     RECORDER_FAILED alarm's line (the log, the OS error, the state kept), the landing after
     it, the summary (landed), then one clean line on stderr about the log, and exit 1."""
     log_dir = tmpfs(_needed_bytes() + (2 << 20))
+    alarmed = tmp_path / "alarmed"  # the script lands once the test has read the alarm
     script = tmp_path / "climb_and_land.txt"
-    script.write_text(CLIMB_AND_LAND)
+    script.write_text(f"TAKE_OFF\nwait TAKE_OFF\nwait file {alarmed} 60\nLAND\nwait GROUND\n")
 
     def on_line(line: str) -> None:
         if "transition: GROUND → TAKE_OFF" in line:
             _fill(log_dir)
+        elif "alarm: RECORDER_FAILED" in line:
+            alarmed.touch()
 
     rc, lines = _fly(log_dir, tmp_path / "stderr.txt", on_line, script)
     out, err = "".join(lines), (tmp_path / "stderr.txt").read_text()
@@ -332,11 +333,13 @@ def test_the_command_line_says_a_failed_log_in_one_line_and_exits_1(tmpfs, tmp_p
     alarms = [line for line in lines if "alarm: RECORDER_FAILED" in line]
     assert len(alarms) == 1, out + err
     (alarm,) = alarms
-    assert "[TAKE_OFF" in alarm and "stay (the flight goes on unrecorded)" in alarm, alarm
+    # in the climb, or in HOVER had the climb ended first
+    assert re.search(r"\[(TAKE_OFF|HOVER)", alarm), alarm
+    assert "stay (the flight goes on unrecorded)" in alarm, alarm
     assert f"flight log {log_path} stopped" in alarm and NO_SPACE in alarm, alarm
     after = out[out.index(alarm) :]
-    for transition in ("TAKE_OFF → LANDING", "LANDING → GROUND"):
-        assert f"transition: {transition}" in after, out
+    assert re.search(r"transition: (TAKE_OFF|HOVER) → LANDING", after), out
+    assert "transition: LANDING → GROUND" in after, out
     assert "SAFETY" not in out, out
     assert "flight: OK — landed" in out and "ticks: " in out, out  # the summary
     assert rc == 1, out + err
