@@ -9,7 +9,7 @@ import asyncio
 import numpy as np
 import pytest
 
-from groundstation.control.inline_replanner import InlineReplanner
+from groundstation.control.inline_replanner import WALL_LIMIT_S, InlineReplanner
 from groundstation.control.replanner import GainSettings, Replanner
 from groundstation.planning.mission import load_mission
 from groundstation.planning.planfile import load_plan
@@ -120,7 +120,9 @@ def test_the_answer_is_the_worker_processes_own(inline_flight, hardware):
     """The same solver code: the worker process plans the same state to the same plan."""
     state, seen = inline_flight
     inline = seen["answer"]
-    with Replanner(hardware[0]) as worker:
+    # IPOPT's wall-time guard as the inline one's (WALL_LIMIT_S): at the worker's default
+    # 1 s, beside two busy loops the niced worker's solve stopped at it ("no feasible plan")
+    with Replanner(hardware[0], solve_limit_s=WALL_LIMIT_S) as worker:
         worker.wait_ready()
         worker.request(state, "B", duration_s=3.5, deadline_s=60.0)
         answer = worker.wait()
