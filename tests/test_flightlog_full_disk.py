@@ -222,36 +222,49 @@ def test_short_space_refuses_the_take_off_naming_the_space(tmpfs, tmp_path, caps
     assert report_err.count("\n") == 1 and str(log_path) in report_err, report_err
 
 
+FLUSH_INTERVAL_S = 0.5  # the recorder's default: `fly` records with it
+
+
 def _fly_simulated_filling_the_disk(log_dir: Path, after_s: float) -> dict:
     """The default script in simulated time, recorded into `log_dir` as `fly` records it; at
     the first FOLLOW_TRAJ tick `after_s` (flight time) into FOLLOW_TRAJ, with the log on disk
-    holding FOLLOW_TRAJ's first cable commands, the disk is filled and the flight held (the
-    simulated clock still) until the writer has failed. What the flight and the recorder's
-    close() left, and the filling tick's simulated time and UTC."""
+    holding FOLLOW_TRAJ's first cable commands, the disk is filled. From then on each tick is
+    held (the simulated clock still) until the writer has failed, or for two of its flush
+    intervals: a flush with nothing new, or a chunk that fits in the log file's last page,
+    does not fail, and the next tick's records then go to the disk. What the flight and the
+    recorder's close() left, the filling tick's simulated time and UTC, and those of the
+    tick that first saw the writer failed."""
     config, plan = load_inputs(FLEET, PLAN)
     recorder, log_listener = open_flight_log(log_dir, plan, PLAN, "ldp", config, 50.0)
     seen: dict = {}
 
-    def fill_once(record) -> None:
-        if not isinstance(record, TickRecord) or record.state is not State.FOLLOW_TRAJ:
+    def fill_then_hold(record) -> None:
+        if not isinstance(record, TickRecord) or "failed_s" in seen:
             return
-        seen.setdefault("follow_s", record.snapshot.t_mono_s)
-        if "filled_s" in seen or record.snapshot.t_mono_s < seen["follow_s"] + after_s:
-            return
-        # the writer flushes every 0.5 s of the wall's time: held as long as a loaded
-        # machine could need, the verdict is the writer's, not the machine's speed
-        deadline = time.monotonic() + 60
-        while not _follow_on_disk(recorder.path) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        _fill(log_dir)
-        while recorder.error is None and time.monotonic() < deadline:
-            time.sleep(0.05)
-        seen["filled_s"], seen["filled_utc_ns"] = record.snapshot.t_mono_s, record.snapshot.t_utc_ns
+        t_s, utc_ns = record.snapshot.t_mono_s, record.snapshot.t_utc_ns
+        if "filled_s" not in seen:
+            if record.state is not State.FOLLOW_TRAJ:
+                return
+            seen.setdefault("follow_s", t_s)
+            if t_s < seen["follow_s"] + after_s:
+                return
+            # the writer flushes every 0.5 s of the wall's time: held as long as a loaded
+            # machine could need, the verdict is the writer's, not the machine's speed
+            deadline = time.monotonic() + 60
+            while not _follow_on_disk(recorder.path) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            _fill(log_dir)
+            seen["filled_s"], seen["filled_utc_ns"] = t_s, utc_ns
+        held_until = time.monotonic() + 2 * FLUSH_INTERVAL_S
+        while recorder.error is None and time.monotonic() < held_until:
+            time.sleep(0.01)
+        if recorder.error is not None:
+            seen["failed_s"], seen["failed_utc_ns"] = t_s, utc_ns
 
     steps = load_script(None)
     try:
         seen["flight"] = fly_simulated(
-            config, plan, steps, listeners=[log_listener, fill_once], recorder=recorder
+            config, plan, steps, listeners=[log_listener, fill_then_hold], recorder=recorder
         )
     finally:
         try:
@@ -267,21 +280,23 @@ def _fly_simulated_filling_the_disk(log_dir: Path, after_s: float) -> dict:
 def test_a_disk_filling_in_flight_is_an_alarm_and_the_flight_goes_on(tmpfs, tmp_path, capsys):
     """Simulated time, the runner and recorder `fly` uses: the disk is filled 1 s into
     FOLLOW_TRAJ, once the log on disk holds FOLLOW_TRAJ's first cable commands. RECORDER_FAILED
-    at the first tick after the failed write (its text: within 1 s), in FOLLOW_TRAJ, the
+    at the first tick after the writer failed (its text: within 1 s), in FOLLOW_TRAJ, the
     state kept; the flight flown to its landing (the whole plan, tracked within the hardware
     mission's bounds, no SAFETY); close() raises one line naming the log and the OS error;
     the log reads up to the failure and reports (`complete: false`, FOLLOW_TRAJ)."""
     log_dir = tmpfs(_needed_bytes() + (2 << 20))
     seen = _fly_simulated_filling_the_disk(log_dir, after_s=1.0)
     flight, log_path = seen["flight"], seen["log_path"]
-    assert "filled_s" in seen, "the disk was not filled in FOLLOW_TRAJ"
+    assert "filled_s" in seen and "failed_s" in seen, seen
     (alarm,) = events(flight.records, EventKind.ALARM, "RECORDER_FAILED")
     assert alarm.state is State.FOLLOW_TRAJ and alarm.outcome.after is State.FOLLOW_TRAJ, alarm
     assert "the flight goes on unrecorded" in alarm.text, alarm.text
     assert f"flight log {log_path} stopped" in alarm.text and NO_SPACE in alarm.text, alarm
     delay_s = float(re.search(r"stopped (\d+\.\d+) s ago", alarm.text).group(1))
     assert delay_s <= 1.0, alarm.text  # the runner's next tick after the failed write
-    assert 0 < alarm.t_mono_s - seen["filled_s"] <= 2 * PERIOD_S, (alarm, seen["filled_s"])
+    # the tick that saw the failure (the monitor may have looked before it came) or the next
+    assert seen["filled_s"] <= seen["failed_s"] <= alarm.t_mono_s, (alarm, seen)
+    assert alarm.t_mono_s - seen["failed_s"] <= PERIOD_S + 1e-9, (alarm, seen)
     after = [r for r in flight.records if getattr(r, "t_mono_s", -1) >= alarm.t_mono_s]
     assert transitions(after) == [State.HOVER, State.LANDING, State.GROUND]
     assert State.SAFETY not in transitions(flight.records)
@@ -296,7 +311,7 @@ def test_a_disk_filling_in_flight_is_an_alarm_and_the_flight_goes_on(tmpfs, tmp_
     log = read_flight(log_path)
     assert not log.complete and log.metadata is not None
     follow = next(e.utc_ns for e in log.transitions if e.fields["to_state"] == "FOLLOW_TRAJ")
-    assert follow < log.end_utc_ns <= seen["filled_utc_ns"] + PERIOD_S * 1e9
+    assert follow < log.end_utc_ns <= seen["failed_utc_ns"]
     in_follow = log.cable.utc_ns >= follow
     assert in_follow.any() and np.isfinite(log.cable.tensions_n[in_follow]).all()
 
