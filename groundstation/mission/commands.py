@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import Callable
+from typing import NamedTuple
 
 from groundstation.fleet.snapshot import FleetSnapshot
 from groundstation.flightlog.recorder import FlightRecorder
@@ -25,6 +26,15 @@ from groundstation.mission.result import FlightBook
 # in its preflight.
 CALL_OFF_TAKE_OFF = frozenset({Event.SAFETY, Event.LAND, Event.KILL, Event.GAMEPAD_LOST})
 STOPPED_IN_PREFLIGHT = "the runner stopped during the preflight"
+
+
+class QueuedCommand(NamedTuple):
+    """A command waiting for the next tick."""
+
+    event: Event
+    source: str
+    waypoint: str | None  # GOTO's waypoint
+    pressed_s: float | None  # when the operator made it, on the runner's clock
 
 
 class Commands:
@@ -46,8 +56,7 @@ class Commands:
         self._state = state
         self._finish = finish
         self._loop: asyncio.AbstractEventLoop | None = None
-        # (event, source, GOTO's waypoint, when the operator made it on the runner's clock)
-        self._queue: asyncio.Queue[tuple[Event, str, str | None, float | None]] = asyncio.Queue()
+        self._queue: asyncio.Queue[QueuedCommand] = asyncio.Queue()
         self.stopping = False  # stop() was called: nothing new starts
         self._closed = False  # the last tick has run: everything is refused
         self._preflight: asyncio.Task | None = None
@@ -71,30 +80,25 @@ class Commands:
             on_loop = asyncio.get_running_loop() is self._loop
         except RuntimeError:  # another thread, no loop of its own
             on_loop = False
+        command = QueuedCommand(event, source, waypoint, pressed_s)
         if on_loop:  # queued now: the next tick (and next_tick()) sees it
-            self.accept(event, source, waypoint, pressed_s)
+            self.accept(command)
         else:
-            self._loop.call_soon_threadsafe(self.accept, event, source, waypoint, pressed_s)
+            self._loop.call_soon_threadsafe(self.accept, command)
 
-    def accept(
-        self,
-        event: Event,
-        source: str,
-        waypoint: str | None = None,
-        pressed_s: float | None = None,
-    ) -> None:
+    def accept(self, command: QueuedCommand) -> None:
         """On the loop: queue a command for the next tick, or refuse it once closed."""
         if self._closed:
-            self._refuse_stopped(event, source)
+            self._refuse_stopped(command.event, command.source)
         else:
-            self._queue.put_nowait((event, source, waypoint, pressed_s))
+            self._queue.put_nowait(command)
 
     def close(self) -> None:
         """No tick will come: refuse what is queued and everything from now on."""
         self._closed = True
         while not self._queue.empty():
-            event, source, *_ = self._queue.get_nowait()
-            self._refuse_stopped(event, source)
+            command = self._queue.get_nowait()
+            self._refuse_stopped(command.event, command.source)
 
     def not_done(self, event: Event, source: str, verdict: str, why: str) -> None:
         """The outcome of a command the machine never saw: refused, or cancelled."""
@@ -107,11 +111,10 @@ class Commands:
     def drain(self, snap: FleetSnapshot) -> None:
         """Apply every command queued since the last tick."""
         while not self._queue.empty():
-            self._on_command(*self._queue.get_nowait(), snap)
+            self._on_command(self._queue.get_nowait(), snap)
 
-    def _on_command(
-        self, event: Event, source: str, waypoint: str | None, pressed_s: float | None, snap
-    ) -> None:
+    def _on_command(self, command: QueuedCommand, snap: FleetSnapshot) -> None:
+        event, source, waypoint, pressed_s = command
         apply, state = self.ctx.apply, self._state()
         if self.stopping:  # the tick after stop(): nothing new starts
             self._refuse_stopped(event, source)
