@@ -28,7 +28,7 @@ import pytest
 from groundstation.cli import main as groundstation_main
 from groundstation.fleet.config import load_fleet
 from groundstation.flightlog import read_flight
-from groundstation.flightlog.recorder import RecorderError
+from groundstation.flightlog.recorder import DEFAULT_FLUSH_INTERVAL_S, RecorderError
 from groundstation.flightlog.synthetic import write_synthetic_flight
 from groundstation.mission.machine import State
 from groundstation.mission.preflight import check_log_space, log_bytes_needed
@@ -222,9 +222,6 @@ def test_short_space_refuses_the_take_off_naming_the_space(tmpfs, tmp_path, caps
     assert report_err.count("\n") == 1 and str(log_path) in report_err, report_err
 
 
-FLUSH_INTERVAL_S = 0.5  # the recorder's default: `fly` records with it
-
-
 def _fly_simulated_filling_the_disk(log_dir: Path, after_s: float) -> dict:
     """The default script in simulated time, recorded into `log_dir` as `fly` records it; at
     the first FOLLOW_TRAJ tick `after_s` (flight time) into FOLLOW_TRAJ, with the log on disk
@@ -248,14 +245,14 @@ def _fly_simulated_filling_the_disk(log_dir: Path, after_s: float) -> dict:
             seen.setdefault("follow_s", t_s)
             if t_s < seen["follow_s"] + after_s:
                 return
-            # the writer flushes every 0.5 s of the wall's time: held as long as a loaded
+            # the writer flushes every flush interval of the wall's time: held as long as a loaded
             # machine could need, the verdict is the writer's, not the machine's speed
             deadline = time.monotonic() + 60
             while not _follow_on_disk(recorder.path) and time.monotonic() < deadline:
                 time.sleep(0.05)
             _fill(log_dir)
             seen["filled_s"], seen["filled_utc_ns"] = t_s, utc_ns
-        held_until = time.monotonic() + 2 * FLUSH_INTERVAL_S
+        held_until = time.monotonic() + 2 * DEFAULT_FLUSH_INTERVAL_S
         while recorder.error is None and time.monotonic() < held_until:
             time.sleep(0.01)
         if recorder.error is not None:

@@ -37,6 +37,7 @@ from groundstation.flightlog.scene import SceneModel, SceneTracker, quaternion_3
 
 _STOP = object()
 _CHUNK_SIZE_BYTES = 64 * 1024 * 1024  # chunks are closed by the flush timer, not by size
+DEFAULT_FLUSH_INTERVAL_S = 0.5  # wall-clock time between the writer's flushes
 
 
 def _software_version() -> str:
@@ -200,7 +201,7 @@ class FlightRecorder:
         *,
         scene: SceneModel | None = None,
         live: LiveServer | None = None,
-        flush_interval_s: float = 0.5,
+        flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
         compression: CompressionType = CompressionType.ZSTD,
     ) -> None:
         self.path = Path(path)
