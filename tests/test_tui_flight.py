@@ -27,7 +27,7 @@ from groundstation.tui.app import GroundStationApp
 from groundstation.tui.link import FlightLink
 
 from .test_signing_flight import URL_NOTE, logged_messages, signed_fleet
-from .tui_support import log_texts, panel, screen_text, wait_for, wait_state, wait_thread
+from .tui_support import log_texts, panel, press, screen_text, wait_for, wait_state, wait_thread
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from foxglove_client import LiveClient
@@ -126,7 +126,7 @@ async def _fly(pilot, app, session, plans, hardware, live, shown):
     assert any(line.kind == "mavsdk" for line in app.view.log)
 
     # Plan picking on the ground swaps the runner; back to the hardware plan.
-    await pilot.press("down")
+    await press(pilot, "down")
     other = plans[(hardware + 1) % len(plans)]
     await wait_for(
         pilot,
@@ -136,7 +136,7 @@ async def _fly(pilot, app, session, plans, hardware, live, shown):
     )
     await pilot.pause(0.3)
     assert f"▶ {other.mission}" in screen_text(app)
-    await pilot.press("up")
+    await press(pilot, "up")
     await wait_for(
         pilot,
         lambda: session.loaded == plans[hardware] and session.runner_started,
@@ -146,11 +146,11 @@ async def _fly(pilot, app, session, plans, hardware, live, shown):
     await pilot.pause(0.3)
     assert "▶ hardware" in screen_text(app) and "● loaded" in screen_text(app)
 
-    await pilot.press("t")
+    await press(pilot, "t")
     screen = await wait_state(pilot, State.TAKE_OFF, 15)
     assert " TAKE_OFF " in screen and "[h] HOLD  [l] LAND  [s] SAFETY  [k] KILL" in screen
     assert "preflight (at the last TAKE_OFF)" in screen and "✔ parameters" in screen
-    await pilot.press("down")  # the plan is fixed once the take-off is commanded: ↓ now
+    await press(pilot, "down")  # the plan is fixed once the take-off is commanded: ↓ now
     await wait_for(
         pilot,
         lambda: any("GOTO waypoint: B" in t for t in log_texts(app)),
@@ -162,18 +162,18 @@ async def _fly(pilot, app, session, plans, hardware, live, shown):
 
     screen = await wait_state(pilot, State.HOVER, 40)
     assert "[f] FOLLOW" in screen and "fixed in flight" in screen
-    await pilot.press("q")  # quitting in the air is refused
+    await press(pilot, "q")  # quitting in the air is refused
     await wait_for(pilot, lambda: any("quit refused" in t for t in log_texts(app)), 5, "no quit")
     assert app.is_running
 
     # A first kill request and a cancel change nothing.
-    await pilot.press("k")
+    await press(pilot, "k")
     await pilot.pause(0.2)
     assert "KILL force-disarms all four" in screen_text(app)
-    await pilot.press("escape")
+    await press(pilot, "escape")
     await wait_for(pilot, lambda: "kill cancelled" in log_texts(app), 5, "kill cancelled")
 
-    await pilot.press("f")
+    await press(pilot, "f")
     screen = await wait_state(pilot, State.FOLLOW_TRAJ, 5)
     await pilot.pause(3.0)
     screen = screen_text(app)
@@ -187,20 +187,20 @@ async def _fly(pilot, app, session, plans, hardware, live, shown):
 
     # HOLD from the keyboard, 4 s into the plan (the plan's end by itself, TRAJECTORY_DONE,
     # is the disk-filling flight's, tests/test_flightlog_full_disk.py, and simulated time's)
-    await pilot.press("h")
+    await press(pilot, "h")
     screen = await wait_state(pilot, State.HOVER, 5)
     assert "[f] FOLLOW" in screen, screen
     # GOTO before the niced worker has built its NLP is refused (a loaded machine: 30 s)
     await wait_for(
         pilot, lambda: any("re-planner ready" in t for t in log_texts(app)), 120, "the re-planner"
     )
-    await pilot.press("g")  # re-plan from here to B; the operator reads its summary
+    await press(pilot, "g")  # re-plan from here to B; the operator reads its summary
 
     def summary_shown() -> bool:
         return any("re-plan to B: " in t and "FOLLOW flies it" in t for t in log_texts(app))
 
     await wait_for(pilot, summary_shown, 20, "the re-plan's summary")
-    await pilot.press("l")  # landing instead drops it
+    await press(pilot, "l")  # landing instead drops it
     await wait_for(
         pilot,
         lambda: any("re-plan to B dropped" in t for t in log_texts(app)),
@@ -210,7 +210,7 @@ async def _fly(pilot, app, session, plans, hardware, live, shown):
     screen = await wait_state(pilot, State.LANDING, 5)
     assert " LANDING " in screen and "[h] HOLD" in screen
     await pilot.pause(1.0)
-    await pilot.press("s")
+    await press(pilot, "s")
     screen = await wait_state(pilot, State.SAFETY, 5)
     assert "SAFETY — holding, then descending and disarming" in screen
     assert "SAFETY from keyboard" in screen
@@ -235,9 +235,9 @@ async def _fly(pilot, app, session, plans, hardware, live, shown):
     # The second y follows the screen's own prompt, as an operator's does. The window is
     # timed between the two presses (each command carries when it was pressed): beside two
     # busy loops the KILLs once reached the runner more than 3 s apart.
-    await pilot.press("k", "y")
+    await press(pilot, "k", "y")
     await wait_for(pilot, lambda: "Press y again" in screen_text(app), 5, "the prompt")
-    await pilot.press("y")
+    await press(pilot, "y")
     await wait_for(pilot, lambda: any("kill requested" in t for t in log_texts(app)), 10, "ask")
     await wait_for(pilot, lambda: any("kill confirmed" in t for t in log_texts(app)), 10, "kill")
     await wait_for(pilot, lambda: len(session.results) == 2, 10, "the killed flight's result")

@@ -16,7 +16,7 @@ from groundstation.tui.layout import DETAILS
 from groundstation.tui.render import LOG_MIN_LINES
 
 from .tui_recorded import T0_MONO_S, RecordedLink, flight
-from .tui_support import fleet_rows, screen_text, wait_for
+from .tui_support import fleet_rows, press, screen_text, wait_for
 
 SIZES = [(160, 48), (100, 30), (80, 24), (100, 30), (160, 48)]
 PAD = GamepadStatus(True, "Xbox Wireless Controller", 0, Command.NEXT, T0_MONO_S + 19.0)
@@ -98,7 +98,7 @@ async def test_resizing_in_flight_keeps_state_focus_and_what_matters_on_screen()
     link.feed.clear()
     app = GroundStationApp(link)
     async with app.run_test(size=SIZES[0]) as pilot:
-        await pilot.press("v")  # the operator picks the preflight as the compact detail
+        await press(pilot, "v")  # the operator picks the preflight as the compact detail
         assert app.detail == "checks"
         view = app.view
         for phase, records in flight():
@@ -124,20 +124,20 @@ async def test_resizing_in_flight_keeps_state_focus_and_what_matters_on_screen()
 
 
 async def _kill_prompt_survives_resizes(pilot, app: GroundStationApp, link) -> None:
-    await pilot.press("k")
+    await press(pilot, "k")
     await wait_for(pilot, lambda: isinstance(app.screen, ConfirmKill), 5, "the kill prompt")
     await pilot.resize_terminal(80, 24)
     await wait_for(pilot, lambda: _laid_out(app, 80, 24), 5, "80 columns")
     assert "KILL force-disarms all four" in screen_text(app)
-    await pilot.press("y")  # the prompt still has the keys
+    await press(pilot, "y")  # the prompt still has the keys
     await wait_for(pilot, lambda: link.sent == [(Command.KILL, "keyboard")], 5, "a kill")
     await wait_for(pilot, lambda: isinstance(app.screen, ConfirmKill), 5, "the second prompt")
     await pilot.resize_terminal(160, 48)
     await wait_for(pilot, lambda: _laid_out(app, 160, 48), 5, "160 columns")
     assert "Press y again" in screen_text(app)
-    await pilot.press("escape")
+    await press(pilot, "escape")
     await wait_for(pilot, lambda: not isinstance(app.screen, ConfirmKill), 5, "no prompt")
     assert link.sent == [(Command.KILL, "keyboard")]
     await wait_for(pilot, lambda: "kill cancelled" in [e.text for e in app.view.log], 5, "note")
-    await pilot.press("n")  # and the main screen has them again
+    await press(pilot, "n")  # and the main screen has them again
     await wait_for(pilot, lambda: link.sent[-1] == (Command.NEXT, "keyboard"), 5, "NEXT")

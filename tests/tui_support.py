@@ -6,9 +6,11 @@ import asyncio
 import io
 import re
 import time
+import unicodedata
 from collections import deque
 
 from rich.console import Console
+from textual import events
 
 from groundstation.mission.machine import State
 from groundstation.mission.records import MissionEvent
@@ -61,6 +63,20 @@ async def wait_for(pilot, predicate, timeout_s: float, what: str) -> None:
             tail = "\n".join(log_texts(pilot.app)[-25:])
             raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}:\n{tail}")
         await pilot.pause(0.05)
+
+
+async def press(pilot, *keys: str) -> None:
+    """Press `keys` one after another, each handled by the app before the next: the Key
+    events `Pilot.press` sends (names as it takes them: "k", "escape", "down"), without its
+    wait for the process's CPU to go idle, which an app fed a flight's records never does
+    (that wait then runs out its second, twice a key)."""
+    for key in keys:
+        try:
+            char = unicodedata.lookup(key.upper()) if len(key) > 1 else key
+        except KeyError:  # "down", "up": keys without a character
+            char = None
+        pilot.app.post_message(events.Key(key, char))
+        await pilot.pause(0.02)  # the app and its screen have handled it
 
 
 async def wait_state(pilot, state: State, timeout_s: float) -> str:
