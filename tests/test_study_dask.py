@@ -33,7 +33,7 @@ seed0 = 7
 seeds_per_task = 2
 
 [sim]
-control_hz = 100.0
+control_hz = 50.0
 """
 
 
